@@ -1,0 +1,72 @@
+//! Scores the pipeline on a rendered data set with ground truth (`gt.json`): detection rate, corner
+//! error and pose error per frame kind. `cargo run --release -p fingereye-sense --example score_data -- DIR [track]`
+//!
+//! With `track`, each frame is processed twice and the second (tracking) pass is scored.
+
+use std::{collections::BTreeMap, path::PathBuf};
+
+use fingereye_sense::{CameraModel, PlateSensor, SensorConfig};
+use fingereye_tags::{BoardLayout, TagFamily};
+use nalgebra::{Rotation3, Vector2, Vector3};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let dir = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "../shared/data/tags".into()));
+    let track = std::env::args().nth(2).as_deref() == Some("track");
+    let camera = CameraModel::load(&dir.join("camera.toml"))?;
+    let layout = BoardLayout::load(&dir.join("layout.toml"))?;
+    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("gt.json"))?)?;
+    let mut sensor = PlateSensor::new(camera, layout, TagFamily::tag25h9(), SensorConfig::default())?;
+    #[derive(Default)]
+    struct Acc { vis: usize, found: usize, bad: usize, se: f64, n: usize, bias: Vector2<f64>, terr: Vec<f64>, rerr: Vec<f64>, t: Vec<f64>, radial: f64 }
+    let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
+    for f in gt["frames"].as_array().ok_or("frames")? {
+        let file = f["file"].as_str().ok_or("file")?;
+        let kind = f["kind"].as_str().unwrap_or("?").to_string();
+        let img = image::open(dir.join(file))?.to_luma8();
+        sensor.reset_tracking();
+        let mut rep = sensor.process(&img)?.clone();
+        if track {
+            rep = sensor.process(&img)?.clone();
+        }
+        let a = acc.entry(kind).or_default();
+        a.t.push(rep.elapsed.as_secs_f64() * 1e3);
+        let corners = f["corners"].as_array().ok_or("corners")?;
+        let c = |id: usize, k: usize| Vector2::new(corners[id][k][0].as_f64().unwrap_or(0.0), corners[id][k][1].as_f64().unwrap_or(0.0));
+        for id in 0..corners.len() {
+            let visible = f["in_image"][id].as_bool().unwrap_or(false) && f["occluded_frac"][id].as_f64().unwrap_or(1.0) == 0.0;
+            let rep_t = rep.tags.iter().find(|t| t.id as usize == id);
+            if let Some(t) = rep_t {
+                let ok = (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0);
+                if !ok && id < corners.len() { a.bad += 1; }
+                if ok && visible {
+                    let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0;
+                    for k in 0..4 {
+                        let e = t.corners[k] - c(id, k);
+                        a.se += e.norm_squared();
+                        a.bias += e;
+                        a.radial += e.dot(&(c(id, k) - centre).normalize());
+                        a.n += 1;
+                    }
+                }
+            }
+            if visible {
+                a.vis += 1;
+                if rep_t.is_some_and(|t| (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0)) { a.found += 1; }
+            }
+        }
+        if let Some(p) = &rep.pose {
+            let rv = Vector3::new(f["rvec"][0].as_f64().unwrap_or(0.0), f["rvec"][1].as_f64().unwrap_or(0.0), f["rvec"][2].as_f64().unwrap_or(0.0));
+            let tv = Vector3::new(f["tvec"][0].as_f64().unwrap_or(0.0), f["tvec"][1].as_f64().unwrap_or(0.0), f["tvec"][2].as_f64().unwrap_or(0.0)) * 1e-3;
+            let rt = Rotation3::new(rv);
+            a.terr.push((p.camera_from_plate.translation.vector - tv).norm() * 1e6);
+            a.rerr.push((rt.inverse() * p.camera_from_plate.rotation.to_rotation_matrix()).angle() * 1e3);
+        }
+    }
+    let med = |v: &mut Vec<f64>| { v.sort_by(f64::total_cmp); if v.is_empty() { f64::NAN } else { v[v.len() / 2] } };
+    println!("{:6} {:>7} {:>4} {:>8} {:>16} {:>8} {:>8} {:>8} {:>8}", "kind", "det", "bad", "rms px", "bias px", "radial", "t um", "r mrad", "ms");
+    for (k, a) in acc.iter_mut() {
+        let n = a.n.max(1) as f64;
+        println!("{:6} {:>7.4} {:>4} {:>8.4} {:>7.3},{:>7.3} {:>8.4} {:>8.2} {:>8.3} {:>8.2}", k, a.found as f64 / a.vis.max(1) as f64, a.bad, (a.se / n).sqrt(), a.bias.x / n, a.bias.y / n, a.radial / n, med(&mut a.terr), med(&mut a.rerr), med(&mut a.t));
+    }
+    Ok(())
+}

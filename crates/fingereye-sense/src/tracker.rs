@@ -1,0 +1,531 @@
+//! Board-aware tag tracking: predict every tag's edges from a pose, re-measure them to sub-pixel
+//! accuracy from the image gradient, correct each edge point for the blur of its neighbouring edges
+//! (see [`crate::edge_model`]), and keep the tags whose edges still fit straight lines.
+
+use fingereye_tags::{
+    detect::homography4,
+    refine::{bilinear, fit_line_robust, measure_profile, Line2, ProfileParams},
+    BoardLayout, TagError, TagFamily,
+};
+use image::GrayImage;
+use nalgebra::{Isometry3, Matrix2, Point3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    camera::CameraModel,
+    edge_model::{inner_coverage, peak_offset, steps_from_levels, EdgeGeometry, LevelSamples},
+    error::SenseError,
+    pipeline::TagReport,
+};
+
+/// Tracker settings; every field has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Edge samples per tag side (default: 10).
+    pub samples_per_edge: usize,
+    /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
+    pub search_px: f64,
+    /// Fewest edge samples a side must keep, as a fraction (default: 0.5): a tag whose border is partly
+    /// hidden is still used while every side keeps this much.
+    pub min_edge_fraction: f64,
+    /// Edge samples farther than this from their fitted line are dropped, px (default: 0.5).
+    pub outlier_px: f64,
+    /// Largest accepted RMS of the kept samples about their lines, px (default: 0.35).
+    pub max_edge_rms_px: f64,
+    /// Smallest dark-to-bright rise across an edge, DN (default: 8).
+    pub min_contrast_dn: f64,
+    /// Keep away from the image border, px (default: 3).
+    pub border_px: f64,
+    /// Width of the white quiet zone printed around each black square, mm (default: 0.2).
+    pub quiet_zone_mm: f64,
+    /// Correct edge points for the blur of neighbouring edges (default: true).
+    pub blur_correction: bool,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            samples_per_edge: 10,
+            search_px: 3.0,
+            min_edge_fraction: 0.5,
+            outlier_px: 0.5,
+            max_edge_rms_px: 0.35,
+            min_contrast_dn: 8.0,
+            border_px: 3.0,
+            quiet_zone_mm: 0.2,
+            blur_correction: true,
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// Checks every field against its rule; the error names the field.
+    pub fn validate(&self) -> Result<(), SenseError> {
+        if !(2..=MAX_SAMPLES).contains(&self.samples_per_edge) {
+            return Err(SenseError::config("tracker.samples_per_edge", self.samples_per_edge, "must lie in 2..=32"));
+        }
+        if !(self.search_px.is_finite() && self.search_px >= 0.5 && self.search_px <= 12.0) {
+            return Err(SenseError::config("tracker.search_px", self.search_px, "must lie in [0.5, 12]"));
+        }
+        if !(self.min_edge_fraction > 0.0 && self.min_edge_fraction <= 1.0) {
+            return Err(SenseError::config("tracker.min_edge_fraction", self.min_edge_fraction, "must lie in (0, 1]"));
+        }
+        if !(self.outlier_px.is_finite() && self.outlier_px > 0.0) {
+            return Err(SenseError::config("tracker.outlier_px", self.outlier_px, "must be finite and > 0"));
+        }
+        if !(self.max_edge_rms_px.is_finite() && self.max_edge_rms_px > 0.0) {
+            return Err(SenseError::config("tracker.max_edge_rms_px", self.max_edge_rms_px, "must be finite and > 0"));
+        }
+        if !(self.min_contrast_dn.is_finite() && self.min_contrast_dn >= 0.0) {
+            return Err(SenseError::config("tracker.min_contrast_dn", self.min_contrast_dn, "must be finite and ≥ 0"));
+        }
+        if !(self.border_px.is_finite() && self.border_px >= 0.0) {
+            return Err(SenseError::config("tracker.border_px", self.border_px, "must be finite and ≥ 0"));
+        }
+        if !(self.quiet_zone_mm.is_finite() && self.quiet_zone_mm > 0.0 && self.quiet_zone_mm < 10.0) {
+            return Err(SenseError::config("tracker.quiet_zone_mm", self.quiet_zone_mm, "must lie in (0, 10)"));
+        }
+        Ok(())
+    }
+}
+
+/// Most samples per side.
+const MAX_SAMPLES: usize = 32;
+/// Most white stretches beside one sample.
+const MAX_INTERVALS: usize = 4;
+
+/// What the tracker knows in advance about one edge sample, in tag-local units.
+#[derive(Clone, Copy, Debug)]
+struct SamplePlan {
+    /// The sample on the black square's edge, tag-local (m).
+    local: Vector2<f64>,
+    /// Outward normal in tag-local coordinates.
+    outward: Vector2<f64>,
+    /// Width of the white band outside, m.
+    white: f64,
+    /// Whether the band ends at another tag's black square.
+    next_black: bool,
+    /// White data stretches beside the border along the edge, relative to the sample, m.
+    intervals: [(f64, f64); MAX_INTERVALS],
+    /// How many of `intervals` are used.
+    n_intervals: usize,
+}
+
+/// One layout tag as the tracker needs it.
+#[derive(Clone, Debug)]
+struct TagPlan {
+    id: u32,
+    /// Plate-frame corners (m), TL, TR, BR, BL.
+    corners: [Point3<f64>; 4],
+    /// Tag-local corners (m).
+    local_corners: [Vector2<f64>; 4],
+    /// Samples per side.
+    sides: [Vec<SamplePlan>; 4],
+}
+
+/// One measured edge sample of the current frame.
+#[derive(Clone, Copy, Debug, Default)]
+struct Measured {
+    ok: bool,
+    /// Uncorrected edge point, normalised coordinates.
+    xn: Vector2<f64>,
+    /// Normalised displacement per pixel along the outward pixel normal.
+    dn_per_px: Vector2<f64>,
+    geom_white: f64,
+    geom_border: f64,
+    next_black: bool,
+    /// Along-edge pixels per metre (for the white stretches).
+    along_px_per_m: f64,
+    levels: [f64; 4],
+    width: f64,
+    strength: f64,
+}
+
+/// The board-aware tracker; holds the layout's plan and the frame's reusable buffers.
+pub struct Tracker {
+    cfg: TrackerConfig,
+    plan: Vec<TagPlan>,
+    cell: f64,
+    measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
+    quads: Vec<Option<[Vector2<f64>; 4]>>,
+    widths: Vec<f64>,
+    sigma: f64,
+}
+
+impl Tracker {
+    /// Builds a tracker for `layout` (validated against `family`).
+    pub fn new(layout: &BoardLayout, family: &TagFamily, cfg: TrackerConfig) -> Result<Self, SenseError> {
+        cfg.validate()?;
+        layout.validate(family)?;
+        if layout.tags.is_empty() {
+            return Err(SenseError::Tags(TagError::Invalid { field: "tags".into(), value: "[]".into(), rule: "need at least one tag" }));
+        }
+        let h = layout.tag_size / 2.0;
+        let cell = layout.tag_size / family.width_at_border as f64;
+        let quiet = cfg.quiet_zone_mm * 1e-3;
+        let local_corners = [Vector2::new(-h, -h), Vector2::new(h, -h), Vector2::new(h, h), Vector2::new(-h, h)];
+        let mut plan = Vec::with_capacity(layout.tags.len());
+        for t in &layout.tags {
+            let bitmap = family.bitmap(t.id).ok_or_else(|| TagError::Invalid {
+                field: format!("tags[id={}]", t.id),
+                value: t.id.to_string(),
+                rule: "id is not in the family",
+            })?;
+            let corners = layout.corners(t).map(|p| Point3::new(p.x, p.y, 0.0));
+            let mut sides: [Vec<SamplePlan>; 4] = Default::default();
+            for (s, side) in sides.iter_mut().enumerate() {
+                let (a, b) = (local_corners[s], local_corners[(s + 1) % 4]);
+                let along = (b - a).normalize();
+                let outward = Vector2::new(along.y, -along.x);
+                for k in 0..cfg.samples_per_edge {
+                    let f = 0.15 + 0.7 * (k as f64 + 0.5) / cfg.samples_per_edge as f64;
+                    let local = a + (b - a) * f;
+                    let (white, next_black) = white_band(layout, t.id, layout.local_to_plate(t, local), rotate(t.theta, outward), quiet);
+                    // White data cells beside the border: sample the bitmap one and a half cells inside.
+                    let mut intervals = [(0.0, 0.0); MAX_INTERVALS];
+                    let mut n = 0usize;
+                    let probe_depth = 1.5 * cell;
+                    let mut run_start: Option<f64> = None;
+                    let steps = 56;
+                    for j in 0..=steps {
+                        let u = -2.0 * cell + 4.0 * cell * j as f64 / steps as f64;
+                        let p = local - outward * probe_depth + along * u;
+                        let white_here = j < steps && cell_white(&bitmap, family, layout.tag_size, p);
+                        match (white_here, run_start) {
+                            (true, None) => run_start = Some(u),
+                            (false, Some(u0)) => {
+                                if n < MAX_INTERVALS {
+                                    intervals[n] = (u0, u);
+                                    n += 1;
+                                }
+                                run_start = None;
+                            }
+                            _ => {}
+                        }
+                    }
+                    side.push(SamplePlan { local, outward, white, next_black, intervals, n_intervals: n });
+                }
+            }
+            plan.push(TagPlan { id: t.id, corners, local_corners, sides });
+        }
+        let n = plan.len();
+        Ok(Self {
+            cfg,
+            plan,
+            cell,
+            measured: vec![[[Measured::default(); MAX_SAMPLES]; 4]; n],
+            quads: vec![None; n],
+            widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
+            sigma: 1.0,
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    /// Effective blur σ of the last frame's edge profiles, px.
+    pub fn blur_sigma_px(&self) -> f64 {
+        self.sigma
+    }
+
+    /// Re-measures every layout tag predicted by `camera_from_plate`, appending accepted tags to `out`.
+    /// Returns how many were accepted.
+    pub fn track(&mut self, image: &GrayImage, camera: &CameraModel, camera_from_plate: &Isometry3<f64>, out: &mut Vec<TagReport>) -> usize {
+        let (w, h) = (camera.width as f64, camera.height as f64);
+        let b = self.cfg.border_px;
+        self.widths.clear();
+        // Pass 1: predict, measure with the long search, re-measure around the refined edges.
+        for ti in 0..self.plan.len() {
+            self.quads[ti] = None;
+            let mut quad_n = [Vector2::zeros(); 4];
+            let mut inside = true;
+            for i in 0..4 {
+                let pc = camera_from_plate * self.plan[ti].corners[i];
+                if pc.z <= 1e-6 {
+                    inside = false;
+                    break;
+                }
+                quad_n[i] = Vector2::new(pc.x / pc.z, pc.y / pc.z);
+                let px = camera.normalized_to_pixel(quad_n[i]);
+                if !(px.x >= b && px.y >= b && px.x <= w - 1.0 - b && px.y <= h - 1.0 - b) {
+                    inside = false;
+                    break;
+                }
+            }
+            let area2: f64 = (0..4).map(|i| quad_n[i].perp(&quad_n[(i + 1) % 4])).sum();
+            if !inside || !(area2 > 0.0) {
+                continue;
+            }
+            let mut search = self.cfg.search_px;
+            let mut ok = true;
+            for _round in 0..2 {
+                match self.measure_tag(image, camera, ti, &quad_n, search) {
+                    Some(q) => quad_n = q,
+                    None => {
+                        ok = false;
+                        break;
+                    }
+                }
+                search = 1.5_f64.min(self.cfg.search_px);
+            }
+            if !ok {
+                continue;
+            }
+            self.quads[ti] = Some(quad_n);
+            for side in &self.measured[ti] {
+                for m in side.iter().take(self.cfg.samples_per_edge) {
+                    if m.ok && m.width.is_finite() && self.widths.len() < self.widths.capacity() {
+                        self.widths.push(m.width);
+                    }
+                }
+            }
+        }
+        if self.cfg.blur_correction {
+            self.sigma = self.estimate_sigma();
+        }
+        // Pass 2: blur-corrected line fits and corners.
+        let before = out.len();
+        for ti in 0..self.plan.len() {
+            let Some(quad_n) = self.quads[ti] else { continue };
+            let sigma = self.cfg.blur_correction.then_some(self.sigma);
+            let Some((corners_n, rms)) = self.fit_tag(ti, &quad_n, sigma) else { continue };
+            if rms > self.cfg.max_edge_rms_px {
+                continue;
+            }
+            let corners = corners_n.map(|c| camera.normalized_to_pixel(c));
+            out.push(TagReport { id: self.plan[ti].id, corners, edge_rms_px: rms, used: false });
+        }
+        out.len() - before
+    }
+
+    /// Measures the four sides of tag `ti` around `quad_n` into `self.measured[ti]`, then fits
+    /// uncorrected lines; returns the new corners.
+    fn measure_tag(&mut self, image: &GrayImage, camera: &CameraModel, ti: usize, quad_n: &[Vector2<f64>; 4], search: f64) -> Option<[Vector2<f64>; 4]> {
+        let plan = &self.plan[ti];
+        let hmat = homography4(&plan.local_corners, quad_n)?;
+        let map = |p: Vector2<f64>| -> Option<Vector2<f64>> {
+            let q = hmat * Vector3::new(p.x, p.y, 1.0);
+            (q.z.abs() > 1e-15).then(|| Vector2::new(q.x / q.z, q.y / q.z))
+        };
+        let prm = ProfileParams { search_px: search, step_px: 0.5, min_contrast_dn: self.cfg.min_contrast_dn };
+        let ns = self.cfg.samples_per_edge;
+        for s in 0..4 {
+            for k in 0..ns {
+                let sp = plan.sides[s][k];
+                let slot = &mut self.measured[ti][s][k];
+                *slot = Measured::default();
+                let Some(xn) = map(sp.local) else { continue };
+                let eps = 0.25 * self.cell;
+                let along_l = Vector2::new(-sp.outward.y, sp.outward.x);
+                let (Some(xa), Some(xo)) = (map(sp.local + along_l * eps), map(sp.local + sp.outward * eps)) else { continue };
+                let px = camera.normalized_to_pixel(xn);
+                let pa = camera.normalized_to_pixel(xa);
+                let po = camera.normalized_to_pixel(xo);
+                let tangent = pa - px;
+                let tn = tangent.norm();
+                if !(tn > 0.0) {
+                    continue;
+                }
+                // Outward pixel normal: perpendicular to the projected edge, on the side of the outward point.
+                let mut normal = Vector2::new(tangent.y, -tangent.x) / tn;
+                if normal.dot(&(po - px)) < 0.0 {
+                    normal = -normal;
+                }
+                // Pixel → normalised along the normal, from the local Jacobian of the two directions.
+                let jac = Matrix2::from_columns(&[(pa - px) / eps, (po - px) / eps]);
+                let Some(jinv) = jac.try_inverse() else { continue };
+                let local_per_px = jinv * normal; // tag-local metres per pixel along the normal
+                let Some(xn_step) = map(sp.local + local_per_px) else { continue };
+                let dn_per_px = xn_step - xn;
+                let Some((off, strength, width, _, _)) = measure_profile(image, px, normal, &prm) else { continue };
+                let px_per_m_out = (po - px).dot(&normal) / eps;
+                let along_px_per_m = tn / eps;
+                let geom_white = sp.white * px_per_m_out;
+                let geom_border = self.cell * px_per_m_out;
+                let edge_px = px + normal * off;
+                let far = geom_white + 3.0;
+                let lv = [
+                    bilinear(image, edge_px - normal * (0.5 * geom_border)),
+                    bilinear(image, edge_px + normal * (0.5 * geom_white)),
+                    bilinear(image, edge_px + normal * far),
+                ];
+                let [Some(l0), Some(l1), Some(l2)] = lv else { continue };
+                *slot = Measured {
+                    ok: true,
+                    xn: xn + dn_per_px * off,
+                    dn_per_px,
+                    geom_white,
+                    geom_border,
+                    next_black: sp.next_black,
+                    along_px_per_m,
+                    levels: [l0, l1, l2, far],
+                    width,
+                    strength,
+                };
+            }
+        }
+        self.fit_tag(ti, quad_n, None).map(|(c, _)| c)
+    }
+
+    /// Fits the four sides of tag `ti` from its measured samples, blur-corrected when `sigma` is given;
+    /// returns the corners (normalised) and the RMS distance of kept samples from their lines (px).
+    fn fit_tag(&self, ti: usize, quad_n: &[Vector2<f64>; 4], sigma: Option<f64>) -> Option<([Vector2<f64>; 4], f64)> {
+        let ns = self.cfg.samples_per_edge;
+        let plan = &self.plan[ti];
+        let mut lines = [Line2 { normal: Vector2::zeros(), c: 0.0 }; 4];
+        let (mut ss, mut count) = (0.0, 0usize);
+        for s in 0..4 {
+            let mut pts = [Vector2::zeros(); MAX_SAMPLES];
+            let mut wts = [0.0; MAX_SAMPLES];
+            let mut keep = [false; MAX_SAMPLES];
+            let mut px_per_n = 0.0;
+            let mut n_ok = 0usize;
+            for k in 0..ns {
+                let m = &self.measured[ti][s][k];
+                if !m.ok {
+                    continue;
+                }
+                let mut xn = m.xn;
+                if let Some(sig) = sigma {
+                    let geom = EdgeGeometry { white_px: m.geom_white, border_px: m.geom_border, next_black: m.next_black };
+                    let sp = &plan.sides[s][k];
+                    let mut iv = [(0.0, 0.0); MAX_INTERVALS];
+                    for (dst, src) in iv.iter_mut().zip(&sp.intervals[..sp.n_intervals]) {
+                        *dst = (src.0 * m.along_px_per_m, src.1 * m.along_px_per_m);
+                    }
+                    let cov = inner_coverage(&iv[..sp.n_intervals], sig);
+                    let lv = LevelSamples { mid_black: m.levels[0], mid_white: m.levels[1], far: m.levels[2], far_px: m.levels[3] };
+                    if let Some(st) = steps_from_levels(&geom, &lv, cov, sig) {
+                        let (delta, _) = peak_offset(&geom, &st, sig);
+                        xn -= m.dn_per_px * delta;
+                    }
+                }
+                pts[k] = xn;
+                wts[k] = m.strength;
+                keep[k] = true;
+                px_per_n += 1.0 / m.dn_per_px.norm().max(1e-15);
+                n_ok += 1;
+            }
+            if (n_ok as f64) < self.cfg.min_edge_fraction * ns as f64 || n_ok < 2 {
+                return None;
+            }
+            px_per_n /= n_ok as f64;
+            let (line, rms, kept) = fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], self.cfg.outlier_px / px_per_n, px_per_n)?;
+            if (kept as f64) < self.cfg.min_edge_fraction * ns as f64 {
+                return None;
+            }
+            ss += rms * rms * kept as f64;
+            count += kept;
+            lines[s] = line;
+        }
+        let mut corners = [Vector2::zeros(); 4];
+        for i in 0..4 {
+            corners[i] = lines[(i + 3) % 4].intersect(&lines[i])?;
+            // A corner that jumped far from its prediction is a wrong lock.
+            if (corners[i] - quad_n[i]).norm() > 0.5 * (quad_n[(i + 1) % 4] - quad_n[i]).norm() {
+                return None;
+            }
+        }
+        Some((corners, (ss / count.max(1) as f64).sqrt()))
+    }
+
+    /// Effective blur σ: the σ at which the model's predicted gradient-peak widths match the measured
+    /// ones (median over a subset of this frame's samples).
+    fn estimate_sigma(&self) -> f64 {
+        if self.widths.is_empty() {
+            return self.sigma;
+        }
+        let mut sorted = [0.0f64; 256];
+        let n = self.widths.len().min(256);
+        let stride = (self.widths.len() / n).max(1);
+        for (i, v) in sorted.iter_mut().take(n).enumerate() {
+            *v = self.widths[(i * stride).min(self.widths.len() - 1)];
+        }
+        sorted[..n].sort_by(f64::total_cmp);
+        let measured_median = sorted[n / 2];
+        // Fixed-point iteration: scale σ until the model's median width matches the measurement.
+        let mut sigma = measured_median.clamp(0.3, 5.0);
+        for _ in 0..4 {
+            let mut pred = [0.0f64; 64];
+            let mut m = 0usize;
+            'outer: for (ti, tag) in self.measured.iter().enumerate() {
+                if self.quads[ti].is_none() {
+                    continue;
+                }
+                for side in tag {
+                    for s in side.iter().take(self.cfg.samples_per_edge).step_by(3) {
+                        if !s.ok {
+                            continue;
+                        }
+                        let geom = EdgeGeometry { white_px: s.geom_white, border_px: s.geom_border, next_black: s.next_black };
+                        let lv = LevelSamples { mid_black: s.levels[0], mid_white: s.levels[1], far: s.levels[2], far_px: s.levels[3] };
+                        if let Some(st) = steps_from_levels(&geom, &lv, 0.5, sigma) {
+                            pred[m] = peak_offset(&geom, &st, sigma).1;
+                            m += 1;
+                            if m == pred.len() {
+                                break 'outer;
+                            }
+                        }
+                    }
+                }
+            }
+            if m == 0 {
+                break;
+            }
+            pred[..m].sort_by(f64::total_cmp);
+            let ratio = measured_median / pred[m / 2];
+            sigma = (sigma * ratio).clamp(0.3, 5.0);
+            if (ratio - 1.0).abs() < 1e-3 {
+                break;
+            }
+        }
+        sigma
+    }
+}
+
+fn rotate(theta: f64, v: Vector2<f64>) -> Vector2<f64> {
+    let (s, c) = theta.sin_cos();
+    Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
+}
+
+/// Whether the tag-local point `p` (m) falls in a white cell of the bitmap.
+fn cell_white(bitmap: &[Vec<bool>], family: &TagFamily, tag_size: f64, p: Vector2<f64>) -> bool {
+    let cell = tag_size / family.width_at_border as f64;
+    let half_total = family.total_width as f64 / 2.0;
+    let col = (p.x / cell + half_total).floor();
+    let row = (p.y / cell + half_total).floor();
+    if col < 0.0 || row < 0.0 {
+        return false;
+    }
+    let (r, c) = (row as usize, col as usize);
+    bitmap.get(r).and_then(|line| line.get(c)).copied().unwrap_or(false)
+}
+
+/// Width of the white band outward from the plate point `p` on tag `id`'s black edge along the plate
+/// direction `dir`, and whether it ends at another tag's black square.
+fn white_band(layout: &BoardLayout, id: u32, p: Vector2<f64>, dir: Vector2<f64>, quiet: f64) -> (f64, bool) {
+    let h = layout.tag_size / 2.0;
+    let step = quiet / 50.0;
+    let in_square = |q: Vector2<f64>, half: f64, skip: Option<u32>| -> Option<u32> {
+        layout.tags.iter().filter(|t| Some(t.id) != skip).find_map(|t| {
+            let d = q - Vector2::new(t.x, t.y);
+            let l = rotate(-t.theta, d);
+            (l.x.abs() <= half && l.y.abs() <= half).then_some(t.id)
+        })
+    };
+    let mut s = step;
+    while s < 20.0 * quiet {
+        let q = p + dir * s;
+        if in_square(q, h, None).is_some_and(|other| other != id) {
+            return (s, true);
+        }
+        if in_square(q, h + quiet, None).is_none() {
+            return (s, false);
+        }
+        s += step;
+    }
+    (quiet, false)
+}

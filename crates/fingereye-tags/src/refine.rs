@@ -1,0 +1,435 @@
+//! Sub-pixel edge measurement and line fitting in undistorted normalised coordinates.
+//!
+//! A tag edge is a straight line on the plate, so it is straight in undistorted normalised image
+//! coordinates (not in pixels, where a wide-angle lens bends it). Edge points are therefore measured in
+//! the distorted image, along the pixel-space normal of the predicted edge, and fitted as lines in
+//! normalised coordinates; corners are intersections of adjacent lines, mapped back to pixels.
+
+use image::GrayImage;
+use nalgebra::{Matrix2, Vector2};
+
+use crate::lens::Lens;
+
+/// Bilinear sample of `img` at `p` (OpenCV convention: pixel centres at integers); `None` outside.
+#[inline]
+pub fn bilinear(img: &GrayImage, p: Vector2<f64>) -> Option<f64> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if !(p.x >= 0.0 && p.y >= 0.0) {
+        return None;
+    }
+    let (x0, y0) = (p.x as usize, p.y as usize);
+    if x0 + 1 >= w || y0 + 1 >= h {
+        return None;
+    }
+    let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
+    let raw = img.as_raw();
+    let i = y0 * w + x0;
+    let (a, b, c, d) = (raw[i] as f64, raw[i + 1] as f64, raw[i + w] as f64, raw[i + w + 1] as f64);
+    Some((a + (b - a) * fx) * (1.0 - fy) + (c + (d - c) * fx) * fy)
+}
+
+/// The identity lens: normalised coordinates are pixels (used when no calibration is known).
+#[derive(Clone, Copy, Debug)]
+pub struct PixelLens {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+}
+
+impl Lens for PixelLens {
+    fn width(&self) -> u32 {
+        self.width
+    }
+    fn height(&self) -> u32 {
+        self.height
+    }
+    fn normalized_to_pixel(&self, xn: Vector2<f64>) -> Vector2<f64> {
+        xn
+    }
+    fn pixel_to_normalized(&self, uv: Vector2<f64>) -> Option<Vector2<f64>> {
+        Some(uv)
+    }
+}
+
+/// Local linearisation of a lens at one point: pixel = p + J·(xn − xn0).
+#[derive(Clone, Copy, Debug)]
+pub struct LocalLens {
+    /// Normalised point of the linearisation.
+    pub xn: Vector2<f64>,
+    /// Its pixel.
+    pub px: Vector2<f64>,
+    /// d pixel / d normalised.
+    pub jacobian: Matrix2<f64>,
+}
+
+impl LocalLens {
+    /// Linearises `lens` at `xn` by central differences (`step` in normalised units, ~ 1 px).
+    pub fn at(lens: &dyn Lens, xn: Vector2<f64>, step: f64) -> Self {
+        let px = lens.normalized_to_pixel(xn);
+        let dx = lens.normalized_to_pixel(xn + Vector2::new(step, 0.0)) - lens.normalized_to_pixel(xn - Vector2::new(step, 0.0));
+        let dy = lens.normalized_to_pixel(xn + Vector2::new(0.0, step)) - lens.normalized_to_pixel(xn - Vector2::new(0.0, step));
+        Self { xn, px, jacobian: Matrix2::from_columns(&[dx / (2.0 * step), dy / (2.0 * step)]) }
+    }
+
+    /// Normalised point of pixel `p` near the linearisation point.
+    pub fn to_normalized(&self, p: Vector2<f64>) -> Option<Vector2<f64>> {
+        self.jacobian.try_inverse().map(|ji| self.xn + ji * (p - self.px))
+    }
+}
+
+/// One edge point measured across an edge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EdgePoint {
+    /// Edge location in normalised coordinates.
+    pub xn: Vector2<f64>,
+    /// Signed offset of the edge from the predicted point along the outward pixel normal, px.
+    pub offset_px: f64,
+    /// Gradient magnitude at the edge, DN per px.
+    pub strength: f64,
+    /// Width of the gradient peak (Gaussian σ of a log-parabola fit), px.
+    pub width_px: f64,
+    /// Intensity on the inside (dark) end of the profile, DN.
+    pub inner_dn: f64,
+    /// Intensity on the outside (bright) end, DN.
+    pub outer_dn: f64,
+}
+
+/// Settings of one edge-profile measurement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProfileParams {
+    /// Half-length of the search along the normal, px.
+    pub search_px: f64,
+    /// Sample spacing along the normal, px.
+    pub step_px: f64,
+    /// Smallest accepted dark-to-bright rise across the profile, DN.
+    pub min_contrast_dn: f64,
+}
+
+/// Largest number of profile samples (bounds the stack buffer).
+const MAX_PROFILE: usize = 64;
+
+/// Measures the dark-inside / bright-outside edge crossing the pixel point `px` with outward unit normal
+/// `normal` (pixel space); returns the sub-pixel offset of the steepest rise along the normal.
+pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, p: &ProfileParams) -> Option<(f64, f64, f64, f64, f64)> {
+    let half = ((p.search_px / p.step_px).ceil() as usize).min(MAX_PROFILE / 2 - 2);
+    let n = 2 * half + 3; // one extra sample each side for the central difference
+    let mut prof = [0.0f64; MAX_PROFILE];
+    for (i, v) in prof.iter_mut().enumerate().take(n) {
+        let d = (i as f64 - (half + 1) as f64) * p.step_px;
+        *v = bilinear(img, px + normal * d)?;
+    }
+    let (lo, hi) = prof[..n].iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    if hi - lo < p.min_contrast_dn {
+        return None;
+    }
+    // Steepest rise: central differences at samples 1..n-1.
+    let mut best = 0usize;
+    let mut best_g = 0.0;
+    for i in 1..n - 1 {
+        let g = prof[i + 1] - prof[i - 1];
+        if g > best_g {
+            best_g = g;
+            best = i;
+        }
+    }
+    if best < 2 || best > n - 3 {
+        return None; // peak on the boundary of the search: edge not inside it
+    }
+    let gm = prof[best] - prof[best - 2];
+    let g0 = best_g;
+    let gp = prof[best + 2] - prof[best];
+    if !(g0 > 0.0) {
+        return None;
+    }
+    // Sub-sample peak: a log-parabola (exact for a Gaussian-blurred step) when all three are positive.
+    let (frac, width) = if gm > 0.0 && gp > 0.0 {
+        let (lm, l0, lp) = (gm.ln(), g0.ln(), gp.ln());
+        let curv = lm - 2.0 * l0 + lp;
+        if curv < 0.0 {
+            let f = 0.5 * (lm - lp) / curv;
+            (f.clamp(-0.5, 0.5), p.step_px * (-1.0 / curv).sqrt())
+        } else {
+            (0.0, f64::NAN)
+        }
+    } else {
+        let curv = gm - 2.0 * g0 + gp;
+        let f = if curv < 0.0 { 0.5 * (gm - gp) / curv } else { 0.0 };
+        (f.clamp(-0.5, 0.5), f64::NAN)
+    };
+    let offset = ((best as f64 + frac) - (half + 1) as f64) * p.step_px;
+    let strength = g0 / (2.0 * p.step_px);
+    Some((offset, strength, width, prof[0], prof[n - 1]))
+}
+
+/// A line in normalised coordinates: points x with n·x = c, |n| = 1.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Line2 {
+    /// Unit normal.
+    pub normal: Vector2<f64>,
+    /// Offset.
+    pub c: f64,
+}
+
+impl Line2 {
+    /// Signed distance of `x` from the line.
+    pub fn distance(&self, x: Vector2<f64>) -> f64 {
+        self.normal.dot(&x) - self.c
+    }
+
+    /// Intersection with another line; `None` when (nearly) parallel.
+    pub fn intersect(&self, other: &Line2) -> Option<Vector2<f64>> {
+        let m = Matrix2::new(self.normal.x, self.normal.y, other.normal.x, other.normal.y);
+        let det = m.determinant();
+        if det.abs() < 1e-9 {
+            return None;
+        }
+        m.try_inverse().map(|mi| mi * Vector2::new(self.c, other.c))
+    }
+}
+
+/// Total-least-squares line through the points whose `keep` flag is set, weighted by `w`.
+pub fn fit_line(points: &[Vector2<f64>], weights: &[f64], keep: &[bool]) -> Option<Line2> {
+    let mut sw = 0.0;
+    let mut mean = Vector2::zeros();
+    for ((p, &w), &k) in points.iter().zip(weights).zip(keep) {
+        if k {
+            sw += w;
+            mean += p * w;
+        }
+    }
+    if sw <= 0.0 {
+        return None;
+    }
+    mean /= sw;
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for ((p, &w), &k) in points.iter().zip(weights).zip(keep) {
+        if k {
+            let d = p - mean;
+            sxx += w * d.x * d.x;
+            sxy += w * d.x * d.y;
+            syy += w * d.y * d.y;
+        }
+    }
+    // Normal = eigenvector of the scatter matrix with the smaller eigenvalue.
+    let tr = sxx + syy;
+    let det = sxx * syy - sxy * sxy;
+    let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
+    let lmin = 0.5 * tr - disc;
+    let n = if sxy.abs() > 1e-300 {
+        Vector2::new(sxy, lmin - sxx)
+    } else if sxx < syy {
+        Vector2::new(1.0, 0.0)
+    } else {
+        Vector2::new(0.0, 1.0)
+    };
+    let norm = n.norm();
+    if !(norm > 0.0) {
+        return None;
+    }
+    let normal = n / norm;
+    Some(Line2 { normal, c: normal.dot(&mean) })
+}
+
+/// Robust line fit: fits, drops points farther than `max(gate, k·MAD)` and refits, a few rounds.
+/// Returns the line, the RMS distance of the kept points and how many were kept.
+pub fn fit_line_robust(points: &[Vector2<f64>], weights: &[f64], keep: &mut [bool], gate: f64, scale: f64) -> Option<(Line2, f64, usize)> {
+    let mut line = fit_line(points, weights, keep)?;
+    let mut resid = [0.0f64; 128];
+    for _round in 0..3 {
+        let mut m = 0;
+        for (p, &k) in points.iter().zip(keep.iter()) {
+            if k && m < resid.len() {
+                resid[m] = line.distance(*p).abs();
+                m += 1;
+            }
+        }
+        if m < 2 {
+            return None;
+        }
+        resid[..m].sort_by(f64::total_cmp);
+        let mad = resid[m / 2] * 1.4826;
+        let limit = gate.max(3.0 * mad);
+        let mut changed = false;
+        for (p, k) in points.iter().zip(keep.iter_mut()) {
+            if *k && line.distance(*p).abs() > limit {
+                *k = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        line = fit_line(points, weights, keep)?;
+    }
+    let (mut ss, mut m) = (0.0, 0usize);
+    for (p, &k) in points.iter().zip(keep.iter()) {
+        if k {
+            ss += line.distance(*p).powi(2);
+            m += 1;
+        }
+    }
+    if m < 2 {
+        return None;
+    }
+    Some((line, (ss / m as f64).sqrt() * scale, m))
+}
+
+/// Settings for refining a quadrilateral's four edges.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QuadRefineParams {
+    /// Edge samples per side.
+    pub samples_per_edge: usize,
+    /// Fraction of each side left unsampled at both ends (corners are blurred).
+    pub end_margin: f64,
+    /// Profile settings.
+    pub profile: ProfileParams,
+    /// Fewest kept samples per side, as a fraction of `samples_per_edge`.
+    pub min_fraction: f64,
+    /// Distance from the line beyond which a sample is an outlier, px.
+    pub outlier_px: f64,
+}
+
+impl Default for QuadRefineParams {
+    fn default() -> Self {
+        Self {
+            samples_per_edge: 10,
+            end_margin: 0.15,
+            profile: ProfileParams { search_px: 2.5, step_px: 0.5, min_contrast_dn: 8.0 },
+            min_fraction: 0.5,
+            outlier_px: 0.5,
+        }
+    }
+}
+
+/// A refined quadrilateral.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefinedQuad {
+    /// Corners in pixels, same order as the input.
+    pub corners: [Vector2<f64>; 4],
+    /// Corners in normalised coordinates.
+    pub corners_n: [Vector2<f64>; 4],
+    /// RMS distance of the kept edge samples from their lines, px.
+    pub edge_rms_px: f64,
+    /// Smallest fraction of kept samples over the four sides.
+    pub min_fraction: f64,
+}
+
+/// Refines a quadrilateral whose corners `quad_n` (normalised coordinates) run clockwise on screen with
+/// the dark tag inside; each side is re-measured from the image and the corners re-intersected.
+pub fn refine_quad(img: &GrayImage, lens: &dyn Lens, quad_n: &[Vector2<f64>; 4], prm: &QuadRefineParams) -> Option<RefinedQuad> {
+    let ns = prm.samples_per_edge.clamp(2, 64);
+    let mut lines = [Line2 { normal: Vector2::zeros(), c: 0.0 }; 4];
+    let mut worst_fraction: f64 = 1.0;
+    let mut ss = 0.0;
+    let mut count = 0usize;
+    for side in 0..4 {
+        let a = quad_n[side];
+        let b = quad_n[(side + 1) % 4];
+        let mut pts = [Vector2::zeros(); 64];
+        let mut wts = [0.0f64; 64];
+        let mut keep = [false; 64];
+        let mut scale_sum = 0.0;
+        for k in 0..ns {
+            let t = prm.end_margin + (1.0 - 2.0 * prm.end_margin) * (k as f64 + 0.5) / ns as f64;
+            let xn = a + (b - a) * t;
+            let ll = LocalLens::at(lens, xn, 1e-3 * (b - a).norm().max(1e-9));
+            let tangent = ll.jacobian * (b - a);
+            let tn = tangent.norm();
+            if !(tn > 0.0) {
+                continue;
+            }
+            // Clockwise on screen (y down): outward is the tangent turned by −90°.
+            let normal = Vector2::new(tangent.y, -tangent.x) / tn;
+            let Some((off, strength, _w, _i, _o)) = measure_profile(img, ll.px, normal, &prm.profile) else { continue };
+            let Some(xe) = ll.to_normalized(ll.px + normal * off) else { continue };
+            pts[k] = xe;
+            wts[k] = strength;
+            keep[k] = true;
+            scale_sum += tn / (b - a).norm();
+        }
+        let kept0 = keep[..ns].iter().filter(|&&k| k).count();
+        if kept0 < 2 {
+            return None;
+        }
+        let px_per_n = scale_sum / kept0 as f64;
+        let (line, rms, kept) = fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], prm.outlier_px / px_per_n, px_per_n)?;
+        let fraction = kept as f64 / ns as f64;
+        if fraction < prm.min_fraction {
+            return None;
+        }
+        worst_fraction = worst_fraction.min(fraction);
+        ss += rms * rms * kept as f64;
+        count += kept;
+        lines[side] = line;
+    }
+    let mut corners_n = [Vector2::zeros(); 4];
+    let mut corners = [Vector2::zeros(); 4];
+    for i in 0..4 {
+        // Corner i joins side i−1 (ending at i) and side i (starting at i).
+        corners_n[i] = lines[(i + 3) % 4].intersect(&lines[i])?;
+        corners[i] = lens.normalized_to_pixel(corners_n[i]);
+    }
+    Some(RefinedQuad { corners, corners_n, edge_rms_px: (ss / count.max(1) as f64).sqrt(), min_fraction: worst_fraction })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_fit_recovers_known_line_and_rejects_outlier() {
+        let normal = Vector2::new(0.6, 0.8);
+        let c = 1.5;
+        let dir = Vector2::new(-0.8, 0.6);
+        let mut pts = Vec::new();
+        for i in 0..10 {
+            pts.push(normal * c + dir * (i as f64 - 4.5));
+        }
+        pts[3] += normal * 2.0;
+        let w = vec![1.0; 10];
+        let mut keep = vec![true; 10];
+        let (line, rms, kept) = fit_line_robust(&pts, &w, &mut keep, 0.1, 1.0).unwrap();
+        assert_eq!(kept, 9);
+        assert!(!keep[3]);
+        assert!(rms < 1e-12);
+        let s = line.normal.dot(&normal).signum();
+        assert!((line.normal * s - normal).norm() < 1e-12);
+        assert!((line.c * s - c).abs() < 1e-12);
+    }
+
+    #[test]
+    fn intersection_of_axes() {
+        let a = Line2 { normal: Vector2::new(1.0, 0.0), c: 2.0 };
+        let b = Line2 { normal: Vector2::new(0.0, 1.0), c: -3.0 };
+        assert_eq!(a.intersect(&b), Some(Vector2::new(2.0, -3.0)));
+        assert_eq!(a.intersect(&a), None);
+    }
+
+    #[test]
+    fn profile_finds_blurred_step_at_subpixel_offset() {
+        // A vertical step at x = 20.3 blurred with σ = 1 px (analytic erf image); dark left, bright right.
+        let (w, h) = (40u32, 10u32);
+        let edge = 20.3;
+        let img = GrayImage::from_fn(w, h, |x, _| {
+            let v = 40.0 + 160.0 * 0.5 * (1.0 + erf((x as f64 - edge) / std::f64::consts::SQRT_2));
+            image::Luma([v.round() as u8])
+        });
+        let p = ProfileParams { search_px: 3.0, step_px: 0.5, min_contrast_dn: 8.0 };
+        let (off, _, width, _, _) = measure_profile(&img, Vector2::new(19.0, 5.0), Vector2::new(1.0, 0.0), &p).unwrap();
+        assert!((19.0 + off - edge).abs() < 0.03, "edge at {}", 19.0 + off);
+        assert!(width > 0.8 && width < 1.5, "width {width}");
+        // The wrong polarity (bright inside) is not an edge of a dark tag.
+        assert!(measure_profile(&img, Vector2::new(21.0, 5.0), Vector2::new(-1.0, 0.0), &p).is_none());
+    }
+
+    /// Abramowitz–Stegun 7.1.26 (|error| < 1.5e-7), enough for a test image.
+    fn erf(x: f64) -> f64 {
+        let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
+        let y = 1.0
+            - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592)
+                * t
+                * (-x * x).exp();
+        y.copysign(x)
+    }
+}

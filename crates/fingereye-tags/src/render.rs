@@ -1,0 +1,778 @@
+//! Synthetic tag-plate renderer: what a FingerEye tip camera sees of the tag array, for tests, the demo
+//! and simulated calibration.
+//!
+//! The plate is transparent except for the printed tags: each tag is its black square (the family
+//! bitmap, `tag_size` wide) inside a white quiet band `quiet_zone` wide; everywhere else the background
+//! "world" shows through. Each pixel averages s × s area samples whose rays go through the lens and
+//! hit the plate plane; then come blur, vignetting, gain/offset, glare, occluders and sensor noise, in
+//! that order.
+
+use image::GrayImage;
+use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use crate::error::TagError;
+use crate::family::TagFamily;
+use crate::layout::BoardLayout;
+use crate::lens::Lens;
+
+/// What is seen through the transparent parts of the plate.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Background {
+    /// A uniform reflectance in [0, 1].
+    Uniform(f64),
+    /// A smooth procedural texture in image space (a sum of random sinusoids).
+    Texture {
+        /// Seed of the texture's random sinusoids.
+        seed: u64,
+        /// Mean reflectance in [0, 1].
+        mean: f64,
+        /// Standard deviation of the reflectance around the mean.
+        contrast: f64,
+        /// Typical feature size (half a period) in pixels.
+        scale_px: f64,
+    },
+}
+
+/// An additive Gaussian glare blob.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Glare {
+    /// Centre (px).
+    pub center_px: Vector2<f64>,
+    /// Standard deviation (px).
+    pub sigma_px: f64,
+    /// Peak brightness added (DN).
+    pub amplitude_dn: f64,
+}
+
+/// An elliptical blob drawn over the image, such as a finger contact seen through the plate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Occluder {
+    /// Centre (px).
+    pub center_px: Vector2<f64>,
+    /// Semi-axes along the ellipse's own x and y (px).
+    pub radii_px: Vector2<f64>,
+    /// Rotation of the ellipse's x axis from the image x axis, towards image y (rad).
+    pub angle_rad: f64,
+    /// Brightness inside (DN).
+    pub level_dn: f64,
+    /// Width of the soft edge (px); edges are anti-aliased over at least one pixel.
+    pub softness_px: f64,
+}
+
+/// Rendering options (see each field); [`Default`] gives a clean but realistic frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderOptions {
+    /// s: s × s area samples per pixel.
+    pub supersample: u32,
+    /// Width of the white band around each black square (m).
+    pub quiet_zone: f64,
+    /// Reflectance of the black print in [0, 1].
+    pub black: f64,
+    /// Reflectance of the white print in [0, 1].
+    pub white: f64,
+    /// What is seen through the plate.
+    pub background: Background,
+    /// DN = clamp(gain · 255 · intensity · vignette + offset_dn) before noise.
+    pub gain: f64,
+    /// Offset added to the DN (see `gain`).
+    pub offset_dn: f64,
+    /// Fraction of brightness lost at the image corner, quadratic in the distance from the centre.
+    pub vignetting: f64,
+    /// Isotropic Gaussian blur after sampling, σ in pixels (0 for none).
+    pub blur_sigma_px: f64,
+    /// Gaussian read noise σ (DN).
+    pub read_noise_dn: f64,
+    /// Shot noise: the noise variance grows by `shot_noise` · DN.
+    pub shot_noise: f64,
+    /// Additive glare blobs.
+    pub glare: Vec<Glare>,
+    /// Blobs drawn over the image after blur.
+    pub occluders: Vec<Occluder>,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            supersample: 4,
+            quiet_zone: 0.2e-3,
+            black: 0.08,
+            white: 0.92,
+            background: Background::Texture {
+                seed: 1,
+                mean: 0.35,
+                contrast: 0.15,
+                scale_px: 40.0,
+            },
+            gain: 1.0,
+            offset_dn: 0.0,
+            vignetting: 0.0,
+            blur_sigma_px: 0.8,
+            read_noise_dn: 1.5,
+            shot_noise: 0.5,
+            glare: Vec::new(),
+            occluders: Vec::new(),
+            seed: 0,
+        }
+    }
+}
+
+/// Largest image side accepted, to keep a bad lens from asking for absurd allocations.
+const MAX_SIDE: u32 = 16_384;
+/// Spacing of the grid on which the lens inverse is evaluated exactly (px).
+const GRID_PX: f64 = 4.0;
+/// Largest interpolation error accepted at a grid cell's centre (px, after reprojection). The cubic
+/// interpolation error peaks at the cell centre, so this bounds it over the whole cell; half of the
+/// 1e-4 px target leaves margin for the off-centre sums of the two axes' errors.
+const GRID_TOL_PX: f64 = 5e-5;
+
+/// Renders the tag plate seen through `lens` at `camera_from_plate` (X_cam = R·X_plate + t, metres).
+pub fn render_plate(
+    lens: &dyn Lens,
+    camera_from_plate: &Isometry3<f64>,
+    layout: &BoardLayout,
+    family: &TagFamily,
+    opts: &RenderOptions,
+) -> Result<GrayImage, TagError> {
+    validate_options(opts)?;
+    layout.validate(family)?;
+    let (w, h) = (lens.width(), lens.height());
+    if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+        return Err(TagError::Invalid {
+            field: "lens.width × lens.height".to_owned(),
+            value: format!("{w} × {h}"),
+            rule: "must be 1 to 16384 pixels each",
+        });
+    }
+    let pose_ok = camera_from_plate.translation.vector.iter().all(|v| v.is_finite())
+        && camera_from_plate.rotation.coords.iter().all(|v| v.is_finite());
+    if !pose_ok {
+        return Err(TagError::Invalid {
+            field: "camera_from_plate".to_owned(),
+            value: format!("{camera_from_plate:?}"),
+            rule: "must be finite",
+        });
+    }
+    let (w, h) = (w as usize, h as usize);
+    let plate = PlateScene::new(camera_from_plate, layout, family, opts);
+    let mut img = sample_image(lens, &plate, &opts.background, w, h, opts.supersample as usize);
+    if opts.blur_sigma_px > 0.0 {
+        gaussian_blur(&mut img, w, h, opts.blur_sigma_px);
+    }
+    let mut dn = to_dn(&img, w, h, opts);
+    for g in &opts.glare {
+        add_glare(&mut dn, w, h, g);
+    }
+    for o in &opts.occluders {
+        draw_occluder(&mut dn, w, h, o);
+    }
+    if opts.read_noise_dn > 0.0 || opts.shot_noise > 0.0 {
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        let read2 = opts.read_noise_dn * opts.read_noise_dn;
+        for v in dn.iter_mut() {
+            let sigma = (read2 + opts.shot_noise * v.max(0.0)).sqrt();
+            let n: f64 = rng.sample(StandardNormal);
+            *v += sigma * n;
+        }
+    }
+    let bytes: Vec<u8> = dn.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8).collect();
+    GrayImage::from_raw(w as u32, h as u32, bytes).ok_or_else(|| TagError::Invalid {
+        field: "image buffer".to_owned(),
+        value: format!("{w} × {h}"),
+        rule: "could not be allocated",
+    })
+}
+
+/// Ground truth: each layout tag's four corners in pixels (TL, TR, BR, BL; OpenCV convention), with
+/// whether all four lie inside the image. A corner behind the camera, or one whose pixel the lens
+/// does not map back to the same ray (beyond the edge of the lens's field), is NaN / not inside.
+pub fn project_corners(
+    lens: &dyn Lens,
+    camera_from_plate: &Isometry3<f64>,
+    layout: &BoardLayout,
+) -> Vec<(u32, [Vector2<f64>; 4], bool)> {
+    let (wf, hf) = (f64::from(lens.width()), f64::from(lens.height()));
+    layout
+        .tags
+        .iter()
+        .map(|t| {
+            let mut inside = true;
+            let px = layout.corners(t).map(|c| {
+                let xc = camera_from_plate * Point3::new(c.x, c.y, 0.0);
+                if !(xc.z > 0.0) {
+                    inside = false;
+                    return Vector2::new(f64::NAN, f64::NAN);
+                }
+                let xn = Vector2::new(xc.x / xc.z, xc.y / xc.z);
+                let p = lens.normalized_to_pixel(xn);
+                let in_frame = p.x >= -0.5 && p.x <= wf - 0.5 && p.y >= -0.5 && p.y <= hf - 0.5;
+                // A distortion polynomial folds back far outside its field; such a point is not seen.
+                let same_ray = lens
+                    .pixel_to_normalized(p)
+                    .is_some_and(|b| (b - xn).norm() <= 1e-6 * (1.0 + xn.norm()));
+                inside &= in_frame && same_ray;
+                p
+            });
+            (t.id, px, inside)
+        })
+        .collect()
+}
+
+/// Rejects options that would give a meaningless image, naming the field.
+fn validate_options(o: &RenderOptions) -> Result<(), TagError> {
+    fn check(ok: bool, field: &str, value: f64, rule: &'static str) -> Result<(), TagError> {
+        if ok {
+            Ok(())
+        } else {
+            Err(TagError::Invalid {
+                field: format!("opts.{field}"),
+                value: value.to_string(),
+                rule,
+            })
+        }
+    }
+    let unit = |v: f64| (0.0..=1.0).contains(&v);
+    let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+    check(
+        (1..=16).contains(&o.supersample),
+        "supersample",
+        f64::from(o.supersample),
+        "must be 1 to 16",
+    )?;
+    check(
+        nonneg(o.quiet_zone) && o.quiet_zone < 1.0,
+        "quiet_zone",
+        o.quiet_zone,
+        "must be 0 to 1 m",
+    )?;
+    check(unit(o.black), "black", o.black, "must be in [0, 1]")?;
+    check(unit(o.white), "white", o.white, "must be in [0, 1]")?;
+    match &o.background {
+        Background::Uniform(v) => check(unit(*v), "background", *v, "must be in [0, 1]")?,
+        Background::Texture {
+            mean,
+            contrast,
+            scale_px,
+            ..
+        } => {
+            check(unit(*mean), "background.mean", *mean, "must be in [0, 1]")?;
+            check(nonneg(*contrast), "background.contrast", *contrast, "must be ≥ 0")?;
+            check(
+                scale_px.is_finite() && *scale_px > 0.0,
+                "background.scale_px",
+                *scale_px,
+                "must be positive",
+            )?;
+        }
+    }
+    check(nonneg(o.gain), "gain", o.gain, "must be finite and ≥ 0")?;
+    check(o.offset_dn.is_finite(), "offset_dn", o.offset_dn, "must be finite")?;
+    check(unit(o.vignetting), "vignetting", o.vignetting, "must be in [0, 1]")?;
+    check(
+        nonneg(o.blur_sigma_px) && o.blur_sigma_px <= 20.0,
+        "blur_sigma_px",
+        o.blur_sigma_px,
+        "must be 0 to 20 px",
+    )?;
+    check(nonneg(o.read_noise_dn), "read_noise_dn", o.read_noise_dn, "must be finite and ≥ 0")?;
+    check(nonneg(o.shot_noise), "shot_noise", o.shot_noise, "must be finite and ≥ 0")?;
+    for (i, g) in o.glare.iter().enumerate() {
+        let f = |name: &str| format!("glare[{i}].{name}");
+        check(g.center_px.iter().all(|v| v.is_finite()), &f("center_px"), g.center_px.x, "must be finite")?;
+        check(g.sigma_px.is_finite() && g.sigma_px > 0.0, &f("sigma_px"), g.sigma_px, "must be positive")?;
+        check(g.amplitude_dn.is_finite(), &f("amplitude_dn"), g.amplitude_dn, "must be finite")?;
+    }
+    for (i, c) in o.occluders.iter().enumerate() {
+        let f = |name: &str| format!("occluders[{i}].{name}");
+        check(c.center_px.iter().all(|v| v.is_finite()), &f("center_px"), c.center_px.x, "must be finite")?;
+        for r in c.radii_px.iter() {
+            check(r.is_finite() && *r > 0.0, &f("radii_px"), *r, "must be positive")?;
+        }
+        check(c.angle_rad.is_finite(), &f("angle_rad"), c.angle_rad, "must be finite")?;
+        check(c.level_dn.is_finite(), &f("level_dn"), c.level_dn, "must be finite")?;
+        check(nonneg(c.softness_px), &f("softness_px"), c.softness_px, "must be finite and ≥ 0")?;
+    }
+    Ok(())
+}
+
+/// One tag, ready for sampling.
+struct SceneTag {
+    x: f64,
+    y: f64,
+    cos: f64,
+    sin: f64,
+    /// Reflectance of each bitmap cell, row-major, total_width².
+    cells: Vec<f64>,
+}
+
+/// The plate in the camera, with a bucket grid over the tags for fast lookup.
+struct PlateScene {
+    /// Rᵀ: camera-frame directions to plate-frame directions.
+    rt: Matrix3<f64>,
+    /// Rᵀ·t: the plate-frame position of the camera, negated.
+    rtt: Vector3<f64>,
+    tags: Vec<SceneTag>,
+    half: f64,
+    /// Half side of the quiet-zone square.
+    outer: f64,
+    inv_cell: f64,
+    border_start: usize,
+    width_at_border: usize,
+    total_width: usize,
+    white: f64,
+    /// Bucket grid: origin, inverse bucket size, dimensions, and the tag indices of each bucket (CSR).
+    origin: Vector2<f64>,
+    inv_bucket: f64,
+    nbx: usize,
+    nby: usize,
+    bucket_start: Vec<u32>,
+    bucket_tags: Vec<u32>,
+}
+
+impl PlateScene {
+    fn new(pose: &Isometry3<f64>, layout: &BoardLayout, family: &TagFamily, o: &RenderOptions) -> Self {
+        let rt = pose.rotation.to_rotation_matrix().matrix().transpose();
+        let rtt = rt * pose.translation.vector;
+        let half = layout.tag_size / 2.0;
+        let outer = half + o.quiet_zone;
+        let n = family.total_width;
+        let tags: Vec<SceneTag> = layout
+            .tags
+            .iter()
+            .map(|t| {
+                let bm = family.bitmap(t.id).unwrap_or_default();
+                let cells = (0..n * n)
+                    .map(|k| {
+                        let white = bm.get(k / n).and_then(|r| r.get(k % n)).copied().unwrap_or(false);
+                        if white {
+                            o.white
+                        } else {
+                            o.black
+                        }
+                    })
+                    .collect();
+                let (sin, cos) = t.theta.sin_cos();
+                SceneTag {
+                    x: t.x,
+                    y: t.y,
+                    cos,
+                    sin,
+                    cells,
+                }
+            })
+            .collect();
+        // Buckets at least as large as a tag's circumscribed circle, so each tag touches ≤ 4 of them;
+        // larger if the layout is so spread out that the grid would exceed 1024² buckets.
+        let r = outer * std::f64::consts::SQRT_2;
+        let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+        for t in &tags {
+            lo = lo.inf(&Vector2::new(t.x - r, t.y - r));
+            hi = hi.sup(&Vector2::new(t.x + r, t.y + r));
+        }
+        let span = hi - lo;
+        let bucket = (2.0 * r).max(span.x / 1024.0).max(span.y / 1024.0);
+        let nbx = ((span.x / bucket).ceil() as usize).clamp(1, 1024);
+        let nby = ((span.y / bucket).ceil() as usize).clamp(1, 1024);
+        let inv_bucket = 1.0 / bucket;
+        let index = |v: f64, n: usize| ((v * inv_bucket).floor().max(0.0) as usize).min(n - 1);
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nbx * nby];
+        for (i, t) in tags.iter().enumerate() {
+            let (x0, x1) = (index(t.x - r - lo.x, nbx), index(t.x + r - lo.x, nbx));
+            let (y0, y1) = (index(t.y - r - lo.y, nby), index(t.y + r - lo.y, nby));
+            for by in y0..=y1 {
+                for bx in x0..=x1 {
+                    lists[by * nbx + bx].push(i as u32);
+                }
+            }
+        }
+        let mut bucket_start = Vec::with_capacity(lists.len() + 1);
+        let mut bucket_tags = Vec::new();
+        for l in &lists {
+            bucket_start.push(bucket_tags.len() as u32);
+            bucket_tags.extend_from_slice(l);
+        }
+        bucket_start.push(bucket_tags.len() as u32);
+        Self {
+            rt,
+            rtt,
+            tags,
+            half,
+            outer,
+            inv_cell: family.width_at_border as f64 / layout.tag_size,
+            border_start: (family.total_width - family.width_at_border) / 2,
+            width_at_border: family.width_at_border,
+            total_width: n,
+            white: o.white,
+            origin: lo,
+            inv_bucket,
+            nbx,
+            nby,
+            bucket_start,
+            bucket_tags,
+        }
+    }
+
+    /// Reflectance of the print where the ray through normalised point `xn` meets the plate; `None`
+    /// where the plate is transparent there (or the ray misses it).
+    #[inline]
+    fn sample(&self, xn: Vector2<f64>) -> Option<f64> {
+        let q = self.rt * Vector3::new(xn.x, xn.y, 1.0);
+        // The ray λ·d meets z_plate = 0 at λ = (Rᵀt)_z / (Rᵀd)_z; only λ > 0 is in front of the camera.
+        let lambda = self.rtt.z / q.z;
+        if !(lambda > 0.0 && lambda.is_finite()) {
+            return None;
+        }
+        let px = lambda * q.x - self.rtt.x;
+        let py = lambda * q.y - self.rtt.y;
+        let bx = (px - self.origin.x) * self.inv_bucket;
+        let by = (py - self.origin.y) * self.inv_bucket;
+        if !(bx >= 0.0 && by >= 0.0 && bx < self.nbx as f64 && by < self.nby as f64) {
+            return None;
+        }
+        let b = by as usize * self.nbx + bx as usize;
+        let (s, e) = (self.bucket_start[b] as usize, self.bucket_start[b + 1] as usize);
+        let mut quiet = false;
+        for &ti in &self.bucket_tags[s..e] {
+            let t = &self.tags[ti as usize];
+            let (dx, dy) = (px - t.x, py - t.y);
+            // Plate → tag-local is the inverse rotation R(−θ).
+            let lx = t.cos * dx + t.sin * dy;
+            let ly = -t.sin * dx + t.cos * dy;
+            if lx.abs() < self.half && ly.abs() < self.half {
+                let last = self.width_at_border - 1;
+                let col = (((lx + self.half) * self.inv_cell) as usize).min(last) + self.border_start;
+                let row = (((ly + self.half) * self.inv_cell) as usize).min(last) + self.border_start;
+                return Some(t.cells[row * self.total_width + col]);
+            }
+            quiet |= lx.abs() < self.outer && ly.abs() < self.outer;
+        }
+        quiet.then_some(self.white)
+    }
+}
+
+/// Cubic Lagrange weights for nodes at −1, 0, 1, 2 evaluated at `f` in [0, 1).
+#[inline]
+fn cubic_weights(f: f64) -> [f64; 4] {
+    let (fm1, fm2, fp1) = (f - 1.0, f - 2.0, f + 1.0);
+    [
+        -f * fm1 * fm2 / 6.0,
+        fp1 * fm1 * fm2 / 2.0,
+        -fp1 * f * fm2 / 2.0,
+        fp1 * f * fm1 / 6.0,
+    ]
+}
+
+/// The lens inverse on a coarse pixel grid, with the cells where cubic interpolation of it is
+/// verified to be accurate to [`GRID_TOL_PX`].
+struct RayGrid {
+    /// Nodes per row; node i sits at u = −0.5 + GRID_PX·(i − 1).
+    nx: usize,
+    /// Normalised points at the nodes (NaN where the lens has no inverse), row-major.
+    nodes: Vec<Vector2<f64>>,
+    /// Per cell (ci, cj) with 1 ≤ ci ≤ nx − 3: may it be interpolated? Row-major with stride nx.
+    ok: Vec<bool>,
+    /// Cell count per axis.
+    cells_x: usize,
+    cells_y: usize,
+}
+
+impl RayGrid {
+    fn new(lens: &dyn Lens, w: usize, h: usize) -> Self {
+        let cells_x = (w as f64 / GRID_PX).ceil() as usize;
+        let cells_y = (h as f64 / GRID_PX).ceil() as usize;
+        let (nx, ny) = (cells_x + 3, cells_y + 3);
+        let node_uv = |i: usize, j: usize| {
+            Vector2::new(-0.5 + GRID_PX * (i as f64 - 1.0), -0.5 + GRID_PX * (j as f64 - 1.0))
+        };
+        let mut nodes = Vec::with_capacity(nx * ny);
+        for j in 0..ny {
+            for i in 0..nx {
+                let xn = lens
+                    .pixel_to_normalized(node_uv(i, j))
+                    .filter(|p| p.x.is_finite() && p.y.is_finite());
+                nodes.push(xn.unwrap_or_else(|| Vector2::repeat(f64::NAN)));
+            }
+        }
+        let mut grid = Self {
+            nx,
+            nodes,
+            ok: vec![false; nx * ny],
+            cells_x,
+            cells_y,
+        };
+        let wc = cubic_weights(0.5);
+        for cj in 1..=cells_y {
+            for ci in 1..=cells_x {
+                let xn = grid.interpolate(ci, cj, &wc, &wc);
+                let target = node_uv(ci, cj) + Vector2::repeat(GRID_PX / 2.0);
+                let good = xn.x.is_finite()
+                    && xn.y.is_finite()
+                    && (lens.normalized_to_pixel(xn) - target).norm() < GRID_TOL_PX;
+                grid.ok[cj * nx + ci] = good;
+            }
+        }
+        grid
+    }
+
+    /// Cell index and weights along one axis for pixel coordinate `p`.
+    #[inline]
+    fn locate(p: f64, cells: usize) -> (usize, [f64; 4]) {
+        let t = (p + 0.5) / GRID_PX + 1.0;
+        let c = (t.floor().max(1.0) as usize).min(cells);
+        (c, cubic_weights(t - c as f64))
+    }
+
+    /// The interpolated normalised point in cell (ci, cj) (NaN if a node is missing).
+    #[inline]
+    fn interpolate(&self, ci: usize, cj: usize, wx: &[f64; 4], wy: &[f64; 4]) -> Vector2<f64> {
+        let mut acc = Vector2::zeros();
+        for (ky, wyk) in wy.iter().enumerate() {
+            let row = (cj + ky - 1) * self.nx + ci - 1;
+            let mut r = Vector2::zeros();
+            for (kx, wxk) in wx.iter().enumerate() {
+                r += self.nodes[row + kx] * *wxk;
+            }
+            acc += r * *wyk;
+        }
+        acc
+    }
+}
+
+/// The averaged reflectance of every pixel (row-major, w × h), before blur and sensor effects.
+fn sample_image(
+    lens: &dyn Lens,
+    plate: &PlateScene,
+    background: &Background,
+    w: usize,
+    h: usize,
+    s: usize,
+) -> Vec<f64> {
+    let grid = RayGrid::new(lens, w, h);
+    let inv_s = 1.0 / s as f64;
+    // Column sub-sample positions repeat on every row, so their cells and weights are computed once.
+    let cols: Vec<(f64, usize, [f64; 4])> = (0..w * s)
+        .map(|k| {
+            let u = -0.5 + (k as f64 + 0.5) * inv_s;
+            let (ci, wx) = RayGrid::locate(u, grid.cells_x);
+            (u, ci, wx)
+        })
+        .collect();
+    let mut out = vec![0.0; w * h];
+    let mut print_sum = vec![0.0; w];
+    let mut see_through = vec![0u32; w];
+    let mut row_nodes = vec![Vector2::zeros(); grid.nx];
+    let mut bg_row = vec![0.0; w];
+    let background = BackgroundField::new(background, w, h);
+    for v in 0..h {
+        print_sum.fill(0.0);
+        see_through.fill(0);
+        for sj in 0..s {
+            let vs = v as f64 - 0.5 + (sj as f64 + 0.5) * inv_s;
+            let (cj, wy) = RayGrid::locate(vs, grid.cells_y);
+            // Interpolating the node rows first makes each sample's interpolation a 4-point one.
+            for (i, rn) in row_nodes.iter_mut().enumerate() {
+                *rn = (0..4).fold(Vector2::zeros(), |a, k| a + grid.nodes[(cj + k - 1) * grid.nx + i] * wy[k]);
+            }
+            let ok_row = &grid.ok[cj * grid.nx..(cj + 1) * grid.nx];
+            for (k, &(u, ci, wx)) in cols.iter().enumerate() {
+                let xn = if ok_row[ci] {
+                    row_nodes[ci - 1] * wx[0]
+                        + row_nodes[ci] * wx[1]
+                        + row_nodes[ci + 1] * wx[2]
+                        + row_nodes[ci + 2] * wx[3]
+                } else {
+                    match lens.pixel_to_normalized(Vector2::new(u, vs)) {
+                        Some(p) => p,
+                        None => Vector2::repeat(f64::NAN),
+                    }
+                };
+                let px = k / s;
+                match plate.sample(xn) {
+                    Some(r) => print_sum[px] += r,
+                    None => see_through[px] += 1,
+                }
+            }
+        }
+        background.row(v, &mut bg_row);
+        let norm = inv_s * inv_s;
+        for (u, o) in out[v * w..(v + 1) * w].iter_mut().enumerate() {
+            *o = (print_sum[u] + f64::from(see_through[u]) * bg_row[u]) * norm;
+        }
+    }
+    out
+}
+
+
+/// A background evaluated row by row: a constant, or a sum of random plane waves split with
+/// sin(a + b) = sin a·cos b + cos a·sin b into per-column and per-row tables, so a pixel costs a few
+/// multiply-adds instead of trigonometric calls.
+struct BackgroundField {
+    mean: f64,
+    /// contrast / RMS of the unscaled sum, per wave.
+    scale: f64,
+    /// Per wave: sin and cos of (kx·u + φ) for each column.
+    col_sin: Vec<Vec<f64>>,
+    col_cos: Vec<Vec<f64>>,
+    /// Per wave: ky.
+    ky: Vec<f64>,
+}
+
+impl BackgroundField {
+    /// Number of plane waves in a texture.
+    const WAVES: usize = 8;
+
+    fn new(b: &Background, w: usize, _h: usize) -> Self {
+        match *b {
+            Background::Uniform(v) => Self {
+                mean: v,
+                scale: 0.0,
+                col_sin: Vec::new(),
+                col_cos: Vec::new(),
+                ky: Vec::new(),
+            },
+            Background::Texture {
+                seed,
+                mean,
+                contrast,
+                scale_px,
+            } => {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let (mut col_sin, mut col_cos, mut ky) = (Vec::new(), Vec::new(), Vec::new());
+                for _ in 0..Self::WAVES {
+                    let dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                    // Half-periods spread over about a factor of 2 around scale_px.
+                    let half_period = scale_px * rng.random_range(-0.7f64..0.7).exp();
+                    let k = std::f64::consts::PI / half_period;
+                    let phase: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                    let kx = k * dir.cos();
+                    col_sin.push((0..w).map(|u| (kx * u as f64 + phase).sin()).collect());
+                    col_cos.push((0..w).map(|u| (kx * u as f64 + phase).cos()).collect());
+                    ky.push(k * dir.sin());
+                }
+                Self {
+                    mean,
+                    // Each unit sinusoid has variance 1/2.
+                    scale: contrast / (Self::WAVES as f64 / 2.0).sqrt(),
+                    col_sin,
+                    col_cos,
+                    ky,
+                }
+            }
+        }
+    }
+
+    /// Fills `out` with row `v`'s reflectance, clamped to [0, 1].
+    fn row(&self, v: usize, out: &mut [f64]) {
+        out.fill(0.0);
+        for ((cs, cc), ky) in self.col_sin.iter().zip(&self.col_cos).zip(&self.ky) {
+            let (sv, cv) = (ky * v as f64).sin_cos();
+            for ((o, s), c) in out.iter_mut().zip(cs).zip(cc) {
+                *o += s * cv + c * sv;
+            }
+        }
+        for o in out.iter_mut() {
+            *o = (self.mean + self.scale * *o).clamp(0.0, 1.0);
+        }
+    }
+}
+
+/// Separable Gaussian blur with radius ⌈3.5σ⌉ and replicated edges.
+fn gaussian_blur(img: &mut [f64], w: usize, h: usize, sigma: f64) {
+    let r = (3.5 * sigma).ceil() as usize;
+    let mut k: Vec<f64> = (0..=2 * r)
+        .map(|i| {
+            let d = i as f64 - r as f64;
+            (-d * d / (2.0 * sigma * sigma)).exp()
+        })
+        .collect();
+    let sum: f64 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= sum);
+    let mut tmp = vec![0.0; w * h];
+    // Horizontal pass into tmp, with a padded row so the inner loop has no edge tests.
+    let mut pad = vec![0.0; w + 2 * r];
+    for y in 0..h {
+        let row = &img[y * w..(y + 1) * w];
+        for (i, p) in pad.iter_mut().enumerate() {
+            *p = row[i.saturating_sub(r).min(w - 1)];
+        }
+        for (x, t) in tmp[y * w..(y + 1) * w].iter_mut().enumerate() {
+            *t = k.iter().zip(&pad[x..x + 2 * r + 1]).map(|(a, b)| a * b).sum();
+        }
+    }
+    // Vertical pass back into img, row by row for cache-friendly access.
+    for y in 0..h {
+        let out = &mut img[y * w..(y + 1) * w];
+        out.fill(0.0);
+        for (i, kv) in k.iter().enumerate() {
+            let yy = (y + i).saturating_sub(r).min(h - 1);
+            for (o, t) in out.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *o += kv * t;
+            }
+        }
+    }
+}
+
+/// Reflectance to digital numbers: vignetting, gain and offset, clamped to [0, 255].
+fn to_dn(img: &[f64], w: usize, h: usize, o: &RenderOptions) -> Vec<f64> {
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let r2_corner = (cx * cx + cy * cy).max(1.0);
+    img.iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let (dx, dy) = ((i % w) as f64 - cx, (i / w) as f64 - cy);
+            let vig = (1.0 - o.vignetting * (dx * dx + dy * dy) / r2_corner).max(0.0);
+            (o.gain * 255.0 * v * vig + o.offset_dn).clamp(0.0, 255.0)
+        })
+        .collect()
+}
+
+/// The pixel range [lo, hi] of a box of half-width `r` around `c`, clipped to 0..n.
+fn clip_range(c: f64, r: f64, n: usize) -> Option<(usize, usize)> {
+    let lo = (c - r).floor().max(0.0);
+    let hi = (c + r).ceil().min(n as f64 - 1.0);
+    (lo <= hi).then_some((lo as usize, hi as usize))
+}
+
+/// Adds a Gaussian glare blob (within 5σ, beyond which it is below 4e-6 of its peak).
+fn add_glare(dn: &mut [f64], w: usize, h: usize, g: &Glare) {
+    let r = 5.0 * g.sigma_px;
+    let (Some((x0, x1)), Some((y0, y1))) = (clip_range(g.center_px.x, r, w), clip_range(g.center_px.y, r, h)) else {
+        return;
+    };
+    let inv = 1.0 / (2.0 * g.sigma_px * g.sigma_px);
+    for y in y0..=y1 {
+        let dy = y as f64 - g.center_px.y;
+        for x in x0..=x1 {
+            let dx = x as f64 - g.center_px.x;
+            dn[y * w + x] += g.amplitude_dn * (-(dx * dx + dy * dy) * inv).exp();
+        }
+    }
+}
+
+/// Blends an elliptical blob over the image with an anti-aliased edge at least one pixel wide.
+fn draw_occluder(dn: &mut [f64], w: usize, h: usize, o: &Occluder) {
+    let edge = o.softness_px.max(1.0);
+    let reach = o.radii_px.x.max(o.radii_px.y) + edge;
+    let (Some((x0, x1)), Some((y0, y1))) = (clip_range(o.center_px.x, reach, w), clip_range(o.center_px.y, reach, h)) else {
+        return;
+    };
+    let (sin, cos) = o.angle_rad.sin_cos();
+    let (a, b) = (o.radii_px.x, o.radii_px.y);
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let (dx, dy) = (x as f64 - o.center_px.x, y as f64 - o.center_px.y);
+            let (ex, ey) = (cos * dx + sin * dy, -sin * dx + cos * dy);
+            let k = ((ex / a).powi(2) + (ey / b).powi(2)).sqrt();
+            // First-order signed distance to the ellipse: (k − 1)/|∇k|, exact on the axes.
+            let grad = ((ex / (a * a)).powi(2) + (ey / (b * b)).powi(2)).sqrt();
+            let dist = if grad * k > 1e-12 { (k - 1.0) * k / grad } else { -a.min(b) };
+            let alpha = (0.5 - dist / edge).clamp(0.0, 1.0);
+            let p = &mut dn[y * w + x];
+            *p += alpha * (o.level_dn - *p);
+        }
+    }
+}

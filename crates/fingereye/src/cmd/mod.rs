@@ -1,0 +1,26 @@
+//! One module per subcommand. Each is thin: parse, load and validate the inputs, call the libraries (or
+//! the reusable modules of this crate), print.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+
+use crate::cli::{BenchTarget, Cli, Command};
+
+pub mod bench;
+pub mod demo;
+pub mod layout;
+pub mod sense;
+
+/// Runs the parsed command line. `Ok` carries the exit code of a run that completed (1 when some
+/// inputs failed but the rest was processed); `Err` is a fatal error (the binary exits with 2).
+pub fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Layout(args) => layout::run(&args),
+        Command::Sense(args) => sense::run(&args),
+        Command::Bench(args) => match args.target {
+            BenchTarget::Sense(args) => bench::run(&args),
+        },
+        Command::Demo(args) => demo::run(&args),
+    }
+}

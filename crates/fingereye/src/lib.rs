@@ -1,0 +1,18 @@
+//! The `fingereye` command line as a library: argument definitions, one module per subcommand, and the
+//! reusable pieces behind them (loading and validating the input files, the `sense` JSON lines, the
+//! benchmark against the ground truth of `shared/data/tags`, the simulated press demo and its plots).
+//!
+//! The binary (`src/main.rs`) only parses [`cli::Cli`] and calls [`cmd::run`]; integration and property
+//! tests call the functions here directly. Units follow `design.md`: SI inside, mm / µm / mrad in reports.
+
+pub mod anchor;
+pub mod bench;
+pub mod cli;
+pub mod cmd;
+pub mod cputime;
+pub mod demo;
+pub mod groundtruth;
+pub mod load;
+pub mod plot;
+pub mod report;
+pub mod sensing;

@@ -1,0 +1,23 @@
+//! The `fingereye` command line. All the work is in the `fingereye` library crate beside this file;
+//! `main` only sets up logging, parses the arguments, dispatches and reports errors.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use tracing_subscriber::EnvFilter;
+
+fn main() -> ExitCode {
+    // Logs go to stderr so that `sense --json` keeps stdout to one JSON object per line.
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn")))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = fingereye::cli::Cli::parse();
+    match fingereye::cmd::run(cli) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::from(2)
+        }
+    }
+}
