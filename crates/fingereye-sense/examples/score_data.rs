@@ -15,9 +15,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let camera = CameraModel::load(&dir.join("camera.toml"))?;
     let layout = BoardLayout::load(&dir.join("layout.toml"))?;
     let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("gt.json"))?)?;
-    let mut sensor = PlateSensor::new(camera, layout, TagFamily::tag25h9(), SensorConfig::default())?;
+    let mut cfg = SensorConfig::default();
+    if std::env::var("NOBLUR").is_ok() { cfg.tracker.blur_correction = false; }
+    let mut sensor = PlateSensor::new(camera, layout, TagFamily::tag25h9(), cfg)?;
     #[derive(Default)]
-    struct Acc { vis: usize, found: usize, bad: usize, se: f64, n: usize, bias: Vector2<f64>, terr: Vec<f64>, rerr: Vec<f64>, t: Vec<f64>, radial: f64 }
+    struct Acc { vis: usize, found: usize, bad: usize, se: f64, n: usize, bias: Vector2<f64>, terr: Vec<f64>, rerr: Vec<f64>, t: Vec<f64>, radial: f64, errs: Vec<f64> }
     let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
     for f in gt["frames"].as_array().ok_or("frames")? {
         let file = f["file"].as_str().ok_or("file")?;
@@ -43,6 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     for k in 0..4 {
                         let e = t.corners[k] - c(id, k);
                         a.se += e.norm_squared();
+                        a.errs.push(e.norm());
                         a.bias += e;
                         a.radial += e.dot(&(c(id, k) - centre).normalize());
                         a.n += 1;
@@ -63,10 +66,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let med = |v: &mut Vec<f64>| { v.sort_by(f64::total_cmp); if v.is_empty() { f64::NAN } else { v[v.len() / 2] } };
-    println!("{:6} {:>7} {:>4} {:>8} {:>16} {:>8} {:>8} {:>8} {:>8}", "kind", "det", "bad", "rms px", "bias px", "radial", "t um", "r mrad", "ms");
+    println!("{:6} {:>7} {:>4} {:>8} {:>16} {:>8} {:>8} {:>8} {:>8} {:>6} {:>6}", "kind", "det", "bad", "rms px", "bias px", "radial", "t um", "r mrad", "ms", "med", "p95");
     for (k, a) in acc.iter_mut() {
         let n = a.n.max(1) as f64;
-        println!("{:6} {:>7.4} {:>4} {:>8.4} {:>7.3},{:>7.3} {:>8.4} {:>8.2} {:>8.3} {:>8.2}", k, a.found as f64 / a.vis.max(1) as f64, a.bad, (a.se / n).sqrt(), a.bias.x / n, a.bias.y / n, a.radial / n, med(&mut a.terr), med(&mut a.rerr), med(&mut a.t));
+        println!("{:6} {:>7.4} {:>4} {:>8.4} {:>7.3},{:>7.3} {:>8.4} {:>8.2} {:>8.3} {:>8.2} {:>6.3} {:>6.3}", k, a.found as f64 / a.vis.max(1) as f64, a.bad, (a.se / n).sqrt(), a.bias.x / n, a.bias.y / n, a.radial / n, med(&mut a.terr), med(&mut a.rerr), med(&mut a.t), med(&mut a.errs), { let v = &a.errs; v[v.len() * 95 / 100] });
     }
     Ok(())
 }

@@ -132,6 +132,8 @@ struct Measured {
     xn: Vector2<f64>,
     /// Normalised displacement per pixel along the outward pixel normal.
     dn_per_px: Vector2<f64>,
+    /// Normalised displacement of the hit for a correction of one pixel along the normal.
+    dn_shift: Vector2<f64>,
     geom_white: f64,
     geom_border: f64,
     next_black: bool,
@@ -334,13 +336,18 @@ impl Tracker {
                 if normal.dot(&(po - px)) < 0.0 {
                     normal = -normal;
                 }
-                // Pixel → normalised along the normal, from the local Jacobian of the two directions.
+                // Pixel → normalised Jacobian: (along, outward) coefficients map to pixels by `jac` and to
+                // normalised coordinates by `jln`.
                 let jac = Matrix2::from_columns(&[(pa - px) / eps, (po - px) / eps]);
+                let jln = Matrix2::from_columns(&[(xa - xn) / eps, (xo - xn) / eps]);
                 let Some(jinv) = jac.try_inverse() else { continue };
-                let local_per_px = jinv * normal; // tag-local metres per pixel along the normal
-                let Some(xn_step) = map(sp.local + local_per_px) else { continue };
-                let dn_per_px = xn_step - xn;
-                let Some((off, strength, width, _, _)) = measure_profile(image, px, normal, &prm) else { continue };
+                let jpn = jln * jinv;
+                let dn_per_px = jpn * normal;
+                let Some(hit) = measure_profile(image, px, normal, &prm) else { continue };
+                let (off, strength, width) = (hit.offset_px, hit.strength, hit.width_px);
+                // A correction of δ along the normal moves the hit by δ / cos along its pixel axis.
+                let dn_shift = jpn * (hit.axis / hit.cos);
+                let xn_hit = xn + jpn * (hit.point - px);
                 let px_per_m_out = (po - px).dot(&normal) / eps;
                 let along_px_per_m = tn / eps;
                 let geom_white = sp.white * px_per_m_out;
@@ -355,8 +362,9 @@ impl Tracker {
                 let [Some(l0), Some(l1), Some(l2)] = lv else { continue };
                 *slot = Measured {
                     ok: true,
-                    xn: xn + dn_per_px * off,
+                    xn: xn_hit,
                     dn_per_px,
+                    dn_shift,
                     geom_white,
                     geom_border,
                     next_black: sp.next_black,
@@ -400,7 +408,7 @@ impl Tracker {
                     let lv = LevelSamples { mid_black: m.levels[0], mid_white: m.levels[1], far: m.levels[2], far_px: m.levels[3] };
                     if let Some(st) = steps_from_levels(&geom, &lv, cov, sig) {
                         let (delta, _) = peak_offset(&geom, &st, sig);
-                        xn -= m.dn_per_px * delta;
+                        xn -= m.dn_shift * delta;
                     }
                 }
                 pts[k] = xn;

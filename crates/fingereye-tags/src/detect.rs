@@ -26,39 +26,66 @@ pub struct DetectorConfig {
     pub min_tag_px: f64,
     /// Largest tag edge, pixels (default: 200).
     pub max_tag_px: f64,
-    /// Smallest local black/white difference for a pixel to be classified, DN (default: 12).
+    /// Smallest local black/white difference for a pixel to be classified, DN (default: 20).
     pub min_contrast_dn: f64,
     /// Where between local min and max the dark/bright threshold sits, 0–1 (default: 0.45).
     pub threshold_fraction: f64,
     /// Smallest decode margin (bit value distance from its threshold over the black/white range), 0–0.5
-    /// (default: 0.05).
+    /// (default: 0: bit errors are left to the Hamming limit).
     pub min_bit_margin: f64,
 }
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        Self { max_hamming: 2, min_tag_px: 12.0, max_tag_px: 200.0, min_contrast_dn: 12.0, threshold_fraction: 0.45, min_bit_margin: 0.05 }
+        Self {
+            max_hamming: 2,
+            min_tag_px: 12.0,
+            max_tag_px: 200.0,
+            min_contrast_dn: 20.0,
+            threshold_fraction: 0.45,
+            min_bit_margin: 0.0,
+        }
     }
 }
 
 impl DetectorConfig {
     /// Checks every field against its rule; the error names the field.
     pub fn validate(&self) -> Result<(), TagError> {
-        let bad = |field: &str, value: f64, rule: &'static str| TagError::Invalid { field: format!("detector.{field}"), value: value.to_string(), rule };
+        let bad = |field: &str, value: f64, rule: &'static str| TagError::Invalid {
+            field: format!("detector.{field}"),
+            value: value.to_string(),
+            rule,
+        };
         if !(self.min_tag_px.is_finite() && self.min_tag_px >= 4.0) {
             return Err(bad("min_tag_px", self.min_tag_px, "must be finite and ≥ 4"));
         }
         if !(self.max_tag_px.is_finite() && self.max_tag_px > self.min_tag_px) {
-            return Err(bad("max_tag_px", self.max_tag_px, "must be finite and > min_tag_px"));
+            return Err(bad(
+                "max_tag_px",
+                self.max_tag_px,
+                "must be finite and > min_tag_px",
+            ));
         }
         if !(self.min_contrast_dn.is_finite() && self.min_contrast_dn >= 0.0) {
-            return Err(bad("min_contrast_dn", self.min_contrast_dn, "must be finite and ≥ 0"));
+            return Err(bad(
+                "min_contrast_dn",
+                self.min_contrast_dn,
+                "must be finite and ≥ 0",
+            ));
         }
         if !(self.threshold_fraction > 0.05 && self.threshold_fraction < 0.95) {
-            return Err(bad("threshold_fraction", self.threshold_fraction, "must lie in (0.05, 0.95)"));
+            return Err(bad(
+                "threshold_fraction",
+                self.threshold_fraction,
+                "must lie in (0.05, 0.95)",
+            ));
         }
         if !(self.min_bit_margin >= 0.0 && self.min_bit_margin < 0.5) {
-            return Err(bad("min_bit_margin", self.min_bit_margin, "must lie in [0, 0.5)"));
+            return Err(bad(
+                "min_bit_margin",
+                self.min_bit_margin,
+                "must lie in [0, 0.5)",
+            ));
         }
         Ok(())
     }
@@ -77,6 +104,31 @@ pub struct Detection {
     pub bit_margin: f64,
     /// RMS of the edge samples about the fitted edges, px.
     pub edge_rms_px: f64,
+}
+
+/// Why candidates were dropped in the last call (for diagnostics and tuning).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DetectorStats {
+    /// Connected dark components.
+    pub components: usize,
+    /// Components of plausible size.
+    pub candidates: usize,
+    /// No quadrilateral fitted the component's hull.
+    pub no_quad: usize,
+    /// The quadrilateral's sides were implausible.
+    pub bad_shape: usize,
+    /// The hull strayed from the quadrilateral.
+    pub not_quad: usize,
+    /// Edge refinement failed.
+    pub refine_failed: usize,
+    /// Bits could not be sampled.
+    pub sample_failed: usize,
+    /// The weakest bit was too close to its threshold.
+    pub low_margin: usize,
+    /// The code matched no tag within the Hamming limit.
+    pub no_code: usize,
+    /// Tags decoded.
+    pub decoded: usize,
 }
 
 /// A run of dark pixels in one row: `[x0, x1)` at row `y`.
@@ -102,6 +154,8 @@ struct Blob {
 pub struct Detector {
     family: TagFamily,
     cfg: DetectorConfig,
+    smooth: Vec<u8>,
+    row_sum: Vec<u16>,
     tile_min: Vec<u8>,
     tile_max: Vec<u8>,
     thresh: Vec<u8>,
@@ -111,9 +165,12 @@ pub struct Detector {
     blobs: Vec<Blob>,
     run_blob: Vec<u32>,
     order: Vec<u32>,
+    blob_start: Vec<u32>,
+    blob_fill: Vec<u32>,
     hull_in: Vec<Vector2<f64>>,
     hull: Vec<Vector2<f64>>,
     refine: QuadRefineParams,
+    stats: DetectorStats,
 }
 
 const TILE: usize = 4;
@@ -125,13 +182,19 @@ impl Detector {
         let refine = QuadRefineParams {
             samples_per_edge: 8,
             end_margin: 0.15,
-            profile: ProfileParams { search_px: 2.5, step_px: 0.5, min_contrast_dn: cfg.min_contrast_dn * 0.5 },
+            profile: ProfileParams {
+                search_px: 2.5,
+                step_px: 0.5,
+                min_contrast_dn: cfg.min_contrast_dn * 0.5,
+            },
             min_fraction: 0.5,
             outlier_px: 0.6,
         };
         Ok(Self {
             family,
             cfg,
+            smooth: Vec::new(),
+            row_sum: Vec::new(),
             tile_min: Vec::new(),
             tile_max: Vec::new(),
             thresh: Vec::new(),
@@ -141,9 +204,12 @@ impl Detector {
             blobs: Vec::new(),
             run_blob: Vec::new(),
             order: Vec::new(),
+            blob_start: Vec::new(),
+            blob_fill: Vec::new(),
             hull_in: Vec::new(),
             hull: Vec::new(),
             refine,
+            stats: DetectorStats::default(),
         })
     }
 
@@ -157,6 +223,21 @@ impl Detector {
         &self.cfg
     }
 
+    /// The dark/bright classification of the last frame (255 = dark), for diagnostics.
+    pub fn binary_image(&self, img: &GrayImage) -> GrayImage {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let tw = w.div_ceil(TILE);
+        GrayImage::from_fn(img.width(), img.height(), |x, y| {
+            let t = self.thresh.get((y as usize / TILE) * tw + x as usize / TILE).copied().unwrap_or(0);
+            image::Luma([if img.get_pixel(x, y)[0] < t { 255 } else { 0 }])
+        })
+    }
+
+    /// Candidate counts of the last [`Detector::detect`] call.
+    pub fn stats(&self) -> DetectorStats {
+        self.stats
+    }
+
     /// Detects every tag in `img`, appending to `out`. With a `lens`, edges are fitted as straight lines
     /// in undistorted coordinates (exact under lens distortion); without, in pixels.
     pub fn detect(&mut self, img: &GrayImage, lens: Option<&dyn Lens>, out: &mut Vec<Detection>) {
@@ -164,22 +245,33 @@ impl Detector {
         if w < 3 * TILE || h < 3 * TILE {
             return;
         }
-        let pixel_lens = PixelLens { width: img.width(), height: img.height() };
+        let pixel_lens = PixelLens {
+            width: img.width(),
+            height: img.height(),
+        };
         let lens: &dyn Lens = lens.unwrap_or(&pixel_lens);
+        self.stats = DetectorStats::default();
+        self.box3(img);
         self.threshold(img);
         self.label(img);
+        self.stats.components = self.blobs.len();
         let first = out.len();
         for bi in 0..self.blobs.len() {
             let b = self.blobs[bi];
             let (bw, bh) = ((b.xmax - b.xmin + 1) as f64, (b.ymax - b.ymin + 1) as f64);
-            if b.touches_border || bw.max(bh) > 1.5 * self.cfg.max_tag_px || bw.min(bh) < 0.7 * self.cfg.min_tag_px {
+            if b.touches_border
+                || bw.max(bh) > 1.5 * self.cfg.max_tag_px
+                || bw.min(bh) < 0.7 * self.cfg.min_tag_px
+            {
                 continue;
             }
             // A tag's dark part (border ring plus dark bits) covers a good share of its hull.
             if (b.pixels as f64) < 0.15 * bw * bh {
                 continue;
             }
+            self.stats.candidates += 1;
             if let Some(det) = self.try_blob(img, lens, bi as u32) {
+                self.stats.decoded += 1;
                 out.push(det);
             }
         }
@@ -190,7 +282,8 @@ impl Detector {
             let mut removed = false;
             while j < out.len() {
                 if out[j].id == out[i].id {
-                    let better_j = (out[j].hamming, -out[j].bit_margin) < (out[i].hamming, -out[i].bit_margin);
+                    let better_j =
+                        (out[j].hamming, -out[j].bit_margin) < (out[i].hamming, -out[i].bit_margin);
                     if better_j {
                         out.swap_remove(i);
                         removed = true;
@@ -207,11 +300,38 @@ impl Detector {
         }
     }
 
+    /// 3×3 box filter into `self.smooth`: thresholding noisy frames pixel by pixel breaks the thin white
+    /// quiet zone and merges tags with the background.
+    fn box3(&mut self, img: &GrayImage) {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let raw = img.as_raw();
+        self.row_sum.clear();
+        self.row_sum.resize(w * h, 0);
+        for y in 0..h {
+            let r = &raw[y * w..(y + 1) * w];
+            let o = &mut self.row_sum[y * w..(y + 1) * w];
+            o[0] = 2 * r[0] as u16 + r[1] as u16;
+            for x in 1..w - 1 {
+                o[x] = r[x - 1] as u16 + r[x] as u16 + r[x + 1] as u16;
+            }
+            o[w - 1] = r[w - 2] as u16 + 2 * r[w - 1] as u16;
+        }
+        self.smooth.clear();
+        self.smooth.resize(w * h, 0);
+        for y in 0..h {
+            let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
+            for x in 0..w {
+                let s = self.row_sum[ya * w + x] + self.row_sum[y * w + x] + self.row_sum[yb * w + x];
+                self.smooth[y * w + x] = ((s + 4) / 9) as u8;
+            }
+        }
+    }
+
     /// Local threshold per tile from the min/max over the 3×3 tile neighbourhood.
     fn threshold(&mut self, img: &GrayImage) {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
-        let raw = img.as_raw();
+        let raw = &self.smooth;
         self.tile_min.clear();
         self.tile_min.resize(tw * th, 255);
         self.tile_max.clear();
@@ -254,7 +374,7 @@ impl Detector {
     fn label(&mut self, img: &GrayImage) {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let tw = w.div_ceil(TILE);
-        let raw = img.as_raw();
+        let raw = &self.smooth;
         self.runs.clear();
         self.parent.clear();
         let mut prev_start = 0usize;
@@ -269,7 +389,11 @@ impl Detector {
                     while x < w && row[x] < trow[x / TILE] {
                         x += 1;
                     }
-                    self.runs.push(Run { y: y as u32, x0: x0 as u32, x1: x as u32 });
+                    self.runs.push(Run {
+                        y: y as u32,
+                        x0: x0 as u32,
+                        x1: x as u32,
+                    });
                     self.parent.push((self.runs.len() - 1) as u32);
                 } else {
                     x += 1;
@@ -301,7 +425,14 @@ impl Detector {
             let run = self.runs[r];
             if self.blob_of_root[root] == u32::MAX {
                 self.blob_of_root[root] = self.blobs.len() as u32;
-                self.blobs.push(Blob { xmin: run.x0, xmax: run.x1 - 1, ymin: run.y, ymax: run.y, pixels: 0, touches_border: false });
+                self.blobs.push(Blob {
+                    xmin: run.x0,
+                    xmax: run.x1 - 1,
+                    ymin: run.y,
+                    ymax: run.y,
+                    pixels: 0,
+                    touches_border: false,
+                });
             }
             let bi = self.blob_of_root[root];
             self.run_blob[r] = bi;
@@ -316,26 +447,52 @@ impl Detector {
             }
         }
         // Runs grouped by blob, for hull building.
+        // Counting sort: `blob_start[b]..blob_start[b + 1]` indexes `order` for blob b.
+        self.blob_start.clear();
+        self.blob_start.resize(self.blobs.len() + 1, 0);
+        for &b in &self.run_blob {
+            self.blob_start[b as usize + 1] += 1;
+        }
+        for i in 0..self.blobs.len() {
+            self.blob_start[i + 1] += self.blob_start[i];
+        }
         self.order.clear();
-        self.order.extend(0..self.runs.len() as u32);
-        let rb = &self.run_blob;
-        self.order.sort_unstable_by_key(|&r| rb[r as usize]);
+        self.order.resize(self.runs.len(), 0);
+        self.blob_fill.clear();
+        self.blob_fill.extend_from_slice(&self.blob_start[..self.blobs.len()]);
+        for (r, &b) in self.run_blob.iter().enumerate() {
+            let slot = &mut self.blob_fill[b as usize];
+            self.order[*slot as usize] = r as u32;
+            *slot += 1;
+        }
     }
 
     /// Tries to read a tag from one component.
     fn try_blob(&mut self, img: &GrayImage, lens: &dyn Lens, bi: u32) -> Option<Detection> {
         // The component's runs (order is sorted by blob: binary search the range).
-        let lo = self.order.partition_point(|&r| self.run_blob[r as usize] < bi);
-        let hi = self.order.partition_point(|&r| self.run_blob[r as usize] <= bi);
+        let lo = self
+            .order
+            .partition_point(|&r| self.run_blob[r as usize] < bi);
+        let hi = self
+            .order
+            .partition_point(|&r| self.run_blob[r as usize] <= bi);
         self.hull_in.clear();
         for &r in &self.order[lo..hi] {
             let run = self.runs[r as usize];
             let (y0, y1) = (run.y as f64 - 0.5, run.y as f64 + 0.5);
             let (x0, x1) = (run.x0 as f64 - 0.5, run.x1 as f64 - 0.5);
-            self.hull_in.extend_from_slice(&[Vector2::new(x0, y0), Vector2::new(x0, y1), Vector2::new(x1, y0), Vector2::new(x1, y1)]);
+            self.hull_in.extend_from_slice(&[
+                Vector2::new(x0, y0),
+                Vector2::new(x0, y1),
+                Vector2::new(x1, y0),
+                Vector2::new(x1, y1),
+            ]);
         }
         convex_hull(&mut self.hull_in, &mut self.hull);
-        let quad = quad_from_hull(&self.hull)?;
+        let Some(quad) = quad_from_hull(&self.hull) else {
+            self.stats.no_quad += 1;
+            return None;
+        };
         // Size and shape checks.
         let mut min_side = f64::INFINITY;
         let mut max_side: f64 = 0.0;
@@ -344,14 +501,20 @@ impl Detector {
             min_side = min_side.min(s);
             max_side = max_side.max(s);
         }
-        if min_side < self.cfg.min_tag_px || max_side > self.cfg.max_tag_px || max_side > 3.0 * min_side {
+        if min_side < self.cfg.min_tag_px
+            || max_side > self.cfg.max_tag_px
+            || max_side > 3.0 * min_side
+        {
             return None;
         }
         // Every hull vertex must lie near the quad's outline (rejects blobs that are not quadrilaterals).
         let tol = 1.5 + 0.08 * min_side;
         for p in &self.hull {
-            let d = (0..4).map(|i| seg_distance(*p, quad[i], quad[(i + 1) % 4])).fold(f64::INFINITY, f64::min);
+            let d = (0..4)
+                .map(|i| seg_distance(*p, quad[i], quad[(i + 1) % 4]))
+                .fold(f64::INFINITY, f64::min);
             if d > tol {
+                self.stats.not_quad += 1;
                 return None;
             }
         }
@@ -360,32 +523,68 @@ impl Detector {
         for i in 0..4 {
             quad_n[i] = lens.pixel_to_normalized(quad[i])?;
         }
-        let refined = refine_quad(img, lens, &quad_n, &self.refine)?;
+        let Some(first) = refine_quad(img, lens, &quad_n, &self.refine) else {
+            self.stats.refine_failed += 1;
+            return None;
+        };
+        // Second round centred on the refined edges: the hull's corners are rounded by blur, so the
+        // first round's profiles may sit off-centre.
+        let mut narrow = self.refine;
+        narrow.profile.search_px = 1.5;
+        let refined = refine_quad(img, lens, &first.corners_n, &narrow).unwrap_or(first);
         // Decode through the homography from tag-local cell coordinates to normalised coordinates.
-        let (code, margin) = self.sample_code(img, lens, &refined.corners_n)?;
+        let Some((code, margin)) = self.sample_code(img, lens, &refined.corners_n) else {
+            if std::env::var("DBG").is_ok() { eprintln!("sample fail at {:?}", refined.corners[0]); }
+            self.stats.sample_failed += 1;
+            return None;
+        };
         if margin < self.cfg.min_bit_margin {
+            if std::env::var("DBG").is_ok() { eprintln!("low margin {margin} at {:?} dec {:?}", refined.corners[0], self.family.decode(code, 4)); }
+            self.stats.low_margin += 1;
             return None;
         }
-        let dec = self.family.decode(code, self.cfg.max_hamming)?;
+        let Some(dec) = self.family.decode(code, self.cfg.max_hamming) else {
+            self.stats.no_code += 1;
+            return None;
+        };
         let r = dec.rotation as usize;
         let corners = [0, 1, 2, 3].map(|i| refined.corners[(i + r) % 4]);
-        Some(Detection { id: dec.id, corners, hamming: dec.hamming, bit_margin: margin, edge_rms_px: refined.edge_rms_px })
+        Some(Detection {
+            id: dec.id,
+            corners,
+            hamming: dec.hamming,
+            bit_margin: margin,
+            edge_rms_px: refined.edge_rms_px,
+        })
     }
 
     /// Reads the data bits; returns the code and the smallest bit margin.
-    fn sample_code(&self, img: &GrayImage, lens: &dyn Lens, corners_n: &[Vector2<f64>; 4]) -> Option<(u64, f64)> {
+    fn sample_code(
+        &self,
+        img: &GrayImage,
+        lens: &dyn Lens,
+        corners_n: &[Vector2<f64>; 4],
+    ) -> Option<(u64, f64)> {
         let fam = &self.family;
         let wb = fam.width_at_border as f64;
         let hw = wb / 2.0;
         // Tag-local cell coordinates: the black square spans [−wb/2, wb/2]².
-        let local = [Vector2::new(-hw, -hw), Vector2::new(hw, -hw), Vector2::new(hw, hw), Vector2::new(-hw, hw)];
+        let local = [
+            Vector2::new(-hw, -hw),
+            Vector2::new(hw, -hw),
+            Vector2::new(hw, hw),
+            Vector2::new(-hw, hw),
+        ];
         let hmat = homography4(&local, corners_n)?;
         let at = |x: f64, y: f64| -> Option<f64> {
             let q = hmat * Vector3::new(x, y, 1.0);
             if q.z.abs() < 1e-12 {
                 return None;
             }
-            bilinear(img, lens.normalized_to_pixel(Vector2::new(q.x / q.z, q.y / q.z)))
+            bilinear(
+                img,
+                lens.normalized_to_pixel(Vector2::new(q.x / q.z, q.y / q.z)),
+            )
         };
         // Black model from the border ring's cell centres, white from just outside the black square;
         // both as planes a + b·x + c·y so glare and vignetting gradients across a tag cancel.
@@ -419,6 +618,7 @@ impl Detector {
             let (lb, lw) = (eval_plane(&bp, x, y), eval_plane(&wp, x, y));
             let range = lw - lb;
             if !(range > self.cfg.min_contrast_dn * 0.5) {
+                if std::env::var("DBG").is_ok() { eprintln!("range {range} lb {lb} lw {lw}"); }
                 return None;
             }
             let t = 0.5 * (lb + lw);
@@ -476,13 +676,39 @@ pub fn homography4(src: &[Vector2<f64>; 4], dst: &[Vector2<f64>; 4]) -> Option<M
     for i in 0..4 {
         let (x, y) = (src[i].x, src[i].y);
         let (u, v) = (dst[i].x, dst[i].y);
-        a.set_row(2 * i, &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]));
-        a.set_row(2 * i + 1, &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]));
+        a.set_row(
+            2 * i,
+            &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[
+                x,
+                y,
+                1.0,
+                0.0,
+                0.0,
+                0.0,
+                -u * x,
+                -u * y,
+            ]),
+        );
+        a.set_row(
+            2 * i + 1,
+            &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[
+                0.0,
+                0.0,
+                0.0,
+                x,
+                y,
+                1.0,
+                -v * x,
+                -v * y,
+            ]),
+        );
         b[2 * i] = u;
         b[2 * i + 1] = v;
     }
     let hv = a.lu().solve(&b)?;
-    Some(Matrix3::new(hv[0], hv[1], hv[2], hv[3], hv[4], hv[5], hv[6], hv[7], 1.0))
+    Some(Matrix3::new(
+        hv[0], hv[1], hv[2], hv[3], hv[4], hv[5], hv[6], hv[7], 1.0,
+    ))
 }
 
 /// Andrew's monotone chain; `pts` is reordered, the hull is written counter-clockwise in y-up terms.
@@ -583,8 +809,18 @@ mod tests {
 
     #[test]
     fn homography_maps_the_four_points() {
-        let src = [Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0), Vector2::new(1.0, 1.0), Vector2::new(0.0, 1.0)];
-        let dst = [Vector2::new(10.0, 5.0), Vector2::new(30.0, 6.0), Vector2::new(28.0, 27.0), Vector2::new(9.0, 24.0)];
+        let src = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(1.0, 0.0),
+            Vector2::new(1.0, 1.0),
+            Vector2::new(0.0, 1.0),
+        ];
+        let dst = [
+            Vector2::new(10.0, 5.0),
+            Vector2::new(30.0, 6.0),
+            Vector2::new(28.0, 27.0),
+            Vector2::new(9.0, 24.0),
+        ];
         let h = homography4(&src, &dst).unwrap();
         for i in 0..4 {
             let q = h * Vector3::new(src[i].x, src[i].y, 1.0);

@@ -70,7 +70,9 @@ pub enum TagError {
         min_mm: f64,
     },
     /// A tag family name that is not built in.
-    #[error("unknown tag family {name:?} (known: {known}; others can be loaded from a JSON code table)")]
+    #[error(
+        "unknown tag family {name:?} (known: {known}; others can be loaded from a JSON code table)"
+    )]
     UnknownFamily {
         /// The name asked for.
         name: String,

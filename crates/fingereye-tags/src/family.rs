@@ -23,8 +23,8 @@ pub struct TagFamily {
     pub width_at_border: usize,
     /// Width of the whole bitmap in cells, including the white quiet ring.
     pub total_width: usize,
-    /// True for families whose border is white inside a black surround (not supported by the renderer's
-    /// notion of a black square, but kept so such tables load).
+    /// True for families whose border ring is white inside a black surround (AprilTag 3's newer
+    /// families); kept so such tables load and draw, though the renderer assumes a black square.
     pub reversed_border: bool,
     /// Column of each bit, counted from the outside of the border.
     pub bit_x: Vec<u8>,
@@ -150,13 +150,14 @@ impl TagFamily {
         let h = json_uint(get("h")?, "h")?;
         let width_at_border = json_uint(get("width_at_border")?, "width_at_border")?;
         let total_width = json_uint(get("total_width")?, "total_width")?;
-        let reversed_border = get("reversed_border")?
-            .as_bool()
-            .ok_or_else(|| TagError::Invalid {
-                field: "reversed_border".to_owned(),
-                value: json_brief(&doc["reversed_border"]),
-                rule: "must be true or false",
-            })?;
+        let reversed_border =
+            get("reversed_border")?
+                .as_bool()
+                .ok_or_else(|| TagError::Invalid {
+                    field: "reversed_border".to_owned(),
+                    value: json_brief(&doc["reversed_border"]),
+                    rule: "must be true or false",
+                })?;
         let bit_x = json_uint_array(get("bit_x")?, "bit_x")?;
         let bit_y = json_uint_array(get("bit_y")?, "bit_y")?;
         let codes = json_uint_array(get("codes")?, "codes")?;
@@ -245,10 +246,18 @@ impl TagFamily {
             );
         }
         if self.bit_x.len() != self.nbits {
-            return invalid("bit_x", format!("{} entries", self.bit_x.len()), "must have nbits entries");
+            return invalid(
+                "bit_x",
+                format!("{} entries", self.bit_x.len()),
+                "must have nbits entries",
+            );
         }
         if self.bit_y.len() != self.nbits {
-            return invalid("bit_y", format!("{} entries", self.bit_y.len()), "must have nbits entries");
+            return invalid(
+                "bit_y",
+                format!("{} entries", self.bit_y.len()),
+                "must have nbits entries",
+            );
         }
         // Data bits of a normal family lie strictly inside the black border ring.
         let (lo, hi) = if self.reversed_border {
@@ -292,12 +301,20 @@ impl TagFamily {
             return invalid("codes", "[]".to_owned(), "must hold at least one code");
         }
         if self.codes.len() > u32::MAX as usize {
-            return invalid("codes", format!("{} entries", self.codes.len()), "has too many codes");
+            return invalid(
+                "codes",
+                format!("{} entries", self.codes.len()),
+                "has too many codes",
+            );
         }
         let mask = self.mask();
         for (i, &c) in self.codes.iter().enumerate() {
             if c & !mask != 0 {
-                return invalid(&format!("codes[{i}]"), c.to_string(), "must fit in nbits bits");
+                return invalid(
+                    &format!("codes[{i}]"),
+                    c.to_string(),
+                    "must fit in nbits bits",
+                );
             }
         }
         let mut sorted: Vec<(u64, usize)> = self.codes.iter().copied().zip(0..).collect();
@@ -318,7 +335,10 @@ impl TagFamily {
     /// Panics if `i >= nbits`, like slice indexing.
     pub fn bit_cell(&self, i: usize) -> (usize, usize) {
         let b = self.border_start();
-        (usize::from(self.bit_y[i]) + b, usize::from(self.bit_x[i]) + b)
+        (
+            usize::from(self.bit_y[i]) + b,
+            usize::from(self.bit_x[i]) + b,
+        )
     }
 
     /// Reads a code from a bitmap: bit `i` (bit 0 the most significant) is `white(row, col)` at
@@ -342,11 +362,12 @@ impl TagFamily {
         if ring <= n && ring >= 1 {
             let s = (n - ring) / 2;
             let e = s + ring - 1;
-            for k in s..=e {
-                im[s][k] = true;
-                im[e][k] = true;
-                im[k][s] = true;
-                im[k][e] = true;
+            let on_ring = |i: usize| i == s || i == e;
+            let within = |i: usize| (s..=e).contains(&i);
+            for (r, row) in im.iter_mut().enumerate() {
+                for (c, cell) in row.iter_mut().enumerate() {
+                    *cell = (on_ring(r) && within(c)) || (on_ring(c) && within(r));
+                }
             }
         }
         for i in 0..self.nbits {
@@ -421,7 +442,11 @@ impl TagFamily {
     /// For each bit `i` of a quarter-turned code, the bit `j` of the original code it comes from
     /// ([`NO_BIT`] where the layout has no bit at the source cell).
     fn rotation_source(&self) -> [u8; 64] {
-        let n = self.nbits.min(64).min(self.bit_x.len()).min(self.bit_y.len());
+        let n = self
+            .nbits
+            .min(64)
+            .min(self.bit_x.len())
+            .min(self.bit_y.len());
         let w = self.width_at_border;
         let mut src = [NO_BIT; 64];
         // A cell → bit lookup keeps this O(nbits) for the usual small tags; larger ones search.
@@ -503,6 +528,7 @@ fn json_uint_array(v: &Value, field: &str) -> Result<Vec<u64>, TagError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests fail loudly on unexpected errors
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
@@ -620,7 +646,10 @@ mod tests {
             }
             code ^= flipped;
             let d = f.decode(code, f.max_correctable()).unwrap();
-            assert_eq!((d.id as usize, d.rotation, d.hamming), (id, rotation, flips as u32));
+            assert_eq!(
+                (d.id as usize, d.rotation, d.hamming),
+                (id, rotation, flips as u32)
+            );
             // With a lower limit the same code must be refused rather than misread.
             if flips > 1 {
                 assert_eq!(f.decode(code, flips as u32 - 1), None);

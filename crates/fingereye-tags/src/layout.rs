@@ -231,7 +231,8 @@ impl BoardLayout {
     /// The tag's corners in plate coordinates (m): top-left, top-right, bottom-right, bottom-left.
     pub fn corners(&self, tag: &TagPlacement) -> [Vector2<f64>; 4] {
         let h = self.tag_size / 2.0;
-        [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(x, y)| self.local_to_plate(tag, Vector2::new(x, y)))
+        [(-h, -h), (h, -h), (h, h), (-h, h)]
+            .map(|(x, y)| self.local_to_plate(tag, Vector2::new(x, y)))
     }
 
     /// Tag-local coordinates (m; origin at the tag centre, x along the bitmap's columns, y along its
@@ -257,11 +258,19 @@ impl BoardLayout {
             );
         }
         if self.tags.is_empty() {
-            return invalid("tags".to_owned(), "[]".to_owned(), "must hold at least one tag");
+            return invalid(
+                "tags".to_owned(),
+                "[]".to_owned(),
+                "must hold at least one tag",
+            );
         }
         let mut seen: HashMap<u32, usize> = HashMap::with_capacity(self.tags.len());
         for (i, t) in self.tags.iter().enumerate() {
-            for (name, v, mm) in [("x_mm", t.x, true), ("y_mm", t.y, true), ("theta_rad", t.theta, false)] {
+            for (name, v, mm) in [
+                ("x_mm", t.x, true),
+                ("y_mm", t.y, true),
+                ("theta_rad", t.theta, false),
+            ] {
                 if !v.is_finite() {
                     let value = if mm { fmt_value_mm(v) } else { v.to_string() };
                     return invalid(format!("tags[{i}].{name}"), value, "must be finite");
@@ -369,6 +378,7 @@ fn fmt_mm(v: f64) -> String {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests fail loudly on unexpected errors
 mod tests {
     use super::*;
     use proptest::prelude::*;
@@ -478,7 +488,9 @@ theta_rad = 0.5
             for (k, ck) in c.iter().enumerate() {
                 let want = &pts[id as usize][k];
                 let (wx, wy) = (want[0].as_f64().unwrap(), want[1].as_f64().unwrap());
-                worst = worst.max((ck.x * 1000.0 - wx).abs()).max((ck.y * 1000.0 - wy).abs());
+                worst = worst
+                    .max((ck.x * 1000.0 - wx).abs())
+                    .max((ck.y * 1000.0 - wy).abs());
             }
         }
         assert!(worst < 1e-9, "corner mismatch {worst} mm");
@@ -495,21 +507,54 @@ theta_rad = 0.5
     fn bad_inputs_name_the_field() {
         let cases: Vec<(String, &str)> = vec![
             (MINIMAL.replace("x_mm = 3\n", ""), "tags[1].x_mm"),
-            (MINIMAL.replace("x_mm = 3\n", "x_mm = nan\n"), "tags[1].x_mm = NaN: must be finite"),
-            (MINIMAL.replace("x_mm = 3\n", "x_mm = \"3\"\n"), "tags[1].x_mm"),
-            (MINIMAL.replace("theta_rad = 0.5", "theta_rad = inf"), "tags[1].theta_rad"),
-            (MINIMAL.replace("id = 1", "id = 0"), "tags[1].id = 0: duplicate of tags[0].id"),
+            (
+                MINIMAL.replace("x_mm = 3\n", "x_mm = nan\n"),
+                "tags[1].x_mm = NaN: must be finite",
+            ),
+            (
+                MINIMAL.replace("x_mm = 3\n", "x_mm = \"3\"\n"),
+                "tags[1].x_mm",
+            ),
+            (
+                MINIMAL.replace("theta_rad = 0.5", "theta_rad = inf"),
+                "tags[1].theta_rad",
+            ),
+            (
+                MINIMAL.replace("id = 1", "id = 0"),
+                "tags[1].id = 0: duplicate of tags[0].id",
+            ),
             (MINIMAL.replace("id = 1", "id = -1"), "tags[1].id"),
             (MINIMAL.replace("id = 1", "id = 1.5"), "tags[1].id"),
-            (MINIMAL.replace("id = 1", "id = 1\ncolour = 3"), "tags[1].colour"),
+            (
+                MINIMAL.replace("id = 1", "id = 1\ncolour = 3"),
+                "tags[1].colour",
+            ),
             (MINIMAL.replace("family", "familly"), "familly"),
             (MINIMAL.replace("family = \"tag25h9\"\n", ""), "family"),
-            (MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = 0.0"), "tag_size_mm = 0"),
-            (MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = -2.0"), "tag_size_mm"),
-            (MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = 2e3"), "tag_size_mm"),
-            (MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = \"2\""), "tag_size_mm"),
-            ("family = \"tag25h9\"\ntag_size_mm = 2.0\ntags = []\n".to_owned(), "tags"),
-            ("family = \"tag25h9\"\ntag_size_mm = 2.0\n".to_owned(), "tags"),
+            (
+                MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = 0.0"),
+                "tag_size_mm = 0",
+            ),
+            (
+                MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = -2.0"),
+                "tag_size_mm",
+            ),
+            (
+                MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = 2e3"),
+                "tag_size_mm",
+            ),
+            (
+                MINIMAL.replace("tag_size_mm = 2.0", "tag_size_mm = \"2\""),
+                "tag_size_mm",
+            ),
+            (
+                "family = \"tag25h9\"\ntag_size_mm = 2.0\ntags = []\n".to_owned(),
+                "tags",
+            ),
+            (
+                "family = \"tag25h9\"\ntag_size_mm = 2.0\n".to_owned(),
+                "tags",
+            ),
             ("family = \"tag25h9\n".to_owned(), "line 1"),
         ];
         for (s, want) in cases {

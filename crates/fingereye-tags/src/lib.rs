@@ -17,7 +17,7 @@ pub mod lens;
 pub mod refine;
 pub mod render;
 
-pub use detect::{Detection, Detector, DetectorConfig};
+pub use detect::{Detection, Detector, DetectorConfig, DetectorStats};
 pub use error::TagError;
 pub use family::{Decoded, TagFamily};
 pub use layout::{BoardLayout, TagPlacement};

@@ -24,8 +24,53 @@ pub fn bilinear(img: &GrayImage, p: Vector2<f64>) -> Option<f64> {
     let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
     let raw = img.as_raw();
     let i = y0 * w + x0;
-    let (a, b, c, d) = (raw[i] as f64, raw[i + 1] as f64, raw[i + w] as f64, raw[i + w + 1] as f64);
+    let (a, b, c, d) = (
+        raw[i] as f64,
+        raw[i + 1] as f64,
+        raw[i + w] as f64,
+        raw[i + w + 1] as f64,
+    );
     Some((a + (b - a) * fx) * (1.0 - fy) + (c + (d - c) * fx) * fy)
+}
+
+/// Keys cubic-convolution weights (a = −0.5) for the four taps around a fractional offset `t` ∈ [0, 1).
+#[inline]
+fn cubic_weights(t: f64) -> [f64; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        -0.5 * t3 + t2 - 0.5 * t,
+        1.5 * t3 - 2.5 * t2 + 1.0,
+        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
+        0.5 * t3 - 0.5 * t2,
+    ]
+}
+
+/// Bicubic (Keys, a = −0.5) sample of `img` at `p`; `None` within 2 px of the border.
+///
+/// Edge profiles need it: a bilinear profile is piecewise linear between pixel centres, so its
+/// derivative is piecewise constant and a sub-pixel gradient peak is pulled toward pixel boundaries
+/// (up to 0.16 px). The cubic interpolant has a continuous derivative.
+#[inline]
+pub fn bicubic(img: &GrayImage, p: Vector2<f64>) -> Option<f64> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if !(p.x >= 1.0 && p.y >= 1.0) {
+        return None;
+    }
+    let (x0, y0) = (p.x as usize, p.y as usize);
+    if x0 + 2 >= w || y0 + 2 >= h {
+        return None;
+    }
+    let wx = cubic_weights(p.x - x0 as f64);
+    let wy = cubic_weights(p.y - y0 as f64);
+    let raw = img.as_raw();
+    let mut acc = 0.0;
+    for (j, wyj) in wy.iter().enumerate() {
+        let row = (y0 + j - 1) * w + x0 - 1;
+        let r = &raw[row..row + 4];
+        acc += wyj * (wx[0] * r[0] as f64 + wx[1] * r[1] as f64 + wx[2] * r[2] as f64 + wx[3] * r[3] as f64);
+    }
+    Some(acc)
 }
 
 /// The identity lens: normalised coordinates are pixels (used when no calibration is known).
@@ -67,14 +112,22 @@ impl LocalLens {
     /// Linearises `lens` at `xn` by central differences (`step` in normalised units, ~ 1 px).
     pub fn at(lens: &dyn Lens, xn: Vector2<f64>, step: f64) -> Self {
         let px = lens.normalized_to_pixel(xn);
-        let dx = lens.normalized_to_pixel(xn + Vector2::new(step, 0.0)) - lens.normalized_to_pixel(xn - Vector2::new(step, 0.0));
-        let dy = lens.normalized_to_pixel(xn + Vector2::new(0.0, step)) - lens.normalized_to_pixel(xn - Vector2::new(0.0, step));
-        Self { xn, px, jacobian: Matrix2::from_columns(&[dx / (2.0 * step), dy / (2.0 * step)]) }
+        let dx = lens.normalized_to_pixel(xn + Vector2::new(step, 0.0))
+            - lens.normalized_to_pixel(xn - Vector2::new(step, 0.0));
+        let dy = lens.normalized_to_pixel(xn + Vector2::new(0.0, step))
+            - lens.normalized_to_pixel(xn - Vector2::new(0.0, step));
+        Self {
+            xn,
+            px,
+            jacobian: Matrix2::from_columns(&[dx / (2.0 * step), dy / (2.0 * step)]),
+        }
     }
 
     /// Normalised point of pixel `p` near the linearisation point.
     pub fn to_normalized(&self, p: Vector2<f64>) -> Option<Vector2<f64>> {
-        self.jacobian.try_inverse().map(|ji| self.xn + ji * (p - self.px))
+        self.jacobian
+            .try_inverse()
+            .map(|ji| self.xn + ji * (p - self.px))
     }
 }
 
@@ -100,66 +153,112 @@ pub struct EdgePoint {
 pub struct ProfileParams {
     /// Half-length of the search along the normal, px.
     pub search_px: f64,
-    /// Sample spacing along the normal, px.
+    /// Unused by the pixel-grid profile; kept for configuration compatibility, px.
     pub step_px: f64,
     /// Smallest accepted dark-to-bright rise across the profile, DN.
     pub min_contrast_dn: f64,
 }
 
+/// One edge crossing found by [`measure_profile`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EdgeHit {
+    /// A point on the edge, pixels (on the pixel row or column the profile ran along).
+    pub point: Vector2<f64>,
+    /// Signed distance of `point` from the query point along the outward normal, px.
+    pub offset_px: f64,
+    /// Unit pixel axis the profile ran along (±x or ±y, within 45° of the outward normal).
+    pub axis: Vector2<f64>,
+    /// Cosine between `axis` and the outward normal (≥ 0.707).
+    pub cos: f64,
+    /// Rise per pixel along the normal at the edge, DN/px.
+    pub strength: f64,
+    /// Width (Gaussian σ) of the gradient peak measured across the edge, px along the normal.
+    pub width_px: f64,
+}
+
 /// Largest number of profile samples (bounds the stack buffer).
 const MAX_PROFILE: usize = 64;
 
-/// Measures the dark-inside / bright-outside edge crossing the pixel point `px` with outward unit normal
-/// `normal` (pixel space); returns the sub-pixel offset of the steepest rise along the normal.
-pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, p: &ProfileParams) -> Option<(f64, f64, f64, f64, f64)> {
-    let half = ((p.search_px / p.step_px).ceil() as usize).min(MAX_PROFILE / 2 - 2);
-    let n = 2 * half + 3; // one extra sample each side for the central difference
+/// Measures the dark-inside / bright-outside edge near the pixel point `px` with outward unit normal
+/// `normal` (pixel space).
+///
+/// Implementation note: the profile runs along the pixel row or column closest to the normal and reads
+/// whole pixels, with no interpolation. An interpolated profile (bilinear or cubic) pulls sub-pixel
+/// gradient peaks toward pixel boundaries by up to 0.15 px; a log-parabola through three pixel
+/// differences of a blurred step is unbiased to < 0.01 px for blur σ ≥ 0.5 px.
+pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, p: &ProfileParams) -> Option<EdgeHit> {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let horizontal = normal.x.abs() >= normal.y.abs();
+    let (axis, cos) = if horizontal {
+        (Vector2::new(normal.x.signum(), 0.0), normal.x.abs())
+    } else {
+        (Vector2::new(0.0, normal.y.signum()), normal.y.abs())
+    };
+    if !(cos > 0.5) {
+        return None;
+    }
+    // Where the edge (through px, perpendicular to normal) crosses the nearest pixel row/column.
+    let tangent = Vector2::new(-normal.y, normal.x);
+    let (line, along) = if horizontal { (px.y.round(), tangent.y) } else { (px.x.round(), tangent.x) };
+    let s = if along.abs() > 1e-12 { (line - if horizontal { px.y } else { px.x }) / along } else { 0.0 };
+    let cross = px + tangent * s;
+    let c0 = if horizontal { cross.x } else { cross.y };
+    let step = if horizontal { axis.x } else { axis.y } as i64;
+    let half = ((p.search_px / cos).ceil() as i64 + 1).min(MAX_PROFILE as i64 / 2 - 2);
+    let n = (2 * half + 2) as usize;
+    let first = c0.round() as i64 - step * half;
+    let raw = img.as_raw();
+    let li = line as i64;
     let mut prof = [0.0f64; MAX_PROFILE];
     for (i, v) in prof.iter_mut().enumerate().take(n) {
-        let d = (i as f64 - (half + 1) as f64) * p.step_px;
-        *v = bilinear(img, px + normal * d)?;
+        let c = first + step * i as i64;
+        let (x, y) = if horizontal { (c, li) } else { (li, c) };
+        if x < 0 || y < 0 || x >= w || y >= h {
+            return None;
+        }
+        *v = raw[(y * w + x) as usize] as f64;
     }
     let (lo, hi) = prof[..n].iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     if hi - lo < p.min_contrast_dn {
         return None;
     }
-    // Steepest rise: central differences at samples 1..n-1.
+    // Forward differences g[i] = prof[i+1] − prof[i], located half-way between the two pixels.
     let mut best = 0usize;
     let mut best_g = 0.0;
-    for i in 1..n - 1 {
-        let g = prof[i + 1] - prof[i - 1];
+    for i in 0..n - 1 {
+        let g = prof[i + 1] - prof[i];
         if g > best_g {
             best_g = g;
             best = i;
         }
     }
-    if best < 2 || best > n - 3 {
-        return None; // peak on the boundary of the search: edge not inside it
+    if best < 1 || best + 2 >= n {
+        return None; // peak on the boundary of the search: the edge is not inside it
     }
-    let gm = prof[best] - prof[best - 2];
-    let g0 = best_g;
-    let gp = prof[best + 2] - prof[best];
-    if !(g0 > 0.0) {
-        return None;
-    }
-    // Sub-sample peak: a log-parabola (exact for a Gaussian-blurred step) when all three are positive.
+    let (gm, g0, gp) = (prof[best] - prof[best - 1], best_g, prof[best + 2] - prof[best + 1]);
+    // Sub-pixel peak: a log-parabola (exact for a Gaussian) when all three are positive.
     let (frac, width) = if gm > 0.0 && gp > 0.0 {
         let (lm, l0, lp) = (gm.ln(), g0.ln(), gp.ln());
         let curv = lm - 2.0 * l0 + lp;
         if curv < 0.0 {
-            let f = 0.5 * (lm - lp) / curv;
-            (f.clamp(-0.5, 0.5), p.step_px * (-1.0 / curv).sqrt())
+            ((0.5 * (lm - lp) / curv).clamp(-0.5, 0.5), (-1.0 / curv).sqrt())
         } else {
             (0.0, f64::NAN)
         }
     } else {
         let curv = gm - 2.0 * g0 + gp;
-        let f = if curv < 0.0 { 0.5 * (gm - gp) / curv } else { 0.0 };
-        (f.clamp(-0.5, 0.5), f64::NAN)
+        (if curv < 0.0 { (0.5 * (gm - gp) / curv).clamp(-0.5, 0.5) } else { 0.0 }, f64::NAN)
     };
-    let offset = ((best as f64 + frac) - (half + 1) as f64) * p.step_px;
-    let strength = g0 / (2.0 * p.step_px);
-    Some((offset, strength, width, prof[0], prof[n - 1]))
+    let t = (first as f64) + step as f64 * (best as f64 + 0.5 + frac);
+    let point = if horizontal { Vector2::new(t, line) } else { Vector2::new(line, t) };
+    Some(EdgeHit {
+        point,
+        offset_px: (point - px).dot(&normal),
+        axis,
+        cos,
+        strength: g0 * cos,
+        width_px: width * cos,
+    })
 }
 
 /// A line in normalised coordinates: points x with n·x = c, |n| = 1.
@@ -228,12 +327,21 @@ pub fn fit_line(points: &[Vector2<f64>], weights: &[f64], keep: &[bool]) -> Opti
         return None;
     }
     let normal = n / norm;
-    Some(Line2 { normal, c: normal.dot(&mean) })
+    Some(Line2 {
+        normal,
+        c: normal.dot(&mean),
+    })
 }
 
 /// Robust line fit: fits, drops points farther than `max(gate, k·MAD)` and refits, a few rounds.
 /// Returns the line, the RMS distance of the kept points and how many were kept.
-pub fn fit_line_robust(points: &[Vector2<f64>], weights: &[f64], keep: &mut [bool], gate: f64, scale: f64) -> Option<(Line2, f64, usize)> {
+pub fn fit_line_robust(
+    points: &[Vector2<f64>],
+    weights: &[f64],
+    keep: &mut [bool],
+    gate: f64,
+    scale: f64,
+) -> Option<(Line2, f64, usize)> {
     let mut line = fit_line(points, weights, keep)?;
     let mut resid = [0.0f64; 128];
     for _round in 0..3 {
@@ -295,7 +403,11 @@ impl Default for QuadRefineParams {
         Self {
             samples_per_edge: 10,
             end_margin: 0.15,
-            profile: ProfileParams { search_px: 2.5, step_px: 0.5, min_contrast_dn: 8.0 },
+            profile: ProfileParams {
+                search_px: 2.5,
+                step_px: 0.5,
+                min_contrast_dn: 8.0,
+            },
             min_fraction: 0.5,
             outlier_px: 0.5,
         }
@@ -317,9 +429,17 @@ pub struct RefinedQuad {
 
 /// Refines a quadrilateral whose corners `quad_n` (normalised coordinates) run clockwise on screen with
 /// the dark tag inside; each side is re-measured from the image and the corners re-intersected.
-pub fn refine_quad(img: &GrayImage, lens: &dyn Lens, quad_n: &[Vector2<f64>; 4], prm: &QuadRefineParams) -> Option<RefinedQuad> {
+pub fn refine_quad(
+    img: &GrayImage,
+    lens: &dyn Lens,
+    quad_n: &[Vector2<f64>; 4],
+    prm: &QuadRefineParams,
+) -> Option<RefinedQuad> {
     let ns = prm.samples_per_edge.clamp(2, 64);
-    let mut lines = [Line2 { normal: Vector2::zeros(), c: 0.0 }; 4];
+    let mut lines = [Line2 {
+        normal: Vector2::zeros(),
+        c: 0.0,
+    }; 4];
     let mut worst_fraction: f64 = 1.0;
     let mut ss = 0.0;
     let mut count = 0usize;
@@ -341,10 +461,14 @@ pub fn refine_quad(img: &GrayImage, lens: &dyn Lens, quad_n: &[Vector2<f64>; 4],
             }
             // Clockwise on screen (y down): outward is the tangent turned by −90°.
             let normal = Vector2::new(tangent.y, -tangent.x) / tn;
-            let Some((off, strength, _w, _i, _o)) = measure_profile(img, ll.px, normal, &prm.profile) else { continue };
-            let Some(xe) = ll.to_normalized(ll.px + normal * off) else { continue };
+            let Some(hit) = measure_profile(img, ll.px, normal, &prm.profile) else {
+                continue;
+            };
+            let Some(xe) = ll.to_normalized(hit.point) else {
+                continue;
+            };
             pts[k] = xe;
-            wts[k] = strength;
+            wts[k] = hit.strength;
             keep[k] = true;
             scale_sum += tn / (b - a).norm();
         }
@@ -353,7 +477,13 @@ pub fn refine_quad(img: &GrayImage, lens: &dyn Lens, quad_n: &[Vector2<f64>; 4],
             return None;
         }
         let px_per_n = scale_sum / kept0 as f64;
-        let (line, rms, kept) = fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], prm.outlier_px / px_per_n, px_per_n)?;
+        let (line, rms, kept) = fit_line_robust(
+            &pts[..ns],
+            &wts[..ns],
+            &mut keep[..ns],
+            prm.outlier_px / px_per_n,
+            px_per_n,
+        )?;
         let fraction = kept as f64 / ns as f64;
         if fraction < prm.min_fraction {
             return None;
@@ -370,7 +500,12 @@ pub fn refine_quad(img: &GrayImage, lens: &dyn Lens, quad_n: &[Vector2<f64>; 4],
         corners_n[i] = lines[(i + 3) % 4].intersect(&lines[i])?;
         corners[i] = lens.normalized_to_pixel(corners_n[i]);
     }
-    Some(RefinedQuad { corners, corners_n, edge_rms_px: (ss / count.max(1) as f64).sqrt(), min_fraction: worst_fraction })
+    Some(RefinedQuad {
+        corners,
+        corners_n,
+        edge_rms_px: (ss / count.max(1) as f64).sqrt(),
+        min_fraction: worst_fraction,
+    })
 }
 
 #[cfg(test)]
@@ -400,25 +535,38 @@ mod tests {
 
     #[test]
     fn intersection_of_axes() {
-        let a = Line2 { normal: Vector2::new(1.0, 0.0), c: 2.0 };
-        let b = Line2 { normal: Vector2::new(0.0, 1.0), c: -3.0 };
+        let a = Line2 {
+            normal: Vector2::new(1.0, 0.0),
+            c: 2.0,
+        };
+        let b = Line2 {
+            normal: Vector2::new(0.0, 1.0),
+            c: -3.0,
+        };
         assert_eq!(a.intersect(&b), Some(Vector2::new(2.0, -3.0)));
         assert_eq!(a.intersect(&a), None);
     }
 
     #[test]
     fn profile_finds_blurred_step_at_subpixel_offset() {
-        // A vertical step at x = 20.3 blurred with σ = 1 px (analytic erf image); dark left, bright right.
+        // Vertical steps at several sub-pixel phases, box-sampled and blurred with σ = 0.8 px; dark left.
         let (w, h) = (40u32, 10u32);
-        let edge = 20.3;
-        let img = GrayImage::from_fn(w, h, |x, _| {
-            let v = 40.0 + 160.0 * 0.5 * (1.0 + erf((x as f64 - edge) / std::f64::consts::SQRT_2));
-            image::Luma([v.round() as u8])
-        });
         let p = ProfileParams { search_px: 3.0, step_px: 0.5, min_contrast_dn: 8.0 };
-        let (off, _, width, _, _) = measure_profile(&img, Vector2::new(19.0, 5.0), Vector2::new(1.0, 0.0), &p).unwrap();
-        assert!((19.0 + off - edge).abs() < 0.03, "edge at {}", 19.0 + off);
-        assert!(width > 0.8 && width < 1.5, "width {width}");
+        for k in 0..10 {
+            let edge = 20.0 + k as f64 / 10.0;
+            let sigma: f64 = (0.64f64 + 1.0 / 12.0).sqrt(); // blur ⊛ pixel box, as a Gaussian
+            let img = GrayImage::from_fn(w, h, |x, _| {
+                let v = 40.0 + 160.0 * 0.5 * (1.0 + erf((x as f64 - edge) / (sigma * std::f64::consts::SQRT_2)));
+                image::Luma([v.round() as u8])
+            });
+            // Query off the pixel grid and along a tilted normal: the profile still runs along the row.
+            let n = Vector2::new(1.0, 0.2).normalize();
+            let hit = measure_profile(&img, Vector2::new(19.3, 5.4), n, &p).unwrap();
+            // The true edge is the line x = edge; the hit lies on the profile's row.
+            assert!((hit.point.x - edge).abs() < 0.03, "edge {edge}: found {}", hit.point.x);
+            assert!(hit.width_px > 0.6 && hit.width_px < 1.2, "width {}", hit.width_px);
+        }
+        let img = GrayImage::from_fn(w, h, |x, _| image::Luma([if x < 20 { 40 } else { 200 }]));
         // The wrong polarity (bright inside) is not an edge of a dark tag.
         assert!(measure_profile(&img, Vector2::new(21.0, 5.0), Vector2::new(-1.0, 0.0), &p).is_none());
     }
@@ -427,7 +575,9 @@ mod tests {
     fn erf(x: f64) -> f64 {
         let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
         let y = 1.0
-            - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592)
+            - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736)
+                * t
+                + 0.254_829_592)
                 * t
                 * (-x * x).exp();
         y.copysign(x)

@@ -139,6 +139,8 @@ pub fn render_plate(
     opts: &RenderOptions,
 ) -> Result<GrayImage, TagError> {
     validate_options(opts)?;
+    // A hand-built family could break the index arithmetic below, so it is checked too (cheap).
+    family.validate()?;
     layout.validate(family)?;
     let (w, h) = (lens.width(), lens.height());
     if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
@@ -148,8 +150,16 @@ pub fn render_plate(
             rule: "must be 1 to 16384 pixels each",
         });
     }
-    let pose_ok = camera_from_plate.translation.vector.iter().all(|v| v.is_finite())
-        && camera_from_plate.rotation.coords.iter().all(|v| v.is_finite());
+    let pose_ok = camera_from_plate
+        .translation
+        .vector
+        .iter()
+        .all(|v| v.is_finite())
+        && camera_from_plate
+            .rotation
+            .coords
+            .iter()
+            .all(|v| v.is_finite());
     if !pose_ok {
         return Err(TagError::Invalid {
             field: "camera_from_plate".to_owned(),
@@ -159,7 +169,14 @@ pub fn render_plate(
     }
     let (w, h) = (w as usize, h as usize);
     let plate = PlateScene::new(camera_from_plate, layout, family, opts);
-    let mut img = sample_image(lens, &plate, &opts.background, w, h, opts.supersample as usize);
+    let mut img = sample_image(
+        lens,
+        &plate,
+        &opts.background,
+        w,
+        h,
+        opts.supersample as usize,
+    );
     if opts.blur_sigma_px > 0.0 {
         gaussian_blur(&mut img, w, h, opts.blur_sigma_px);
     }
@@ -179,7 +196,10 @@ pub fn render_plate(
             *v += sigma * n;
         }
     }
-    let bytes: Vec<u8> = dn.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8).collect();
+    let bytes: Vec<u8> = dn
+        .iter()
+        .map(|&v| v.round().clamp(0.0, 255.0) as u8)
+        .collect();
     GrayImage::from_raw(w as u32, h as u32, bytes).ok_or_else(|| TagError::Invalid {
         field: "image buffer".to_owned(),
         value: format!("{w} × {h}"),
@@ -203,7 +223,7 @@ pub fn project_corners(
             let mut inside = true;
             let px = layout.corners(t).map(|c| {
                 let xc = camera_from_plate * Point3::new(c.x, c.y, 0.0);
-                if !(xc.z > 0.0) {
+                if xc.z.is_nan() || xc.z <= 0.0 {
                     inside = false;
                     return Vector2::new(f64::NAN, f64::NAN);
                 }
@@ -260,7 +280,12 @@ fn validate_options(o: &RenderOptions) -> Result<(), TagError> {
             ..
         } => {
             check(unit(*mean), "background.mean", *mean, "must be in [0, 1]")?;
-            check(nonneg(*contrast), "background.contrast", *contrast, "must be ≥ 0")?;
+            check(
+                nonneg(*contrast),
+                "background.contrast",
+                *contrast,
+                "must be ≥ 0",
+            )?;
             check(
                 scale_px.is_finite() && *scale_px > 0.0,
                 "background.scale_px",
@@ -270,31 +295,91 @@ fn validate_options(o: &RenderOptions) -> Result<(), TagError> {
         }
     }
     check(nonneg(o.gain), "gain", o.gain, "must be finite and ≥ 0")?;
-    check(o.offset_dn.is_finite(), "offset_dn", o.offset_dn, "must be finite")?;
-    check(unit(o.vignetting), "vignetting", o.vignetting, "must be in [0, 1]")?;
+    check(
+        o.offset_dn.is_finite(),
+        "offset_dn",
+        o.offset_dn,
+        "must be finite",
+    )?;
+    check(
+        unit(o.vignetting),
+        "vignetting",
+        o.vignetting,
+        "must be in [0, 1]",
+    )?;
     check(
         nonneg(o.blur_sigma_px) && o.blur_sigma_px <= 20.0,
         "blur_sigma_px",
         o.blur_sigma_px,
         "must be 0 to 20 px",
     )?;
-    check(nonneg(o.read_noise_dn), "read_noise_dn", o.read_noise_dn, "must be finite and ≥ 0")?;
-    check(nonneg(o.shot_noise), "shot_noise", o.shot_noise, "must be finite and ≥ 0")?;
+    check(
+        nonneg(o.read_noise_dn),
+        "read_noise_dn",
+        o.read_noise_dn,
+        "must be finite and ≥ 0",
+    )?;
+    check(
+        nonneg(o.shot_noise),
+        "shot_noise",
+        o.shot_noise,
+        "must be finite and ≥ 0",
+    )?;
     for (i, g) in o.glare.iter().enumerate() {
         let f = |name: &str| format!("glare[{i}].{name}");
-        check(g.center_px.iter().all(|v| v.is_finite()), &f("center_px"), g.center_px.x, "must be finite")?;
-        check(g.sigma_px.is_finite() && g.sigma_px > 0.0, &f("sigma_px"), g.sigma_px, "must be positive")?;
-        check(g.amplitude_dn.is_finite(), &f("amplitude_dn"), g.amplitude_dn, "must be finite")?;
+        check(
+            g.center_px.iter().all(|v| v.is_finite()),
+            &f("center_px"),
+            g.center_px.x,
+            "must be finite",
+        )?;
+        check(
+            g.sigma_px.is_finite() && g.sigma_px > 0.0,
+            &f("sigma_px"),
+            g.sigma_px,
+            "must be positive",
+        )?;
+        check(
+            g.amplitude_dn.is_finite(),
+            &f("amplitude_dn"),
+            g.amplitude_dn,
+            "must be finite",
+        )?;
     }
     for (i, c) in o.occluders.iter().enumerate() {
         let f = |name: &str| format!("occluders[{i}].{name}");
-        check(c.center_px.iter().all(|v| v.is_finite()), &f("center_px"), c.center_px.x, "must be finite")?;
+        check(
+            c.center_px.iter().all(|v| v.is_finite()),
+            &f("center_px"),
+            c.center_px.x,
+            "must be finite",
+        )?;
         for r in c.radii_px.iter() {
-            check(r.is_finite() && *r > 0.0, &f("radii_px"), *r, "must be positive")?;
+            check(
+                r.is_finite() && *r > 0.0,
+                &f("radii_px"),
+                *r,
+                "must be positive",
+            )?;
         }
-        check(c.angle_rad.is_finite(), &f("angle_rad"), c.angle_rad, "must be finite")?;
-        check(c.level_dn.is_finite(), &f("level_dn"), c.level_dn, "must be finite")?;
-        check(nonneg(c.softness_px), &f("softness_px"), c.softness_px, "must be finite and ≥ 0")?;
+        check(
+            c.angle_rad.is_finite(),
+            &f("angle_rad"),
+            c.angle_rad,
+            "must be finite",
+        )?;
+        check(
+            c.level_dn.is_finite(),
+            &f("level_dn"),
+            c.level_dn,
+            "must be finite",
+        )?;
+        check(
+            nonneg(c.softness_px),
+            &f("softness_px"),
+            c.softness_px,
+            "must be finite and ≥ 0",
+        )?;
     }
     Ok(())
 }
@@ -334,7 +419,12 @@ struct PlateScene {
 }
 
 impl PlateScene {
-    fn new(pose: &Isometry3<f64>, layout: &BoardLayout, family: &TagFamily, o: &RenderOptions) -> Self {
+    fn new(
+        pose: &Isometry3<f64>,
+        layout: &BoardLayout,
+        family: &TagFamily,
+        o: &RenderOptions,
+    ) -> Self {
         let rt = pose.rotation.to_rotation_matrix().matrix().transpose();
         let rtt = rt * pose.translation.vector;
         let half = layout.tag_size / 2.0;
@@ -347,7 +437,11 @@ impl PlateScene {
                 let bm = family.bitmap(t.id).unwrap_or_default();
                 let cells = (0..n * n)
                     .map(|k| {
-                        let white = bm.get(k / n).and_then(|r| r.get(k % n)).copied().unwrap_or(false);
+                        let white = bm
+                            .get(k / n)
+                            .and_then(|r| r.get(k % n))
+                            .copied()
+                            .unwrap_or(false);
                         if white {
                             o.white
                         } else {
@@ -368,7 +462,10 @@ impl PlateScene {
         // Buckets at least as large as a tag's circumscribed circle, so each tag touches ≤ 4 of them;
         // larger if the layout is so spread out that the grid would exceed 1024² buckets.
         let r = outer * std::f64::consts::SQRT_2;
-        let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+        let (mut lo, mut hi) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
         for t in &tags {
             lo = lo.inf(&Vector2::new(t.x - r, t.y - r));
             hi = hi.sup(&Vector2::new(t.x + r, t.y + r));
@@ -423,18 +520,22 @@ impl PlateScene {
         let q = self.rt * Vector3::new(xn.x, xn.y, 1.0);
         // The ray λ·d meets z_plate = 0 at λ = (Rᵀt)_z / (Rᵀd)_z; only λ > 0 is in front of the camera.
         let lambda = self.rtt.z / q.z;
-        if !(lambda > 0.0 && lambda.is_finite()) {
+        if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
             return None;
         }
         let px = lambda * q.x - self.rtt.x;
         let py = lambda * q.y - self.rtt.y;
         let bx = (px - self.origin.x) * self.inv_bucket;
         let by = (py - self.origin.y) * self.inv_bucket;
-        if !(bx >= 0.0 && by >= 0.0 && bx < self.nbx as f64 && by < self.nby as f64) {
+        let inside = (0.0..self.nbx as f64).contains(&bx) && (0.0..self.nby as f64).contains(&by);
+        if !inside {
             return None;
         }
         let b = by as usize * self.nbx + bx as usize;
-        let (s, e) = (self.bucket_start[b] as usize, self.bucket_start[b + 1] as usize);
+        let (s, e) = (
+            self.bucket_start[b] as usize,
+            self.bucket_start[b + 1] as usize,
+        );
         let mut quiet = false;
         for &ti in &self.bucket_tags[s..e] {
             let t = &self.tags[ti as usize];
@@ -444,8 +545,10 @@ impl PlateScene {
             let ly = -t.sin * dx + t.cos * dy;
             if lx.abs() < self.half && ly.abs() < self.half {
                 let last = self.width_at_border - 1;
-                let col = (((lx + self.half) * self.inv_cell) as usize).min(last) + self.border_start;
-                let row = (((ly + self.half) * self.inv_cell) as usize).min(last) + self.border_start;
+                let col =
+                    (((lx + self.half) * self.inv_cell) as usize).min(last) + self.border_start;
+                let row =
+                    (((ly + self.half) * self.inv_cell) as usize).min(last) + self.border_start;
                 return Some(t.cells[row * self.total_width + col]);
             }
             quiet |= lx.abs() < self.outer && ly.abs() < self.outer;
@@ -486,7 +589,10 @@ impl RayGrid {
         let cells_y = (h as f64 / GRID_PX).ceil() as usize;
         let (nx, ny) = (cells_x + 3, cells_y + 3);
         let node_uv = |i: usize, j: usize| {
-            Vector2::new(-0.5 + GRID_PX * (i as f64 - 1.0), -0.5 + GRID_PX * (j as f64 - 1.0))
+            Vector2::new(
+                -0.5 + GRID_PX * (i as f64 - 1.0),
+                -0.5 + GRID_PX * (j as f64 - 1.0),
+            )
         };
         let mut nodes = Vec::with_capacity(nx * ny);
         for j in 0..ny {
@@ -575,7 +681,9 @@ fn sample_image(
             let (cj, wy) = RayGrid::locate(vs, grid.cells_y);
             // Interpolating the node rows first makes each sample's interpolation a 4-point one.
             for (i, rn) in row_nodes.iter_mut().enumerate() {
-                *rn = (0..4).fold(Vector2::zeros(), |a, k| a + grid.nodes[(cj + k - 1) * grid.nx + i] * wy[k]);
+                *rn = (0..4).fold(Vector2::zeros(), |a, k| {
+                    a + grid.nodes[(cj + k - 1) * grid.nx + i] * wy[k]
+                });
             }
             let ok_row = &grid.ok[cj * grid.nx..(cj + 1) * grid.nx];
             for (k, &(u, ci, wx)) in cols.iter().enumerate() {
@@ -605,7 +713,6 @@ fn sample_image(
     }
     out
 }
-
 
 /// A background evaluated row by row: a constant, or a sum of random plane waves split with
 /// sin(a + b) = sin a·cos b + cos a·sin b into per-column and per-row tables, so a pixel costs a few
@@ -700,7 +807,11 @@ fn gaussian_blur(img: &mut [f64], w: usize, h: usize, sigma: f64) {
             *p = row[i.saturating_sub(r).min(w - 1)];
         }
         for (x, t) in tmp[y * w..(y + 1) * w].iter_mut().enumerate() {
-            *t = k.iter().zip(&pad[x..x + 2 * r + 1]).map(|(a, b)| a * b).sum();
+            *t = k
+                .iter()
+                .zip(&pad[x..x + 2 * r + 1])
+                .map(|(a, b)| a * b)
+                .sum();
         }
     }
     // Vertical pass back into img, row by row for cache-friendly access.
@@ -740,7 +851,10 @@ fn clip_range(c: f64, r: f64, n: usize) -> Option<(usize, usize)> {
 /// Adds a Gaussian glare blob (within 5σ, beyond which it is below 4e-6 of its peak).
 fn add_glare(dn: &mut [f64], w: usize, h: usize, g: &Glare) {
     let r = 5.0 * g.sigma_px;
-    let (Some((x0, x1)), Some((y0, y1))) = (clip_range(g.center_px.x, r, w), clip_range(g.center_px.y, r, h)) else {
+    let (Some((x0, x1)), Some((y0, y1))) = (
+        clip_range(g.center_px.x, r, w),
+        clip_range(g.center_px.y, r, h),
+    ) else {
         return;
     };
     let inv = 1.0 / (2.0 * g.sigma_px * g.sigma_px);
@@ -757,7 +871,10 @@ fn add_glare(dn: &mut [f64], w: usize, h: usize, g: &Glare) {
 fn draw_occluder(dn: &mut [f64], w: usize, h: usize, o: &Occluder) {
     let edge = o.softness_px.max(1.0);
     let reach = o.radii_px.x.max(o.radii_px.y) + edge;
-    let (Some((x0, x1)), Some((y0, y1))) = (clip_range(o.center_px.x, reach, w), clip_range(o.center_px.y, reach, h)) else {
+    let (Some((x0, x1)), Some((y0, y1))) = (
+        clip_range(o.center_px.x, reach, w),
+        clip_range(o.center_px.y, reach, h),
+    ) else {
         return;
     };
     let (sin, cos) = o.angle_rad.sin_cos();
@@ -769,10 +886,565 @@ fn draw_occluder(dn: &mut [f64], w: usize, h: usize, o: &Occluder) {
             let k = ((ex / a).powi(2) + (ey / b).powi(2)).sqrt();
             // First-order signed distance to the ellipse: (k − 1)/|∇k|, exact on the axes.
             let grad = ((ex / (a * a)).powi(2) + (ey / (b * b)).powi(2)).sqrt();
-            let dist = if grad * k > 1e-12 { (k - 1.0) * k / grad } else { -a.min(b) };
+            let dist = if grad * k > 1e-12 {
+                (k - 1.0) * k / grad
+            } else {
+                -a.min(b)
+            };
             let alpha = (0.5 - dist / edge).clamp(0.0, 1.0);
             let p = &mut dn[y * w + x];
             *p += alpha * (o.level_dn - *p);
         }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests fail loudly on unexpected errors
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+    use std::path::Path;
+    use std::time::Instant;
+
+    /// Pinhole + radial (k1, k2) distortion with a Newton inverse: enough to test the renderer without
+    /// fingereye-sense's camera model.
+    struct RadialLens {
+        w: u32,
+        h: u32,
+        f: f64,
+        c: Vector2<f64>,
+        k1: f64,
+        k2: f64,
+    }
+
+    impl Lens for RadialLens {
+        fn width(&self) -> u32 {
+            self.w
+        }
+        fn height(&self) -> u32 {
+            self.h
+        }
+        fn normalized_to_pixel(&self, xn: Vector2<f64>) -> Vector2<f64> {
+            let r2 = xn.norm_squared();
+            xn * (self.f * (1.0 + self.k1 * r2 + self.k2 * r2 * r2)) + self.c
+        }
+        fn pixel_to_normalized(&self, uv: Vector2<f64>) -> Option<Vector2<f64>> {
+            let xd = (uv - self.c) / self.f;
+            let rd = xd.norm();
+            if rd == 0.0 {
+                return Some(xd);
+            }
+            // Solve r·(1 + k1 r² + k2 r⁴) = rd for the undistorted radius r.
+            let mut r = rd;
+            for _ in 0..30 {
+                let r2 = r * r;
+                let g = r * (1.0 + self.k1 * r2 + self.k2 * r2 * r2) - rd;
+                let dg = 1.0 + 3.0 * self.k1 * r2 + 5.0 * self.k2 * r2 * r2;
+                if dg <= 0.0 {
+                    return None;
+                }
+                let step = g / dg;
+                r -= step;
+                if step.abs() < 1e-16 {
+                    break;
+                }
+            }
+            Some(xd * (r / rd))
+        }
+    }
+
+    fn gt_lens() -> RadialLens {
+        RadialLens {
+            w: 640,
+            h: 480,
+            f: 190.0,
+            c: Vector2::new(319.5, 239.5),
+            k1: -0.15,
+            k2: 0.03,
+        }
+    }
+
+    fn data(name: &str) -> Option<std::path::PathBuf> {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/data/tags")
+            .join(name);
+        if p.exists() {
+            Some(p)
+        } else {
+            println!("note: {} is absent; skipping", p.display());
+            None
+        }
+    }
+
+    fn pose_from(rvec: &serde_json::Value, tvec_mm: &serde_json::Value) -> Isometry3<f64> {
+        let r: Vec<f64> = serde_json::from_value(rvec.clone()).unwrap();
+        let t: Vec<f64> = serde_json::from_value(tvec_mm.clone()).unwrap();
+        Isometry3::from_parts(
+            Translation3::new(t[0] * 1e-3, t[1] * 1e-3, t[2] * 1e-3),
+            UnitQuaternion::from_scaled_axis(Vector3::new(r[0], r[1], r[2])),
+        )
+    }
+
+    /// A plate 10 mm in front of the camera, slightly tilted.
+    fn default_pose() -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(0.0002, 0.0008, 0.0099),
+            UnitQuaternion::from_scaled_axis(Vector3::new(-0.06, 0.015, -0.02)),
+        )
+    }
+
+    fn gt() -> Option<(serde_json::Value, BoardLayout)> {
+        let (g, l) = (data("gt.json")?, data("layout.toml")?);
+        let gt = serde_json::from_str(&std::fs::read_to_string(g).unwrap()).unwrap();
+        Some((gt, BoardLayout::load(&l).unwrap()))
+    }
+
+    #[test]
+    fn project_corners_reproduces_ground_truth() {
+        let Some((gt, layout)) = gt() else {
+            return;
+        };
+        let lens = gt_lens();
+        let mut worst = 0.0f64;
+        for f in gt["frames"].as_array().unwrap() {
+            let pose = pose_from(&f["rvec"], &f["tvec"]);
+            let got = project_corners(&lens, &pose, &layout);
+            assert_eq!(got.len(), 35);
+            for (id, px, inside) in &got {
+                let want = &f["corners"][*id as usize];
+                for (k, p) in px.iter().enumerate() {
+                    let w =
+                        Vector2::new(want[k][0].as_f64().unwrap(), want[k][1].as_f64().unwrap());
+                    worst = worst.max((p - w).abs().max());
+                }
+                assert_eq!(*inside, f["in_image"][*id as usize].as_bool().unwrap());
+            }
+        }
+        // gt.json stores corners with 5 decimals, so 5e-6 px is the rounding floor.
+        println!("project_corners vs gt.json, all 50 frames: max |error| {worst:.2e} px");
+        assert!(worst < 5.1e-6, "{worst}");
+    }
+
+    #[test]
+    fn black_border_is_dark_and_quiet_zone_bright() {
+        let family = TagFamily::tag25h9();
+        let (layout, pose) = match gt() {
+            Some((gt, l)) => (
+                l,
+                pose_from(&gt["frames"][0]["rvec"], &gt["frames"][0]["tvec"]),
+            ),
+            None => (BoardLayout::fingereye_default(), default_pose()),
+        };
+        let lens = gt_lens();
+        let opts = RenderOptions::default();
+        let img = render_plate(&lens, &pose, &layout, &family, &opts).unwrap();
+        let h = layout.tag_size / 2.0;
+        let cell = layout.tag_size / 7.0;
+        let pixel_at = |tag: usize, local: Vector2<f64>| {
+            let p = layout.local_to_plate(&layout.tags[tag], local);
+            let c = pose * Point3::new(p.x, p.y, 0.0);
+            let uv = lens.normalized_to_pixel(Vector2::new(c.x / c.z, c.y / c.z));
+            img.get_pixel(uv.x.round() as u32, uv.y.round() as u32)[0]
+        };
+        for tag in [0, 17, 34] {
+            // Middle of the left and top border cells, and the middle of the quiet band beside them.
+            let dark = [
+                Vector2::new(-h + cell / 2.0, 0.0),
+                Vector2::new(0.0, -h + cell / 2.0),
+            ];
+            let bright = [
+                Vector2::new(-h - opts.quiet_zone / 2.0, 0.0),
+                Vector2::new(0.0, h + opts.quiet_zone / 2.0),
+            ];
+            for d in dark {
+                assert!(
+                    pixel_at(tag, d) < 60,
+                    "tag {tag} border {}",
+                    pixel_at(tag, d)
+                );
+            }
+            for b in bright {
+                assert!(
+                    pixel_at(tag, b) > 180,
+                    "tag {tag} quiet {}",
+                    pixel_at(tag, b)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_same_image_other_seed_other_noise() {
+        let family = TagFamily::tag25h9();
+        let layout = BoardLayout::fingereye_default();
+        let lens = RadialLens {
+            w: 160,
+            h: 120,
+            f: 60.0,
+            c: Vector2::new(79.5, 59.5),
+            k1: -0.15,
+            k2: 0.03,
+        };
+        let opts = RenderOptions {
+            supersample: 2,
+            seed: 5,
+            ..RenderOptions::default()
+        };
+        let a = render_plate(&lens, &default_pose(), &layout, &family, &opts).unwrap();
+        let b = render_plate(&lens, &default_pose(), &layout, &family, &opts).unwrap();
+        assert_eq!(a, b);
+        let c = render_plate(
+            &lens,
+            &default_pose(),
+            &layout,
+            &family,
+            &RenderOptions {
+                seed: 6,
+                ..opts.clone()
+            },
+        )
+        .unwrap();
+        let differ = a.pixels().zip(c.pixels()).filter(|(p, q)| p != q).count();
+        assert!(differ > a.len() / 2, "{differ}");
+        let mean_diff: f64 = a
+            .pixels()
+            .zip(c.pixels())
+            .map(|(p, q)| (f64::from(p[0]) - f64::from(q[0])).abs())
+            .sum::<f64>()
+            / a.len() as f64;
+        // Only the noise differs (σ ≈ 7–11 DN per image at these levels), not the scene.
+        assert!(mean_diff < 20.0, "{mean_diff}");
+    }
+
+    #[test]
+    fn fronto_parallel_one_pixel_per_cell_reproduces_bitmaps() {
+        let family = TagFamily::tag25h9();
+        // 1 mm cells seen at 0.1 m by f = 100 px: 1 px per cell; cell centres land on pixel centres.
+        let lens = RadialLens {
+            w: 64,
+            h: 24,
+            f: 100.0,
+            c: Vector2::new(10.0, 10.0),
+            k1: 0.0,
+            k2: 0.0,
+        };
+        let layout = BoardLayout {
+            family: "tag25h9".to_owned(),
+            tag_size: 7e-3,
+            tags: vec![
+                crate::layout::TagPlacement {
+                    id: 0,
+                    x: 0.0,
+                    y: 0.0,
+                    theta: 0.0,
+                },
+                crate::layout::TagPlacement {
+                    id: 21,
+                    x: 0.02,
+                    y: 0.0,
+                    theta: std::f64::consts::FRAC_PI_2,
+                },
+                crate::layout::TagPlacement {
+                    id: 34,
+                    x: 0.04,
+                    y: 0.0,
+                    theta: std::f64::consts::PI,
+                },
+            ],
+        };
+        let pose = Isometry3::translation(0.0, 0.0, 0.1);
+        let opts = RenderOptions {
+            quiet_zone: 1e-3,
+            black: 0.0,
+            white: 1.0,
+            background: Background::Uniform(0.5),
+            blur_sigma_px: 0.0,
+            read_noise_dn: 0.0,
+            shot_noise: 0.0,
+            ..RenderOptions::default()
+        };
+        let img = render_plate(&lens, &pose, &layout, &family, &opts).unwrap();
+        for (k, t) in layout.tags.iter().enumerate() {
+            let bm = family.bitmap(t.id).unwrap();
+            // Tag k's bitmap cell (0, 0) is at pixel (6 + 20k, 6) before rotation.
+            let read =
+                |r: usize, c: usize| img.get_pixel(6 + 20 * k as u32 + c as u32, 6 + r as u32)[0];
+            for r in 0..9 {
+                for c in 0..9 {
+                    let v = read(r, c);
+                    assert!(v == 0 || v == 255, "tag {} pixel {r},{c} = {v}", t.id);
+                }
+            }
+            let code = family.code_from_bitmap(|r, c| read(r, c) == 255);
+            let d = family.decode(code, 0).unwrap();
+            // θ = kπ/2 shows the bitmap turned k quarter turns clockwise (y down).
+            assert_eq!((d.id, d.rotation as usize), (t.id, k), "tag {}", t.id);
+            // Pixel-exact: the image is the bitmap turned k times (new[r][c] = old[N−1−c][r]).
+            let mut want = bm;
+            for _ in 0..k {
+                let old = want.clone();
+                for (r, row) in want.iter_mut().enumerate() {
+                    for (c, cell) in row.iter_mut().enumerate() {
+                        *cell = old[8 - c][r];
+                    }
+                }
+            }
+            for (r, row) in want.iter().enumerate() {
+                for (c, &white) in row.iter().enumerate() {
+                    assert_eq!(read(r, c) == 255, white, "tag {} cell {r},{c}", t.id);
+                }
+            }
+        }
+        // Outside the quiet zones the background shows.
+        assert_eq!(img.get_pixel(0, 0)[0], 128);
+    }
+
+    #[test]
+    fn interpolated_rays_are_within_1e4_px() {
+        let lens = gt_lens();
+        let grid = RayGrid::new(&lens, 640, 480);
+        let total = grid.cells_x * grid.cells_y;
+        let ok = (1..=grid.cells_y)
+            .flat_map(|j| (1..=grid.cells_x).map(move |i| (i, j)))
+            .filter(|&(i, j)| grid.ok[j * grid.nx + i])
+            .count();
+        println!("ray grid: {ok} of {total} cells interpolated");
+        assert!(ok * 10 > total * 9);
+        let mut worst = 0.0f64;
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        for _ in 0..200_000 {
+            let uv = Vector2::new(rng.random_range(-0.5..639.5), rng.random_range(-0.5..479.5));
+            let (ci, wx) = RayGrid::locate(uv.x, grid.cells_x);
+            let (cj, wy) = RayGrid::locate(uv.y, grid.cells_y);
+            if grid.ok[cj * grid.nx + ci] {
+                let xn = grid.interpolate(ci, cj, &wx, &wy);
+                worst = worst.max((lens.normalized_to_pixel(xn) - uv).norm());
+            }
+        }
+        println!("ray grid: worst interpolation error {worst:.2e} px");
+        assert!(worst < 1e-4, "{worst}");
+    }
+
+    #[test]
+    fn renders_like_the_shared_frames() {
+        // Our renderer against the independent one that made the shared frames: inside the tags the
+        // two images must agree closely (the backgrounds differ by design).
+        let Some((gt, layout)) = gt() else {
+            return;
+        };
+        let Some(png) = data("f000_clean.png") else {
+            return;
+        };
+        let theirs = image::open(png).unwrap().to_luma8();
+        let f = &gt["frames"][0];
+        let cond = &f["cond"];
+        let pose = pose_from(&f["rvec"], &f["tvec"]);
+        let lens = gt_lens();
+        let opts = RenderOptions {
+            gain: cond["gain"].as_f64().unwrap(),
+            vignetting: cond["vignette"].as_f64().unwrap(),
+            blur_sigma_px: cond["blur"].as_f64().unwrap(),
+            ..RenderOptions::default()
+        };
+        let ours = render_plate(&lens, &pose, &layout, &TagFamily::tag25h9(), &opts).unwrap();
+        let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for (_, c, _) in project_corners(&lens, &pose, &layout) {
+            // Pixels well inside the quad (shrunk towards its centre) are print on both images.
+            let centre = (c[0] + c[1] + c[2] + c[3]) / 4.0;
+            let lo = c.iter().fold(Vector2::repeat(f64::MAX), |a, p| a.inf(p));
+            let hi = c.iter().fold(Vector2::repeat(f64::MIN), |a, p| a.sup(p));
+            for v in lo.y as u32..=hi.y as u32 {
+                for u in lo.x as u32..=hi.x as u32 {
+                    let p = Vector2::new(f64::from(u), f64::from(v));
+                    let q = centre + (p - centre) / 0.8;
+                    if !point_in_quad(q, &c) {
+                        continue;
+                    }
+                    let (a, b) = (
+                        f64::from(ours.get_pixel(u, v)[0]),
+                        f64::from(theirs.get_pixel(u, v)[0]),
+                    );
+                    n += 1.0;
+                    sa += a;
+                    sb += b;
+                    saa += a * a;
+                    sbb += b * b;
+                    sab += a * b;
+                }
+            }
+        }
+        let cov = sab / n - sa / n * sb / n;
+        let corr = cov / ((saa / n - (sa / n).powi(2)) * (sbb / n - (sb / n).powi(2))).sqrt();
+        println!("correlation with f000_clean.png inside the tags: {corr:.4} over {n} px");
+        assert!(corr > 0.9, "{corr}");
+    }
+
+    fn point_in_quad(p: Vector2<f64>, c: &[Vector2<f64>; 4]) -> bool {
+        let mut sign = 0.0;
+        for k in 0..4 {
+            let (a, b) = (c[k], c[(k + 1) % 4]);
+            let cross = (b - a).perp(&(p - a));
+            if cross * sign < 0.0 {
+                return false;
+            }
+            if cross != 0.0 {
+                sign = cross;
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn glare_and_occluders_change_the_image_where_placed() {
+        let family = TagFamily::tag25h9();
+        let layout = BoardLayout::fingereye_default();
+        let lens = gt_lens();
+        let base = RenderOptions {
+            supersample: 1,
+            read_noise_dn: 0.0,
+            shot_noise: 0.0,
+            ..RenderOptions::default()
+        };
+        let plain = render_plate(&lens, &default_pose(), &layout, &family, &base).unwrap();
+        let opts = RenderOptions {
+            glare: vec![Glare {
+                center_px: Vector2::new(100.0, 100.0),
+                sigma_px: 10.0,
+                amplitude_dn: 80.0,
+            }],
+            occluders: vec![Occluder {
+                center_px: Vector2::new(400.0, 300.0),
+                radii_px: Vector2::new(40.0, 20.0),
+                angle_rad: 0.3,
+                level_dn: 30.0,
+                softness_px: 3.0,
+            }],
+            ..base.clone()
+        };
+        let img = render_plate(&lens, &default_pose(), &layout, &family, &opts).unwrap();
+        assert_eq!(img.get_pixel(400, 300)[0], 30);
+        assert!(img.get_pixel(100, 100)[0] >= plain.get_pixel(100, 100)[0].saturating_add(75));
+        assert_eq!(img.get_pixel(600, 40), plain.get_pixel(600, 40));
+    }
+
+    #[test]
+    fn bad_options_name_the_field() {
+        let family = TagFamily::tag25h9();
+        let layout = BoardLayout::fingereye_default();
+        let lens = gt_lens();
+        let cases = [
+            (
+                RenderOptions {
+                    supersample: 0,
+                    ..Default::default()
+                },
+                "opts.supersample",
+            ),
+            (
+                RenderOptions {
+                    white: 1.5,
+                    ..Default::default()
+                },
+                "opts.white",
+            ),
+            (
+                RenderOptions {
+                    blur_sigma_px: f64::NAN,
+                    ..Default::default()
+                },
+                "opts.blur_sigma_px",
+            ),
+            (
+                RenderOptions {
+                    glare: vec![Glare {
+                        center_px: Vector2::zeros(),
+                        sigma_px: 0.0,
+                        amplitude_dn: 1.0,
+                    }],
+                    ..Default::default()
+                },
+                "opts.glare[0].sigma_px",
+            ),
+        ];
+        for (o, field) in cases {
+            let e = render_plate(&lens, &default_pose(), &layout, &family, &o)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field), "{e}");
+        }
+        let mut bad = layout.clone();
+        bad.tags[3].id = 99;
+        let e = render_plate(
+            &lens,
+            &default_pose(),
+            &bad,
+            &family,
+            &RenderOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("tags[3].id"), "{e}");
+    }
+
+    #[test]
+    fn poses_that_miss_the_plate_render_background_only() {
+        let family = TagFamily::tag25h9();
+        let layout = BoardLayout::fingereye_default();
+        let lens = gt_lens();
+        let opts = RenderOptions {
+            supersample: 1,
+            background: Background::Uniform(0.25),
+            blur_sigma_px: 0.0,
+            read_noise_dn: 0.0,
+            shot_noise: 0.0,
+            ..RenderOptions::default()
+        };
+        // Plate behind the camera, and a plate seen edge-on from within its plane.
+        for (k, pose) in [
+            Isometry3::translation(0.0, 0.0, -0.01),
+            Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, 0.01),
+                UnitQuaternion::from_scaled_axis(Vector3::new(
+                    std::f64::consts::FRAC_PI_2,
+                    0.0,
+                    0.0,
+                )),
+            ),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let img = render_plate(&lens, &pose, &layout, &family, &opts).unwrap();
+            assert!(img.pixels().all(|p| p[0] == 64));
+            // Edge-on, the corners project onto one image line: degenerate but in the image.
+            if k == 0 {
+                assert!(project_corners(&lens, &pose, &layout)
+                    .iter()
+                    .all(|(_, _, inside)| !inside));
+            }
+        }
+    }
+
+    #[test]
+    fn render_time_640x480_s4() {
+        let family = TagFamily::tag25h9();
+        let layout = BoardLayout::fingereye_default();
+        let lens = gt_lens();
+        let opts = RenderOptions::default();
+        let pose = default_pose();
+        let _ = render_plate(&lens, &pose, &layout, &family, &opts).unwrap();
+        let n = 5;
+        let t0 = Instant::now();
+        for i in 0..n {
+            let o = RenderOptions {
+                seed: i,
+                ..opts.clone()
+            };
+            let _ = render_plate(&lens, &pose, &layout, &family, &o).unwrap();
+        }
+        let per = t0.elapsed().as_secs_f64() / n as f64;
+        println!("render_plate 640×480 s=4: {:.1} ms per frame", per * 1e3);
+        // Generous: the target is 0.5 s; shared CI machines are slow and busy.
+        assert!(per < 2.0, "{per}");
     }
 }

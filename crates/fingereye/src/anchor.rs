@@ -5,7 +5,6 @@
 //! the bitmap's bottom-left (BL, BR, TR, TL in image terms for an upright tag) with pixel centres at
 //! +0.5 (`research/tag-anchors.md` §3.4); we reorder them to TL, TR, BR, BL and subtract 0.5 px.
 
-use image::GrayImage;
 use nalgebra::Vector2;
 
 /// Whether this build has the libapriltag anchor.
@@ -25,59 +24,72 @@ pub use with_lib::AprilTagAnchor;
 #[cfg(feature = "apriltag")]
 mod with_lib {
     use anyhow::{anyhow, Result};
+    use image::GrayImage;
 
     use super::*;
 
-    /// A libapriltag tag25h9 detector with its image buffer.
+    /// A libapriltag tag25h9 detector.
     pub struct AprilTagAnchor {
         detector: apriltag::Detector,
-        image: apriltag::Image,
     }
 
     impl AprilTagAnchor {
-        /// A detector for `width`×`height` frames at `decimate` (libapriltag's `quad_decimate`), one
-        /// thread, otherwise libapriltag's defaults (quad_sigma 0, refine_edges on, sharpening 0.25),
-        /// correcting up to 2 bits as pupil-apriltags does by default.
-        pub fn new(width: u32, height: u32, decimate: f32) -> Result<Self> {
+        /// A detector at `decimate` (libapriltag's `quad_decimate`), one thread, otherwise
+        /// libapriltag's defaults (quad_sigma 0, refine_edges on, sharpening 0.25), correcting up to
+        /// 2 bits as pupil-apriltags does by default.
+        pub fn new(decimate: f32) -> Result<Self> {
             let mut detector = apriltag::Detector::builder()
                 .add_family_bits(apriltag::Family::tag_25h9(), 2)
                 .build()
                 .map_err(|e| anyhow!("creating the libapriltag detector: {e}"))?;
             detector.set_thread_number(1);
             detector.set_decimation(decimate);
-            let image = apriltag::Image::zeros_with_alignment(
-                width as usize,
-                height as usize,
-                apriltag::image_buf::DEFAULT_ALIGNMENT_U8,
-            )
-            .map_err(|e| anyhow!("creating a libapriltag image: {e}"))?;
-            Ok(Self { detector, image })
+            Ok(Self { detector })
         }
 
-        /// Copies a frame into the detector's image buffer (not part of the timed detection).
-        pub fn load(&mut self, img: &GrayImage) -> Result<()> {
-            let (w, h) = (self.image.width(), self.image.height());
-            if img.width() as usize != w || img.height() as usize != h {
-                return Err(anyhow!("image is {}×{} px, the anchor was built for {w}×{h}", img.width(), img.height()));
-            }
+        /// A frame copied into libapriltag's image type (done before timing).
+        pub fn image(&self, img: &GrayImage) -> Result<apriltag::Image> {
+            let (w, h) = (img.width() as usize, img.height() as usize);
+            let mut image = apriltag::Image::zeros_with_alignment(
+                w,
+                h,
+                apriltag::image_buf::DEFAULT_ALIGNMENT_U8,
+            )
+            .map_err(|e| anyhow!("creating a {w}×{h} libapriltag image: {e}"))?;
             if w == 0 {
-                return Ok(());
+                return Ok(image);
             }
-            let stride = self.image.stride();
-            let buf = self.image.as_slice_mut();
+            let stride = image.stride();
+            let buf = image.as_slice_mut();
             for (y, row) in img.as_raw().chunks_exact(w).enumerate() {
                 buf[y * stride..y * stride + w].copy_from_slice(row);
             }
-            Ok(())
+            Ok(image)
         }
 
-        /// Detects tags in the loaded frame: (id, corners in our convention).
-        pub fn detect(&mut self) -> Vec<(u32, [Vector2<f64>; 4])> {
+        /// Detects tags: (id, corners in our convention).
+        pub fn detect(&mut self, image: &apriltag::Image) -> Vec<(u32, [Vector2<f64>; 4])> {
             self.detector
-                .detect(&self.image)
+                .detect(image)
                 .iter()
                 .map(|d| (d.id() as u32, corners_from_apriltag(d.corners())))
                 .collect()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn apriltag_corners_become_tl_tr_br_bl_with_opencv_centres() {
+        // libapriltag for an upright tag: BL, BR, TR, TL with pixel centres at +0.5.
+        let p = [[10.5, 20.5], [20.5, 20.5], [20.5, 10.5], [10.5, 10.5]];
+        let c = corners_from_apriltag(p);
+        let want = [(10.0, 10.0), (20.0, 10.0), (20.0, 20.0), (10.0, 20.0)];
+        for (k, (got, (x, y))) in c.iter().zip(want).enumerate() {
+            assert_eq!((got.x, got.y), (x, y), "corner {k}");
         }
     }
 }

@@ -6,7 +6,7 @@ use clap::{Args, Parser, Subcommand};
 
 /// FingerEye: plate pose and deformation from a fingertip camera's tag array.
 #[derive(Debug, Parser)]
-#[command(name = "fingereye", version, about, long_about = None)]
+#[command(name = "fingereye", version)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]

@@ -74,7 +74,8 @@ pub struct GroundTruth {
 impl GroundTruth {
     /// Reads `gt.json`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         Self::from_json_str(&text).with_context(|| format!("ground truth {}", path.display()))
     }
 
@@ -137,7 +138,12 @@ pub struct DetectionScore {
 
 impl DetectionScore {
     /// Scores one frame's detections `(id, corners)` against its truth.
-    pub fn add(&mut self, ids: &[u32], truth: &FrameTruth, detections: &[(u32, [Vector2<f64>; 4])]) {
+    pub fn add(
+        &mut self,
+        ids: &[u32],
+        truth: &FrameTruth,
+        detections: &[(u32, [Vector2<f64>; 4])],
+    ) {
         let mut seen = vec![false; ids.len()];
         for (id, corners) in detections {
             let Some(k) = ids.iter().position(|i| i == id) else {
@@ -145,7 +151,10 @@ impl DetectionScore {
                 continue;
             };
             let tc = &truth.corners[k];
-            let good = corners.iter().zip(tc).all(|(c, t)| (c - t).norm() <= MATCH_PX && c.iter().all(|v| v.is_finite()));
+            let good = corners
+                .iter()
+                .zip(tc)
+                .all(|(c, t)| (c - t).norm() <= MATCH_PX && c.iter().all(|v| v.is_finite()));
             if !good {
                 self.bad += 1;
                 continue;
@@ -194,8 +203,16 @@ pub struct ScoreByKind {
 
 impl ScoreByKind {
     /// Scores one frame into its kind's entry.
-    pub fn add(&mut self, ids: &[u32], truth: &FrameTruth, detections: &[(u32, [Vector2<f64>; 4])]) {
-        self.kinds.entry(truth.kind.clone()).or_default().add(ids, truth, detections);
+    pub fn add(
+        &mut self,
+        ids: &[u32],
+        truth: &FrameTruth,
+        detections: &[(u32, [Vector2<f64>; 4])],
+    ) {
+        self.kinds
+            .entry(truth.kind.clone())
+            .or_default()
+            .add(ids, truth, detections);
     }
 
     /// The merged score of the given kinds (all kinds when `kinds` is empty).
@@ -222,7 +239,14 @@ mod tests {
     use super::*;
 
     fn truth() -> FrameTruth {
-        let sq = |x: f64| [Vector2::new(x, 0.0), Vector2::new(x + 10.0, 0.0), Vector2::new(x + 10.0, 10.0), Vector2::new(x, 10.0)];
+        let sq = |x: f64| {
+            [
+                Vector2::new(x, 0.0),
+                Vector2::new(x + 10.0, 0.0),
+                Vector2::new(x + 10.0, 10.0),
+                Vector2::new(x, 10.0),
+            ]
+        };
         FrameTruth {
             file: "a.png".into(),
             kind: "clean".into(),
@@ -241,11 +265,19 @@ mod tests {
             &[0, 1],
             &t,
             &[
-                (0, off(t.corners[0], 0.5)),                                              // good, 0.5 px
-                (0, off(t.corners[0], 0.5)),                                              // duplicate
-                (1, off(t.corners[1], 4.0)),                                              // bad: > 3 px
-                (7, t.corners[0]),                                                        // bad: unknown id
-                (1, [t.corners[1][1], t.corners[1][2], t.corners[1][3], t.corners[1][0]]), // bad: order
+                (0, off(t.corners[0], 0.5)), // good, 0.5 px
+                (0, off(t.corners[0], 0.5)), // duplicate
+                (1, off(t.corners[1], 4.0)), // bad: > 3 px
+                (7, t.corners[0]),           // bad: unknown id
+                (
+                    1,
+                    [
+                        t.corners[1][1],
+                        t.corners[1][2],
+                        t.corners[1][3],
+                        t.corners[1][0],
+                    ],
+                ), // bad: order
             ],
         );
         assert_eq!((s.visible, s.found, s.bad, s.corners), (1, 1, 3, 4));

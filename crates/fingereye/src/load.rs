@@ -36,7 +36,12 @@ impl Board {
 
     /// The plate-plane extent of the tags' black squares, (min x, min y, max x, max y) in metres.
     pub fn extent_m(&self) -> [f64; 4] {
-        let mut e = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut e = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for t in &self.layout.tags {
             for c in self.layout.corners(t) {
                 e[0] = e[0].min(c.x);
@@ -68,15 +73,12 @@ impl Board {
 
 /// Parses and validates a camera model from TOML text.
 pub fn camera_from_str(text: &str) -> Result<CameraModel> {
-    let camera = CameraModel::from_toml_str(text)?;
-    camera.validate()?;
-    Ok(camera)
+    Ok(CameraModel::from_toml_str(text)?)
 }
 
-/// Reads, parses and validates a camera model TOML file.
+/// Reads, parses and validates a camera model TOML file (the error names the file and the field).
 pub fn load_camera(path: &Path) -> Result<CameraModel> {
-    let text = read_text(path, "camera model")?;
-    camera_from_str(&text).with_context(|| format!("camera model {}", path.display()))
+    Ok(CameraModel::load(path)?)
 }
 
 /// Parses a layout from TOML text, looks up its family and validates it.
@@ -84,15 +86,22 @@ pub fn board_from_str(text: &str) -> Result<Board> {
     Board::from_layout(BoardLayout::from_toml_str(text)?)
 }
 
-/// Reads a layout TOML file, looks up its family and validates it.
+/// Reads a layout TOML file, looks up its family and validates it (the error names the file and the
+/// field).
 pub fn load_board(path: &Path) -> Result<Board> {
-    let text = read_text(path, "layout")?;
-    board_from_str(&text).with_context(|| format!("layout {}", path.display()))
+    let layout = BoardLayout::load(path)?;
+    Board::from_layout(layout).with_context(|| format!("layout {}", path.display()))
 }
 
 /// Parses and validates a sensor configuration from TOML text (every field has a default).
+///
+/// Implementation note: parsed here rather than with `SensorConfig::from_toml_str`, whose error keeps
+/// only the parser's short message and so loses the line and key of a wrongly typed value.
 pub fn sensor_config_from_str(text: &str) -> Result<SensorConfig> {
-    Ok(SensorConfig::from_toml_str(text)?)
+    let cfg: SensorConfig = toml::from_str(text)
+        .map_err(|e| anyhow::anyhow!("cannot parse sensor config: {}", e.to_string().trim_end()))?;
+    cfg.validate()?;
+    Ok(cfg)
 }
 
 /// The sensor configuration from `path`, or the defaults when `None`.
@@ -101,7 +110,8 @@ pub fn load_sensor_config(path: Option<&Path>) -> Result<SensorConfig> {
         None => Ok(SensorConfig::default()),
         Some(path) => {
             let text = read_text(path, "sensor config")?;
-            sensor_config_from_str(&text).with_context(|| format!("sensor config {}", path.display()))
+            sensor_config_from_str(&text)
+                .with_context(|| format!("sensor config {}", path.display()))
         }
     }
 }

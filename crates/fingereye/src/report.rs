@@ -45,7 +45,10 @@ impl PoseJson {
     pub fn from_isometry(camera_from_plate: &Isometry3<f64>) -> Self {
         let r = camera_from_plate.rotation.scaled_axis();
         let t = camera_from_plate.translation.vector * 1000.0;
-        Self { rvec: [r.x, r.y, r.z], tvec_mm: [t.x, t.y, t.z] }
+        Self {
+            rvec: [r.x, r.y, r.z],
+            tvec_mm: [t.x, t.y, t.z],
+        }
     }
 }
 
@@ -62,7 +65,10 @@ impl From<&Deformation> for DeformationJson {
     fn from(d: &Deformation) -> Self {
         let t = d.translation * 1000.0;
         let r = d.rotation;
-        Self { t_mm: [t.x, t.y, t.z], rot_rad: [r.x, r.y, r.z] }
+        Self {
+            t_mm: [t.x, t.y, t.z],
+            rot_rad: [r.x, r.y, r.z],
+        }
     }
 }
 
@@ -119,9 +125,16 @@ impl SenseLine {
             tags: report
                 .tags
                 .iter()
-                .map(|t| TagJson { id: t.id, corners: t.corners.map(|c| [c.x, c.y]), used: t.used })
+                .map(|t| TagJson {
+                    id: t.id,
+                    corners: t.corners.map(|c| [c.x, c.y]),
+                    used: t.used,
+                })
                 .collect(),
-            pose: report.pose.as_ref().map(|p| PoseJson::from_isometry(&p.camera_from_plate)),
+            pose: report
+                .pose
+                .as_ref()
+                .map(|p| PoseJson::from_isometry(&p.camera_from_plate)),
             reproj_rms_px: report.pose.as_ref().map(|p| p.rms_px),
             tags_used: report.pose.as_ref().map_or(0, |p| p.tags_used),
             valid: report.valid,
@@ -135,19 +148,30 @@ impl SenseLine {
     /// The compact one-line JSON text.
     pub fn to_json(&self) -> String {
         // Serialising these plain structs cannot fail (no maps with non-string keys).
-        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"file\":{:?},\"error\":{:?},\"valid\":false}}", self.file, e.to_string()))
+        serde_json::to_string(self).unwrap_or_else(|e| {
+            format!(
+                "{{\"file\":{:?},\"error\":{:?},\"valid\":false}}",
+                self.file,
+                e.to_string()
+            )
+        })
     }
 }
 
 impl ErrorLine {
     /// The line for `file` with the error chain of `err`.
     pub fn new(file: &str, err: &anyhow::Error) -> Self {
-        Self { file: file.to_owned(), error: format!("{err:#}"), valid: false }
+        Self {
+            file: file.to_owned(),
+            error: format!("{err:#}"),
+            valid: false,
+        }
     }
 
     /// The compact one-line JSON text.
     pub fn to_json(&self) -> String {
-        serde_json::to_string(self).unwrap_or_else(|_| format!("{{\"file\":{:?},\"valid\":false}}", self.file))
+        serde_json::to_string(self)
+            .unwrap_or_else(|_| format!("{{\"file\":{:?},\"valid\":false}}", self.file))
     }
 }
 
@@ -161,7 +185,13 @@ pub fn duration_us(d: Duration) -> u64 {
 pub fn human_line(file: &str, report: &FrameReport) -> String {
     let mut s = String::new();
     let used = report.pose.as_ref().map_or(0, |p| p.tags_used);
-    let _ = write!(s, "{file}  {:<7}  tags {:>2}/{:<2}", mode_name(report.mode), report.tags.len(), used);
+    let _ = write!(
+        s,
+        "{file}  {:<7}  tags {:>2}/{:<2}",
+        mode_name(report.mode),
+        report.tags.len(),
+        used
+    );
     match &report.pose {
         Some(p) => {
             let t = p.camera_from_plate.translation.vector * 1000.0;

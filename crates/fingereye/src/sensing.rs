@@ -29,7 +29,10 @@ impl Session {
     pub fn new(camera: CameraModel, board: &Board, config: SensorConfig) -> Result<Self> {
         let sensor = PlateSensor::new(camera, board.layout.clone(), board.family.clone(), config)
             .context("setting up the plate sensor")?;
-        Ok(Self { sensor, tared: false })
+        Ok(Self {
+            sensor,
+            tared: false,
+        })
     }
 
     /// Processes the next frame.
@@ -52,12 +55,19 @@ impl Session {
     /// Averages the valid poses collected from the tare frames into the reference, sets it and resets
     /// tracking for the frames that follow.
     pub fn finish_tare(&mut self, poses: &[Isometry3<f64>], frames: usize) -> Result<TareSummary> {
-        let reference = TareReference::from_poses(poses)
-            .with_context(|| format!("tare: {} of {frames} tare images gave a valid pose", poses.len()))?;
+        let reference = TareReference::from_poses(poses).with_context(|| {
+            format!(
+                "tare: {} of {frames} tare images gave a valid pose",
+                poses.len()
+            )
+        })?;
         self.sensor.set_reference(reference);
         self.sensor.reset_tracking();
         self.tared = true;
-        Ok(TareSummary { frames, valid: poses.len() })
+        Ok(TareSummary {
+            frames,
+            valid: poses.len(),
+        })
     }
 
     /// Tares over in-memory frames (the valid poses of `images`, processed in order from a fresh state).
@@ -65,7 +75,9 @@ impl Session {
         self.begin_tare();
         let mut poses = Vec::with_capacity(images.len());
         for (i, img) in images.iter().enumerate() {
-            let report = self.process(img).with_context(|| format!("tare frame {i}"))?;
+            let report = self
+                .process(img)
+                .with_context(|| format!("tare frame {i}"))?;
             if let (true, Some(p)) = (report.valid, &report.pose) {
                 poses.push(p.camera_from_plate);
             }

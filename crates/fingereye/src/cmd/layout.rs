@@ -13,10 +13,13 @@ use crate::load;
 pub fn run(args: &LayoutArgs) -> Result<ExitCode> {
     if let Some(path) = &args.check {
         let board = load::load_board(path)?;
-        println!("{}: ok: {}", path.display(), board.summary());
+        outln!("{}: ok: {}", path.display(), board.summary());
     } else {
         let text = BoardLayout::fingereye_default().to_toml_string();
-        std::io::stdout().lock().write_all(text.as_bytes()).context("writing the layout to stdout")?;
+        std::io::stdout()
+            .lock()
+            .write_all(text.as_bytes())
+            .context("writing the layout to stdout")?;
     }
     Ok(ExitCode::SUCCESS)
 }

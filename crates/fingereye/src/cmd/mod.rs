@@ -7,6 +7,27 @@ use anyhow::Result;
 
 use crate::cli::{BenchTarget, Cli, Command};
 
+/// `println!` to stdout that returns an error (for `?`) instead of panicking when stdout is closed,
+/// e.g. by `fingereye ... | head`.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        anyhow::Context::context(
+            std::io::Write::write_fmt(&mut std::io::stdout(), format_args!("{}\n", format_args!($($arg)*))),
+            "writing to stdout",
+        )?
+    };
+}
+
+/// `print!` counterpart of [`outln!`].
+macro_rules! out {
+    ($($arg:tt)*) => {
+        anyhow::Context::context(
+            std::io::Write::write_fmt(&mut std::io::stdout(), format_args!($($arg)*)),
+            "writing to stdout",
+        )?
+    };
+}
+
 pub mod bench;
 pub mod demo;
 pub mod layout;

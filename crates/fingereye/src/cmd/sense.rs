@@ -25,15 +25,19 @@ pub fn run(args: &SenseArgs) -> Result<ExitCode> {
         let mut poses = Vec::with_capacity(args.tare.len());
         for path in &args.tare {
             let img = load::load_gray(path).context("tare image")?;
-            let report = session.process(&img).with_context(|| format!("tare image {}", path.display()))?;
+            let report = session
+                .process(&img)
+                .with_context(|| format!("tare image {}", path.display()))?;
             match (&report.pose, report.valid) {
                 (Some(p), true) => poses.push(p.camera_from_plate),
-                _ => tracing::warn!(file = %path.display(), "tare image has no valid pose; left out of the tare"),
+                _ => {
+                    tracing::warn!(file = %path.display(), "tare image has no valid pose; left out of the tare")
+                }
             }
         }
         let tare = session.finish_tare(&poses, args.tare.len())?;
         if !args.json {
-            println!("tare: {} of {} images valid", tare.valid, tare.frames);
+            outln!("tare: {} of {} images valid", tare.valid, tare.frames);
         }
     }
 
@@ -52,7 +56,8 @@ pub fn run(args: &SenseArgs) -> Result<ExitCode> {
             Err(err) => {
                 failed += 1;
                 if args.json {
-                    writeln!(out, "{}", ErrorLine::new(&file, &err).to_json()).context("writing to stdout")?;
+                    writeln!(out, "{}", ErrorLine::new(&file, &err).to_json())
+                        .context("writing to stdout")?;
                 } else {
                     writeln!(out, "{file}  error: {err:#}").context("writing to stdout")?;
                 }
@@ -74,16 +79,32 @@ pub fn run(args: &SenseArgs) -> Result<ExitCode> {
             .context("writing to stdout")?;
         }
         if failed > 0 {
-            writeln!(out, "{failed} of {} images failed", args.images.len()).context("writing to stdout")?;
+            writeln!(out, "{failed} of {} images failed", args.images.len())
+                .context("writing to stdout")?;
         }
     }
-    Ok(if failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 /// Loads and processes one image: its JSON line, its text line, the processing time (s) and mode.
-fn process_one(session: &mut Session, path: &Path, file: &str) -> Result<(SenseLine, String, f64, TrackMode)> {
+fn process_one(
+    session: &mut Session,
+    path: &Path,
+    file: &str,
+) -> Result<(SenseLine, String, f64, TrackMode)> {
     let img: GrayImage = load::load_gray(path)?;
     let tared = session.is_tared();
-    let report = session.process(&img).with_context(|| format!("processing {}", path.display()))?;
-    Ok((SenseLine::new(file, report, tared), human_line(file, report), report.elapsed.as_secs_f64(), report.mode))
+    let report = session
+        .process(&img)
+        .with_context(|| format!("processing {}", path.display()))?;
+    Ok((
+        SenseLine::new(file, report, tared),
+        human_line(file, report),
+        report.elapsed.as_secs_f64(),
+        report.mode,
+    ))
 }

@@ -1,0 +1,350 @@
+//! The command line end to end: `layout`, `sense --json` on the shared frames, bad inputs, `demo`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use fingereye_tags::BoardLayout;
+use serde_json::Value;
+
+/// The `fingereye` binary under test.
+fn fingereye() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fingereye"))
+}
+
+/// Runs the binary with `args`.
+fn run(args: &[&str]) -> Output {
+    fingereye()
+        .args(args)
+        .output()
+        .expect("the fingereye binary runs")
+}
+
+/// A fresh scratch folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    dir
+}
+
+/// `shared/data/tags` beside the repository, when present.
+fn data_dir() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tags");
+    if dir.join("gt.json").is_file() {
+        Some(dir)
+    } else {
+        println!("note: {} is absent; test skipped", dir.display());
+        None
+    }
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A valid camera TOML (the demo camera).
+const CAMERA: &str = "width = 640\nheight = 480\nfx = 190.0\nfy = 190.0\ncx = 319.5\ncy = 239.5\ndistortion = [-0.15, 0.03, 0.0, 0.0, 0.0]\n";
+
+#[test]
+fn layout_default_parses_back_and_checks() {
+    let o = run(&["layout", "--default"]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let text = stdout(&o);
+    let layout = BoardLayout::from_toml_str(&text).expect("the printed layout parses");
+    assert_eq!(layout, BoardLayout::fingereye_default());
+    assert_eq!(layout.tags.len(), 35);
+
+    let dir = scratch("layout");
+    let file = dir.join("layout.toml");
+    std::fs::write(&file, &text).expect("write layout");
+    let o = run(&["layout", "--check", file.to_str().expect("utf-8 path")]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let line = stdout(&o);
+    assert!(
+        line.contains("35 tags") && line.contains("tag25h9") && line.contains("mm"),
+        "{line}"
+    );
+    assert_eq!(line.lines().count(), 1, "{line}");
+}
+
+#[test]
+fn layout_check_names_the_bad_field() {
+    let dir = scratch("layout-bad");
+    let file = dir.join("layout.toml");
+    let text = BoardLayout::fingereye_default().to_toml_string().replacen(
+        "tag_size_mm = 2",
+        "tag_size_mm = -2",
+        1,
+    );
+    std::fs::write(&file, text).expect("write layout");
+    let o = run(&["layout", "--check", file.to_str().expect("utf-8 path")]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("error: ") && err.contains("tag_size_mm") && err.contains("layout.toml"),
+        "{err}"
+    );
+}
+
+#[test]
+fn sense_json_lines_have_the_required_fields() {
+    let Some(data) = data_dir() else { return };
+    let p = |f: &str| data.join(f).to_string_lossy().into_owned();
+    let o = run(&[
+        "sense",
+        "--camera",
+        &p("camera.toml"),
+        "--layout",
+        &p("layout.toml"),
+        "--json",
+        &p("f000_clean.png"),
+        &p("f001_clean.png"),
+        &p("f030_hard.png"),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let gt: Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("gt.json")).expect("gt.json"))
+            .expect("gt parses");
+    let lines: Vec<Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect();
+    assert_eq!(lines.len(), 3);
+    for (line, file) in lines
+        .iter()
+        .zip(["f000_clean.png", "f001_clean.png", "f030_hard.png"])
+    {
+        assert_eq!(line["file"], file);
+        for key in [
+            "tags",
+            "pose",
+            "reproj_rms_px",
+            "tags_used",
+            "valid",
+            "time_us",
+            "mode",
+            "invalid_reason",
+        ] {
+            assert!(line.get(key).is_some(), "{file}: no {key:?} in {line}");
+        }
+        assert!(
+            line.get("deformation").is_none(),
+            "{file}: deformation without --tare"
+        );
+        let clean = file.contains("clean");
+        if clean {
+            assert_eq!(line["valid"], true, "{file}: {line}");
+        }
+        assert!(line["time_us"].as_u64().is_some(), "{file}: time_us");
+        let tags = line["tags"].as_array().expect("tags array");
+        assert!(tags.len() >= 30, "{file}: {} tags", tags.len());
+        for t in tags {
+            assert!(t["id"].as_u64().is_some_and(|id| id < 35), "{t}");
+            let corners = t["corners"].as_array().expect("corners");
+            assert_eq!(corners.len(), 4);
+            assert!(corners.iter().all(|c| c
+                .as_array()
+                .is_some_and(|c| c.len() == 2 && c.iter().all(Value::is_f64))));
+        }
+        let pose = &line["pose"];
+        assert_eq!(pose["rvec"].as_array().map(Vec::len), Some(3));
+        assert_eq!(pose["tvec_mm"].as_array().map(Vec::len), Some(3));
+        if !clean {
+            continue;
+        }
+        // Coarse agreement with the truth (the libraries' tests check accuracy).
+        let truth = gt["frames"]
+            .as_array()
+            .expect("frames")
+            .iter()
+            .find(|f| f["file"] == file)
+            .expect("frame in gt");
+        for i in 0..3 {
+            let (t, e) = (
+                truth["tvec"][i].as_f64().expect("gt tvec"),
+                pose["tvec_mm"][i].as_f64().expect("tvec"),
+            );
+            assert!(
+                (t - e).abs() < 0.1,
+                "{file}: tvec[{i}] {e} mm vs true {t} mm"
+            );
+        }
+    }
+    assert_eq!(lines[0]["mode"], "acquire");
+}
+
+#[test]
+fn sense_with_tare_reports_deformation_and_continues_past_bad_files() {
+    let Some(data) = data_dir() else { return };
+    let p = |f: &str| data.join(f).to_string_lossy().into_owned();
+    let dir = scratch("sense-tare");
+    let small = dir.join("small.png");
+    image::GrayImage::new(10, 10)
+        .save(&small)
+        .expect("write small png");
+    let o = run(&[
+        "sense",
+        "--camera",
+        &p("camera.toml"),
+        "--layout",
+        &p("layout.toml"),
+        "--tare",
+        &p("f040_fixed.png"),
+        &p("f041_fixed.png"),
+        &p("f042_fixed.png"),
+        "--json",
+        &p("f043_fixed.png"),
+        &p("missing.png"),
+        small.to_str().expect("utf-8 path"),
+        &p("f044_fixed.png"),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "stderr: {}", stderr(&o));
+    let lines: Vec<Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect();
+    assert_eq!(lines.len(), 4, "{}", stdout(&o));
+    for i in [0, 3] {
+        let d = &lines[i]["deformation"];
+        let t = d["t_mm"].as_array().expect("deformation t_mm");
+        assert_eq!(t.len(), 3);
+        assert_eq!(d["rot_rad"].as_array().map(Vec::len), Some(3));
+        // The fixed frames share one pose: the deformation is tiny.
+        assert!(
+            t.iter().all(|v| v.as_f64().is_some_and(|v| v.abs() < 0.01)),
+            "{d}"
+        );
+    }
+    assert_eq!(lines[1]["file"], "missing.png");
+    assert_eq!(lines[1]["valid"], false);
+    assert!(
+        lines[1]["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("missing.png")),
+        "{}",
+        lines[1]
+    );
+    assert_eq!(lines[2]["file"], "small.png");
+    assert!(
+        lines[2]["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("10") && e.contains("640")),
+        "{}",
+        lines[2]
+    );
+    assert_eq!(lines[3]["mode"], "track");
+}
+
+#[test]
+fn sense_text_mode_prints_a_line_per_image_and_timing() {
+    let Some(data) = data_dir() else { return };
+    let p = |f: &str| data.join(f).to_string_lossy().into_owned();
+    let o = run(&[
+        "sense",
+        "--camera",
+        &p("camera.toml"),
+        "--layout",
+        &p("layout.toml"),
+        &p("f000_clean.png"),
+        &p("f001_clean.png"),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.lines()
+            .next()
+            .is_some_and(|l| l.starts_with("f000_clean.png") && l.contains("acquire")),
+        "{out}"
+    );
+    assert!(
+        out.contains("timing acquire") && out.contains("timing track"),
+        "{out}"
+    );
+}
+
+#[test]
+fn bad_camera_toml_names_the_field() {
+    let dir = scratch("bad-camera");
+    let layout = dir.join("layout.toml");
+    std::fs::write(&layout, BoardLayout::fingereye_default().to_toml_string())
+        .expect("write layout");
+    let image = dir.join("frame.png");
+    image::GrayImage::new(640, 480)
+        .save(&image)
+        .expect("write png");
+    for (name, text, field) in [
+        (
+            "fx-string",
+            CAMERA.replace("fx = 190.0", "fx = \"a\""),
+            "fx",
+        ),
+        ("no-cy", CAMERA.replace("cy = 239.5\n", ""), "cy"),
+    ] {
+        let camera = dir.join(format!("{name}.toml"));
+        std::fs::write(&camera, text).expect("write camera");
+        let o = run(&[
+            "sense",
+            "--camera",
+            camera.to_str().expect("utf-8"),
+            "--layout",
+            layout.to_str().expect("utf-8"),
+            image.to_str().expect("utf-8"),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        let err = stderr(&o);
+        assert!(err.starts_with("error: "), "{name}: {err}");
+        assert!(
+            err.contains(field) && err.contains(&format!("{name}.toml")),
+            "{name}: the error must name {field:?} and the file: {err}"
+        );
+    }
+}
+
+#[test]
+fn bench_without_data_says_to_pass_data() {
+    let o = run(&["bench", "sense", "--data", "/nonexistent/fingereye-data"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("/nonexistent/fingereye-data"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
+    let dir = scratch("demo").join("run");
+    let o = run(&["demo", "--out", dir.to_str().expect("utf-8")]);
+    assert!(
+        o.status.success(),
+        "stdout: {}\nstderr: {}",
+        stdout(&o),
+        stderr(&o)
+    );
+    let out = stdout(&o);
+    assert!(
+        out.lines()
+            .next()
+            .is_some_and(|l| l.contains(dir.to_str().expect("utf-8"))),
+        "{out}"
+    );
+    for f in ["detections.png", "press_depth.png", "summary.json"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let img = image::open(dir.join("detections.png")).expect("detections.png decodes");
+    assert_eq!((img.width(), img.height()), (1280, 960));
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert!(
+        summary["summary"]["press_error_um"]["median"]
+            .as_f64()
+            .is_some_and(|v| v < 20.0),
+        "{summary}"
+    );
+    assert_eq!(summary["frames"].as_array().map(Vec::len), Some(30));
+}

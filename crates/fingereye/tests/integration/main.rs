@@ -1,0 +1,4 @@
+//! Integration tests of the `fingereye` binary and its library path, built as one test binary.
+
+mod cli;
+mod fuzz;
