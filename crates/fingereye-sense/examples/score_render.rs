@@ -24,7 +24,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let img = render_plate(&cam, &pose, &layout, &fam, &opts)?;
         let truth = project_corners(&cam, &pose, &layout);
         sensor.reset_tracking();
-        let rep = sensor.process(&img)?;
+        let rep = sensor.process(&img)?.clone();
+        let sig = sensor.blur_sigma_px();
+        if k == 0 { println!("mode {:?} tags {} σ {sig:.3}", rep.mode, rep.tags.len()); }
         n_t += rep.tags.len();
         for t in &rep.tags {
             let Some((_, c, _)) = truth.iter().find(|x| x.0 == t.id) else { continue };

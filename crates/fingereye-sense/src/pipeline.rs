@@ -138,7 +138,7 @@ pub struct FrameReport {
     pub frame: u64,
     /// How the tags were found.
     pub mode: TrackMode,
-    /// Accepted tags with corners.
+    /// Accepted tags with corners: with a valid pose, only those the pose solver kept.
     pub tags: Vec<TagReport>,
     /// Pooled plate pose, when one could be computed.
     pub pose: Option<PoseEstimate>,
@@ -287,6 +287,11 @@ impl PlateSensor {
         self.reference.as_ref()
     }
 
+    /// Effective blur σ of the edge profiles the tracker estimated on the last frame, px.
+    pub fn blur_sigma_px(&self) -> f64 {
+        self.tracker.blur_sigma_px()
+    }
+
     /// Per-frame timing statistics.
     pub fn timing(&self) -> &TimingStats {
         &self.timing
@@ -322,6 +327,9 @@ impl PlateSensor {
                 report.invalid_reason = gate(&self.cfg.quality, &pose);
                 report.valid = report.invalid_reason.is_none();
                 if report.valid {
+                    // Tags the solver rejected as outliers did not fit the board: they are not reported
+                    // (their ids stay in `pose.rejected_ids`).
+                    report.tags.retain(|t| t.used);
                     self.last_pose = Some(pose.camera_from_plate);
                     report.deformation = self.reference.as_ref().map(|r| r.deformation(&pose.camera_from_plate));
                 } else {

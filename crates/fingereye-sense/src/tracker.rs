@@ -22,7 +22,7 @@ use crate::{
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Edge samples per tag side (default: 10).
+    /// Edge samples per tag side, about one per pixel row of a 35 px tag (default: 24).
     pub samples_per_edge: usize,
     /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
     pub search_px: f64,
@@ -31,7 +31,7 @@ pub struct TrackerConfig {
     pub min_edge_fraction: f64,
     /// Edge samples farther than this from their fitted line are dropped, px (default: 0.5).
     pub outlier_px: f64,
-    /// Largest accepted RMS of the kept samples about their lines, px (default: 0.35).
+    /// Largest accepted RMS of the kept samples about their lines, px (default: 1.0).
     pub max_edge_rms_px: f64,
     /// Smallest dark-to-bright rise across an edge, DN (default: 8).
     pub min_contrast_dn: f64,
@@ -41,20 +41,26 @@ pub struct TrackerConfig {
     pub quiet_zone_mm: f64,
     /// Correct edge points for the blur of neighbouring edges (default: true).
     pub blur_correction: bool,
+    /// Median edge-fit RMS above which a frame is re-measured with matched smoothing, px (default: 0.2).
+    pub smooth_above_rms_px: f64,
+    /// σ of the smoothing across edges on noisy frames, px (default: 1.5).
+    pub noisy_smooth_px: f64,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            samples_per_edge: 10,
+            samples_per_edge: 24,
             search_px: 3.0,
             min_edge_fraction: 0.5,
             outlier_px: 0.5,
-            max_edge_rms_px: 0.35,
+            max_edge_rms_px: 1.0,
             min_contrast_dn: 8.0,
             border_px: 3.0,
             quiet_zone_mm: 0.2,
             blur_correction: true,
+            smooth_above_rms_px: 0.12,
+            noisy_smooth_px: 1.5,
         }
     }
 }
@@ -82,6 +88,12 @@ impl TrackerConfig {
         }
         if !(self.border_px.is_finite() && self.border_px >= 0.0) {
             return Err(SenseError::config("tracker.border_px", self.border_px, "must be finite and ≥ 0"));
+        }
+        if !(self.smooth_above_rms_px.is_finite() && self.smooth_above_rms_px > 0.0) {
+            return Err(SenseError::config("tracker.smooth_above_rms_px", self.smooth_above_rms_px, "must be finite and > 0"));
+        }
+        if !(self.noisy_smooth_px.is_finite() && (0.5..=4.0).contains(&self.noisy_smooth_px)) {
+            return Err(SenseError::config("tracker.noisy_smooth_px", self.noisy_smooth_px, "must lie in [0.5, 4]"));
         }
         if !(self.quiet_zone_mm.is_finite() && self.quiet_zone_mm > 0.0 && self.quiet_zone_mm < 10.0) {
             return Err(SenseError::config("tracker.quiet_zone_mm", self.quiet_zone_mm, "must lie in (0, 10)"));
@@ -152,7 +164,13 @@ pub struct Tracker {
     measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
     quads: Vec<Option<[Vector2<f64>; 4]>>,
     widths: Vec<f64>,
+    tag_rms: Vec<f64>,
+    /// Blur σ of the image's edges (blur ⊛ pixel), px.
     sigma: f64,
+    /// σ of the last measured gradient peaks (image blur ⊛ smoothing kernel), px.
+    sigma_profile: f64,
+    /// Whether the last frame was re-measured with matched smoothing.
+    noisy: bool,
 }
 
 impl Tracker {
@@ -219,7 +237,10 @@ impl Tracker {
             measured: vec![[[Measured::default(); MAX_SAMPLES]; 4]; n],
             quads: vec![None; n],
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
+            tag_rms: vec![0.0; n],
             sigma: 1.0,
+            sigma_profile: 1.1,
+            noisy: false,
         })
     }
 
@@ -228,9 +249,14 @@ impl Tracker {
         &self.cfg
     }
 
-    /// Effective blur σ of the last frame's edge profiles, px.
+    /// Blur σ of the last frame's edges (optics ⊛ pixel), px.
     pub fn blur_sigma_px(&self) -> f64 {
         self.sigma
+    }
+
+    /// Whether the last frame was noisy enough to be re-measured with matched smoothing.
+    pub fn was_noisy(&self) -> bool {
+        self.noisy
     }
 
     /// Re-measures every layout tag predicted by `camera_from_plate`, appending accepted tags to `out`.
@@ -261,17 +287,23 @@ impl Tracker {
             if !inside || !(area2 > 0.0) {
                 continue;
             }
+            // Round 1: a third of the samples with the long search; round 2: all, around the new edges.
             let mut search = self.cfg.search_px;
+            let mut stride = 3;
             let mut ok = true;
             for _round in 0..2 {
-                match self.measure_tag(image, camera, ti, &quad_n, search) {
-                    Some(q) => quad_n = q,
+                match self.measure_tag(image, camera, ti, &quad_n, search, stride, 0.0) {
+                    Some((q, rms)) => {
+                        quad_n = q;
+                        self.tag_rms[ti] = rms;
+                    }
                     None => {
                         ok = false;
                         break;
                     }
                 }
                 search = 1.5_f64.min(self.cfg.search_px);
+                stride = 1;
             }
             if !ok {
                 continue;
@@ -285,15 +317,59 @@ impl Tracker {
                 }
             }
         }
+        // [1, 2, 1]/4 smoothing of the differences adds 0.5 px² to the profile's variance.
+        let mut kernel_var = 0.5;
         if self.cfg.blur_correction {
-            self.sigma = self.estimate_sigma();
+            let sp = self.estimate_sigma(self.sigma_profile);
+            self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
+            self.sigma_profile = sp;
+        }
+        // Noisy frames: re-measure with a matched Gaussian smoothing across the edge (about half the
+        // noise of the short kernel, see `measure_profile`).
+        let mut rms_sorted = [0.0f64; 256];
+        let mut m = 0;
+        for (ti, q) in self.quads.iter().enumerate() {
+            if q.is_some() && m < rms_sorted.len() {
+                rms_sorted[m] = self.tag_rms[ti];
+                m += 1;
+            }
+        }
+        rms_sorted[..m].sort_by(f64::total_cmp);
+        self.noisy = m > 0 && rms_sorted[m / 2] > self.cfg.smooth_above_rms_px;
+        if self.noisy {
+            // The blur estimate itself is unreliable at this noise level, so the kernel is fixed.
+            let smooth = self.cfg.noisy_smooth_px;
+            kernel_var = smooth * smooth;
+            self.widths.clear();
+            for ti in 0..self.plan.len() {
+                let Some(q) = self.quads[ti] else { continue };
+                match self.measure_tag(image, camera, ti, &q, 1.5_f64.min(self.cfg.search_px), 1, smooth) {
+                    Some((q2, rms)) => {
+                        self.quads[ti] = Some(q2);
+                        self.tag_rms[ti] = rms;
+                        for side in &self.measured[ti] {
+                            for s in side.iter().take(self.cfg.samples_per_edge) {
+                                if s.ok && s.width.is_finite() && self.widths.len() < self.widths.capacity() {
+                                    self.widths.push(s.width);
+                                }
+                            }
+                        }
+                    }
+                    None => self.quads[ti] = None,
+                }
+            }
+            if self.cfg.blur_correction {
+                let sp = self.estimate_sigma((self.sigma * self.sigma + kernel_var).sqrt());
+                self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
+                self.sigma_profile = sp;
+            }
         }
         // Pass 2: blur-corrected line fits and corners.
         let before = out.len();
         for ti in 0..self.plan.len() {
             let Some(quad_n) = self.quads[ti] else { continue };
-            let sigma = self.cfg.blur_correction.then_some(self.sigma);
-            let Some((corners_n, rms)) = self.fit_tag(ti, &quad_n, sigma) else { continue };
+            let sigma = self.cfg.blur_correction.then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
+            let Some((corners_n, rms)) = self.fit_tag(ti, &quad_n, sigma, 1) else { continue };
             if rms > self.cfg.max_edge_rms_px {
                 continue;
             }
@@ -305,20 +381,24 @@ impl Tracker {
 
     /// Measures the four sides of tag `ti` around `quad_n` into `self.measured[ti]`, then fits
     /// uncorrected lines; returns the new corners.
-    fn measure_tag(&mut self, image: &GrayImage, camera: &CameraModel, ti: usize, quad_n: &[Vector2<f64>; 4], search: f64) -> Option<[Vector2<f64>; 4]> {
+    #[allow(clippy::too_many_arguments)]
+    fn measure_tag(&mut self, image: &GrayImage, camera: &CameraModel, ti: usize, quad_n: &[Vector2<f64>; 4], search: f64, stride: usize, smooth: f64) -> Option<([Vector2<f64>; 4], f64)> {
         let plan = &self.plan[ti];
         let hmat = homography4(&plan.local_corners, quad_n)?;
         let map = |p: Vector2<f64>| -> Option<Vector2<f64>> {
             let q = hmat * Vector3::new(p.x, p.y, 1.0);
             (q.z.abs() > 1e-15).then(|| Vector2::new(q.x / q.z, q.y / q.z))
         };
-        let prm = ProfileParams { search_px: search, step_px: 0.5, min_contrast_dn: self.cfg.min_contrast_dn };
+        let prm = ProfileParams { search_px: search, smooth_sigma_px: smooth, min_contrast_dn: self.cfg.min_contrast_dn };
         let ns = self.cfg.samples_per_edge;
         for s in 0..4 {
             for k in 0..ns {
                 let sp = plan.sides[s][k];
                 let slot = &mut self.measured[ti][s][k];
                 *slot = Measured::default();
+                if k % stride != stride / 2 {
+                    continue;
+                }
                 let Some(xn) = map(sp.local) else { continue };
                 let eps = 0.25 * self.cell;
                 let along_l = Vector2::new(-sp.outward.y, sp.outward.x);
@@ -375,13 +455,14 @@ impl Tracker {
                 };
             }
         }
-        self.fit_tag(ti, quad_n, None).map(|(c, _)| c)
+        self.fit_tag(ti, quad_n, None, stride)
     }
 
     /// Fits the four sides of tag `ti` from its measured samples, blur-corrected when `sigma` is given;
     /// returns the corners (normalised) and the RMS distance of kept samples from their lines (px).
-    fn fit_tag(&self, ti: usize, quad_n: &[Vector2<f64>; 4], sigma: Option<f64>) -> Option<([Vector2<f64>; 4], f64)> {
+    fn fit_tag(&self, ti: usize, quad_n: &[Vector2<f64>; 4], sigma: Option<(f64, f64)>, stride: usize) -> Option<([Vector2<f64>; 4], f64)> {
         let ns = self.cfg.samples_per_edge;
+        let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
         let mut lines = [Line2 { normal: Vector2::zeros(), c: 0.0 }; 4];
         let (mut ss, mut count) = (0.0, 0usize);
@@ -397,7 +478,7 @@ impl Tracker {
                     continue;
                 }
                 let mut xn = m.xn;
-                if let Some(sig) = sigma {
+                if let Some((sig, sig_profile)) = sigma {
                     let geom = EdgeGeometry { white_px: m.geom_white, border_px: m.geom_border, next_black: m.next_black };
                     let sp = &plan.sides[s][k];
                     let mut iv = [(0.0, 0.0); MAX_INTERVALS];
@@ -407,7 +488,7 @@ impl Tracker {
                     let cov = inner_coverage(&iv[..sp.n_intervals], sig);
                     let lv = LevelSamples { mid_black: m.levels[0], mid_white: m.levels[1], far: m.levels[2], far_px: m.levels[3] };
                     if let Some(st) = steps_from_levels(&geom, &lv, cov, sig) {
-                        let (delta, _) = peak_offset(&geom, &st, sig);
+                        let (delta, _) = peak_offset(&geom, &st, sig_profile);
                         xn -= m.dn_shift * delta;
                     }
                 }
@@ -417,12 +498,12 @@ impl Tracker {
                 px_per_n += 1.0 / m.dn_per_px.norm().max(1e-15);
                 n_ok += 1;
             }
-            if (n_ok as f64) < self.cfg.min_edge_fraction * ns as f64 || n_ok < 2 {
+            if (n_ok as f64) < self.cfg.min_edge_fraction * expected || n_ok < 2 {
                 return None;
             }
             px_per_n /= n_ok as f64;
             let (line, rms, kept) = fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], self.cfg.outlier_px / px_per_n, px_per_n)?;
-            if (kept as f64) < self.cfg.min_edge_fraction * ns as f64 {
+            if (kept as f64) < self.cfg.min_edge_fraction * expected {
                 return None;
             }
             ss += rms * rms * kept as f64;
@@ -442,9 +523,9 @@ impl Tracker {
 
     /// Effective blur σ: the σ at which the model's predicted gradient-peak widths match the measured
     /// ones (median over a subset of this frame's samples).
-    fn estimate_sigma(&self) -> f64 {
+    fn estimate_sigma(&self, start: f64) -> f64 {
         if self.widths.is_empty() {
-            return self.sigma;
+            return start;
         }
         let mut sorted = [0.0f64; 256];
         let n = self.widths.len().min(256);

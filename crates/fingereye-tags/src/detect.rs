@@ -184,7 +184,7 @@ impl Detector {
             end_margin: 0.15,
             profile: ProfileParams {
                 search_px: 2.5,
-                step_px: 0.5,
+                smooth_sigma_px: 0.0,
                 min_contrast_dn: cfg.min_contrast_dn * 0.5,
             },
             min_fraction: 0.5,

@@ -153,8 +153,9 @@ pub struct EdgePoint {
 pub struct ProfileParams {
     /// Half-length of the search along the normal, px.
     pub search_px: f64,
-    /// Unused by the pixel-grid profile; kept for configuration compatibility, px.
-    pub step_px: f64,
+    /// Gaussian smoothing of the pixel differences across the edge, σ in px along the normal; below
+    /// 0.5 a [1, 2, 1]/4 kernel is used. Wider smoothing trades a wider peak for less noise.
+    pub smooth_sigma_px: f64,
     /// Smallest accepted dark-to-bright rise across the profile, DN.
     pub min_contrast_dn: f64,
 }
@@ -178,6 +179,8 @@ pub struct EdgeHit {
 
 /// Largest number of profile samples (bounds the stack buffer).
 const MAX_PROFILE: usize = 64;
+/// Largest smoothing kernel radius, px.
+const MAX_KERNEL: usize = 10;
 
 /// Measures the dark-inside / bright-outside edge near the pixel point `px` with outward unit normal
 /// `normal` (pixel space).
@@ -204,7 +207,24 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     let cross = px + tangent * s;
     let c0 = if horizontal { cross.x } else { cross.y };
     let step = if horizontal { axis.x } else { axis.y } as i64;
-    let half = ((p.search_px / cos).ceil() as i64 + 1).min(MAX_PROFILE as i64 / 2 - 2);
+    // Smoothing kernel over the differences, in pixels along the axis.
+    let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
+    let radius = if p.smooth_sigma_px >= 0.5 {
+        let sa = p.smooth_sigma_px / cos;
+        let r = ((3.0 * sa).ceil() as usize).min(MAX_KERNEL);
+        let mut sum = 0.0;
+        for (j, k) in kernel.iter_mut().enumerate().take(2 * r + 1) {
+            let x = j as f64 - r as f64;
+            *k = (-0.5 * x * x / (sa * sa)).exp();
+            sum += *k;
+        }
+        kernel[..2 * r + 1].iter_mut().for_each(|k| *k /= sum);
+        r
+    } else {
+        kernel[..3].copy_from_slice(&[0.25, 0.5, 0.25]);
+        1
+    };
+    let half = ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(MAX_PROFILE as i64 / 2 - 2);
     let n = (2 * half + 2) as usize;
     let first = c0.round() as i64 - step * half;
     let raw = img.as_raw();
@@ -222,20 +242,28 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     if hi - lo < p.min_contrast_dn {
         return None;
     }
-    // Forward differences g[i] = prof[i+1] − prof[i], located half-way between the two pixels.
+    // Pixel differences d[i] = prof[i+1] − prof[i] (located half-way between the pixels), smoothed:
+    // that lowers the noise of the peak at the cost of a wider (still symmetric) peak.
+    let mut d = [0.0f64; MAX_PROFILE];
+    for i in 0..n - 1 {
+        d[i] = prof[i + 1] - prof[i];
+    }
+    let mut g = [0.0f64; MAX_PROFILE];
+    for i in radius..n - 1 - radius {
+        g[i] = kernel[..2 * radius + 1].iter().zip(&d[i - radius..=i + radius]).map(|(k, v)| k * v).sum();
+    }
     let mut best = 0usize;
     let mut best_g = 0.0;
-    for i in 0..n - 1 {
-        let g = prof[i + 1] - prof[i];
-        if g > best_g {
-            best_g = g;
+    for (i, &gi) in g.iter().enumerate().take(n - 1 - radius).skip(radius) {
+        if gi > best_g {
+            best_g = gi;
             best = i;
         }
     }
-    if best < 1 || best + 2 >= n {
+    if best < radius + 1 || best + radius + 2 >= n {
         return None; // peak on the boundary of the search: the edge is not inside it
     }
-    let (gm, g0, gp) = (prof[best] - prof[best - 1], best_g, prof[best + 2] - prof[best + 1]);
+    let (gm, g0, gp) = (g[best - 1], best_g, g[best + 1]);
     // Sub-pixel peak: a log-parabola (exact for a Gaussian) when all three are positive.
     let (frac, width) = if gm > 0.0 && gp > 0.0 {
         let (lm, l0, lp) = (gm.ln(), g0.ln(), gp.ln());
@@ -405,7 +433,7 @@ impl Default for QuadRefineParams {
             end_margin: 0.15,
             profile: ProfileParams {
                 search_px: 2.5,
-                step_px: 0.5,
+                smooth_sigma_px: 0.0,
                 min_contrast_dn: 8.0,
             },
             min_fraction: 0.5,
@@ -551,7 +579,7 @@ mod tests {
     fn profile_finds_blurred_step_at_subpixel_offset() {
         // Vertical steps at several sub-pixel phases, box-sampled and blurred with σ = 0.8 px; dark left.
         let (w, h) = (40u32, 10u32);
-        let p = ProfileParams { search_px: 3.0, step_px: 0.5, min_contrast_dn: 8.0 };
+        let p = ProfileParams { search_px: 3.0, smooth_sigma_px: 0.0, min_contrast_dn: 8.0 };
         for k in 0..10 {
             let edge = 20.0 + k as f64 / 10.0;
             let sigma: f64 = (0.64f64 + 1.0 / 12.0).sqrt(); // blur ⊛ pixel box, as a Gaussian
