@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     camera::CameraModel,
-    edge_model::{inner_coverage, peak_offset, steps_from_levels, EdgeGeometry, LevelSamples},
+    edge_model::{inner_coverage, peak_offset, steps_from_levels, EdgeGeometry, LevelSamples, Steps},
     error::SenseError,
     pipeline::TagReport,
 };
@@ -22,7 +22,7 @@ use crate::{
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Edge samples per tag side, about one per pixel row of a 35 px tag (default: 24).
+    /// Edge samples per tag side, about one per pixel row of a 30 px tag (default: 20).
     pub samples_per_edge: usize,
     /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
     pub search_px: f64,
@@ -50,7 +50,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            samples_per_edge: 24,
+            samples_per_edge: 20,
             search_px: 3.0,
             min_edge_fraction: 0.5,
             outlier_px: 0.5,
@@ -151,9 +151,20 @@ struct Measured {
     next_black: bool,
     /// Along-edge pixels per metre (for the white stretches).
     along_px_per_m: f64,
-    levels: [f64; 4],
+    /// The edge point in pixels and the outward pixel normal there (for the level samples).
+    edge_px: Vector2<f64>,
+    normal: Vector2<f64>,
     width: f64,
     strength: f64,
+}
+
+/// The lens frame at one point of a side.
+#[derive(Clone, Copy, Debug)]
+struct SideFrame {
+    normal: Vector2<f64>,
+    jpn: Matrix2<f64>,
+    px_per_m_out: f64,
+    along_px_per_m: f64,
 }
 
 /// The board-aware tracker; holds the layout's plan and the frame's reusable buffers.
@@ -287,23 +298,37 @@ impl Tracker {
             if !inside || !(area2 > 0.0) {
                 continue;
             }
-            // Round 1: a third of the samples with the long search; round 2: all, around the new edges.
-            let mut search = self.cfg.search_px;
-            let mut stride = 3;
-            let mut ok = true;
-            for _round in 0..2 {
-                match self.measure_tag(image, camera, ti, &quad_n, search, stride, 0.0) {
-                    Some((q, rms)) => {
-                        quad_n = q;
-                        self.tag_rms[ti] = rms;
-                    }
-                    None => {
-                        ok = false;
-                        break;
-                    }
+            // Steady video: one round with the short search around the prediction. When the edges moved
+            // further (or were not found), round 1 uses a quarter of the samples with the long search and
+            // round 2 all of them around the new edges.
+            let short = 1.5_f64.min(self.cfg.search_px);
+            let mut ok = false;
+            if let Some((q, rms)) = self.measure_tag(image, camera, ti, &quad_n, short, 1, 0.0) {
+                let moved = (0..4).map(|i| (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i])).norm()).fold(0.0, f64::max);
+                if moved < 0.5 * short {
+                    quad_n = q;
+                    self.tag_rms[ti] = rms;
+                    ok = true;
                 }
-                search = 1.5_f64.min(self.cfg.search_px);
-                stride = 1;
+            }
+            if !ok {
+                let mut search = self.cfg.search_px;
+                let mut stride = 4;
+                ok = true;
+                for _round in 0..2 {
+                    match self.measure_tag(image, camera, ti, &quad_n, search, stride, 0.0) {
+                        Some((q, rms)) => {
+                            quad_n = q;
+                            self.tag_rms[ti] = rms;
+                        }
+                        None => {
+                            ok = false;
+                            break;
+                        }
+                    }
+                    search = short;
+                    stride = 1;
+                }
             }
             if !ok {
                 continue;
@@ -320,7 +345,7 @@ impl Tracker {
         // [1, 2, 1]/4 smoothing of the differences adds 0.5 px² to the profile's variance.
         let mut kernel_var = 0.5;
         if self.cfg.blur_correction {
-            let sp = self.estimate_sigma(self.sigma_profile);
+            let sp = self.estimate_sigma(image, self.sigma_profile);
             self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
             self.sigma_profile = sp;
         }
@@ -334,8 +359,7 @@ impl Tracker {
                 m += 1;
             }
         }
-        rms_sorted[..m].sort_by(f64::total_cmp);
-        self.noisy = m > 0 && rms_sorted[m / 2] > self.cfg.smooth_above_rms_px;
+        self.noisy = m > 0 && *rms_sorted[..m].select_nth_unstable_by(m / 2, f64::total_cmp).1 > self.cfg.smooth_above_rms_px;
         if self.noisy {
             // The blur estimate itself is unreliable at this noise level, so the kernel is fixed.
             let smooth = self.cfg.noisy_smooth_px;
@@ -359,7 +383,7 @@ impl Tracker {
                 }
             }
             if self.cfg.blur_correction {
-                let sp = self.estimate_sigma((self.sigma * self.sigma + kernel_var).sqrt());
+                let sp = self.estimate_sigma(image, (self.sigma * self.sigma + kernel_var).sqrt());
                 self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
                 self.sigma_profile = sp;
             }
@@ -369,7 +393,7 @@ impl Tracker {
         for ti in 0..self.plan.len() {
             let Some(quad_n) = self.quads[ti] else { continue };
             let sigma = self.cfg.blur_correction.then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
-            let Some((corners_n, rms)) = self.fit_tag(ti, &quad_n, sigma, 1) else { continue };
+            let Some((corners_n, rms)) = self.fit_tag(image, ti, &quad_n, sigma, 1) else { continue };
             if rms > self.cfg.max_edge_rms_px {
                 continue;
             }
@@ -391,76 +415,73 @@ impl Tracker {
         };
         let prm = ProfileParams { search_px: search, smooth_sigma_px: smooth, min_contrast_dn: self.cfg.min_contrast_dn };
         let ns = self.cfg.samples_per_edge;
+        let eps = 0.25 * self.cell;
         for s in 0..4 {
+            // The local lens frame (Jacobians, normal, scales) varies slowly along a side: evaluate it at
+            // both ends and interpolate, so each sample costs one homography and one distortion.
+            let frame_at = |sp: &SamplePlan| -> Option<SideFrame> {
+                let xn = map(sp.local)?;
+                let along_l = Vector2::new(-sp.outward.y, sp.outward.x);
+                let (xa, xo) = (map(sp.local + along_l * eps)?, map(sp.local + sp.outward * eps)?);
+                let (px, pa, po) = (camera.normalized_to_pixel(xn), camera.normalized_to_pixel(xa), camera.normalized_to_pixel(xo));
+                let tangent = pa - px;
+                let tn = tangent.norm();
+                if !(tn > 0.0) {
+                    return None;
+                }
+                let mut normal = Vector2::new(tangent.y, -tangent.x) / tn;
+                if normal.dot(&(po - px)) < 0.0 {
+                    normal = -normal;
+                }
+                // (along, outward) coefficients map to pixels by `jac` and to normalised coordinates by `jln`.
+                let jac = Matrix2::from_columns(&[(pa - px) / eps, (po - px) / eps]);
+                let jln = Matrix2::from_columns(&[(xa - xn) / eps, (xo - xn) / eps]);
+                let jpn = jln * jac.try_inverse()?;
+                Some(SideFrame { normal, jpn, px_per_m_out: (po - px).dot(&normal) / eps, along_px_per_m: tn / eps })
+            };
+            let (Some(f0), Some(f1)) = (frame_at(&plan.sides[s][0]), frame_at(&plan.sides[s][ns - 1])) else {
+                for slot in self.measured[ti][s].iter_mut().take(ns) {
+                    *slot = Measured::default();
+                }
+                continue;
+            };
             for k in 0..ns {
-                let sp = plan.sides[s][k];
                 let slot = &mut self.measured[ti][s][k];
                 *slot = Measured::default();
                 if k % stride != stride / 2 {
                     continue;
                 }
+                let sp = plan.sides[s][k];
                 let Some(xn) = map(sp.local) else { continue };
-                let eps = 0.25 * self.cell;
-                let along_l = Vector2::new(-sp.outward.y, sp.outward.x);
-                let (Some(xa), Some(xo)) = (map(sp.local + along_l * eps), map(sp.local + sp.outward * eps)) else { continue };
+                let u = k as f64 / (ns - 1) as f64;
+                let normal = (f0.normal * (1.0 - u) + f1.normal * u).normalize();
+                let jpn = f0.jpn * (1.0 - u) + f1.jpn * u;
                 let px = camera.normalized_to_pixel(xn);
-                let pa = camera.normalized_to_pixel(xa);
-                let po = camera.normalized_to_pixel(xo);
-                let tangent = pa - px;
-                let tn = tangent.norm();
-                if !(tn > 0.0) {
-                    continue;
-                }
-                // Outward pixel normal: perpendicular to the projected edge, on the side of the outward point.
-                let mut normal = Vector2::new(tangent.y, -tangent.x) / tn;
-                if normal.dot(&(po - px)) < 0.0 {
-                    normal = -normal;
-                }
-                // Pixel → normalised Jacobian: (along, outward) coefficients map to pixels by `jac` and to
-                // normalised coordinates by `jln`.
-                let jac = Matrix2::from_columns(&[(pa - px) / eps, (po - px) / eps]);
-                let jln = Matrix2::from_columns(&[(xa - xn) / eps, (xo - xn) / eps]);
-                let Some(jinv) = jac.try_inverse() else { continue };
-                let jpn = jln * jinv;
-                let dn_per_px = jpn * normal;
                 let Some(hit) = measure_profile(image, px, normal, &prm) else { continue };
-                let (off, strength, width) = (hit.offset_px, hit.strength, hit.width_px);
-                // A correction of δ along the normal moves the hit by δ / cos along its pixel axis.
-                let dn_shift = jpn * (hit.axis / hit.cos);
-                let xn_hit = xn + jpn * (hit.point - px);
-                let px_per_m_out = (po - px).dot(&normal) / eps;
-                let along_px_per_m = tn / eps;
-                let geom_white = sp.white * px_per_m_out;
-                let geom_border = self.cell * px_per_m_out;
-                let edge_px = px + normal * off;
-                let far = geom_white + 3.0;
-                let lv = [
-                    bilinear(image, edge_px - normal * (0.5 * geom_border)),
-                    bilinear(image, edge_px + normal * (0.5 * geom_white)),
-                    bilinear(image, edge_px + normal * far),
-                ];
-                let [Some(l0), Some(l1), Some(l2)] = lv else { continue };
+                let px_per_m_out = f0.px_per_m_out * (1.0 - u) + f1.px_per_m_out * u;
                 *slot = Measured {
                     ok: true,
-                    xn: xn_hit,
-                    dn_per_px,
-                    dn_shift,
-                    geom_white,
-                    geom_border,
+                    xn: xn + jpn * (hit.point - px),
+                    dn_per_px: jpn * normal,
+                    // A correction of δ along the normal moves the hit by δ / cos along its pixel axis.
+                    dn_shift: jpn * (hit.axis / hit.cos),
+                    geom_white: sp.white * px_per_m_out,
+                    geom_border: self.cell * px_per_m_out,
                     next_black: sp.next_black,
-                    along_px_per_m,
-                    levels: [l0, l1, l2, far],
-                    width,
-                    strength,
+                    along_px_per_m: f0.along_px_per_m * (1.0 - u) + f1.along_px_per_m * u,
+                    edge_px: px + normal * hit.offset_px,
+                    normal,
+                    width: hit.width_px,
+                    strength: hit.strength,
                 };
             }
         }
-        self.fit_tag(ti, quad_n, None, stride)
+        self.fit_tag(image, ti, quad_n, None, stride)
     }
 
     /// Fits the four sides of tag `ti` from its measured samples, blur-corrected when `sigma` is given;
     /// returns the corners (normalised) and the RMS distance of kept samples from their lines (px).
-    fn fit_tag(&self, ti: usize, quad_n: &[Vector2<f64>; 4], sigma: Option<(f64, f64)>, stride: usize) -> Option<([Vector2<f64>; 4], f64)> {
+    fn fit_tag(&self, image: &GrayImage, ti: usize, quad_n: &[Vector2<f64>; 4], sigma: Option<(f64, f64)>, stride: usize) -> Option<([Vector2<f64>; 4], f64)> {
         let ns = self.cfg.samples_per_edge;
         let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
@@ -472,25 +493,23 @@ impl Tracker {
             let mut keep = [false; MAX_SAMPLES];
             let mut px_per_n = 0.0;
             let mut n_ok = 0usize;
+            // Side-level blur model: the step amplitudes from a few samples, then δ at no and at full
+            // inner coverage; per sample δ is interpolated in its coverage (δ is close to linear in it).
+            let side_model = sigma.and_then(|(sig, sig_profile)| self.side_correction(image, ti, s, sig, sig_profile));
             for k in 0..ns {
                 let m = &self.measured[ti][s][k];
                 if !m.ok {
                     continue;
                 }
                 let mut xn = m.xn;
-                if let Some((sig, sig_profile)) = sigma {
-                    let geom = EdgeGeometry { white_px: m.geom_white, border_px: m.geom_border, next_black: m.next_black };
+                if let (Some((sig, _)), Some((d0, d1))) = (sigma, side_model) {
                     let sp = &plan.sides[s][k];
                     let mut iv = [(0.0, 0.0); MAX_INTERVALS];
                     for (dst, src) in iv.iter_mut().zip(&sp.intervals[..sp.n_intervals]) {
                         *dst = (src.0 * m.along_px_per_m, src.1 * m.along_px_per_m);
                     }
                     let cov = inner_coverage(&iv[..sp.n_intervals], sig);
-                    let lv = LevelSamples { mid_black: m.levels[0], mid_white: m.levels[1], far: m.levels[2], far_px: m.levels[3] };
-                    if let Some(st) = steps_from_levels(&geom, &lv, cov, sig) {
-                        let (delta, _) = peak_offset(&geom, &st, sig_profile);
-                        xn -= m.dn_shift * delta;
-                    }
+                    xn -= m.dn_shift * (d0 + cov * (d1 - d0));
                 }
                 pts[k] = xn;
                 wts[k] = m.strength;
@@ -521,9 +540,39 @@ impl Tracker {
         Some((corners, (ss / count.max(1) as f64).sqrt()))
     }
 
+    /// The blur-model correction of one side at zero and at full inner coverage, px along the normal;
+    /// `None` when it is negligible (sharp frames) or the levels cannot be read.
+    fn side_correction(&self, image: &GrayImage, ti: usize, s: usize, sig: f64, sig_profile: f64) -> Option<(f64, f64)> {
+        let ns = self.cfg.samples_per_edge;
+        let side = &self.measured[ti][s];
+        let mid = side[..ns].iter().filter(|m| m.ok).nth(side[..ns].iter().filter(|m| m.ok).count() / 2)?;
+        let reach = |w: f64| w * (-0.5 * w * w / (sig_profile * sig_profile)).exp();
+        if reach(mid.geom_white) < 0.004 && reach(mid.geom_border) < 0.004 {
+            return None;
+        }
+        let geom = EdgeGeometry { white_px: mid.geom_white, border_px: mid.geom_border, next_black: mid.next_black };
+        // Average the step ratios over a few samples spread along the side.
+        let (mut a, mut b, mut n) = (0.0, 0.0, 0);
+        for m in side[..ns].iter().filter(|m| m.ok).step_by(4) {
+            let g = EdgeGeometry { white_px: m.geom_white, border_px: m.geom_border, next_black: m.next_black };
+            if let Some(st) = levels_of(image, m).and_then(|lv| steps_from_levels(&g, &lv, 0.5, sig)) {
+                a += st.a;
+                b += st.b;
+                n += 1;
+            }
+        }
+        if n == 0 || !(a > 0.0) {
+            return None;
+        }
+        let (a, b) = (a / n as f64, b / n as f64);
+        let d0 = peak_offset(&geom, &Steps { a, b, c: 0.0 }, sig_profile).0;
+        let d1 = peak_offset(&geom, &Steps { a, b, c: a }, sig_profile).0;
+        Some((d0, d1))
+    }
+
     /// Effective blur σ: the σ at which the model's predicted gradient-peak widths match the measured
     /// ones (median over a subset of this frame's samples).
-    fn estimate_sigma(&self, start: f64) -> f64 {
+    fn estimate_sigma(&self, image: &GrayImage, start: f64) -> f64 {
         if self.widths.is_empty() {
             return start;
         }
@@ -533,46 +582,69 @@ impl Tracker {
         for (i, v) in sorted.iter_mut().take(n).enumerate() {
             *v = self.widths[(i * stride).min(self.widths.len() - 1)];
         }
-        sorted[..n].sort_by(f64::total_cmp);
-        let measured_median = sorted[n / 2];
-        // Fixed-point iteration: scale σ until the model's median width matches the measurement.
-        let mut sigma = measured_median.clamp(0.3, 5.0);
-        for _ in 0..4 {
-            let mut pred = [0.0f64; 64];
-            let mut m = 0usize;
-            'outer: for (ti, tag) in self.measured.iter().enumerate() {
-                if self.quads[ti].is_none() {
-                    continue;
-                }
-                for side in tag {
-                    for s in side.iter().take(self.cfg.samples_per_edge).step_by(3) {
-                        if !s.ok {
-                            continue;
-                        }
-                        let geom = EdgeGeometry { white_px: s.geom_white, border_px: s.geom_border, next_black: s.next_black };
-                        let lv = LevelSamples { mid_black: s.levels[0], mid_white: s.levels[1], far: s.levels[2], far_px: s.levels[3] };
-                        if let Some(st) = steps_from_levels(&geom, &lv, 0.5, sigma) {
-                            pred[m] = peak_offset(&geom, &st, sigma).1;
-                            m += 1;
-                            if m == pred.len() {
-                                break 'outer;
-                            }
-                        }
+        let measured_median = *sorted[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1;
+        // A subset of samples spread over all tags, with their levels (which do not depend on σ).
+        let mut subset = [(EdgeGeometry { white_px: 0.0, border_px: 0.0, next_black: false }, LevelSamples { mid_black: 0.0, mid_white: 0.0, far: 0.0, far_px: 0.0 }); 48];
+        let total: usize = self.quads.iter().filter(|q| q.is_some()).count() * 4 * self.cfg.samples_per_edge;
+        let every = (total / subset.len()).max(1);
+        let mut m = 0usize;
+        let mut i = 0usize;
+        'outer: for (ti, tag) in self.measured.iter().enumerate() {
+            if self.quads[ti].is_none() {
+                continue;
+            }
+            for side in tag {
+                for s in side.iter().take(self.cfg.samples_per_edge) {
+                    i += 1;
+                    if !s.ok || i % every != 0 {
+                        continue;
+                    }
+                    let Some(lv) = levels_of(image, s) else { continue };
+                    subset[m] = (EdgeGeometry { white_px: s.geom_white, border_px: s.geom_border, next_black: s.next_black }, lv);
+                    m += 1;
+                    if m == subset.len() {
+                        break 'outer;
                     }
                 }
             }
-            if m == 0 {
+        }
+        if m == 0 {
+            return measured_median.clamp(0.3, 5.0);
+        }
+        // Fixed-point iteration from the previous frame's value: scale σ until the model's median width
+        // matches the measured one (one iteration in a steady video).
+        let mut sigma = start.clamp(0.3, 5.0);
+        for _ in 0..6 {
+            let mut pred = [0.0f64; 48];
+            let mut np = 0usize;
+            for (geom, lv) in &subset[..m] {
+                if let Some(st) = steps_from_levels(geom, lv, 0.5, sigma) {
+                    pred[np] = peak_offset(geom, &st, sigma).1;
+                    np += 1;
+                }
+            }
+            if np == 0 {
                 break;
             }
-            pred[..m].sort_by(f64::total_cmp);
-            let ratio = measured_median / pred[m / 2];
+            let ratio = measured_median / *pred[..np].select_nth_unstable_by(np / 2, f64::total_cmp).1;
             sigma = (sigma * ratio).clamp(0.3, 5.0);
-            if (ratio - 1.0).abs() < 1e-3 {
+            if (ratio - 1.0).abs() < 2e-3 {
                 break;
             }
         }
         sigma
     }
+}
+
+/// The three level samples of the edge model around a measured edge point.
+fn levels_of(image: &GrayImage, m: &Measured) -> Option<LevelSamples> {
+    let far = m.geom_white + 3.0;
+    Some(LevelSamples {
+        mid_black: bilinear(image, m.edge_px - m.normal * (0.5 * m.geom_border))?,
+        mid_white: bilinear(image, m.edge_px + m.normal * (0.5 * m.geom_white))?,
+        far: bilinear(image, m.edge_px + m.normal * far)?,
+        far_px: far,
+    })
 }
 
 fn rotate(theta: f64, v: Vector2<f64>) -> Vector2<f64> {

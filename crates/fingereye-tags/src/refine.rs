@@ -178,7 +178,7 @@ pub struct EdgeHit {
 }
 
 /// Largest number of profile samples (bounds the stack buffer).
-const MAX_PROFILE: usize = 64;
+const MAX_PROFILE: usize = 48;
 /// Largest smoothing kernel radius, px.
 const MAX_KERNEL: usize = 10;
 
@@ -207,8 +207,8 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     let cross = px + tangent * s;
     let c0 = if horizontal { cross.x } else { cross.y };
     let step = if horizontal { axis.x } else { axis.y } as i64;
-    // Smoothing kernel over the differences, in pixels along the axis.
-    let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
+    // Smoothing kernel over the differences, in pixels along the axis ([1, 2, 1]/4 by default).
+    let mut kernel = [0.25, 0.5, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     let radius = if p.smooth_sigma_px >= 0.5 {
         let sa = p.smooth_sigma_px / cos;
         let r = ((3.0 * sa).ceil() as usize).min(MAX_KERNEL);
@@ -221,36 +221,44 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
         kernel[..2 * r + 1].iter_mut().for_each(|k| *k /= sum);
         r
     } else {
-        kernel[..3].copy_from_slice(&[0.25, 0.5, 0.25]);
         1
     };
-    let half = ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(MAX_PROFILE as i64 / 2 - 2);
+    let half = ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(MAX_PROFILE as i64 / 2 - 1);
     let n = (2 * half + 2) as usize;
     let first = c0.round() as i64 - step * half;
+    let (c_first, c_last) = (first, first + step * (n as i64 - 1));
+    let (lim, c_lo, c_hi) = if horizontal { (w, c_first.min(c_last), c_first.max(c_last)) } else { (h, c_first.min(c_last), c_first.max(c_last)) };
+    let other_lim = if horizontal { h } else { w };
+    if c_lo < 0 || c_hi >= lim || line < 0.0 || line as i64 >= other_lim {
+        return None;
+    }
     let raw = img.as_raw();
     let li = line as i64;
+    // Index of the first sample and the stride between samples in the raw buffer.
+    let (start, stride) = if horizontal { (li * w + first, step) } else { (first * w + li, step * w) };
     let mut prof = [0.0f64; MAX_PROFILE];
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (i, v) in prof.iter_mut().enumerate().take(n) {
-        let c = first + step * i as i64;
-        let (x, y) = if horizontal { (c, li) } else { (li, c) };
-        if x < 0 || y < 0 || x >= w || y >= h {
-            return None;
-        }
-        *v = raw[(y * w + x) as usize] as f64;
+        let x = raw[(start + stride * i as i64) as usize] as f64;
+        lo = lo.min(x);
+        hi = hi.max(x);
+        *v = x;
     }
-    let (lo, hi) = prof[..n].iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     if hi - lo < p.min_contrast_dn {
         return None;
     }
-    // Pixel differences d[i] = prof[i+1] − prof[i] (located half-way between the pixels), smoothed:
-    // that lowers the noise of the peak at the cost of a wider (still symmetric) peak.
-    let mut d = [0.0f64; MAX_PROFILE];
-    for i in 0..n - 1 {
-        d[i] = prof[i + 1] - prof[i];
-    }
+    // Smoothed pixel differences g[i] = Σ_j k_j (prof[i+j+1] − prof[i+j]), located half-way between
+    // pixels i and i + 1: smoothing lowers the noise of the peak at the cost of a wider, still
+    // symmetric, peak.
     let mut g = [0.0f64; MAX_PROFILE];
+    let taps = 2 * radius + 1;
     for i in radius..n - 1 - radius {
-        g[i] = kernel[..2 * radius + 1].iter().zip(&d[i - radius..=i + radius]).map(|(k, v)| k * v).sum();
+        let mut acc = 0.0;
+        for (j, k) in kernel[..taps].iter().enumerate() {
+            let q = i + j - radius;
+            acc += k * (prof[q + 1] - prof[q]);
+        }
+        g[i] = acc;
     }
     let mut best = 0usize;
     let mut best_g = 0.0;
@@ -371,7 +379,7 @@ pub fn fit_line_robust(
     scale: f64,
 ) -> Option<(Line2, f64, usize)> {
     let mut line = fit_line(points, weights, keep)?;
-    let mut resid = [0.0f64; 128];
+    let mut resid = [0.0f64; 64];
     for _round in 0..3 {
         let mut m = 0;
         for (p, &k) in points.iter().zip(keep.iter()) {
@@ -383,8 +391,8 @@ pub fn fit_line_robust(
         if m < 2 {
             return None;
         }
-        resid[..m].sort_by(f64::total_cmp);
-        let mad = resid[m / 2] * 1.4826;
+        let (_, median, _) = resid[..m].select_nth_unstable_by(m / 2, f64::total_cmp);
+        let mad = *median * 1.4826;
         let limit = gate.max(3.0 * mad);
         let mut changed = false;
         for (p, k) in points.iter().zip(keep.iter_mut()) {
