@@ -22,7 +22,7 @@ use crate::{
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Edge samples per tag side, about one per pixel row of a 30 px tag (default: 20).
+    /// Edge samples per tag side, about one per pixel row of a 30 px tag (default: 28).
     pub samples_per_edge: usize,
     /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
     pub search_px: f64,
@@ -50,7 +50,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            samples_per_edge: 20,
+            samples_per_edge: 28,
             search_px: 3.0,
             min_edge_fraction: 0.5,
             outlier_px: 0.5,
@@ -59,7 +59,7 @@ impl Default for TrackerConfig {
             border_px: 3.0,
             quiet_zone_mm: 0.2,
             blur_correction: true,
-            smooth_above_rms_px: 0.12,
+            smooth_above_rms_px: 0.2,
             noisy_smooth_px: 1.5,
         }
     }
@@ -210,7 +210,7 @@ impl Tracker {
                 let along = (b - a).normalize();
                 let outward = Vector2::new(along.y, -along.x);
                 for k in 0..cfg.samples_per_edge {
-                    let f = 0.15 + 0.7 * (k as f64 + 0.5) / cfg.samples_per_edge as f64;
+                    let f = 0.04 + 0.92 * (k as f64 + 0.5) / cfg.samples_per_edge as f64;
                     let local = a + (b - a) * f;
                     let (white, next_black) = white_band(layout, t.id, layout.local_to_plate(t, local), rotate(t.theta, outward), quiet);
                     // White data cells beside the border: sample the bitmap one and a half cells inside.
