@@ -61,7 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let (mut s2, mut m, mut rad) = (0.0, 0, 0.0);
             for t in &rep.tags { let id = t.id as usize; if f["occluded_frac"][id].as_f64().unwrap_or(1.0) > 0.0 { continue; } let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0; for k in 0..4 { let e = t.corners[k] - c(id, k); if e.norm() < 3.0 { s2 += e.norm_squared(); m += 1; rad += e.dot(&(c(id, k) - centre).normalize()); } } }
             if std::env::var("TAGS").as_deref() == Ok(file) { for t in &rep.tags { let id = t.id as usize; let errs: Vec<String> = (0..4).map(|k| { let e = t.corners[k] - c(id, k); format!("({:+.2},{:+.2})", e.x, e.y) }).collect(); println!("  tag {id:2} edge_rms {:.3} {}", t.edge_rms_px, errs.join(" ")); } }
-            println!("{file}: rms {:.3} radial {:.3} tags {} σ {:.2} mode {:?} valid {} rms_px {:?}", (s2 / m.max(1) as f64).sqrt(), rad / m.max(1) as f64, rep.tags.len(), sensor.blur_sigma_px(), rep.mode, rep.valid, rep.pose.as_ref().map(|p| p.rms_px));
+            println!("{file}: rms {:.3} radial {:.3} tags {} σ {:.2} mode {:?} valid {} rms_px {:?} rejected {:?}", (s2 / m.max(1) as f64).sqrt(), rad / m.max(1) as f64, rep.tags.len(), sensor.blur_sigma_px(), rep.mode, rep.valid, rep.pose.as_ref().map(|p| p.rms_px), rep.pose.as_ref().map(|p| p.rejected_ids.clone()));
         }
         if let Some(p) = &rep.pose {
             let rv = Vector3::new(f["rvec"][0].as_f64().unwrap_or(0.0), f["rvec"][1].as_f64().unwrap_or(0.0), f["rvec"][2].as_f64().unwrap_or(0.0));

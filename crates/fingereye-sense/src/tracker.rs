@@ -26,8 +26,8 @@ pub struct TrackerConfig {
     pub samples_per_edge: usize,
     /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
     pub search_px: f64,
-    /// Fewest edge samples a side must keep, as a fraction (default: 0.5): a tag whose border is partly
-    /// hidden is still used while every side keeps this much.
+    /// Fewest edge samples a side must keep, as a fraction: a tag whose border is partly
+    /// hidden is still used while every side keeps this much (default: 0.35).
     pub min_edge_fraction: f64,
     /// Edge samples farther than this from their fitted line are dropped, px (default: 0.5).
     pub outlier_px: f64,
@@ -52,7 +52,7 @@ impl Default for TrackerConfig {
         Self {
             samples_per_edge: 28,
             search_px: 3.0,
-            min_edge_fraction: 0.5,
+            min_edge_fraction: 0.35,
             outlier_px: 0.5,
             max_edge_rms_px: 1.0,
             min_contrast_dn: 8.0,
@@ -174,6 +174,7 @@ pub struct Tracker {
     cell: f64,
     measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
     quads: Vec<Option<[Vector2<f64>; 4]>>,
+    predicted: Vec<Option<[Vector2<f64>; 4]>>,
     widths: Vec<f64>,
     tag_rms: Vec<f64>,
     /// Blur σ of the image's edges (blur ⊛ pixel), px.
@@ -247,6 +248,7 @@ impl Tracker {
             cell,
             measured: vec![[[Measured::default(); MAX_SAMPLES]; 4]; n],
             quads: vec![None; n],
+            predicted: vec![None; n],
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
             tag_rms: vec![0.0; n],
             sigma: 1.0,
@@ -296,8 +298,10 @@ impl Tracker {
             }
             let area2: f64 = (0..4).map(|i| quad_n[i].perp(&quad_n[(i + 1) % 4])).sum();
             if !inside || !(area2 > 0.0) {
+                self.predicted[ti] = None;
                 continue;
             }
+            self.predicted[ti] = Some(quad_n);
             // Steady video: one round with the short search around the prediction. When the edges moved
             // further (or were not found), round 1 uses a quarter of the samples with the long search and
             // round 2 all of them around the new edges.
@@ -366,8 +370,16 @@ impl Tracker {
             kernel_var = smooth * smooth;
             self.widths.clear();
             for ti in 0..self.plan.len() {
-                let Some(q) = self.quads[ti] else { continue };
-                match self.measure_tag(image, camera, ti, &q, 1.5_f64.min(self.cfg.search_px), 1, smooth) {
+                // Tags lost in the noise of the first pass get another chance from their prediction.
+                let (start, search) = match (self.quads[ti], self.predicted[ti]) {
+                    (Some(q), _) => (q, 1.5_f64.min(self.cfg.search_px)),
+                    (None, Some(p)) => match self.measure_tag(image, camera, ti, &p, self.cfg.search_px, 2, smooth) {
+                        Some((q, _)) => (q, 1.5_f64.min(self.cfg.search_px)),
+                        None => continue,
+                    },
+                    (None, None) => continue,
+                };
+                match self.measure_tag(image, camera, ti, &start, search, 1, smooth) {
                     Some((q2, rms)) => {
                         self.quads[ti] = Some(q2);
                         self.tag_rms[ti] = rms;

@@ -126,7 +126,7 @@ fn partly_hidden_tags_are_kept_and_a_lost_track_reacquires() {
     assert_eq!(rep.mode, TrackMode::Track);
     let tag = rep.tags.iter().find(|t| t.id == 16).expect("tag 16 kept with part of its border hidden");
     for k in 0..4 {
-        assert!((tag.corners[k] - t16[k]).norm() < 0.5, "corner {k}");
+        assert!((tag.corners[k] - t16[k]).norm() < 0.5, "corner {k}: {:?} vs {:?}", tag.corners[k], t16[k]);
     }
     // A jump far beyond the tracker's search: tracking fails, the frame is re-acquired.
     let far = pose(-0.05, 0.04, 0.6, [1.0e-3, 0.8e-3, 10.5e-3]);

@@ -378,6 +378,54 @@ pub fn fit_line_robust(
     gate: f64,
     scale: f64,
 ) -> Option<(Line2, f64, usize)> {
+    // Hypotheses from pairs of points half a side apart: the one with the most points within the gate
+    // seeds the fit, so a stretch of outliers (an occluder's edge along part of a side) cannot tilt it.
+    let mut ids = [0usize; 64];
+    let mut n = 0;
+    for (i, &k) in keep.iter().enumerate() {
+        if k && n < ids.len() {
+            ids[n] = i;
+            n += 1;
+        }
+    }
+    if n >= 6 {
+        let mut best: Option<(usize, f64, Line2)> = None;
+        for a in 0..n - n / 2 {
+            let (p, q) = (points[ids[a]], points[ids[a + n / 2]]);
+            let d = q - p;
+            let len = d.norm();
+            if !(len > 0.0) {
+                continue;
+            }
+            let normal = Vector2::new(-d.y, d.x) / len;
+            let hyp = Line2 { normal, c: normal.dot(&p) };
+            let (mut count, mut sum) = (0usize, 0.0);
+            for &i in &ids[..n] {
+                let r = hyp.distance(points[i]).abs();
+                if r <= gate {
+                    count += 1;
+                    sum += r;
+                }
+            }
+            if best.as_ref().is_none_or(|(c, s, _)| count > *c || (count == *c && sum < *s)) {
+                best = Some((count, sum, hyp));
+            }
+        }
+        if let Some((_, _, hyp)) = best {
+            // The band widens with the noise: the residuals' median about the hypothesis.
+            let mut r = [0.0f64; 64];
+            for (j, &i) in ids[..n].iter().enumerate() {
+                r[j] = hyp.distance(points[i]).abs();
+            }
+            let med = *r[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1;
+            let band = (2.0 * gate).max(5.0 * 1.4826 * med);
+            for &i in &ids[..n] {
+                if hyp.distance(points[i]).abs() > band {
+                    keep[i] = false;
+                }
+            }
+        }
+    }
     let mut line = fit_line(points, weights, keep)?;
     let mut resid = [0.0f64; 64];
     for _round in 0..3 {
