@@ -10,16 +10,35 @@ use fingereye_tags::{BoardLayout, TagFamily};
 use nalgebra::{Rotation3, Vector2, Vector3};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let dir = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "../shared/data/tags".into()));
+    let dir = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "../shared/data/tags".into()),
+    );
     let track = std::env::args().nth(2).as_deref() == Some("track");
     let camera = CameraModel::load(&dir.join("camera.toml"))?;
     let layout = BoardLayout::load(&dir.join("layout.toml"))?;
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("gt.json"))?)?;
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("gt.json"))?)?;
     let mut cfg = SensorConfig::default();
-    if std::env::var("NOBLUR").is_ok() { cfg.tracker.blur_correction = false; }
+    if std::env::var("NOBLUR").is_ok() {
+        cfg.tracker.blur_correction = false;
+    }
     let mut sensor = PlateSensor::new(camera, layout, TagFamily::tag25h9(), cfg)?;
     #[derive(Default)]
-    struct Acc { vis: usize, found: usize, bad: usize, se: f64, n: usize, bias: Vector2<f64>, terr: Vec<f64>, rerr: Vec<f64>, t: Vec<f64>, radial: f64, errs: Vec<f64> }
+    struct Acc {
+        vis: usize,
+        found: usize,
+        bad: usize,
+        se: f64,
+        n: usize,
+        bias: Vector2<f64>,
+        terr: Vec<f64>,
+        rerr: Vec<f64>,
+        t: Vec<f64>,
+        radial: f64,
+        errs: Vec<f64>,
+    }
     let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
     for f in gt["frames"].as_array().ok_or("frames")? {
         let file = f["file"].as_str().ok_or("file")?;
@@ -33,13 +52,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let a = acc.entry(kind).or_default();
         a.t.push(rep.elapsed.as_secs_f64() * 1e3);
         let corners = f["corners"].as_array().ok_or("corners")?;
-        let c = |id: usize, k: usize| Vector2::new(corners[id][k][0].as_f64().unwrap_or(0.0), corners[id][k][1].as_f64().unwrap_or(0.0));
+        let c = |id: usize, k: usize| {
+            Vector2::new(
+                corners[id][k][0].as_f64().unwrap_or(0.0),
+                corners[id][k][1].as_f64().unwrap_or(0.0),
+            )
+        };
         for id in 0..corners.len() {
-            let visible = f["in_image"][id].as_bool().unwrap_or(false) && f["occluded_frac"][id].as_f64().unwrap_or(1.0) == 0.0;
-            let rep_t = rep.tags.iter().find(|t| t.id as usize == id && (t.used || !rep.valid));
+            let visible = f["in_image"][id].as_bool().unwrap_or(false)
+                && f["occluded_frac"][id].as_f64().unwrap_or(1.0) == 0.0;
+            let rep_t = rep
+                .tags
+                .iter()
+                .find(|t| t.id as usize == id && (t.used || !rep.valid));
             if let Some(t) = rep_t {
                 let ok = (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0);
-                if !ok && id < corners.len() { a.bad += 1; }
+                if !ok && id < corners.len() {
+                    a.bad += 1;
+                }
                 if ok && visible {
                     let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0;
                     for k in 0..4 {
@@ -54,25 +84,77 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             if visible {
                 a.vis += 1;
-                if rep_t.is_some_and(|t| (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0)) { a.found += 1; }
+                if rep_t.is_some_and(|t| (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0)) {
+                    a.found += 1;
+                }
             }
         }
         if std::env::var("PERFRAME").is_ok() {
             let (mut s2, mut m, mut rad) = (0.0, 0, 0.0);
-            for t in &rep.tags { let id = t.id as usize; if f["occluded_frac"][id].as_f64().unwrap_or(1.0) > 0.0 { continue; } let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0; for k in 0..4 { let e = t.corners[k] - c(id, k); if e.norm() < 3.0 { s2 += e.norm_squared(); m += 1; rad += e.dot(&(c(id, k) - centre).normalize()); } } }
-            if std::env::var("TAGS").as_deref() == Ok(file) { for t in &rep.tags { let id = t.id as usize; let errs: Vec<String> = (0..4).map(|k| { let e = t.corners[k] - c(id, k); format!("({:+.2},{:+.2})", e.x, e.y) }).collect(); println!("  tag {id:2} edge_rms {:.3} {}", t.edge_rms_px, errs.join(" ")); } }
+            for t in &rep.tags {
+                let id = t.id as usize;
+                if f["occluded_frac"][id].as_f64().unwrap_or(1.0) > 0.0 {
+                    continue;
+                }
+                let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0;
+                for k in 0..4 {
+                    let e = t.corners[k] - c(id, k);
+                    if e.norm() < 3.0 {
+                        s2 += e.norm_squared();
+                        m += 1;
+                        rad += e.dot(&(c(id, k) - centre).normalize());
+                    }
+                }
+            }
+            if std::env::var("TAGS").as_deref() == Ok(file) {
+                for t in &rep.tags {
+                    let id = t.id as usize;
+                    let errs: Vec<String> = (0..4)
+                        .map(|k| {
+                            let e = t.corners[k] - c(id, k);
+                            format!("({:+.2},{:+.2})", e.x, e.y)
+                        })
+                        .collect();
+                    println!(
+                        "  tag {id:2} edge_rms {:.3} {}",
+                        t.edge_rms_px,
+                        errs.join(" ")
+                    );
+                }
+            }
             println!("{file}: rms {:.3} radial {:.3} tags {} σ {:.2} mode {:?} valid {} rms_px {:?} rejected {:?}", (s2 / m.max(1) as f64).sqrt(), rad / m.max(1) as f64, rep.tags.len(), sensor.blur_sigma_px(), rep.mode, rep.valid, rep.pose.as_ref().map(|p| p.rms_px), rep.pose.as_ref().map(|p| p.rejected_ids.clone()));
         }
         if let Some(p) = &rep.pose {
-            let rv = Vector3::new(f["rvec"][0].as_f64().unwrap_or(0.0), f["rvec"][1].as_f64().unwrap_or(0.0), f["rvec"][2].as_f64().unwrap_or(0.0));
-            let tv = Vector3::new(f["tvec"][0].as_f64().unwrap_or(0.0), f["tvec"][1].as_f64().unwrap_or(0.0), f["tvec"][2].as_f64().unwrap_or(0.0)) * 1e-3;
+            let rv = Vector3::new(
+                f["rvec"][0].as_f64().unwrap_or(0.0),
+                f["rvec"][1].as_f64().unwrap_or(0.0),
+                f["rvec"][2].as_f64().unwrap_or(0.0),
+            );
+            let tv = Vector3::new(
+                f["tvec"][0].as_f64().unwrap_or(0.0),
+                f["tvec"][1].as_f64().unwrap_or(0.0),
+                f["tvec"][2].as_f64().unwrap_or(0.0),
+            ) * 1e-3;
             let rt = Rotation3::new(rv);
-            a.terr.push((p.camera_from_plate.translation.vector - tv).norm() * 1e6);
-            a.rerr.push((rt.inverse() * p.camera_from_plate.rotation.to_rotation_matrix()).angle() * 1e3);
+            a.terr
+                .push((p.camera_from_plate.translation.vector - tv).norm() * 1e6);
+            a.rerr.push(
+                (rt.inverse() * p.camera_from_plate.rotation.to_rotation_matrix()).angle() * 1e3,
+            );
         }
     }
-    let med = |v: &mut Vec<f64>| { v.sort_by(f64::total_cmp); if v.is_empty() { f64::NAN } else { v[v.len() / 2] } };
-    println!("{:6} {:>7} {:>4} {:>8} {:>16} {:>8} {:>8} {:>8} {:>8} {:>6} {:>6}", "kind", "det", "bad", "rms px", "bias px", "radial", "t um", "r mrad", "ms", "med", "p95");
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v[v.len() / 2]
+        }
+    };
+    println!(
+        "{:6} {:>7} {:>4} {:>8} {:>16} {:>8} {:>8} {:>8} {:>8} {:>6} {:>6}",
+        "kind", "det", "bad", "rms px", "bias px", "radial", "t um", "r mrad", "ms", "med", "p95"
+    );
     for (k, a) in acc.iter_mut() {
         let n = a.n.max(1) as f64;
         println!("{:6} {:>7.4} {:>4} {:>8.4} {:>7.3},{:>7.3} {:>8.4} {:>8.2} {:>8.3} {:>8.2} {:>6.3} {:>6.3}", k, a.found as f64 / a.vis.max(1) as f64, a.bad, (a.se / n).sqrt(), a.bias.x / n, a.bias.y / n, a.radial / n, med(&mut a.terr), med(&mut a.rerr), med(&mut a.t), med(&mut a.errs), { let v = &a.errs; v[v.len() * 95 / 100] });

@@ -19,7 +19,10 @@
 pub fn phi(x: f64) -> f64 {
     let z = x * std::f64::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z.abs());
-    let poly = ((((1.061_405_429 * t - 1.453_152_027) * t + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592) * t;
+    let poly = ((((1.061_405_429 * t - 1.453_152_027) * t + 1.421_413_741) * t - 0.284_496_736)
+        * t
+        + 0.254_829_592)
+        * t;
     let erf = 1.0 - poly * (-z * z).exp();
     0.5 * (1.0 + erf.copysign(z))
 }
@@ -61,7 +64,12 @@ pub struct Steps {
 
 /// Recovers the step amplitudes from the three level samples: a 3×3 linear solve for the black, white
 /// and next levels with the blur leak of each edge into each sample accounted for.
-pub fn steps_from_levels(geom: &EdgeGeometry, lv: &LevelSamples, coverage: f64, sigma: f64) -> Option<Steps> {
+pub fn steps_from_levels(
+    geom: &EdgeGeometry,
+    lv: &LevelSamples,
+    coverage: f64,
+    sigma: f64,
+) -> Option<Steps> {
     let s = sigma.max(0.2);
     let pb = phi(-geom.border_px / (2.0 * s));
     let pw = phi(-geom.white_px / (2.0 * s));
@@ -82,8 +90,20 @@ pub fn steps_from_levels(geom: &EdgeGeometry, lv: &LevelSamples, coverage: f64, 
         let lw = (a11 * lv.mid_white - a21 * lv.mid_black) / det;
         (lb, lw, lb)
     } else {
-        let a = nalgebra::Matrix3::new(1.0 - k * pb, k * pb, 0.0, pw, 1.0 - 2.0 * pw, pw, 0.0, pf, 1.0 - pf);
-        let x = a.lu().solve(&nalgebra::Vector3::new(lv.mid_black, lv.mid_white, lv.far))?;
+        let a = nalgebra::Matrix3::new(
+            1.0 - k * pb,
+            k * pb,
+            0.0,
+            pw,
+            1.0 - 2.0 * pw,
+            pw,
+            0.0,
+            pf,
+            1.0 - pf,
+        );
+        let x = a
+            .lu()
+            .solve(&nalgebra::Vector3::new(lv.mid_black, lv.mid_white, lv.far))?;
         (x[0], x[1], x[2])
     };
     let (lb, lw, ln) = m;
@@ -91,7 +111,11 @@ pub fn steps_from_levels(geom: &EdgeGeometry, lv: &LevelSamples, coverage: f64, 
     if !(a > 0.0) {
         return None;
     }
-    Some(Steps { a, b: (lw - ln).clamp(-0.5 * a, 1.5 * a), c: coverage * a })
+    Some(Steps {
+        a,
+        b: (lw - ln).clamp(-0.5 * a, 1.5 * a),
+        c: coverage * a,
+    })
 }
 
 /// Offset δ of the model's gradient peak from the true edge, and the peak's log-parabola width, px.
@@ -100,10 +124,16 @@ pub fn peak_offset(geom: &EdgeGeometry, st: &Steps, sigma: f64) -> (f64, f64) {
     let (wq, wb) = (geom.white_px, geom.border_px);
     let terms = |x: f64| {
         let (ya, yb, yc) = (x, x - wq, x + wb);
-        let (ga, gb, gc) = ((-ya * ya / (2.0 * s2)).exp(), (-yb * yb / (2.0 * s2)).exp(), (-yc * yc / (2.0 * s2)).exp());
+        let (ga, gb, gc) = (
+            (-ya * ya / (2.0 * s2)).exp(),
+            (-yb * yb / (2.0 * s2)).exp(),
+            (-yc * yc / (2.0 * s2)).exp(),
+        );
         let d0 = st.a * ga - st.b * gb - st.c * gc;
         let d1 = -st.a * ya * ga + st.b * yb * gb + st.c * yc * gc; // × 1/σ²
-        let d2 = -st.a * (1.0 - ya * ya / s2) * ga + st.b * (1.0 - yb * yb / s2) * gb + st.c * (1.0 - yc * yc / s2) * gc; // × 1/σ²
+        let d2 = -st.a * (1.0 - ya * ya / s2) * ga
+            + st.b * (1.0 - yb * yb / s2) * gb
+            + st.c * (1.0 - yc * yc / s2) * gc; // × 1/σ²
         (d0, d1, d2)
     };
     let mut x = 0.0;
@@ -119,7 +149,11 @@ pub fn peak_offset(geom: &EdgeGeometry, st: &Steps, sigma: f64) -> (f64, f64) {
         }
     }
     let (d0, _, d2) = terms(x);
-    let width = if d2 < 0.0 && d0 > 0.0 { (d0 * s2 / -d2).sqrt() } else { sigma };
+    let width = if d2 < 0.0 && d0 > 0.0 {
+        (d0 * s2 / -d2).sqrt()
+    } else {
+        sigma
+    };
     (x, width)
 }
 
@@ -127,7 +161,11 @@ pub fn peak_offset(geom: &EdgeGeometry, st: &Steps, sigma: f64) -> (f64, f64) {
 /// white stretches along the edge relative to the sample, in pixels.
 pub fn inner_coverage(intervals: &[(f64, f64)], sigma: f64) -> f64 {
     let s = sigma.max(0.2);
-    intervals.iter().map(|&(u0, u1)| phi(u1 / s) - phi(u0 / s)).sum::<f64>().clamp(0.0, 1.0)
+    intervals
+        .iter()
+        .map(|&(u0, u1)| phi(u1 / s) - phi(u0 / s))
+        .sum::<f64>()
+        .clamp(0.0, 1.0)
 }
 
 #[cfg(test)]
@@ -145,11 +183,16 @@ mod tests {
     /// model's δ is where the discrete gradient peaks.
     #[test]
     fn peak_offset_matches_a_sampled_profile() {
-        let geom = EdgeGeometry { white_px: 3.2, border_px: 4.5, next_black: false };
+        let geom = EdgeGeometry {
+            white_px: 3.2,
+            border_px: 4.5,
+            next_black: false,
+        };
         for &sigma in &[0.8, 1.2, 1.6, 2.0] {
             let (lb, lw, ln, cov) = (20.0, 200.0, 90.0, 0.7);
             let prof = |x: f64| {
-                lb + (lw - lb) * phi(x / sigma) - (lw - ln) * phi((x - geom.white_px) / sigma) + cov * (lw - lb) * (1.0 - phi((x + geom.border_px) / sigma))
+                lb + (lw - lb) * phi(x / sigma) - (lw - ln) * phi((x - geom.white_px) / sigma)
+                    + cov * (lw - lb) * (1.0 - phi((x + geom.border_px) / sigma))
             };
             // Fine search for the steepest point.
             let (mut best, mut bx) = (f64::MIN, 0.0);
@@ -163,21 +206,38 @@ mod tests {
                 }
                 x += 1e-4;
             }
-            let st = Steps { a: lw - lb, b: lw - ln, c: cov * (lw - lb) };
+            let st = Steps {
+                a: lw - lb,
+                b: lw - ln,
+                c: cov * (lw - lb),
+            };
             let (d, _) = peak_offset(&geom, &st, sigma);
-            assert!((d - bx).abs() < 2e-3, "σ {sigma}: model δ {d} vs sampled {bx}");
+            assert!(
+                (d - bx).abs() < 2e-3,
+                "σ {sigma}: model δ {d} vs sampled {bx}"
+            );
         }
     }
 
     #[test]
     fn levels_round_trip() {
-        let geom = EdgeGeometry { white_px: 3.5, border_px: 5.0, next_black: false };
+        let geom = EdgeGeometry {
+            white_px: 3.5,
+            border_px: 5.0,
+            next_black: false,
+        };
         let sigma = 1.4;
         let (lb, lw, ln, cov) = (30.0, 210.0, 100.0, 0.5);
         let prof = |x: f64| {
-            lb + (lw - lb) * phi(x / sigma) - (lw - ln) * phi((x - geom.white_px) / sigma) + cov * (lw - lb) * (1.0 - phi((x + geom.border_px) / sigma))
+            lb + (lw - lb) * phi(x / sigma) - (lw - ln) * phi((x - geom.white_px) / sigma)
+                + cov * (lw - lb) * (1.0 - phi((x + geom.border_px) / sigma))
         };
-        let lv = LevelSamples { mid_black: prof(-2.5), mid_white: prof(1.75), far: prof(7.0), far_px: 7.0 };
+        let lv = LevelSamples {
+            mid_black: prof(-2.5),
+            mid_white: prof(1.75),
+            far: prof(7.0),
+            far_px: 7.0,
+        };
         let st = steps_from_levels(&geom, &lv, cov, sigma).unwrap();
         assert!((st.a - 180.0).abs() < 3.0, "{st:?}");
         assert!((st.b - 110.0).abs() < 3.0, "{st:?}");

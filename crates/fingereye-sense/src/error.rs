@@ -60,6 +60,10 @@ pub enum SenseError {
 impl SenseError {
     /// Builds a [`SenseError::Config`] for `field` with `value` violating `rule`.
     pub fn config(field: &'static str, value: impl std::fmt::Display, rule: &'static str) -> Self {
-        Self::Config { field, value: value.to_string(), rule }
+        Self::Config {
+            field,
+            value: value.to_string(),
+            rule,
+        }
     }
 }

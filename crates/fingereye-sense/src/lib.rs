@@ -19,6 +19,8 @@ pub mod tracker;
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareReference};
 pub use error::SenseError;
-pub use pipeline::{FrameReport, InvalidReason, PlateSensor, SensorConfig, TagReport, TimingStats, TrackMode};
+pub use pipeline::{
+    FrameReport, InvalidReason, PlateSensor, SensorConfig, TagReport, TimingStats, TrackMode,
+};
 pub use pnp::{PnpConfig, PnpError, PnpSolver, PoseEstimate, TagCorrespondence};
 pub use tracker::{Tracker, TrackerConfig};

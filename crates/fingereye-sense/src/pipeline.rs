@@ -41,14 +41,23 @@ pub struct QualityConfig {
 
 impl Default for QualityConfig {
     fn default() -> Self {
-        Self { max_rms_px: 1.0, min_tags: 3 }
+        Self {
+            max_rms_px: 1.0,
+            min_tags: 3,
+        }
     }
 }
 
 impl SensorConfig {
     /// Parses a TOML configuration and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, SenseError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| SenseError::config("sensor config", e.message().to_owned(), "must be valid TOML of the sensor config"))?;
+        let cfg: Self = toml::from_str(text).map_err(|e| {
+            SenseError::config(
+                "sensor config",
+                e.message().to_owned(),
+                "must be valid TOML of the sensor config",
+            )
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -59,10 +68,18 @@ impl SensorConfig {
         self.tracker.validate()?;
         self.pnp.validate()?;
         if !(self.quality.max_rms_px > 0.0 && self.quality.max_rms_px.is_finite()) {
-            return Err(SenseError::config("quality.max_rms_px", self.quality.max_rms_px, "must be finite and > 0"));
+            return Err(SenseError::config(
+                "quality.max_rms_px",
+                self.quality.max_rms_px,
+                "must be finite and > 0",
+            ));
         }
         if self.quality.min_tags == 0 {
-            return Err(SenseError::config("quality.min_tags", self.quality.min_tags, "must be ≥ 1"));
+            return Err(SenseError::config(
+                "quality.min_tags",
+                self.quality.min_tags,
+                "must be ≥ 1",
+            ));
         }
         Ok(())
     }
@@ -109,7 +126,9 @@ impl std::fmt::Display for InvalidReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::NoTags => write!(f, "no tags found"),
-            Self::TooFewTags { used, needed } => write!(f, "too few tags: {used} used, {needed} needed"),
+            Self::TooFewTags { used, needed } => {
+                write!(f, "too few tags: {used} used, {needed} needed")
+            }
             Self::HighReprojection { rms_px, max_px } => {
                 write!(f, "reprojection RMS {rms_px:.3} px above {max_px:.3} px")
             }
@@ -195,7 +214,12 @@ impl TimingStats {
     const WINDOW: usize = 4096;
 
     fn new() -> Self {
-        Self { window: Vec::with_capacity(Self::WINDOW), next: 0, frames: 0, acquisitions: 0 }
+        Self {
+            window: Vec::with_capacity(Self::WINDOW),
+            next: 0,
+            frames: 0,
+            acquisitions: 0,
+        }
     }
 
     fn push(&mut self, d: Duration, mode: TrackMode) {
@@ -213,11 +237,26 @@ impl TimingStats {
 
     /// Median, p95 and max over the window, for frames of `mode` (all frames when `None`).
     pub fn summary(&self, mode: Option<TrackMode>) -> TimingSummary {
-        let mut v: Vec<f64> =
-            self.window.iter().filter(|(_, m)| mode.is_none_or(|want| *m == want)).map(|(d, _)| d.as_secs_f64()).collect();
+        let mut v: Vec<f64> = self
+            .window
+            .iter()
+            .filter(|(_, m)| mode.is_none_or(|want| *m == want))
+            .map(|(d, _)| d.as_secs_f64())
+            .collect();
         v.sort_by(f64::total_cmp);
-        let pick = |q: f64| if v.is_empty() { 0.0 } else { v[((v.len() - 1) as f64 * q).round() as usize] };
-        TimingSummary { frames: v.len(), median_s: pick(0.5), p95_s: pick(0.95), max_s: pick(1.0) }
+        let pick = |q: f64| {
+            if v.is_empty() {
+                0.0
+            } else {
+                v[((v.len() - 1) as f64 * q).round() as usize]
+            }
+        };
+        TimingSummary {
+            frames: v.len(),
+            median_s: pick(0.5),
+            p95_s: pick(0.95),
+            max_s: pick(1.0),
+        }
     }
 }
 
@@ -239,7 +278,12 @@ pub struct PlateSensor {
 
 impl PlateSensor {
     /// Builds a sensor for one camera and board; validates every input.
-    pub fn new(camera: CameraModel, layout: BoardLayout, family: TagFamily, cfg: SensorConfig) -> Result<Self, SenseError> {
+    pub fn new(
+        camera: CameraModel,
+        layout: BoardLayout,
+        family: TagFamily,
+        cfg: SensorConfig,
+    ) -> Result<Self, SenseError> {
         camera.validate()?;
         layout.validate(&family)?;
         cfg.validate()?;
@@ -331,7 +375,10 @@ impl PlateSensor {
                     // (their ids stay in `pose.rejected_ids`).
                     report.tags.retain(|t| t.used);
                     self.last_pose = Some(pose.camera_from_plate);
-                    report.deformation = self.reference.as_ref().map(|r| r.deformation(&pose.camera_from_plate));
+                    report.deformation = self
+                        .reference
+                        .as_ref()
+                        .map(|r| r.deformation(&pose.camera_from_plate));
                 } else {
                     self.last_pose = None;
                 }
@@ -350,9 +397,14 @@ impl PlateSensor {
     }
 
     /// Tracks every layout tag from `prior`, then solves; `Err` means tracking is lost.
-    fn track_and_solve(&mut self, image: &GrayImage, prior: &Isometry3<f64>) -> Result<PoseEstimate, InvalidReason> {
+    fn track_and_solve(
+        &mut self,
+        image: &GrayImage,
+        prior: &Isometry3<f64>,
+    ) -> Result<PoseEstimate, InvalidReason> {
         self.report.tags.clear();
-        self.tracker.track(image, &self.camera, prior, &mut self.report.tags);
+        self.tracker
+            .track(image, &self.camera, prior, &mut self.report.tags);
         let pose = self.solve(Some(prior))?;
         match gate(&self.cfg.quality, &pose) {
             None => Ok(pose),
@@ -364,11 +416,19 @@ impl PlateSensor {
     /// the tags the detector missed.
     fn acquire(&mut self, image: &GrayImage) -> Result<PoseEstimate, InvalidReason> {
         self.detections.clear();
-        self.detector.detect(image, Some(&self.camera), &mut self.detections);
+        self.detector
+            .detect(image, Some(&self.camera), &mut self.detections);
         self.report.tags.clear();
         for d in &self.detections {
-            if self.layout.index_of(d.id).is_some() && !self.report.tags.iter().any(|t| t.id == d.id) {
-                self.report.tags.push(TagReport { id: d.id, corners: d.corners, edge_rms_px: d.edge_rms_px, used: false });
+            if self.layout.index_of(d.id).is_some()
+                && !self.report.tags.iter().any(|t| t.id == d.id)
+            {
+                self.report.tags.push(TagReport {
+                    id: d.id,
+                    corners: d.corners,
+                    edge_rms_px: d.edge_rms_px,
+                    used: false,
+                });
             }
         }
         if self.report.tags.is_empty() {
@@ -379,9 +439,19 @@ impl PlateSensor {
         // detector's answer if the refined pass is worse.
         let detected_tags = self.report.tags.clone();
         self.report.tags.clear();
-        self.tracker.track(image, &self.camera, &first.camera_from_plate, &mut self.report.tags);
+        self.tracker.track(
+            image,
+            &self.camera,
+            &first.camera_from_plate,
+            &mut self.report.tags,
+        );
         match self.solve(Some(&first.camera_from_plate)) {
-            Ok(refined) if refined.tags_used >= first.tags_used && gate(&self.cfg.quality, &refined).is_none() => Ok(refined),
+            Ok(refined)
+                if refined.tags_used >= first.tags_used
+                    && gate(&self.cfg.quality, &refined).is_none() =>
+            {
+                Ok(refined)
+            }
             _ => {
                 self.report.tags = detected_tags;
                 self.solve(None)
@@ -393,7 +463,9 @@ impl PlateSensor {
     fn solve(&mut self, initial: Option<&Isometry3<f64>>) -> Result<PoseEstimate, InvalidReason> {
         self.correspondences.clear();
         for t in &self.report.tags {
-            let Some(placement) = self.layout.tag(t.id) else { continue };
+            let Some(placement) = self.layout.tag(t.id) else {
+                continue;
+            };
             let c = self.layout.corners(placement);
             self.correspondences.push(TagCorrespondence {
                 tag_id: t.id,
@@ -404,15 +476,22 @@ impl PlateSensor {
         if self.correspondences.is_empty() {
             return Err(InvalidReason::NoTags);
         }
-        match self.solver.solve(&self.camera, &self.correspondences, initial) {
+        match self
+            .solver
+            .solve(&self.camera, &self.correspondences, initial)
+        {
             Ok(pose) => {
                 for t in &mut self.report.tags {
                     t.used = pose.used_ids.contains(&t.id);
                 }
                 Ok(pose)
             }
-            Err(PnpError::TooFewTags { seen, needed }) => Err(InvalidReason::TooFewTags { used: seen, needed }),
-            Err(e) => Err(InvalidReason::Solver { message: e.to_string() }),
+            Err(PnpError::TooFewTags { seen, needed }) => {
+                Err(InvalidReason::TooFewTags { used: seen, needed })
+            }
+            Err(e) => Err(InvalidReason::Solver {
+                message: e.to_string(),
+            }),
         }
     }
 }
@@ -420,9 +499,15 @@ impl PlateSensor {
 /// Applies the quality gate to a solved pose.
 fn gate(q: &QualityConfig, pose: &PoseEstimate) -> Option<InvalidReason> {
     if pose.tags_used < q.min_tags {
-        Some(InvalidReason::TooFewTags { used: pose.tags_used, needed: q.min_tags })
+        Some(InvalidReason::TooFewTags {
+            used: pose.tags_used,
+            needed: q.min_tags,
+        })
     } else if pose.rms_px > q.max_rms_px {
-        Some(InvalidReason::HighReprojection { rms_px: pose.rms_px, max_px: q.max_rms_px })
+        Some(InvalidReason::HighReprojection {
+            rms_px: pose.rms_px,
+            max_px: q.max_rms_px,
+        })
     } else {
         None
     }

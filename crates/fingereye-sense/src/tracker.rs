@@ -13,7 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     camera::CameraModel,
-    edge_model::{inner_coverage, peak_offset, steps_from_levels, EdgeGeometry, LevelSamples, Steps},
+    edge_model::{
+        inner_coverage, peak_offset, steps_from_levels, EdgeGeometry, LevelSamples, Steps,
+    },
     error::SenseError,
     pipeline::TagReport,
 };
@@ -22,7 +24,7 @@ use crate::{
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Edge samples per tag side, about one per pixel row of a 30 px tag (default: 28).
+    /// Edge samples per tag side, about one per pixel row of a 30 px tag (default: 24).
     pub samples_per_edge: usize,
     /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
     pub search_px: f64,
@@ -50,7 +52,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            samples_per_edge: 28,
+            samples_per_edge: 24,
             search_px: 3.0,
             min_edge_fraction: 0.35,
             outlier_px: 0.5,
@@ -69,34 +71,77 @@ impl TrackerConfig {
     /// Checks every field against its rule; the error names the field.
     pub fn validate(&self) -> Result<(), SenseError> {
         if !(2..=MAX_SAMPLES).contains(&self.samples_per_edge) {
-            return Err(SenseError::config("tracker.samples_per_edge", self.samples_per_edge, "must lie in 2..=32"));
+            return Err(SenseError::config(
+                "tracker.samples_per_edge",
+                self.samples_per_edge,
+                "must lie in 2..=32",
+            ));
         }
         if !(self.search_px.is_finite() && self.search_px >= 0.5 && self.search_px <= 12.0) {
-            return Err(SenseError::config("tracker.search_px", self.search_px, "must lie in [0.5, 12]"));
+            return Err(SenseError::config(
+                "tracker.search_px",
+                self.search_px,
+                "must lie in [0.5, 12]",
+            ));
         }
         if !(self.min_edge_fraction > 0.0 && self.min_edge_fraction <= 1.0) {
-            return Err(SenseError::config("tracker.min_edge_fraction", self.min_edge_fraction, "must lie in (0, 1]"));
+            return Err(SenseError::config(
+                "tracker.min_edge_fraction",
+                self.min_edge_fraction,
+                "must lie in (0, 1]",
+            ));
         }
         if !(self.outlier_px.is_finite() && self.outlier_px > 0.0) {
-            return Err(SenseError::config("tracker.outlier_px", self.outlier_px, "must be finite and > 0"));
+            return Err(SenseError::config(
+                "tracker.outlier_px",
+                self.outlier_px,
+                "must be finite and > 0",
+            ));
         }
         if !(self.max_edge_rms_px.is_finite() && self.max_edge_rms_px > 0.0) {
-            return Err(SenseError::config("tracker.max_edge_rms_px", self.max_edge_rms_px, "must be finite and > 0"));
+            return Err(SenseError::config(
+                "tracker.max_edge_rms_px",
+                self.max_edge_rms_px,
+                "must be finite and > 0",
+            ));
         }
         if !(self.min_contrast_dn.is_finite() && self.min_contrast_dn >= 0.0) {
-            return Err(SenseError::config("tracker.min_contrast_dn", self.min_contrast_dn, "must be finite and ≥ 0"));
+            return Err(SenseError::config(
+                "tracker.min_contrast_dn",
+                self.min_contrast_dn,
+                "must be finite and ≥ 0",
+            ));
         }
         if !(self.border_px.is_finite() && self.border_px >= 0.0) {
-            return Err(SenseError::config("tracker.border_px", self.border_px, "must be finite and ≥ 0"));
+            return Err(SenseError::config(
+                "tracker.border_px",
+                self.border_px,
+                "must be finite and ≥ 0",
+            ));
         }
         if !(self.smooth_above_rms_px.is_finite() && self.smooth_above_rms_px > 0.0) {
-            return Err(SenseError::config("tracker.smooth_above_rms_px", self.smooth_above_rms_px, "must be finite and > 0"));
+            return Err(SenseError::config(
+                "tracker.smooth_above_rms_px",
+                self.smooth_above_rms_px,
+                "must be finite and > 0",
+            ));
         }
         if !(self.noisy_smooth_px.is_finite() && (0.5..=4.0).contains(&self.noisy_smooth_px)) {
-            return Err(SenseError::config("tracker.noisy_smooth_px", self.noisy_smooth_px, "must lie in [0.5, 4]"));
+            return Err(SenseError::config(
+                "tracker.noisy_smooth_px",
+                self.noisy_smooth_px,
+                "must lie in [0.5, 4]",
+            ));
         }
-        if !(self.quiet_zone_mm.is_finite() && self.quiet_zone_mm > 0.0 && self.quiet_zone_mm < 10.0) {
-            return Err(SenseError::config("tracker.quiet_zone_mm", self.quiet_zone_mm, "must lie in (0, 10)"));
+        if !(self.quiet_zone_mm.is_finite()
+            && self.quiet_zone_mm > 0.0
+            && self.quiet_zone_mm < 10.0)
+        {
+            return Err(SenseError::config(
+                "tracker.quiet_zone_mm",
+                self.quiet_zone_mm,
+                "must lie in (0, 10)",
+            ));
         }
         Ok(())
     }
@@ -187,16 +232,29 @@ pub struct Tracker {
 
 impl Tracker {
     /// Builds a tracker for `layout` (validated against `family`).
-    pub fn new(layout: &BoardLayout, family: &TagFamily, cfg: TrackerConfig) -> Result<Self, SenseError> {
+    pub fn new(
+        layout: &BoardLayout,
+        family: &TagFamily,
+        cfg: TrackerConfig,
+    ) -> Result<Self, SenseError> {
         cfg.validate()?;
         layout.validate(family)?;
         if layout.tags.is_empty() {
-            return Err(SenseError::Tags(TagError::Invalid { field: "tags".into(), value: "[]".into(), rule: "need at least one tag" }));
+            return Err(SenseError::Tags(TagError::Invalid {
+                field: "tags".into(),
+                value: "[]".into(),
+                rule: "need at least one tag",
+            }));
         }
         let h = layout.tag_size / 2.0;
         let cell = layout.tag_size / family.width_at_border as f64;
         let quiet = cfg.quiet_zone_mm * 1e-3;
-        let local_corners = [Vector2::new(-h, -h), Vector2::new(h, -h), Vector2::new(h, h), Vector2::new(-h, h)];
+        let local_corners = [
+            Vector2::new(-h, -h),
+            Vector2::new(h, -h),
+            Vector2::new(h, h),
+            Vector2::new(-h, h),
+        ];
         let mut plan = Vec::with_capacity(layout.tags.len());
         for t in &layout.tags {
             let bitmap = family.bitmap(t.id).ok_or_else(|| TagError::Invalid {
@@ -213,7 +271,13 @@ impl Tracker {
                 for k in 0..cfg.samples_per_edge {
                     let f = 0.04 + 0.92 * (k as f64 + 0.5) / cfg.samples_per_edge as f64;
                     let local = a + (b - a) * f;
-                    let (white, next_black) = white_band(layout, t.id, layout.local_to_plate(t, local), rotate(t.theta, outward), quiet);
+                    let (white, next_black) = white_band(
+                        layout,
+                        t.id,
+                        layout.local_to_plate(t, local),
+                        rotate(t.theta, outward),
+                        quiet,
+                    );
                     // White data cells beside the border: sample the bitmap one and a half cells inside.
                     let mut intervals = [(0.0, 0.0); MAX_INTERVALS];
                     let mut n = 0usize;
@@ -223,7 +287,8 @@ impl Tracker {
                     for j in 0..=steps {
                         let u = -2.0 * cell + 4.0 * cell * j as f64 / steps as f64;
                         let p = local - outward * probe_depth + along * u;
-                        let white_here = j < steps && cell_white(&bitmap, family, layout.tag_size, p);
+                        let white_here =
+                            j < steps && cell_white(&bitmap, family, layout.tag_size, p);
                         match (white_here, run_start) {
                             (true, None) => run_start = Some(u),
                             (false, Some(u0)) => {
@@ -236,10 +301,22 @@ impl Tracker {
                             _ => {}
                         }
                     }
-                    side.push(SamplePlan { local, outward, white, next_black, intervals, n_intervals: n });
+                    side.push(SamplePlan {
+                        local,
+                        outward,
+                        white,
+                        next_black,
+                        intervals,
+                        n_intervals: n,
+                    });
                 }
             }
-            plan.push(TagPlan { id: t.id, corners, local_corners, sides });
+            plan.push(TagPlan {
+                id: t.id,
+                corners,
+                local_corners,
+                sides,
+            });
         }
         let n = plan.len();
         Ok(Self {
@@ -274,7 +351,13 @@ impl Tracker {
 
     /// Re-measures every layout tag predicted by `camera_from_plate`, appending accepted tags to `out`.
     /// Returns how many were accepted.
-    pub fn track(&mut self, image: &GrayImage, camera: &CameraModel, camera_from_plate: &Isometry3<f64>, out: &mut Vec<TagReport>) -> usize {
+    pub fn track(
+        &mut self,
+        image: &GrayImage,
+        camera: &CameraModel,
+        camera_from_plate: &Isometry3<f64>,
+        out: &mut Vec<TagReport>,
+    ) -> usize {
         let (w, h) = (camera.width as f64, camera.height as f64);
         let b = self.cfg.border_px;
         self.widths.clear();
@@ -308,7 +391,12 @@ impl Tracker {
             let short = 1.5_f64.min(self.cfg.search_px);
             let mut ok = false;
             if let Some((q, rms)) = self.measure_tag(image, camera, ti, &quad_n, short, 1, 0.0) {
-                let moved = (0..4).map(|i| (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i])).norm()).fold(0.0, f64::max);
+                let moved = (0..4)
+                    .map(|i| {
+                        (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i]))
+                            .norm()
+                    })
+                    .fold(0.0, f64::max);
                 if moved < 0.5 * short {
                     quad_n = q;
                     self.tag_rms[ti] = rms;
@@ -363,7 +451,11 @@ impl Tracker {
                 m += 1;
             }
         }
-        self.noisy = m > 0 && *rms_sorted[..m].select_nth_unstable_by(m / 2, f64::total_cmp).1 > self.cfg.smooth_above_rms_px;
+        self.noisy = m > 0
+            && *rms_sorted[..m]
+                .select_nth_unstable_by(m / 2, f64::total_cmp)
+                .1
+                > self.cfg.smooth_above_rms_px;
         if self.noisy {
             // The blur estimate itself is unreliable at this noise level, so the kernel is fixed.
             let smooth = self.cfg.noisy_smooth_px;
@@ -373,10 +465,13 @@ impl Tracker {
                 // Tags lost in the noise of the first pass get another chance from their prediction.
                 let (start, search) = match (self.quads[ti], self.predicted[ti]) {
                     (Some(q), _) => (q, 1.5_f64.min(self.cfg.search_px)),
-                    (None, Some(p)) => match self.measure_tag(image, camera, ti, &p, self.cfg.search_px, 2, smooth) {
-                        Some((q, _)) => (q, 1.5_f64.min(self.cfg.search_px)),
-                        None => continue,
-                    },
+                    (None, Some(p)) => {
+                        match self.measure_tag(image, camera, ti, &p, self.cfg.search_px, 2, smooth)
+                        {
+                            Some((q, _)) => (q, 1.5_f64.min(self.cfg.search_px)),
+                            None => continue,
+                        }
+                    }
                     (None, None) => continue,
                 };
                 match self.measure_tag(image, camera, ti, &start, search, 1, smooth) {
@@ -385,7 +480,10 @@ impl Tracker {
                         self.tag_rms[ti] = rms;
                         for side in &self.measured[ti] {
                             for s in side.iter().take(self.cfg.samples_per_edge) {
-                                if s.ok && s.width.is_finite() && self.widths.len() < self.widths.capacity() {
+                                if s.ok
+                                    && s.width.is_finite()
+                                    && self.widths.len() < self.widths.capacity()
+                                {
                                     self.widths.push(s.width);
                                 }
                             }
@@ -403,14 +501,26 @@ impl Tracker {
         // Pass 2: blur-corrected line fits and corners.
         let before = out.len();
         for ti in 0..self.plan.len() {
-            let Some(quad_n) = self.quads[ti] else { continue };
-            let sigma = self.cfg.blur_correction.then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
-            let Some((corners_n, rms)) = self.fit_tag(image, ti, &quad_n, sigma, 1) else { continue };
+            let Some(quad_n) = self.quads[ti] else {
+                continue;
+            };
+            let sigma = self
+                .cfg
+                .blur_correction
+                .then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
+            let Some((corners_n, rms)) = self.fit_tag(image, ti, &quad_n, sigma, 1) else {
+                continue;
+            };
             if rms > self.cfg.max_edge_rms_px {
                 continue;
             }
             let corners = corners_n.map(|c| camera.normalized_to_pixel(c));
-            out.push(TagReport { id: self.plan[ti].id, corners, edge_rms_px: rms, used: false });
+            out.push(TagReport {
+                id: self.plan[ti].id,
+                corners,
+                edge_rms_px: rms,
+                used: false,
+            });
         }
         out.len() - before
     }
@@ -418,14 +528,27 @@ impl Tracker {
     /// Measures the four sides of tag `ti` around `quad_n` into `self.measured[ti]`, then fits
     /// uncorrected lines; returns the new corners.
     #[allow(clippy::too_many_arguments)]
-    fn measure_tag(&mut self, image: &GrayImage, camera: &CameraModel, ti: usize, quad_n: &[Vector2<f64>; 4], search: f64, stride: usize, smooth: f64) -> Option<([Vector2<f64>; 4], f64)> {
+    fn measure_tag(
+        &mut self,
+        image: &GrayImage,
+        camera: &CameraModel,
+        ti: usize,
+        quad_n: &[Vector2<f64>; 4],
+        search: f64,
+        stride: usize,
+        smooth: f64,
+    ) -> Option<([Vector2<f64>; 4], f64)> {
         let plan = &self.plan[ti];
         let hmat = homography4(&plan.local_corners, quad_n)?;
         let map = |p: Vector2<f64>| -> Option<Vector2<f64>> {
             let q = hmat * Vector3::new(p.x, p.y, 1.0);
             (q.z.abs() > 1e-15).then(|| Vector2::new(q.x / q.z, q.y / q.z))
         };
-        let prm = ProfileParams { search_px: search, smooth_sigma_px: smooth, min_contrast_dn: self.cfg.min_contrast_dn };
+        let prm = ProfileParams {
+            search_px: search,
+            smooth_sigma_px: smooth,
+            min_contrast_dn: self.cfg.min_contrast_dn,
+        };
         let ns = self.cfg.samples_per_edge;
         let eps = 0.25 * self.cell;
         for s in 0..4 {
@@ -434,8 +557,15 @@ impl Tracker {
             let frame_at = |sp: &SamplePlan| -> Option<SideFrame> {
                 let xn = map(sp.local)?;
                 let along_l = Vector2::new(-sp.outward.y, sp.outward.x);
-                let (xa, xo) = (map(sp.local + along_l * eps)?, map(sp.local + sp.outward * eps)?);
-                let (px, pa, po) = (camera.normalized_to_pixel(xn), camera.normalized_to_pixel(xa), camera.normalized_to_pixel(xo));
+                let (xa, xo) = (
+                    map(sp.local + along_l * eps)?,
+                    map(sp.local + sp.outward * eps)?,
+                );
+                let (px, pa, po) = (
+                    camera.normalized_to_pixel(xn),
+                    camera.normalized_to_pixel(xa),
+                    camera.normalized_to_pixel(xo),
+                );
                 let tangent = pa - px;
                 let tn = tangent.norm();
                 if !(tn > 0.0) {
@@ -449,9 +579,17 @@ impl Tracker {
                 let jac = Matrix2::from_columns(&[(pa - px) / eps, (po - px) / eps]);
                 let jln = Matrix2::from_columns(&[(xa - xn) / eps, (xo - xn) / eps]);
                 let jpn = jln * jac.try_inverse()?;
-                Some(SideFrame { normal, jpn, px_per_m_out: (po - px).dot(&normal) / eps, along_px_per_m: tn / eps })
+                Some(SideFrame {
+                    normal,
+                    jpn,
+                    px_per_m_out: (po - px).dot(&normal) / eps,
+                    along_px_per_m: tn / eps,
+                })
             };
-            let (Some(f0), Some(f1)) = (frame_at(&plan.sides[s][0]), frame_at(&plan.sides[s][ns - 1])) else {
+            let (Some(f0), Some(f1)) = (
+                frame_at(&plan.sides[s][0]),
+                frame_at(&plan.sides[s][ns - 1]),
+            ) else {
                 for slot in self.measured[ti][s].iter_mut().take(ns) {
                     *slot = Measured::default();
                 }
@@ -469,7 +607,9 @@ impl Tracker {
                 let normal = (f0.normal * (1.0 - u) + f1.normal * u).normalize();
                 let jpn = f0.jpn * (1.0 - u) + f1.jpn * u;
                 let px = camera.normalized_to_pixel(xn);
-                let Some(hit) = measure_profile(image, px, normal, &prm) else { continue };
+                let Some(hit) = measure_profile(image, px, normal, &prm) else {
+                    continue;
+                };
                 let px_per_m_out = f0.px_per_m_out * (1.0 - u) + f1.px_per_m_out * u;
                 *slot = Measured {
                     ok: true,
@@ -493,11 +633,21 @@ impl Tracker {
 
     /// Fits the four sides of tag `ti` from its measured samples, blur-corrected when `sigma` is given;
     /// returns the corners (normalised) and the RMS distance of kept samples from their lines (px).
-    fn fit_tag(&self, image: &GrayImage, ti: usize, quad_n: &[Vector2<f64>; 4], sigma: Option<(f64, f64)>, stride: usize) -> Option<([Vector2<f64>; 4], f64)> {
+    fn fit_tag(
+        &self,
+        image: &GrayImage,
+        ti: usize,
+        quad_n: &[Vector2<f64>; 4],
+        sigma: Option<(f64, f64)>,
+        stride: usize,
+    ) -> Option<([Vector2<f64>; 4], f64)> {
         let ns = self.cfg.samples_per_edge;
         let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
-        let mut lines = [Line2 { normal: Vector2::zeros(), c: 0.0 }; 4];
+        let mut lines = [Line2 {
+            normal: Vector2::zeros(),
+            c: 0.0,
+        }; 4];
         let (mut ss, mut count) = (0.0, 0usize);
         for s in 0..4 {
             let mut pts = [Vector2::zeros(); MAX_SAMPLES];
@@ -507,7 +657,9 @@ impl Tracker {
             let mut n_ok = 0usize;
             // Side-level blur model: the step amplitudes from a few samples, then δ at no and at full
             // inner coverage; per sample δ is interpolated in its coverage (δ is close to linear in it).
-            let side_model = sigma.and_then(|(sig, sig_profile)| self.side_correction(image, ti, s, sig, sig_profile));
+            let side_model = sigma.and_then(|(sig, sig_profile)| {
+                self.side_correction(image, ti, s, sig, sig_profile)
+            });
             for k in 0..ns {
                 let m = &self.measured[ti][s][k];
                 if !m.ok {
@@ -533,7 +685,13 @@ impl Tracker {
                 return None;
             }
             px_per_n /= n_ok as f64;
-            let (line, rms, kept) = fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], self.cfg.outlier_px / px_per_n, px_per_n)?;
+            let (line, rms, kept) = fit_line_robust(
+                &pts[..ns],
+                &wts[..ns],
+                &mut keep[..ns],
+                self.cfg.outlier_px / px_per_n,
+                px_per_n,
+            )?;
             if (kept as f64) < self.cfg.min_edge_fraction * expected {
                 return None;
             }
@@ -554,20 +712,40 @@ impl Tracker {
 
     /// The blur-model correction of one side at zero and at full inner coverage, px along the normal;
     /// `None` when it is negligible (sharp frames) or the levels cannot be read.
-    fn side_correction(&self, image: &GrayImage, ti: usize, s: usize, sig: f64, sig_profile: f64) -> Option<(f64, f64)> {
+    fn side_correction(
+        &self,
+        image: &GrayImage,
+        ti: usize,
+        s: usize,
+        sig: f64,
+        sig_profile: f64,
+    ) -> Option<(f64, f64)> {
         let ns = self.cfg.samples_per_edge;
         let side = &self.measured[ti][s];
-        let mid = side[..ns].iter().filter(|m| m.ok).nth(side[..ns].iter().filter(|m| m.ok).count() / 2)?;
+        let mid = side[..ns]
+            .iter()
+            .filter(|m| m.ok)
+            .nth(side[..ns].iter().filter(|m| m.ok).count() / 2)?;
         let reach = |w: f64| w * (-0.5 * w * w / (sig_profile * sig_profile)).exp();
         if reach(mid.geom_white) < 0.004 && reach(mid.geom_border) < 0.004 {
             return None;
         }
-        let geom = EdgeGeometry { white_px: mid.geom_white, border_px: mid.geom_border, next_black: mid.next_black };
+        let geom = EdgeGeometry {
+            white_px: mid.geom_white,
+            border_px: mid.geom_border,
+            next_black: mid.next_black,
+        };
         // Average the step ratios over a few samples spread along the side.
         let (mut a, mut b, mut n) = (0.0, 0.0, 0);
         for m in side[..ns].iter().filter(|m| m.ok).step_by(4) {
-            let g = EdgeGeometry { white_px: m.geom_white, border_px: m.geom_border, next_black: m.next_black };
-            if let Some(st) = levels_of(image, m).and_then(|lv| steps_from_levels(&g, &lv, 0.5, sig)) {
+            let g = EdgeGeometry {
+                white_px: m.geom_white,
+                border_px: m.geom_border,
+                next_black: m.next_black,
+            };
+            if let Some(st) =
+                levels_of(image, m).and_then(|lv| steps_from_levels(&g, &lv, 0.5, sig))
+            {
                 a += st.a;
                 b += st.b;
                 n += 1;
@@ -596,8 +774,21 @@ impl Tracker {
         }
         let measured_median = *sorted[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1;
         // A subset of samples spread over all tags, with their levels (which do not depend on σ).
-        let mut subset = [(EdgeGeometry { white_px: 0.0, border_px: 0.0, next_black: false }, LevelSamples { mid_black: 0.0, mid_white: 0.0, far: 0.0, far_px: 0.0 }); 48];
-        let total: usize = self.quads.iter().filter(|q| q.is_some()).count() * 4 * self.cfg.samples_per_edge;
+        let mut subset = [(
+            EdgeGeometry {
+                white_px: 0.0,
+                border_px: 0.0,
+                next_black: false,
+            },
+            LevelSamples {
+                mid_black: 0.0,
+                mid_white: 0.0,
+                far: 0.0,
+                far_px: 0.0,
+            },
+        ); 48];
+        let total: usize =
+            self.quads.iter().filter(|q| q.is_some()).count() * 4 * self.cfg.samples_per_edge;
         let every = (total / subset.len()).max(1);
         let mut m = 0usize;
         let mut i = 0usize;
@@ -611,8 +802,17 @@ impl Tracker {
                     if !s.ok || i % every != 0 {
                         continue;
                     }
-                    let Some(lv) = levels_of(image, s) else { continue };
-                    subset[m] = (EdgeGeometry { white_px: s.geom_white, border_px: s.geom_border, next_black: s.next_black }, lv);
+                    let Some(lv) = levels_of(image, s) else {
+                        continue;
+                    };
+                    subset[m] = (
+                        EdgeGeometry {
+                            white_px: s.geom_white,
+                            border_px: s.geom_border,
+                            next_black: s.next_black,
+                        },
+                        lv,
+                    );
                     m += 1;
                     if m == subset.len() {
                         break 'outer;
@@ -638,7 +838,8 @@ impl Tracker {
             if np == 0 {
                 break;
             }
-            let ratio = measured_median / *pred[..np].select_nth_unstable_by(np / 2, f64::total_cmp).1;
+            let ratio =
+                measured_median / *pred[..np].select_nth_unstable_by(np / 2, f64::total_cmp).1;
             sigma = (sigma * ratio).clamp(0.3, 5.0);
             if (ratio - 1.0).abs() < 2e-3 {
                 break;
@@ -674,28 +875,53 @@ fn cell_white(bitmap: &[Vec<bool>], family: &TagFamily, tag_size: f64, p: Vector
         return false;
     }
     let (r, c) = (row as usize, col as usize);
-    bitmap.get(r).and_then(|line| line.get(c)).copied().unwrap_or(false)
+    bitmap
+        .get(r)
+        .and_then(|line| line.get(c))
+        .copied()
+        .unwrap_or(false)
 }
 
 /// Width of the white band outward from the plate point `p` on tag `id`'s black edge along the plate
 /// direction `dir`, and whether it ends at another tag's black square.
-fn white_band(layout: &BoardLayout, id: u32, p: Vector2<f64>, dir: Vector2<f64>, quiet: f64) -> (f64, bool) {
+fn white_band(
+    layout: &BoardLayout,
+    id: u32,
+    p: Vector2<f64>,
+    dir: Vector2<f64>,
+    quiet: f64,
+) -> (f64, bool) {
     let h = layout.tag_size / 2.0;
     let step = quiet / 50.0;
-    let in_square = |q: Vector2<f64>, half: f64, skip: Option<u32>| -> Option<u32> {
-        layout.tags.iter().filter(|t| Some(t.id) != skip).find_map(|t| {
-            let d = q - Vector2::new(t.x, t.y);
-            let l = rotate(-t.theta, d);
-            (l.x.abs() <= half && l.y.abs() <= half).then_some(t.id)
+    let reach = 20.0 * quiet;
+    // Only tags near the ray matter; their frames are precomputed once.
+    let near: Vec<(u32, Vector2<f64>, f64, f64)> = layout
+        .tags
+        .iter()
+        .filter(|t| (Vector2::new(t.x, t.y) - p).norm() < reach + 2.0 * (h + quiet))
+        .map(|t| {
+            let (s, c) = t.theta.sin_cos();
+            (t.id, Vector2::new(t.x, t.y), c, s)
+        })
+        .collect();
+    let inside = |q: Vector2<f64>, half: f64| -> Option<u32> {
+        near.iter().find_map(|&(tid, centre, c, s)| {
+            let d = q - centre;
+            let (lx, ly) = (c * d.x + s * d.y, -s * d.x + c * d.y);
+            (lx.abs() <= half && ly.abs() <= half).then_some(tid)
         })
     };
     let mut s = step;
-    while s < 20.0 * quiet {
+    while s < reach {
         let q = p + dir * s;
-        if in_square(q, h, None).is_some_and(|other| other != id) {
+        if near.iter().any(|&(tid, centre, c, sn)| {
+            let d = q - centre;
+            let (lx, ly) = (c * d.x + sn * d.y, -sn * d.x + c * d.y);
+            tid != id && lx.abs() <= h && ly.abs() <= h
+        }) {
             return (s, true);
         }
-        if in_square(q, h + quiet, None).is_none() {
+        if inside(q, h + quiet).is_none() {
             return (s, false);
         }
         s += step;

@@ -8,7 +8,15 @@ use fingereye_tags::{
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 fn camera() -> CameraModel {
-    CameraModel { width: 640, height: 480, fx: 190.0, fy: 190.0, cx: 319.5, cy: 239.5, distortion: [-0.15, 0.03, 0.0, 0.0, 0.0] }
+    CameraModel {
+        width: 640,
+        height: 480,
+        fx: 190.0,
+        fy: 190.0,
+        cx: 319.5,
+        cy: 239.5,
+        distortion: [-0.15, 0.03, 0.0, 0.0, 0.0],
+    }
 }
 
 /// The shared data set's board (4×4 cluster at 2.4 mm pitch + 19 tags on a 9 mm ring, tangential).
@@ -17,32 +25,51 @@ fn ring_layout() -> BoardLayout {
     let mut id = 0;
     for r in 0..4 {
         for c in 0..4 {
-            text += &format!("[[tags]]\nid = {id}\nx_mm = {}\ny_mm = {}\ntheta_rad = 0.0\n", -3.6 + 2.4 * c as f64, -3.6 + 2.4 * r as f64);
+            text += &format!(
+                "[[tags]]\nid = {id}\nx_mm = {}\ny_mm = {}\ntheta_rad = 0.0\n",
+                -3.6 + 2.4 * c as f64,
+                -3.6 + 2.4 * r as f64
+            );
             id += 1;
         }
     }
     for k in 0..19 {
         let a = 2.0 * std::f64::consts::PI * k as f64 / 19.0;
-        text += &format!("[[tags]]\nid = {id}\nx_mm = {}\ny_mm = {}\ntheta_rad = {a}\n", 9.0 * a.cos(), 9.0 * a.sin());
+        text += &format!(
+            "[[tags]]\nid = {id}\nx_mm = {}\ny_mm = {}\ntheta_rad = {a}\n",
+            9.0 * a.cos(),
+            9.0 * a.sin()
+        );
         id += 1;
     }
     BoardLayout::from_toml_str(&text).expect("ring layout")
 }
 
 fn pose(rx: f64, ry: f64, rz: f64, t: [f64; 3]) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_scaled_axis(Vector3::new(rx, ry, rz)))
+    Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::from_scaled_axis(Vector3::new(rx, ry, rz)),
+    )
 }
 
 fn opts(seed: u64) -> RenderOptions {
-    RenderOptions { seed, ..RenderOptions::default() }
+    RenderOptions {
+        seed,
+        ..RenderOptions::default()
+    }
 }
 
-fn max_corner_error(found: &[(u32, [Vector2<f64>; 4])], truth: &[(u32, [Vector2<f64>; 4], bool)]) -> (usize, f64, f64) {
+fn max_corner_error(
+    found: &[(u32, [Vector2<f64>; 4])],
+    truth: &[(u32, [Vector2<f64>; 4], bool)],
+) -> (usize, f64, f64) {
     let mut worst: f64 = 0.0;
     let mut ss = 0.0;
     let mut n = 0;
     for (id, c) in found {
-        let Some((_, t, _)) = truth.iter().find(|(tid, _, _)| tid == id) else { panic!("tag {id} is not in the layout") };
+        let Some((_, t, _)) = truth.iter().find(|(tid, _, _)| tid == id) else {
+            panic!("tag {id} is not in the layout")
+        };
         for k in 0..4 {
             let e = (c[k] - t[k]).norm();
             worst = worst.max(e);
@@ -80,12 +107,23 @@ fn tracker_follows_synthetic_motion_with_subpixel_corners() {
     let cam = camera();
     let layout = ring_layout();
     let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(cam.clone(), layout.clone(), family.clone(), SensorConfig::default()).unwrap();
+    let mut sensor = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .unwrap();
     let mut tracked = 0;
     for f in 0..12 {
         let s = f as f64 / 11.0;
         // Moves up to 0.5 mm and 3° between the ends: about 1.5 px per frame at the ring.
-        let p = pose(0.03 * s, -0.02 * s, 0.05 * s, [0.5e-3 * s, -0.3e-3 * s, 10e-3 - 0.4e-3 * s]);
+        let p = pose(
+            0.03 * s,
+            -0.02 * s,
+            0.05 * s,
+            [0.5e-3 * s, -0.3e-3 * s, 10e-3 - 0.4e-3 * s],
+        );
         let img = render_plate(&cam, &p, &layout, &family, &opts(100 + f)).unwrap();
         let truth = project_corners(&cam, &p, &layout);
         let rep = sensor.process(&img).unwrap();
@@ -97,11 +135,17 @@ fn tracker_follows_synthetic_motion_with_subpixel_corners() {
         let found: Vec<_> = rep.tags.iter().map(|t| (t.id, t.corners)).collect();
         let (n, worst, rms) = max_corner_error(&found, &truth);
         assert_eq!(n, truth.iter().filter(|t| t.2).count(), "frame {f}");
-        assert!(worst < 0.4 && rms < 0.12, "frame {f}: worst {worst} px, RMS {rms} px");
+        assert!(
+            worst < 0.4 && rms < 0.12,
+            "frame {f}: worst {worst} px, RMS {rms} px"
+        );
         let est = rep.pose.as_ref().unwrap().camera_from_plate;
         let dt = (est.translation.vector - p.translation.vector).norm();
         let dr = (est.rotation.inverse() * p.rotation).angle();
-        assert!(dt < 5e-6 && dr < 0.5e-3, "frame {f}: pose error {dt} m, {dr} rad");
+        assert!(
+            dt < 5e-6 && dr < 0.5e-3,
+            "frame {f}: pose error {dt} m, {dr} rad"
+        );
     }
     assert_eq!(tracked, 11);
 }
@@ -111,7 +155,13 @@ fn partly_hidden_tags_are_kept_and_a_lost_track_reacquires() {
     let cam = camera();
     let layout = ring_layout();
     let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(cam.clone(), layout.clone(), family.clone(), SensorConfig::default()).unwrap();
+    let mut sensor = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .unwrap();
     let p = pose(0.02, 0.01, 0.1, [0.0, 0.0, 10e-3]);
     let clean = render_plate(&cam, &p, &layout, &family, &opts(7)).unwrap();
     assert!(sensor.process(&clean).unwrap().valid);
@@ -120,13 +170,28 @@ fn partly_hidden_tags_are_kept_and_a_lost_track_reacquires() {
     let t16 = truth.iter().find(|t| t.0 == 16).unwrap().1;
     let blob_at = t16[1] * 0.85 + t16[0] * 0.15;
     let mut o = opts(8);
-    o.occluders = vec![Occluder { center_px: blob_at, radii_px: Vector2::new(3.5, 3.5), angle_rad: 0.0, level_dn: 20.0, softness_px: 1.0 }];
+    o.occluders = vec![Occluder {
+        center_px: blob_at,
+        radii_px: Vector2::new(3.5, 3.5),
+        angle_rad: 0.0,
+        level_dn: 20.0,
+        softness_px: 1.0,
+    }];
     let hidden = render_plate(&cam, &p, &layout, &family, &o).unwrap();
     let rep = sensor.process(&hidden).unwrap();
     assert_eq!(rep.mode, TrackMode::Track);
-    let tag = rep.tags.iter().find(|t| t.id == 16).expect("tag 16 kept with part of its border hidden");
+    let tag = rep
+        .tags
+        .iter()
+        .find(|t| t.id == 16)
+        .expect("tag 16 kept with part of its border hidden");
     for k in 0..4 {
-        assert!((tag.corners[k] - t16[k]).norm() < 0.5, "corner {k}: {:?} vs {:?}", tag.corners[k], t16[k]);
+        assert!(
+            (tag.corners[k] - t16[k]).norm() < 0.5,
+            "corner {k}: {:?} vs {:?}",
+            tag.corners[k],
+            t16[k]
+        );
     }
     // A jump far beyond the tracker's search: tracking fails, the frame is re-acquired.
     let far = pose(-0.05, 0.04, 0.6, [1.0e-3, 0.8e-3, 10.5e-3]);
@@ -143,7 +208,13 @@ fn deformation_against_a_tare_recovers_a_known_press() {
     let cam = camera();
     let layout = ring_layout();
     let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(cam.clone(), layout.clone(), family.clone(), SensorConfig::default()).unwrap();
+    let mut sensor = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .unwrap();
     let reference = pose(0.03, -0.02, 0.05, [0.1e-3, 0.2e-3, 10e-3]);
     let mut poses = Vec::new();
     for k in 0..5 {
@@ -153,12 +224,27 @@ fn deformation_against_a_tare_recovers_a_known_press() {
     }
     sensor.set_reference(TareReference::from_poses(&poses).unwrap());
     // Press 0.3 mm along the plate normal (toward the camera) with a 5 mrad tilt about the plate x axis.
-    let press = Isometry3::from_parts(Translation3::new(20e-6, 0.0, -0.3e-3), UnitQuaternion::from_scaled_axis(Vector3::new(5e-3, 0.0, 0.0)));
+    let press = Isometry3::from_parts(
+        Translation3::new(20e-6, 0.0, -0.3e-3),
+        UnitQuaternion::from_scaled_axis(Vector3::new(5e-3, 0.0, 0.0)),
+    );
     let pressed = reference * press;
     let img = render_plate(&cam, &pressed, &layout, &family, &opts(300)).unwrap();
     let rep = sensor.process(&img).unwrap();
     let d = rep.deformation.expect("deformation with a reference set");
-    assert!((d.press_depth() - 0.3e-3).abs() < 3e-6, "press depth {} m", d.press_depth());
-    assert!((d.translation.x - 20e-6).abs() < 3e-6, "shear {} m", d.translation.x);
-    assert!((d.rotation.x - 5e-3).abs() < 0.3e-3, "tilt {} rad", d.rotation.x);
+    assert!(
+        (d.press_depth() - 0.3e-3).abs() < 3e-6,
+        "press depth {} m",
+        d.press_depth()
+    );
+    assert!(
+        (d.translation.x - 20e-6).abs() < 3e-6,
+        "shear {} m",
+        d.translation.x
+    );
+    assert!(
+        (d.rotation.x - 5e-3).abs() < 0.3e-3,
+        "tilt {} rad",
+        d.rotation.x
+    );
 }

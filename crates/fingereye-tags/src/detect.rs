@@ -225,10 +225,14 @@ impl Detector {
 
     /// The dark/bright classification of the last frame (255 = dark), for diagnostics.
     pub fn binary_image(&self, img: &GrayImage) -> GrayImage {
-        let (w, h) = (img.width() as usize, img.height() as usize);
+        let w = img.width() as usize;
         let tw = w.div_ceil(TILE);
         GrayImage::from_fn(img.width(), img.height(), |x, y| {
-            let t = self.thresh.get((y as usize / TILE) * tw + x as usize / TILE).copied().unwrap_or(0);
+            let t = self
+                .thresh
+                .get((y as usize / TILE) * tw + x as usize / TILE)
+                .copied()
+                .unwrap_or(0);
             image::Luma([if img.get_pixel(x, y)[0] < t { 255 } else { 0 }])
         })
     }
@@ -321,7 +325,8 @@ impl Detector {
         for y in 0..h {
             let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
             for x in 0..w {
-                let s = self.row_sum[ya * w + x] + self.row_sum[y * w + x] + self.row_sum[yb * w + x];
+                let s =
+                    self.row_sum[ya * w + x] + self.row_sum[y * w + x] + self.row_sum[yb * w + x];
                 self.smooth[y * w + x] = ((s + 4) / 9) as u8;
             }
         }
@@ -459,7 +464,8 @@ impl Detector {
         self.order.clear();
         self.order.resize(self.runs.len(), 0);
         self.blob_fill.clear();
-        self.blob_fill.extend_from_slice(&self.blob_start[..self.blobs.len()]);
+        self.blob_fill
+            .extend_from_slice(&self.blob_start[..self.blobs.len()]);
         for (r, &b) in self.run_blob.iter().enumerate() {
             let slot = &mut self.blob_fill[b as usize];
             self.order[*slot as usize] = r as u32;
@@ -534,12 +540,10 @@ impl Detector {
         let refined = refine_quad(img, lens, &first.corners_n, &narrow).unwrap_or(first);
         // Decode through the homography from tag-local cell coordinates to normalised coordinates.
         let Some((code, margin)) = self.sample_code(img, lens, &refined.corners_n) else {
-            if std::env::var("DBG").is_ok() { eprintln!("sample fail at {:?}", refined.corners[0]); }
             self.stats.sample_failed += 1;
             return None;
         };
         if margin < self.cfg.min_bit_margin {
-            if std::env::var("DBG").is_ok() { eprintln!("low margin {margin} at {:?} dec {:?}", refined.corners[0], self.family.decode(code, 4)); }
             self.stats.low_margin += 1;
             return None;
         }
@@ -618,7 +622,6 @@ impl Detector {
             let (lb, lw) = (eval_plane(&bp, x, y), eval_plane(&wp, x, y));
             let range = lw - lb;
             if !(range > self.cfg.min_contrast_dn * 0.5) {
-                if std::env::var("DBG").is_ok() { eprintln!("range {range} lb {lb} lw {lw}"); }
                 return None;
             }
             let t = 0.5 * (lb + lw);

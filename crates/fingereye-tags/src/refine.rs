@@ -68,7 +68,11 @@ pub fn bicubic(img: &GrayImage, p: Vector2<f64>) -> Option<f64> {
     for (j, wyj) in wy.iter().enumerate() {
         let row = (y0 + j - 1) * w + x0 - 1;
         let r = &raw[row..row + 4];
-        acc += wyj * (wx[0] * r[0] as f64 + wx[1] * r[1] as f64 + wx[2] * r[2] as f64 + wx[3] * r[3] as f64);
+        acc += wyj
+            * (wx[0] * r[0] as f64
+                + wx[1] * r[1] as f64
+                + wx[2] * r[2] as f64
+                + wx[3] * r[3] as f64);
     }
     Some(acc)
 }
@@ -189,7 +193,12 @@ const MAX_KERNEL: usize = 10;
 /// whole pixels, with no interpolation. An interpolated profile (bilinear or cubic) pulls sub-pixel
 /// gradient peaks toward pixel boundaries by up to 0.15 px; a log-parabola through three pixel
 /// differences of a blurred step is unbiased to < 0.01 px for blur σ ≥ 0.5 px.
-pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, p: &ProfileParams) -> Option<EdgeHit> {
+pub fn measure_profile(
+    img: &GrayImage,
+    px: Vector2<f64>,
+    normal: Vector2<f64>,
+    p: &ProfileParams,
+) -> Option<EdgeHit> {
     let (w, h) = (img.width() as i64, img.height() as i64);
     let horizontal = normal.x.abs() >= normal.y.abs();
     let (axis, cos) = if horizontal {
@@ -202,13 +211,24 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     }
     // Where the edge (through px, perpendicular to normal) crosses the nearest pixel row/column.
     let tangent = Vector2::new(-normal.y, normal.x);
-    let (line, along) = if horizontal { (px.y.round(), tangent.y) } else { (px.x.round(), tangent.x) };
-    let s = if along.abs() > 1e-12 { (line - if horizontal { px.y } else { px.x }) / along } else { 0.0 };
+    let (line, along) = if horizontal {
+        (px.y.round(), tangent.y)
+    } else {
+        (px.x.round(), tangent.x)
+    };
+    let s = if along.abs() > 1e-12 {
+        (line - if horizontal { px.y } else { px.x }) / along
+    } else {
+        0.0
+    };
     let cross = px + tangent * s;
     let c0 = if horizontal { cross.x } else { cross.y };
     let step = if horizontal { axis.x } else { axis.y } as i64;
     // Smoothing kernel over the differences, in pixels along the axis ([1, 2, 1]/4 by default).
-    let mut kernel = [0.25, 0.5, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let mut kernel = [
+        0.25, 0.5, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        0.0, 0.0, 0.0,
+    ];
     let radius = if p.smooth_sigma_px >= 0.5 {
         let sa = p.smooth_sigma_px / cos;
         let r = ((3.0 * sa).ceil() as usize).min(MAX_KERNEL);
@@ -223,11 +243,16 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     } else {
         1
     };
-    let half = ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(MAX_PROFILE as i64 / 2 - 1);
+    let half =
+        ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(MAX_PROFILE as i64 / 2 - 1);
     let n = (2 * half + 2) as usize;
     let first = c0.round() as i64 - step * half;
     let (c_first, c_last) = (first, first + step * (n as i64 - 1));
-    let (lim, c_lo, c_hi) = if horizontal { (w, c_first.min(c_last), c_first.max(c_last)) } else { (h, c_first.min(c_last), c_first.max(c_last)) };
+    let (lim, c_lo, c_hi) = if horizontal {
+        (w, c_first.min(c_last), c_first.max(c_last))
+    } else {
+        (h, c_first.min(c_last), c_first.max(c_last))
+    };
     let other_lim = if horizontal { h } else { w };
     if c_lo < 0 || c_hi >= lim || line < 0.0 || line as i64 >= other_lim {
         return None;
@@ -235,7 +260,11 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     let raw = img.as_raw();
     let li = line as i64;
     // Index of the first sample and the stride between samples in the raw buffer.
-    let (start, stride) = if horizontal { (li * w + first, step) } else { (first * w + li, step * w) };
+    let (start, stride) = if horizontal {
+        (li * w + first, step)
+    } else {
+        (first * w + li, step * w)
+    };
     let mut prof = [0.0f64; MAX_PROFILE];
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (i, v) in prof.iter_mut().enumerate().take(n) {
@@ -252,13 +281,13 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
     // symmetric, peak.
     let mut g = [0.0f64; MAX_PROFILE];
     let taps = 2 * radius + 1;
-    for i in radius..n - 1 - radius {
+    for (i, gi) in g.iter_mut().enumerate().take(n - 1 - radius).skip(radius) {
         let mut acc = 0.0;
         for (j, k) in kernel[..taps].iter().enumerate() {
             let q = i + j - radius;
             acc += k * (prof[q + 1] - prof[q]);
         }
-        g[i] = acc;
+        *gi = acc;
     }
     let mut best = 0usize;
     let mut best_g = 0.0;
@@ -277,16 +306,30 @@ pub fn measure_profile(img: &GrayImage, px: Vector2<f64>, normal: Vector2<f64>, 
         let (lm, l0, lp) = (gm.ln(), g0.ln(), gp.ln());
         let curv = lm - 2.0 * l0 + lp;
         if curv < 0.0 {
-            ((0.5 * (lm - lp) / curv).clamp(-0.5, 0.5), (-1.0 / curv).sqrt())
+            (
+                (0.5 * (lm - lp) / curv).clamp(-0.5, 0.5),
+                (-1.0 / curv).sqrt(),
+            )
         } else {
             (0.0, f64::NAN)
         }
     } else {
         let curv = gm - 2.0 * g0 + gp;
-        (if curv < 0.0 { (0.5 * (gm - gp) / curv).clamp(-0.5, 0.5) } else { 0.0 }, f64::NAN)
+        (
+            if curv < 0.0 {
+                (0.5 * (gm - gp) / curv).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            },
+            f64::NAN,
+        )
     };
     let t = (first as f64) + step as f64 * (best as f64 + 0.5 + frac);
-    let point = if horizontal { Vector2::new(t, line) } else { Vector2::new(line, t) };
+    let point = if horizontal {
+        Vector2::new(t, line)
+    } else {
+        Vector2::new(line, t)
+    };
     Some(EdgeHit {
         point,
         offset_px: (point - px).dot(&normal),
@@ -390,7 +433,9 @@ pub fn fit_line_robust(
     }
     if n >= 6 {
         let mut best: Option<(usize, f64, Line2)> = None;
-        for a in 0..n - n / 2 {
+        // Six hypotheses are plenty: any one drawn from the inlier majority wins.
+        let hyp_step = ((n - n / 2) / 6).max(1);
+        for a in (0..n - n / 2).step_by(hyp_step) {
             let (p, q) = (points[ids[a]], points[ids[a + n / 2]]);
             let d = q - p;
             let len = d.norm();
@@ -398,7 +443,10 @@ pub fn fit_line_robust(
                 continue;
             }
             let normal = Vector2::new(-d.y, d.x) / len;
-            let hyp = Line2 { normal, c: normal.dot(&p) };
+            let hyp = Line2 {
+                normal,
+                c: normal.dot(&p),
+            };
             let (mut count, mut sum) = (0usize, 0.0);
             for &i in &ids[..n] {
                 let r = hyp.distance(points[i]).abs();
@@ -407,7 +455,10 @@ pub fn fit_line_robust(
                     sum += r;
                 }
             }
-            if best.as_ref().is_none_or(|(c, s, _)| count > *c || (count == *c && sum < *s)) {
+            if best
+                .as_ref()
+                .is_none_or(|(c, s, _)| count > *c || (count == *c && sum < *s))
+            {
                 best = Some((count, sum, hyp));
             }
         }
@@ -635,24 +686,41 @@ mod tests {
     fn profile_finds_blurred_step_at_subpixel_offset() {
         // Vertical steps at several sub-pixel phases, box-sampled and blurred with σ = 0.8 px; dark left.
         let (w, h) = (40u32, 10u32);
-        let p = ProfileParams { search_px: 3.0, smooth_sigma_px: 0.0, min_contrast_dn: 8.0 };
+        let p = ProfileParams {
+            search_px: 3.0,
+            smooth_sigma_px: 0.0,
+            min_contrast_dn: 8.0,
+        };
         for k in 0..10 {
             let edge = 20.0 + k as f64 / 10.0;
             let sigma: f64 = (0.64f64 + 1.0 / 12.0).sqrt(); // blur ⊛ pixel box, as a Gaussian
             let img = GrayImage::from_fn(w, h, |x, _| {
-                let v = 40.0 + 160.0 * 0.5 * (1.0 + erf((x as f64 - edge) / (sigma * std::f64::consts::SQRT_2)));
+                let v = 40.0
+                    + 160.0
+                        * 0.5
+                        * (1.0 + erf((x as f64 - edge) / (sigma * std::f64::consts::SQRT_2)));
                 image::Luma([v.round() as u8])
             });
             // Query off the pixel grid and along a tilted normal: the profile still runs along the row.
             let n = Vector2::new(1.0, 0.2).normalize();
             let hit = measure_profile(&img, Vector2::new(19.3, 5.4), n, &p).unwrap();
             // The true edge is the line x = edge; the hit lies on the profile's row.
-            assert!((hit.point.x - edge).abs() < 0.03, "edge {edge}: found {}", hit.point.x);
-            assert!(hit.width_px > 0.6 && hit.width_px < 1.2, "width {}", hit.width_px);
+            assert!(
+                (hit.point.x - edge).abs() < 0.03,
+                "edge {edge}: found {}",
+                hit.point.x
+            );
+            assert!(
+                hit.width_px > 0.6 && hit.width_px < 1.2,
+                "width {}",
+                hit.width_px
+            );
         }
         let img = GrayImage::from_fn(w, h, |x, _| image::Luma([if x < 20 { 40 } else { 200 }]));
         // The wrong polarity (bright inside) is not an edge of a dark tag.
-        assert!(measure_profile(&img, Vector2::new(21.0, 5.0), Vector2::new(-1.0, 0.0), &p).is_none());
+        assert!(
+            measure_profile(&img, Vector2::new(21.0, 5.0), Vector2::new(-1.0, 0.0), &p).is_none()
+        );
     }
 
     /// Abramowitz–Stegun 7.1.26 (|error| < 1.5e-7), enough for a test image.
