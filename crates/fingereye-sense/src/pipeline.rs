@@ -270,6 +270,8 @@ pub struct PlateSensor {
     solver: PnpSolver,
     reference: Option<TareReference>,
     last_pose: Option<Isometry3<f64>>,
+    /// The pose before `last_pose`, when both came from consecutive valid frames.
+    prev_pose: Option<Isometry3<f64>>,
     report: FrameReport,
     detections: Vec<Detection>,
     correspondences: Vec<TagCorrespondence>,
@@ -299,6 +301,7 @@ impl PlateSensor {
             solver,
             reference: None,
             last_pose: None,
+            prev_pose: None,
             report: FrameReport::empty(),
             detections: Vec::with_capacity(64),
             correspondences: Vec::with_capacity(64),
@@ -319,6 +322,7 @@ impl PlateSensor {
     /// Forgets the previous pose, so the next frame runs full-frame acquisition.
     pub fn reset_tracking(&mut self) {
         self.last_pose = None;
+        self.prev_pose = None;
     }
 
     /// Sets the no-contact reference used for ΔL.
@@ -354,10 +358,19 @@ impl PlateSensor {
         let start = Instant::now();
         let frame = self.timing.frames;
         let mut mode = TrackMode::Track;
-        let mut outcome = match self.last_pose {
+        // Constant-velocity prediction: a pressing or sliding plate moves smoothly between frames.
+        let prior = match (self.last_pose, self.prev_pose) {
+            (Some(last), Some(prev)) => Some(last * (prev.inverse() * last)),
+            (last, _) => last,
+        };
+        let mut outcome = match prior {
             Some(prior) => self.track_and_solve(image, &prior),
             None => Err(InvalidReason::NoTags),
         };
+        if let (Err(_), Some(last), Some(_)) = (&outcome, self.last_pose, self.prev_pose) {
+            // The motion stopped or reversed: the last pose itself may still be close.
+            outcome = self.track_and_solve(image, &last);
+        }
         if outcome.is_err() {
             mode = TrackMode::Acquire;
             outcome = self.acquire(image);
@@ -374,6 +387,8 @@ impl PlateSensor {
                     // Tags the solver rejected as outliers did not fit the board: they are not reported
                     // (their ids stay in `pose.rejected_ids`).
                     report.tags.retain(|t| t.used);
+                    // Only consecutive tracked frames give a velocity.
+                    self.prev_pose = if mode == TrackMode::Track { self.last_pose } else { None };
                     self.last_pose = Some(pose.camera_from_plate);
                     report.deformation = self
                         .reference
@@ -381,6 +396,7 @@ impl PlateSensor {
                         .map(|r| r.deformation(&pose.camera_from_plate));
                 } else {
                     self.last_pose = None;
+                    self.prev_pose = None;
                 }
                 report.pose = Some(pose);
             }
@@ -389,6 +405,7 @@ impl PlateSensor {
                 report.valid = false;
                 report.invalid_reason = Some(reason);
                 self.last_pose = None;
+                self.prev_pose = None;
             }
         }
         report.elapsed = start.elapsed();
