@@ -388,7 +388,11 @@ impl PlateSensor {
                     // (their ids stay in `pose.rejected_ids`).
                     report.tags.retain(|t| t.used);
                     // Only consecutive tracked frames give a velocity.
-                    self.prev_pose = if mode == TrackMode::Track { self.last_pose } else { None };
+                    self.prev_pose = if mode == TrackMode::Track {
+                        self.last_pose
+                    } else {
+                        None
+                    };
                     self.last_pose = Some(pose.camera_from_plate);
                     report.deformation = self
                         .reference

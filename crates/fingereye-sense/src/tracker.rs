@@ -391,10 +391,17 @@ impl Tracker {
             let short = 1.5_f64.min(self.cfg.search_px);
             let mut ok = false;
             if let Some((q, rms)) = self.measure_tag(image, camera, ti, &quad_n, short, 1, 0.0) {
-                let moved = (0..4).map(|i| (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i])).norm()).fold(0.0, f64::max);
+                let moved = (0..4)
+                    .map(|i| {
+                        (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i]))
+                            .norm()
+                    })
+                    .fold(0.0, f64::max);
                 if moved < 0.5 * short {
                     (quad_n, self.tag_rms[ti], ok) = (q, rms, true);
-                } else if let Some((q2, rms2)) = self.measure_tag(image, camera, ti, &q, short, 1, 0.0) {
+                } else if let Some((q2, rms2)) =
+                    self.measure_tag(image, camera, ti, &q, short, 1, 0.0)
+                {
                     // Moved by more than half the search: once more, centred on the new edges.
                     (quad_n, self.tag_rms[ti], ok) = (q2, rms2, true);
                 }

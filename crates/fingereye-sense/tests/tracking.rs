@@ -248,3 +248,48 @@ fn deformation_against_a_tare_recovers_a_known_press() {
         d.rotation.x
     );
 }
+
+mod property {
+    //! Valid means accurate: whatever random contact blobs, glare and noise do to a frame, a pose the
+    //! pipeline flags valid is close to the truth, and nothing panics.
+    use super::*;
+    use fingereye_tags::render::Glare;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 12, failure_persistence: None, ..ProptestConfig::default() })]
+        #[test]
+        fn valid_poses_are_accurate_under_random_damage(
+            seed in any::<u64>(),
+            blobs in prop::collection::vec((40.0f64..600.0, 40.0f64..440.0, 3.0f64..60.0, 0.0f64..255.0), 0..5),
+            glare in prop::option::of((100.0f64..540.0, 80.0f64..400.0, 10.0f64..80.0, 20.0f64..200.0)),
+            noise in 0.5f64..8.0,
+            tilt in -0.1f64..0.1,
+        ) {
+            let cam = camera();
+            let layout = ring_layout();
+            let family = TagFamily::tag25h9();
+            let mut sensor = PlateSensor::new(cam.clone(), layout.clone(), family.clone(), SensorConfig::default()).unwrap();
+            let truth = pose(tilt, -0.5 * tilt, 2.0 * tilt, [0.3e-3, -0.2e-3, 10e-3]);
+            // A clean frame to lock, then the damaged one tracked from it.
+            let clean = render_plate(&cam, &truth, &layout, &family, &opts(seed)).unwrap();
+            prop_assert!(sensor.process(&clean).unwrap().valid);
+            let mut o = opts(seed.wrapping_add(1));
+            o.read_noise_dn = noise;
+            o.occluders = blobs.iter().map(|&(x, y, r, level)| Occluder {
+                center_px: Vector2::new(x, y), radii_px: Vector2::new(r, 0.7 * r), angle_rad: 0.3, level_dn: level, softness_px: 1.5,
+            }).collect();
+            o.glare = glare.into_iter().map(|(x, y, s, a)| Glare { center_px: Vector2::new(x, y), sigma_px: s, amplitude_dn: a }).collect();
+            let damaged = render_plate(&cam, &truth, &layout, &family, &o).unwrap();
+            for _ in 0..2 {
+                let rep = sensor.process(&damaged).unwrap();
+                if rep.valid {
+                    let est = rep.pose.as_ref().unwrap().camera_from_plate;
+                    let dt = (est.translation.vector - truth.translation.vector).norm();
+                    let dr = (est.rotation.inverse() * truth.rotation).angle();
+                    prop_assert!(dt < 30e-6 && dr < 3e-3, "valid pose off by {:.1} µm / {:.2} mrad with {} tags", dt * 1e6, dr * 1e3, rep.tags.len());
+                }
+            }
+        }
+    }
+}
