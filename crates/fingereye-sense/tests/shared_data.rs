@@ -2,6 +2,8 @@
 //! `gt.json`): detection, corner accuracy, pose accuracy and tared deformation, against the floors of the
 //! sensing-core issue. Skipped, with a note, when the data folder is not beside the repository.
 
+#![allow(clippy::unwrap_used)] // test data helpers: a malformed gt.json should fail loudly
+
 use std::path::PathBuf;
 
 use fingereye_sense::{CameraModel, PlateSensor, SensorConfig, TareReference};
