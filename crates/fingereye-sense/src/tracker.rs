@@ -4,7 +4,7 @@
 
 use fingereye_tags::{
     detect::homography4,
-    refine::{bilinear, fit_line_robust, measure_profile, Line2, ProfileParams},
+    refine::{bilinear, fit_line_refine, fit_line_robust, measure_profile, Line2, ProfileParams},
     BoardLayout, TagError, TagFamily,
 };
 use image::GrayImage;
@@ -220,6 +220,8 @@ pub struct Tracker {
     measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
     quads: Vec<Option<[Vector2<f64>; 4]>>,
     predicted: Vec<Option<[Vector2<f64>; 4]>>,
+    /// Per tag and side, the samples the last uncorrected fit kept (bit k = sample k).
+    inliers: Vec<[u32; 4]>,
     widths: Vec<f64>,
     tag_rms: Vec<f64>,
     /// Blur σ of the image's edges (blur ⊛ pixel), px.
@@ -326,6 +328,7 @@ impl Tracker {
             measured: vec![[[Measured::default(); MAX_SAMPLES]; 4]; n],
             quads: vec![None; n],
             predicted: vec![None; n],
+            inliers: vec![[0; 4]; n],
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
             tag_rms: vec![0.0; n],
             sigma: 1.0,
@@ -511,7 +514,7 @@ impl Tracker {
                 .cfg
                 .blur_correction
                 .then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
-            let Some((corners_n, rms)) = self.fit_tag(image, ti, &quad_n, sigma, 1) else {
+            let Some((corners_n, rms, _)) = self.fit_tag(image, ti, &quad_n, sigma, 1) else {
                 continue;
             };
             if rms > self.cfg.max_edge_rms_px {
@@ -631,7 +634,9 @@ impl Tracker {
                 };
             }
         }
-        self.fit_tag(image, ti, quad_n, None, stride)
+        let (corners, rms, masks) = self.fit_tag(image, ti, quad_n, None, stride)?;
+        self.inliers[ti] = masks;
+        Some((corners, rms))
     }
 
     /// Fits the four sides of tag `ti` from its measured samples, blur-corrected when `sigma` is given;
@@ -643,8 +648,10 @@ impl Tracker {
         quad_n: &[Vector2<f64>; 4],
         sigma: Option<(f64, f64)>,
         stride: usize,
-    ) -> Option<([Vector2<f64>; 4], f64)> {
+    ) -> Option<([Vector2<f64>; 4], f64, [u32; 4])> {
         let ns = self.cfg.samples_per_edge;
+        let seed = if sigma.is_some() { Some(self.inliers[ti]) } else { None };
+        let mut masks = [0u32; 4];
         let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
         let mut lines = [Line2 {
@@ -680,7 +687,7 @@ impl Tracker {
                 }
                 pts[k] = xn;
                 wts[k] = m.strength;
-                keep[k] = true;
+                keep[k] = seed.is_none_or(|masks| masks[s] & (1 << k) != 0);
                 px_per_n += 1.0 / m.dn_per_px.norm().max(1e-15);
                 n_ok += 1;
             }
@@ -688,13 +695,11 @@ impl Tracker {
                 return None;
             }
             px_per_n /= n_ok as f64;
-            let (line, rms, kept) = fit_line_robust(
-                &pts[..ns],
-                &wts[..ns],
-                &mut keep[..ns],
-                self.cfg.outlier_px / px_per_n,
-                px_per_n,
-            )?;
+            // The final, blur-corrected fit starts from the inliers of the first fit: the correction
+            // moves points by hundredths of a pixel, not across the outlier gate.
+            let fit = if seed.is_some() { fit_line_refine } else { fit_line_robust };
+            let (line, rms, kept) = fit(&pts[..ns], &wts[..ns], &mut keep[..ns], self.cfg.outlier_px / px_per_n, px_per_n)?;
+            masks[s] = keep[..ns].iter().enumerate().fold(0u32, |m, (k, &on)| if on { m | (1 << k) } else { m });
             if (kept as f64) < self.cfg.min_edge_fraction * expected {
                 return None;
             }
@@ -710,7 +715,7 @@ impl Tracker {
                 return None;
             }
         }
-        Some((corners, (ss / count.max(1) as f64).sqrt()))
+        Some((corners, (ss / count.max(1) as f64).sqrt(), masks))
     }
 
     /// The blur-model correction of one side at zero and at full inner coverage, px along the normal;

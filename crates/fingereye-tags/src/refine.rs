@@ -225,11 +225,9 @@ pub fn measure_profile(
     let c0 = if horizontal { cross.x } else { cross.y };
     let step = if horizontal { axis.x } else { axis.y } as i64;
     // Smoothing kernel over the differences, in pixels along the axis ([1, 2, 1]/4 by default).
-    let mut kernel = [
-        0.25, 0.5, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        0.0, 0.0, 0.0,
-    ];
-    let radius = if p.smooth_sigma_px >= 0.5 {
+    let smooth = p.smooth_sigma_px >= 0.5;
+    let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
+    let radius = if smooth {
         let sa = p.smooth_sigma_px / cos;
         let r = ((3.0 * sa).ceil() as usize).min(MAX_KERNEL);
         let mut sum = 0.0;
@@ -280,21 +278,31 @@ pub fn measure_profile(
     // pixels i and i + 1: smoothing lowers the noise of the peak at the cost of a wider, still
     // symmetric, peak.
     let mut g = [0.0f64; MAX_PROFILE];
-    let taps = 2 * radius + 1;
-    for (i, gi) in g.iter_mut().enumerate().take(n - 1 - radius).skip(radius) {
-        let mut acc = 0.0;
-        for (j, k) in kernel[..taps].iter().enumerate() {
-            let q = i + j - radius;
-            acc += k * (prof[q + 1] - prof[q]);
-        }
-        *gi = acc;
-    }
     let mut best = 0usize;
     let mut best_g = 0.0;
-    for (i, &gi) in g.iter().enumerate().take(n - 1 - radius).skip(radius) {
-        if gi > best_g {
-            best_g = gi;
-            best = i;
+    if smooth {
+        let taps = 2 * radius + 1;
+        for i in radius..n - 1 - radius {
+            let mut acc = 0.0;
+            for (j, k) in kernel[..taps].iter().enumerate() {
+                let q = i + j - radius;
+                acc += k * (prof[q + 1] - prof[q]);
+            }
+            g[i] = acc;
+            if acc > best_g {
+                best_g = acc;
+                best = i;
+            }
+        }
+    } else {
+        // [1, 2, 1]/4 over the differences is (p[i+2] + p[i+1] − p[i] − p[i−1]) / 4.
+        for i in 1..n - 2 {
+            let acc = 0.25 * ((prof[i + 2] + prof[i + 1]) - (prof[i] + prof[i - 1]));
+            g[i] = acc;
+            if acc > best_g {
+                best_g = acc;
+                best = i;
+            }
         }
     }
     if best < radius + 1 || best + radius + 2 >= n {
@@ -303,11 +311,11 @@ pub fn measure_profile(
     let (gm, g0, gp) = (g[best - 1], best_g, g[best + 1]);
     // Sub-pixel peak: a log-parabola (exact for a Gaussian) when all three are positive.
     let (frac, width) = if gm > 0.0 && gp > 0.0 {
-        let (lm, l0, lp) = (gm.ln(), g0.ln(), gp.ln());
-        let curv = lm - 2.0 * l0 + lp;
+        let (dm, dp) = ((gm / g0).ln(), (gp / g0).ln());
+        let curv = dm + dp;
         if curv < 0.0 {
             (
-                (0.5 * (lm - lp) / curv).clamp(-0.5, 0.5),
+                (0.5 * (dm - dp) / curv).clamp(-0.5, 0.5),
                 (-1.0 / curv).sqrt(),
             )
         } else {
@@ -477,6 +485,12 @@ pub fn fit_line_robust(
             }
         }
     }
+    fit_line_refine(points, weights, keep, gate, scale)
+}
+
+/// The refinement half of [`fit_line_robust`] for points whose `keep` flags already exclude gross
+/// outliers: fit, drop points beyond `max(gate, 3·MAD)`, refit, a few rounds.
+pub fn fit_line_refine(points: &[Vector2<f64>], weights: &[f64], keep: &mut [bool], gate: f64, scale: f64) -> Option<(Line2, f64, usize)> {
     let mut line = fit_line(points, weights, keep)?;
     let mut resid = [0.0f64; 64];
     for _round in 0..3 {
