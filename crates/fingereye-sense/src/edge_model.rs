@@ -16,15 +16,38 @@
 
 /// Standard normal CDF (Abramowitz–Stegun 7.1.26 erf, |error| < 1.5e-7).
 #[inline]
-pub fn phi(x: f64) -> f64 {
+pub fn phi_exact(x: f64) -> f64 {
     let z = x * std::f64::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z.abs());
-    let poly = ((((1.061_405_429 * t - 1.453_152_027) * t + 1.421_413_741) * t - 0.284_496_736)
-        * t
-        + 0.254_829_592)
-        * t;
+    let poly = ((((1.061_405_429 * t - 1.453_152_027) * t + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592) * t;
     let erf = 1.0 - poly * (-z * z).exp();
     0.5 * (1.0 + erf.copysign(z))
+}
+
+/// Table steps per unit of x for [`phi`].
+const PHI_STEPS: f64 = 64.0;
+/// Table half-range: Φ is 0 or 1 to 1e-9 beyond ±6.
+const PHI_RANGE: f64 = 6.0;
+
+/// Standard normal CDF from a table with linear interpolation (|error| < 1e-5): the tracker evaluates
+/// it tens of thousands of times a frame.
+#[inline]
+pub fn phi(x: f64) -> f64 {
+    static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let n = (2.0 * PHI_RANGE * PHI_STEPS) as usize + 2;
+        (0..n).map(|i| phi_exact(i as f64 / PHI_STEPS - PHI_RANGE)).collect()
+    });
+    if !(x > -PHI_RANGE) {
+        return 0.0;
+    }
+    if x >= PHI_RANGE {
+        return 1.0;
+    }
+    let u = (x + PHI_RANGE) * PHI_STEPS;
+    let i = u as usize;
+    let f = u - i as f64;
+    table[i] + (table[i + 1] - table[i]) * f
 }
 
 /// Geometry of one edge sample along its outward pixel normal, pixels.
@@ -173,10 +196,20 @@ mod tests {
     use super::*;
 
     #[test]
+    fn phi_table_matches_the_closed_form() {
+        for i in -800..=800 {
+            let x = i as f64 / 100.0;
+            assert!((phi(x) - phi_exact(x)).abs() < 1e-5, "x = {x}");
+        }
+        assert_eq!(phi(f64::NAN), 0.0);
+    }
+
+    #[test]
     fn phi_known_values() {
         assert!((phi(0.0) - 0.5).abs() < 1e-7);
-        assert!((phi(1.0) - 0.841_344_746).abs() < 2e-7);
-        assert!((phi(-2.0) - 0.022_750_132).abs() < 2e-7);
+        assert!((phi_exact(1.0) - 0.841_344_746).abs() < 2e-7);
+        assert!((phi_exact(-2.0) - 0.022_750_132).abs() < 2e-7);
+        assert!((phi(1.0) - 0.841_344_746).abs() < 1e-5);
     }
 
     /// Numerically differentiates a sampled 1-D profile of three blurred steps and checks that the

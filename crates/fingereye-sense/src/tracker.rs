@@ -597,13 +597,13 @@ impl Tracker {
                 frame_at(&plan.sides[s][ns - 1]),
             ) else {
                 for slot in self.measured[ti][s].iter_mut().take(ns) {
-                    *slot = Measured::default();
+                    slot.ok = false;
                 }
                 continue;
             };
             for k in 0..ns {
                 let slot = &mut self.measured[ti][s][k];
-                *slot = Measured::default();
+                slot.ok = false;
                 if k % stride != stride / 2 {
                     continue;
                 }
