@@ -19,7 +19,10 @@
 pub fn phi_exact(x: f64) -> f64 {
     let z = x * std::f64::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z.abs());
-    let poly = ((((1.061_405_429 * t - 1.453_152_027) * t + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592) * t;
+    let poly = ((((1.061_405_429 * t - 1.453_152_027) * t + 1.421_413_741) * t - 0.284_496_736)
+        * t
+        + 0.254_829_592)
+        * t;
     let erf = 1.0 - poly * (-z * z).exp();
     0.5 * (1.0 + erf.copysign(z))
 }
@@ -36,7 +39,9 @@ pub fn phi(x: f64) -> f64 {
     static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
     let table = TABLE.get_or_init(|| {
         let n = (2.0 * PHI_RANGE * PHI_STEPS) as usize + 2;
-        (0..n).map(|i| phi_exact(i as f64 / PHI_STEPS - PHI_RANGE)).collect()
+        (0..n)
+            .map(|i| phi_exact(i as f64 / PHI_STEPS - PHI_RANGE))
+            .collect()
     });
     if !(x > -PHI_RANGE) {
         return 0.0;

@@ -650,7 +650,11 @@ impl Tracker {
         stride: usize,
     ) -> Option<([Vector2<f64>; 4], f64, [u32; 4])> {
         let ns = self.cfg.samples_per_edge;
-        let seed = if sigma.is_some() { Some(self.inliers[ti]) } else { None };
+        let seed = if sigma.is_some() {
+            Some(self.inliers[ti])
+        } else {
+            None
+        };
         let mut masks = [0u32; 4];
         let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
@@ -697,9 +701,22 @@ impl Tracker {
             px_per_n /= n_ok as f64;
             // The final, blur-corrected fit starts from the inliers of the first fit: the correction
             // moves points by hundredths of a pixel, not across the outlier gate.
-            let fit = if seed.is_some() { fit_line_refine } else { fit_line_robust };
-            let (line, rms, kept) = fit(&pts[..ns], &wts[..ns], &mut keep[..ns], self.cfg.outlier_px / px_per_n, px_per_n)?;
-            masks[s] = keep[..ns].iter().enumerate().fold(0u32, |m, (k, &on)| if on { m | (1 << k) } else { m });
+            let fit = if seed.is_some() {
+                fit_line_refine
+            } else {
+                fit_line_robust
+            };
+            let (line, rms, kept) = fit(
+                &pts[..ns],
+                &wts[..ns],
+                &mut keep[..ns],
+                self.cfg.outlier_px / px_per_n,
+                px_per_n,
+            )?;
+            masks[s] = keep[..ns]
+                .iter()
+                .enumerate()
+                .fold(0u32, |m, (k, &on)| if on { m | (1 << k) } else { m });
             if (kept as f64) < self.cfg.min_edge_fraction * expected {
                 return None;
             }

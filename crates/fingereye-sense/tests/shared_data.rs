@@ -197,3 +197,38 @@ fn shared_frames_meet_the_sensing_floors() {
         drm * 1e3
     );
 }
+
+/// The built-in layout against the authors' sticker artwork (3× upscale, fronto-parallel virtual camera):
+/// the tags decode, fit one board pose with no mirror or turn, and sit where the layout puts them.
+#[test]
+fn default_layout_matches_the_sticker_artwork() {
+    let Some(dir) = data_dir().map(|d| d.join("sticker-x3")) else {
+        return;
+    };
+    if !dir.join("sticker_x3.png").exists() {
+        eprintln!("note: {} not found; skipping", dir.display());
+        return;
+    }
+    let camera = CameraModel::load(&dir.join("camera.toml")).unwrap();
+    let img = image::open(dir.join("sticker_x3.png")).unwrap().to_luma8();
+    let mut cfg = SensorConfig::default();
+    cfg.detector.max_tag_px = 400.0; // 2 mm at 35 px/mm
+    let layout = BoardLayout::fingereye_default();
+    let mut sensor = PlateSensor::new(camera, layout.clone(), TagFamily::tag25h9(), cfg).unwrap();
+    let rep = sensor.process(&img).unwrap();
+    assert!(rep.valid, "{:?}", rep.invalid_reason);
+    let pose = rep.pose.as_ref().unwrap();
+    assert!(
+        pose.tags_used >= 30,
+        "only {} of 35 tags fit the layout",
+        pose.tags_used
+    );
+    // Same handedness and orientation: the artwork is drawn as the camera sees the plate.
+    assert!(
+        pose.camera_from_plate.rotation.angle() < 0.01,
+        "plate turned by {} rad",
+        pose.camera_from_plate.rotation.angle()
+    );
+    // Artwork positions agree with the layout to about 0.1 mm (the reprojection RMS at ~35 px/mm).
+    assert!(pose.rms_px < 1.5, "reprojection RMS {:.2} px", pose.rms_px);
+}

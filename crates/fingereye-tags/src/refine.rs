@@ -490,7 +490,13 @@ pub fn fit_line_robust(
 
 /// The refinement half of [`fit_line_robust`] for points whose `keep` flags already exclude gross
 /// outliers: fit, drop points beyond `max(gate, 3·MAD)`, refit, a few rounds.
-pub fn fit_line_refine(points: &[Vector2<f64>], weights: &[f64], keep: &mut [bool], gate: f64, scale: f64) -> Option<(Line2, f64, usize)> {
+pub fn fit_line_refine(
+    points: &[Vector2<f64>],
+    weights: &[f64],
+    keep: &mut [bool],
+    gate: f64,
+    scale: f64,
+) -> Option<(Line2, f64, usize)> {
     let mut line = fit_line(points, weights, keep)?;
     let mut resid = [0.0f64; 64];
     for _round in 0..3 {
