@@ -183,6 +183,8 @@ pub struct EdgeHit {
 
 /// Largest number of profile samples (bounds the stack buffer).
 const MAX_PROFILE: usize = 48;
+/// Profile samples of the short search (1.5 px at up to 45° needs 14).
+const SHORT_PROFILE: usize = 20;
 /// Largest smoothing kernel radius, px.
 const MAX_KERNEL: usize = 10;
 
@@ -194,6 +196,22 @@ const MAX_KERNEL: usize = 10;
 /// gradient peaks toward pixel boundaries by up to 0.15 px; a log-parabola through three pixel
 /// differences of a blurred step is unbiased to < 0.01 px for blur σ ≥ 0.5 px.
 pub fn measure_profile(
+    img: &GrayImage,
+    px: Vector2<f64>,
+    normal: Vector2<f64>,
+    p: &ProfileParams,
+) -> Option<EdgeHit> {
+    // Stack buffers sized for the case: the short [1, 2, 1] profile of steady tracking needs few
+    // samples, and zeroing the long buffer every call is a measurable share of the tracker's time.
+    if p.smooth_sigma_px >= 0.5 || p.search_px > 4.0 {
+        profile_impl::<MAX_PROFILE>(img, px, normal, p)
+    } else {
+        profile_impl::<SHORT_PROFILE>(img, px, normal, p)
+    }
+}
+
+/// [`measure_profile`] with buffers of `N` samples.
+fn profile_impl<const N: usize>(
     img: &GrayImage,
     px: Vector2<f64>,
     normal: Vector2<f64>,
@@ -241,8 +259,7 @@ pub fn measure_profile(
     } else {
         1
     };
-    let half =
-        ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(MAX_PROFILE as i64 / 2 - 1);
+    let half = ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(N as i64 / 2 - 1);
     let n = (2 * half + 2) as usize;
     let first = c0.round() as i64 - step * half;
     let (c_first, c_last) = (first, first + step * (n as i64 - 1));
@@ -263,7 +280,7 @@ pub fn measure_profile(
     } else {
         (first * w + li, step * w)
     };
-    let mut prof = [0.0f64; MAX_PROFILE];
+    let mut prof = [0.0f64; N];
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (i, v) in prof.iter_mut().enumerate().take(n) {
         let x = raw[(start + stride * i as i64) as usize] as f64;
@@ -277,7 +294,7 @@ pub fn measure_profile(
     // Smoothed pixel differences g[i] = Σ_j k_j (prof[i+j+1] − prof[i+j]), located half-way between
     // pixels i and i + 1: smoothing lowers the noise of the peak at the cost of a wider, still
     // symmetric, peak.
-    let mut g = [0.0f64; MAX_PROFILE];
+    let mut g = [0.0f64; N];
     let mut best = 0usize;
     let mut best_g = 0.0;
     if smooth {
