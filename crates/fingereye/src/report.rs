@@ -85,6 +85,8 @@ pub struct SenseLine {
     pub reproj_rms_px: Option<f64>,
     /// Tags used by the pose.
     pub tags_used: usize,
+    /// 1σ of the pose from its covariance (translation µm, rotation mrad); null without a pose.
+    pub pose_sigma: Option<PoseSigmaJson>,
     /// Whether the pose passed the quality gate.
     pub valid: bool,
     /// Processing time of the frame (not counting image decoding), µs.
@@ -96,6 +98,15 @@ pub struct SenseLine {
     pub mode: &'static str,
     /// Why the frame is invalid; null when valid.
     pub invalid_reason: Option<String>,
+}
+
+/// 1σ uncertainty of a pose from its covariance σ²(JᵀJ)⁻¹.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PoseSigmaJson {
+    /// Translation σ per axis, µm.
+    pub t_um: [f64; 3],
+    /// Rotation σ per axis (rotation-vector perturbation), mrad.
+    pub r_mrad: [f64; 3],
 }
 
 /// The line for an image that could not be read or processed.
@@ -137,6 +148,13 @@ impl SenseLine {
                 .map(|p| PoseJson::from_isometry(&p.camera_from_plate)),
             reproj_rms_px: report.pose.as_ref().map(|p| p.rms_px),
             tags_used: report.pose.as_ref().map_or(0, |p| p.tags_used),
+            pose_sigma: report.pose.as_ref().map(|p| {
+                let (r, t) = p.sigma();
+                PoseSigmaJson {
+                    t_um: [t.x * 1e6, t.y * 1e6, t.z * 1e6],
+                    r_mrad: [r.x * 1e3, r.y * 1e3, r.z * 1e3],
+                }
+            }),
             valid: report.valid,
             time_us: duration_us(report.elapsed),
             deformation: tared.then(|| report.deformation.as_ref().map(DeformationJson::from)),
