@@ -229,8 +229,9 @@ mod tests {
         for &sigma in &[0.8, 1.2, 1.6, 2.0] {
             let (lb, lw, ln, cov) = (20.0, 200.0, 90.0, 0.7);
             let prof = |x: f64| {
-                lb + (lw - lb) * phi(x / sigma) - (lw - ln) * phi((x - geom.white_px) / sigma)
-                    + cov * (lw - lb) * (1.0 - phi((x + geom.border_px) / sigma))
+                lb + (lw - lb) * phi_exact(x / sigma)
+                    - (lw - ln) * phi_exact((x - geom.white_px) / sigma)
+                    + cov * (lw - lb) * (1.0 - phi_exact((x + geom.border_px) / sigma))
             };
             // Fine search for the steepest point.
             let (mut best, mut bx) = (f64::MIN, 0.0);
@@ -267,8 +268,9 @@ mod tests {
         let sigma = 1.4;
         let (lb, lw, ln, cov) = (30.0, 210.0, 100.0, 0.5);
         let prof = |x: f64| {
-            lb + (lw - lb) * phi(x / sigma) - (lw - ln) * phi((x - geom.white_px) / sigma)
-                + cov * (lw - lb) * (1.0 - phi((x + geom.border_px) / sigma))
+            lb + (lw - lb) * phi_exact(x / sigma)
+                - (lw - ln) * phi_exact((x - geom.white_px) / sigma)
+                + cov * (lw - lb) * (1.0 - phi_exact((x + geom.border_px) / sigma))
         };
         let lv = LevelSamples {
             mid_black: prof(-2.5),

@@ -275,6 +275,10 @@ pub struct PlateSensor {
     report: FrameReport,
     detections: Vec<Detection>,
     correspondences: Vec<TagCorrespondence>,
+    /// Pose buffers the solver writes into (the third keeps the report's buffer while it has no pose).
+    scratch: [PoseEstimate; 3],
+    /// The detector's tags while the acquisition's tracking pass runs.
+    saved_tags: Vec<TagReport>,
     timing: TimingStats,
 }
 
@@ -305,6 +309,12 @@ impl PlateSensor {
             report: FrameReport::empty(),
             detections: Vec::with_capacity(64),
             correspondences: Vec::with_capacity(64),
+            scratch: [
+                PoseEstimate::empty(),
+                PoseEstimate::empty(),
+                PoseEstimate::empty(),
+            ],
+            saved_tags: Vec::with_capacity(64),
             timing: TimingStats::new(),
         })
     }
@@ -380,8 +390,15 @@ impl PlateSensor {
         report.mode = mode;
         report.deformation = None;
         match outcome {
-            Ok(pose) => {
-                report.invalid_reason = gate(&self.cfg.quality, &pose);
+            Ok(slot) => {
+                if report.pose.is_none() {
+                    report.pose = Some(std::mem::replace(
+                        &mut self.scratch[2],
+                        PoseEstimate::empty(),
+                    ));
+                }
+                let pose = &mut self.scratch[slot];
+                report.invalid_reason = gate(&self.cfg.quality, pose);
                 report.valid = report.invalid_reason.is_none();
                 if report.valid {
                     // Tags the solver rejected as outliers did not fit the board: they are not reported
@@ -402,10 +419,16 @@ impl PlateSensor {
                     self.last_pose = None;
                     self.prev_pose = None;
                 }
-                report.pose = Some(pose);
+                // Swap buffers rather than clone: no allocation per frame once warmed up.
+                if let Some(p) = &mut report.pose {
+                    std::mem::swap(p, pose);
+                }
             }
             Err(reason) => {
-                report.pose = None;
+                // Keep the buffer for the next valid frame.
+                if let Some(p) = report.pose.take() {
+                    self.scratch[2] = p;
+                }
                 report.valid = false;
                 report.invalid_reason = Some(reason);
                 self.last_pose = None;
@@ -417,25 +440,26 @@ impl PlateSensor {
         Ok(&self.report)
     }
 
-    /// Tracks every layout tag from `prior`, then solves; `Err` means tracking is lost.
+    /// Tracks every layout tag from `prior`, then solves into scratch slot 0; `Err` means tracking is
+    /// lost.
     fn track_and_solve(
         &mut self,
         image: &GrayImage,
         prior: &Isometry3<f64>,
-    ) -> Result<PoseEstimate, InvalidReason> {
+    ) -> Result<usize, InvalidReason> {
         self.report.tags.clear();
         self.tracker
             .track(image, &self.camera, prior, &mut self.report.tags);
-        let pose = self.solve(Some(prior))?;
-        match gate(&self.cfg.quality, &pose) {
-            None => Ok(pose),
+        self.solve(Some(prior), 0)?;
+        match gate(&self.cfg.quality, &self.scratch[0]) {
+            None => Ok(0),
             Some(reason) => Err(reason),
         }
     }
 
     /// Full-frame detection, a first pose, then one tracking pass at that pose for sub-pixel corners and
-    /// the tags the detector missed.
-    fn acquire(&mut self, image: &GrayImage) -> Result<PoseEstimate, InvalidReason> {
+    /// the tags the detector missed. Returns the scratch slot holding the pose.
+    fn acquire(&mut self, image: &GrayImage) -> Result<usize, InvalidReason> {
         self.detections.clear();
         self.detector
             .detect(image, Some(&self.camera), &mut self.detections);
@@ -455,33 +479,37 @@ impl PlateSensor {
         if self.report.tags.is_empty() {
             return Err(InvalidReason::NoTags);
         }
-        let first = self.solve(None)?;
+        self.solve(None, 0)?;
+        let first = self.scratch[0].camera_from_plate;
+        let first_used = self.scratch[0].tags_used;
         // The tracker refines from the detector's pose and recovers tags whose decode failed; keep the
         // detector's answer if the refined pass is worse.
-        let detected_tags = self.report.tags.clone();
+        self.saved_tags.clear();
+        self.saved_tags.extend_from_slice(&self.report.tags);
         self.report.tags.clear();
-        self.tracker.track(
-            image,
-            &self.camera,
-            &first.camera_from_plate,
-            &mut self.report.tags,
-        );
-        match self.solve(Some(&first.camera_from_plate)) {
-            Ok(refined)
-                if refined.tags_used >= first.tags_used
-                    && gate(&self.cfg.quality, &refined).is_none() =>
+        self.tracker
+            .track(image, &self.camera, &first, &mut self.report.tags);
+        match self.solve(Some(&first), 1) {
+            Ok(())
+                if self.scratch[1].tags_used >= first_used
+                    && gate(&self.cfg.quality, &self.scratch[1]).is_none() =>
             {
-                Ok(refined)
+                Ok(1)
             }
             _ => {
-                self.report.tags = detected_tags;
-                self.solve(None)
+                // Slot 0 still holds the detector's pose, and the saved tags their `used` flags.
+                std::mem::swap(&mut self.report.tags, &mut self.saved_tags);
+                Ok(0)
             }
         }
     }
 
-    /// Pooled PnP over `self.report.tags`; marks which tags were used.
-    fn solve(&mut self, initial: Option<&Isometry3<f64>>) -> Result<PoseEstimate, InvalidReason> {
+    /// Pooled PnP over `self.report.tags` into scratch slot `slot`; marks which tags were used.
+    fn solve(
+        &mut self,
+        initial: Option<&Isometry3<f64>>,
+        slot: usize,
+    ) -> Result<(), InvalidReason> {
         self.correspondences.clear();
         for t in &self.report.tags {
             let Some(placement) = self.layout.tag(t.id) else {
@@ -497,15 +525,16 @@ impl PlateSensor {
         if self.correspondences.is_empty() {
             return Err(InvalidReason::NoTags);
         }
+        let out = &mut self.scratch[slot];
         match self
             .solver
-            .solve(&self.camera, &self.correspondences, initial)
+            .solve_into(&self.camera, &self.correspondences, initial, out)
         {
-            Ok(pose) => {
+            Ok(()) => {
                 for t in &mut self.report.tags {
-                    t.used = pose.used_ids.contains(&t.id);
+                    t.used = out.used_ids.contains(&t.id);
                 }
-                Ok(pose)
+                Ok(())
             }
             Err(PnpError::TooFewTags { seen, needed }) => {
                 Err(InvalidReason::TooFewTags { used: seen, needed })
