@@ -230,9 +230,9 @@ fn profile_impl<const N: usize>(
     // Where the edge (through px, perpendicular to normal) crosses the nearest pixel row/column.
     let tangent = Vector2::new(-normal.y, normal.x);
     let (line, along) = if horizontal {
-        (px.y.round(), tangent.y)
+        (round_fast(px.y), tangent.y)
     } else {
-        (px.x.round(), tangent.x)
+        (round_fast(px.x), tangent.x)
     };
     let s = if along.abs() > 1e-12 {
         (line - if horizontal { px.y } else { px.x }) / along
@@ -259,9 +259,9 @@ fn profile_impl<const N: usize>(
     } else {
         1
     };
-    let half = ((p.search_px / cos).ceil() as i64 + 1 + radius as i64).min(N as i64 / 2 - 1);
+    let half = (ceil_fast(p.search_px / cos) + 1 + radius as i64).min(N as i64 / 2 - 1);
     let n = (2 * half + 2) as usize;
-    let first = c0.round() as i64 - step * half;
+    let first = round_fast(c0) as i64 - step * half;
     let (c_first, c_last) = (first, first + step * (n as i64 - 1));
     let (lim, c_lo, c_hi) = if horizontal {
         (w, c_first.min(c_last), c_first.max(c_last))
@@ -363,6 +363,28 @@ fn profile_impl<const N: usize>(
         strength: g0 * cos,
         width_px: width * cos,
     })
+}
+
+/// Nearest integer, without the library call that `f64::round` is on the baseline x86-64 target (half
+/// ties may go either way: only used to pick pixel rows).
+#[inline]
+fn round_fast(x: f64) -> f64 {
+    if x >= 0.0 {
+        ((x + 0.5) as i64) as f64
+    } else {
+        -(((0.5 - x) as i64) as f64)
+    }
+}
+
+/// Smallest integer ≥ `x` for finite, moderate positive `x`.
+#[inline]
+fn ceil_fast(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) < x {
+        t + 1
+    } else {
+        t
+    }
 }
 
 /// A line in normalised coordinates: points x with n·x = c, |n| = 1.
