@@ -449,7 +449,7 @@ impl PlateSensor {
     ) -> Result<usize, InvalidReason> {
         self.report.tags.clear();
         self.tracker
-            .track(image, &self.camera, prior, &mut self.report.tags);
+            .track(image, &self.camera, prior, &mut self.report.tags, false);
         self.solve(Some(prior), 0)?;
         match gate(&self.cfg.quality, &self.scratch[0]) {
             None => Ok(0),
@@ -488,7 +488,7 @@ impl PlateSensor {
         self.saved_tags.extend_from_slice(&self.report.tags);
         self.report.tags.clear();
         self.tracker
-            .track(image, &self.camera, &first, &mut self.report.tags);
+            .track(image, &self.camera, &first, &mut self.report.tags, true);
         match self.solve(Some(&first), 1) {
             Ok(())
                 if self.scratch[1].tags_used >= first_used

@@ -354,16 +354,24 @@ impl Tracker {
 
     /// Re-measures every layout tag predicted by `camera_from_plate`, appending accepted tags to `out`.
     /// Returns how many were accepted.
+    ///
+    /// `fresh` says the pose comes from a new acquisition, not the previous frame: the blur is then
+    /// re-estimated before any edge is corrected. In steady tracking the previous frame's blur corrects
+    /// the edges in the same pass that measures them (one fit per tag), and this frame's estimate is
+    /// kept for the next.
     pub fn track(
         &mut self,
         image: &GrayImage,
         camera: &CameraModel,
         camera_from_plate: &Isometry3<f64>,
         out: &mut Vec<TagReport>,
+        fresh: bool,
     ) -> usize {
         let (w, h) = (camera.width as f64, camera.height as f64);
         let b = self.cfg.border_px;
         self.widths.clear();
+        let steady = (!fresh && self.cfg.blur_correction)
+            .then(|| (self.sigma, (self.sigma * self.sigma + 0.5).sqrt()));
         // Pass 1: predict, measure with the long search, re-measure around the refined edges.
         for ti in 0..self.plan.len() {
             self.quads[ti] = None;
@@ -393,7 +401,9 @@ impl Tracker {
             // round 2 all of them around the new edges.
             let short = 1.5_f64.min(self.cfg.search_px);
             let mut ok = false;
-            if let Some((q, rms)) = self.measure_tag(image, camera, ti, &quad_n, short, 1, 0.0) {
+            if let Some((q, rms)) =
+                self.measure_tag(image, camera, ti, &quad_n, short, 1, 0.0, steady)
+            {
                 let moved = (0..4)
                     .map(|i| {
                         (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i]))
@@ -403,7 +413,7 @@ impl Tracker {
                 if moved < 0.5 * short {
                     (quad_n, self.tag_rms[ti], ok) = (q, rms, true);
                 } else if let Some((q2, rms2)) =
-                    self.measure_tag(image, camera, ti, &q, short, 1, 0.0)
+                    self.measure_tag(image, camera, ti, &q, short, 1, 0.0, steady)
                 {
                     // Moved by more than half the search: once more, centred on the new edges.
                     (quad_n, self.tag_rms[ti], ok) = (q2, rms2, true);
@@ -414,7 +424,16 @@ impl Tracker {
                 let mut stride = 4;
                 ok = true;
                 for _round in 0..2 {
-                    match self.measure_tag(image, camera, ti, &quad_n, search, stride, 0.0) {
+                    match self.measure_tag(
+                        image,
+                        camera,
+                        ti,
+                        &quad_n,
+                        search,
+                        stride,
+                        0.0,
+                        if stride == 1 { steady } else { None },
+                    ) {
                         Some((q, rms)) => {
                             quad_n = q;
                             self.tag_rms[ti] = rms;
@@ -472,15 +491,23 @@ impl Tracker {
                 let (start, search) = match (self.quads[ti], self.predicted[ti]) {
                     (Some(q), _) => (q, 1.5_f64.min(self.cfg.search_px)),
                     (None, Some(p)) => {
-                        match self.measure_tag(image, camera, ti, &p, self.cfg.search_px, 2, smooth)
-                        {
+                        match self.measure_tag(
+                            image,
+                            camera,
+                            ti,
+                            &p,
+                            self.cfg.search_px,
+                            2,
+                            smooth,
+                            None,
+                        ) {
                             Some((q, _)) => (q, 1.5_f64.min(self.cfg.search_px)),
                             None => continue,
                         }
                     }
                     (None, None) => continue,
                 };
-                match self.measure_tag(image, camera, ti, &start, search, 1, smooth) {
+                match self.measure_tag(image, camera, ti, &start, search, 1, smooth, None) {
                     Some((q2, rms)) => {
                         self.quads[ti] = Some(q2);
                         self.tag_rms[ti] = rms;
@@ -504,8 +531,28 @@ impl Tracker {
                 self.sigma_profile = sp;
             }
         }
-        // Pass 2: blur-corrected line fits and corners.
         let before = out.len();
+        if steady.is_some() && !self.noisy {
+            // Steady and quiet: the corrected corners of pass 1 are final.
+            for ti in 0..self.plan.len() {
+                let Some(quad_n) = self.quads[ti] else {
+                    continue;
+                };
+                let rms = self.tag_rms[ti];
+                if rms > self.cfg.max_edge_rms_px {
+                    continue;
+                }
+                let corners = quad_n.map(|c| camera.normalized_to_pixel(c));
+                out.push(TagReport {
+                    id: self.plan[ti].id,
+                    corners,
+                    edge_rms_px: rms,
+                    used: false,
+                });
+            }
+            return out.len() - before;
+        }
+        // Pass 2: blur-corrected line fits and corners.
         for ti in 0..self.plan.len() {
             let Some(quad_n) = self.quads[ti] else {
                 continue;
@@ -514,7 +561,8 @@ impl Tracker {
                 .cfg
                 .blur_correction
                 .then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
-            let Some((corners_n, rms, _)) = self.fit_tag(image, ti, &quad_n, sigma, 1) else {
+            let Some((corners_n, rms, _)) = self.fit_tag(image, ti, &quad_n, sigma, 1, false)
+            else {
                 continue;
             };
             if rms > self.cfg.max_edge_rms_px {
@@ -543,6 +591,7 @@ impl Tracker {
         search: f64,
         stride: usize,
         smooth: f64,
+        correct: Option<(f64, f64)>,
     ) -> Option<([Vector2<f64>; 4], f64)> {
         let plan = &self.plan[ti];
         let hmat = homography4(&plan.local_corners, quad_n)?;
@@ -634,7 +683,7 @@ impl Tracker {
                 };
             }
         }
-        let (corners, rms, masks) = self.fit_tag(image, ti, quad_n, None, stride)?;
+        let (corners, rms, masks) = self.fit_tag(image, ti, quad_n, correct, stride, true)?;
         self.inliers[ti] = masks;
         Some((corners, rms))
     }
@@ -648,13 +697,10 @@ impl Tracker {
         quad_n: &[Vector2<f64>; 4],
         sigma: Option<(f64, f64)>,
         stride: usize,
+        robust: bool,
     ) -> Option<([Vector2<f64>; 4], f64, [u32; 4])> {
         let ns = self.cfg.samples_per_edge;
-        let seed = if sigma.is_some() {
-            Some(self.inliers[ti])
-        } else {
-            None
-        };
+        let seed = if robust { None } else { Some(self.inliers[ti]) };
         let mut masks = [0u32; 4];
         let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
