@@ -4,7 +4,9 @@
 
 use fingereye_tags::{
     detect::homography4,
-    refine::{bilinear, fit_line_refine, fit_line_robust, measure_profile, Line2, ProfileParams},
+    refine::{
+        bilinear, fit_line, fit_line_refine, fit_line_robust, measure_profile, Line2, ProfileParams,
+    },
     BoardLayout, TagError, TagFamily,
 };
 use image::GrayImage;
@@ -203,6 +205,17 @@ struct Measured {
     strength: f64,
 }
 
+/// How a tag's side lines are fitted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FitMode {
+    /// From scratch: hypotheses from point pairs, then refinement.
+    Robust,
+    /// From this frame's earlier inliers (the blur-corrected refit).
+    Seeded,
+    /// From last frame's inliers, re-admitting every sample near the seeded line.
+    Warm,
+}
+
 /// The lens frame at one point of a side.
 #[derive(Clone, Copy, Debug)]
 struct SideFrame {
@@ -220,8 +233,10 @@ pub struct Tracker {
     measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
     quads: Vec<Option<[Vector2<f64>; 4]>>,
     predicted: Vec<Option<[Vector2<f64>; 4]>>,
-    /// Per tag and side, the samples the last uncorrected fit kept (bit k = sample k).
+    /// Per tag and side, the samples the last fit kept (bit k = sample k).
     inliers: Vec<[u32; 4]>,
+    /// Whether `inliers` comes from a full-density fit that succeeded.
+    warm: Vec<bool>,
     widths: Vec<f64>,
     tag_rms: Vec<f64>,
     /// Blur σ of the image's edges (blur ⊛ pixel), px.
@@ -329,6 +344,7 @@ impl Tracker {
             quads: vec![None; n],
             predicted: vec![None; n],
             inliers: vec![[0; 4]; n],
+            warm: vec![false; n],
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
             tag_rms: vec![0.0; n],
             sigma: 1.0,
@@ -561,7 +577,8 @@ impl Tracker {
                 .cfg
                 .blur_correction
                 .then_some((self.sigma, (self.sigma * self.sigma + kernel_var).sqrt()));
-            let Some((corners_n, rms, _)) = self.fit_tag(image, ti, &quad_n, sigma, 1, false)
+            let Some((corners_n, rms, _)) =
+                self.fit_tag(image, ti, &quad_n, sigma, 1, FitMode::Seeded)
             else {
                 continue;
             };
@@ -683,7 +700,15 @@ impl Tracker {
                 };
             }
         }
-        let (corners, rms, masks) = self.fit_tag(image, ti, quad_n, correct, stride, true)?;
+        // In steady tracking a full-density fit starts from this tag's inliers of the last frame.
+        let mode = if correct.is_some() && stride == 1 && self.warm[ti] {
+            FitMode::Warm
+        } else {
+            FitMode::Robust
+        };
+        let fitted = self.fit_tag(image, ti, quad_n, correct, stride, mode);
+        self.warm[ti] = fitted.is_some() && stride == 1;
+        let (corners, rms, masks) = fitted?;
         self.inliers[ti] = masks;
         Some((corners, rms))
     }
@@ -697,10 +722,13 @@ impl Tracker {
         quad_n: &[Vector2<f64>; 4],
         sigma: Option<(f64, f64)>,
         stride: usize,
-        robust: bool,
+        mode: FitMode,
     ) -> Option<([Vector2<f64>; 4], f64, [u32; 4])> {
         let ns = self.cfg.samples_per_edge;
-        let seed = if robust { None } else { Some(self.inliers[ti]) };
+        let seed = match mode {
+            FitMode::Robust => None,
+            FitMode::Seeded | FitMode::Warm => Some(self.inliers[ti]),
+        };
         let mut masks = [0u32; 4];
         let expected = ns.div_ceil(stride) as f64;
         let plan = &self.plan[ti];
@@ -747,18 +775,46 @@ impl Tracker {
             px_per_n /= n_ok as f64;
             // The final, blur-corrected fit starts from the inliers of the first fit: the correction
             // moves points by hundredths of a pixel, not across the outlier gate.
-            let fit = if seed.is_some() {
+            let gate = self.cfg.outlier_px / px_per_n;
+            let kept_seed = keep[..ns].iter().filter(|&&k| k).count();
+            let warm = mode == FitMode::Warm && kept_seed * 2 >= n_ok;
+            if warm {
+                // Last frame's inliers seed a line; every sample near it is admitted again (an
+                // occluder that moved away gives its samples back), then the usual refinement.
+                let line0 = fit_line(&pts[..ns], &wts[..ns], &keep[..ns])?;
+                let mut ss0 = 0.0;
+                for k in 0..ns {
+                    if keep[k] {
+                        ss0 += line0.distance(pts[k]).powi(2);
+                    }
+                }
+                let band = (2.0 * gate).max(4.0 * (ss0 / kept_seed as f64).sqrt());
+                for k in 0..ns {
+                    keep[k] = self.measured[ti][s][k].ok && line0.distance(pts[k]).abs() <= band;
+                }
+            } else if mode == FitMode::Warm {
+                // Too few of last frame's inliers left: a full robust fit.
+                for k in 0..ns {
+                    keep[k] = self.measured[ti][s][k].ok;
+                }
+            }
+            let admitted = keep[..ns].iter().filter(|&&k| k).count();
+            let fit = if mode == FitMode::Seeded || warm {
                 fit_line_refine
             } else {
                 fit_line_robust
             };
-            let (line, rms, kept) = fit(
-                &pts[..ns],
-                &wts[..ns],
-                &mut keep[..ns],
-                self.cfg.outlier_px / px_per_n,
-                px_per_n,
-            )?;
+            let (mut line, mut rms, mut kept) =
+                fit(&pts[..ns], &wts[..ns], &mut keep[..ns], gate, px_per_n)?;
+            // A warm start is trusted only while the side still looks like last frame: nothing to
+            // reject and no worse a fit. Otherwise (say, contact just covered part of it) start over.
+            if warm && (kept * 10 < admitted * 9 || rms > 1.5 * self.tag_rms[ti] + 0.05) {
+                for k in 0..ns {
+                    keep[k] = self.measured[ti][s][k].ok;
+                }
+                (line, rms, kept) =
+                    fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], gate, px_per_n)?;
+            }
             masks[s] = keep[..ns]
                 .iter()
                 .enumerate()
