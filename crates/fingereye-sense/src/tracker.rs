@@ -205,6 +205,17 @@ struct Measured {
     strength: f64,
 }
 
+/// Frames a side's blur model is reused in steady tracking.
+const SIDE_MODEL_FRAMES: u64 = 8;
+
+/// A side's blur model and when it was computed.
+#[derive(Clone, Copy, Debug, Default)]
+struct SideCache {
+    model: Option<(f64, f64)>,
+    sigma_profile: f64,
+    frame: u64,
+}
+
 /// How a tag's side lines are fitted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum FitMode {
@@ -237,6 +248,12 @@ pub struct Tracker {
     inliers: Vec<[u32; 4]>,
     /// Whether `inliers` comes from a full-density fit that succeeded.
     warm: Vec<bool>,
+    /// Per tag and side, the last blur model (see `fit_tag`).
+    side_cache: Vec<[std::cell::Cell<SideCache>; 4]>,
+    /// Frames tracked so far (the cache's clock).
+    frame: u64,
+    /// Whether the current frame is tracked from the previous one (not a fresh acquisition).
+    steady_frame: bool,
     widths: Vec<f64>,
     tag_rms: Vec<f64>,
     /// Blur σ of the image's edges (blur ⊛ pixel), px.
@@ -345,6 +362,9 @@ impl Tracker {
             predicted: vec![None; n],
             inliers: vec![[0; 4]; n],
             warm: vec![false; n],
+            side_cache: (0..n).map(|_| Default::default()).collect(),
+            frame: 0,
+            steady_frame: false,
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
             tag_rms: vec![0.0; n],
             sigma: 1.0,
@@ -386,6 +406,8 @@ impl Tracker {
         let (w, h) = (camera.width as f64, camera.height as f64);
         let b = self.cfg.border_px;
         self.widths.clear();
+        self.frame += 1;
+        self.steady_frame = !fresh;
         let steady = (!fresh && self.cfg.blur_correction)
             .then(|| (self.sigma, (self.sigma * self.sigma + 0.5).sqrt()));
         // Pass 1: predict, measure with the long search, re-measure around the refined edges.
@@ -745,8 +767,23 @@ impl Tracker {
             let mut n_ok = 0usize;
             // Side-level blur model: the step amplitudes from a few samples, then δ at no and at full
             // inner coverage; per sample δ is interpolated in its coverage (δ is close to linear in it).
+            // The side's blur model changes with the lighting and the blur, both slow: in steady
+            // tracking it is reused for a few frames while σ holds still.
             let side_model = sigma.and_then(|(sig, sig_profile)| {
-                self.side_correction(image, ti, s, sig, sig_profile)
+                let cached = self.side_cache[ti][s].get();
+                let fresh_enough = self.steady_frame
+                    && self.frame - cached.frame < SIDE_MODEL_FRAMES
+                    && (cached.sigma_profile - sig_profile).abs() < 0.01 * sig_profile;
+                if fresh_enough {
+                    return cached.model;
+                }
+                let model = self.side_correction(image, ti, s, sig, sig_profile);
+                self.side_cache[ti][s].set(SideCache {
+                    model,
+                    sigma_profile: sig_profile,
+                    frame: self.frame,
+                });
+                model
             });
             for k in 0..ns {
                 let m = &self.measured[ti][s][k];
