@@ -205,6 +205,9 @@ struct Measured {
     strength: f64,
 }
 
+/// In steady tracking a lost tag is searched for again every this many frames.
+const LOST_RETRY_FRAMES: u64 = 4;
+
 /// Frames a side's blur model is reused in steady tracking.
 const SIDE_MODEL_FRAMES: u64 = 8;
 
@@ -252,6 +255,8 @@ pub struct Tracker {
     side_cache: Vec<[std::cell::Cell<SideCache>; 4]>,
     /// Frames tracked so far (the cache's clock).
     frame: u64,
+    /// Per tag, the frame its current loss began (0: not lost).
+    lost_since: Vec<u64>,
     /// Whether the current frame is tracked from the previous one (not a fresh acquisition).
     steady_frame: bool,
     widths: Vec<f64>,
@@ -364,6 +369,7 @@ impl Tracker {
             warm: vec![false; n],
             side_cache: (0..n).map(|_| Default::default()).collect(),
             frame: 0,
+            lost_since: vec![0; n],
             steady_frame: false,
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
             tag_rms: vec![0.0; n],
@@ -408,8 +414,18 @@ impl Tracker {
         self.widths.clear();
         self.frame += 1;
         self.steady_frame = !fresh;
+        // A noisy video stays noisy: in steady tracking after a noisy frame, pass 1 measures with the
+        // matched smoothing straight away instead of re-measuring.
+        let pre_smoothed = !fresh && self.noisy;
+        let smooth1 = if pre_smoothed {
+            self.cfg.noisy_smooth_px
+        } else {
+            0.0
+        };
+        // [1, 2, 1]/4 smoothing of the differences adds 0.5 px² to the profile's variance.
+        let kernel_var1 = if pre_smoothed { smooth1 * smooth1 } else { 0.5 };
         let steady = (!fresh && self.cfg.blur_correction)
-            .then(|| (self.sigma, (self.sigma * self.sigma + 0.5).sqrt()));
+            .then(|| (self.sigma, (self.sigma * self.sigma + kernel_var1).sqrt()));
         // Pass 1: predict, measure with the long search, re-measure around the refined edges.
         for ti in 0..self.plan.len() {
             self.quads[ti] = None;
@@ -434,13 +450,21 @@ impl Tracker {
                 continue;
             }
             self.predicted[ti] = Some(quad_n);
+            // A tag lost in steady tracking (covered by contact, most likely) is looked for again every
+            // few frames, not every frame: each search of a missing tag costs a full long search.
+            if !fresh
+                && self.lost_since[ti] > 0
+                && (self.frame - self.lost_since[ti]) % LOST_RETRY_FRAMES != 0
+            {
+                continue;
+            }
             // Steady video: one round with the short search around the prediction. When the edges moved
             // further (or were not found), round 1 uses a quarter of the samples with the long search and
             // round 2 all of them around the new edges.
             let short = 1.5_f64.min(self.cfg.search_px);
             let mut ok = false;
             if let Some((q, rms)) =
-                self.measure_tag(image, camera, ti, &quad_n, short, 1, 0.0, steady)
+                self.measure_tag(image, camera, ti, &quad_n, short, 1, smooth1, steady)
             {
                 let moved = (0..4)
                     .map(|i| {
@@ -451,7 +475,7 @@ impl Tracker {
                 if moved < 0.5 * short {
                     (quad_n, self.tag_rms[ti], ok) = (q, rms, true);
                 } else if let Some((q2, rms2)) =
-                    self.measure_tag(image, camera, ti, &q, short, 1, 0.0, steady)
+                    self.measure_tag(image, camera, ti, &q, short, 1, smooth1, steady)
                 {
                     // Moved by more than half the search: once more, centred on the new edges.
                     (quad_n, self.tag_rms[ti], ok) = (q2, rms2, true);
@@ -469,7 +493,7 @@ impl Tracker {
                         &quad_n,
                         search,
                         stride,
-                        0.0,
+                        smooth1,
                         if stride == 1 { steady } else { None },
                     ) {
                         Some((q, rms)) => {
@@ -486,8 +510,12 @@ impl Tracker {
                 }
             }
             if !ok {
+                if self.lost_since[ti] == 0 {
+                    self.lost_since[ti] = self.frame;
+                }
                 continue;
             }
+            self.lost_since[ti] = 0;
             self.quads[ti] = Some(quad_n);
             for side in &self.measured[ti] {
                 for m in side.iter().take(self.cfg.samples_per_edge) {
@@ -497,8 +525,7 @@ impl Tracker {
                 }
             }
         }
-        // [1, 2, 1]/4 smoothing of the differences adds 0.5 px² to the profile's variance.
-        let mut kernel_var = 0.5;
+        let mut kernel_var = kernel_var1;
         if self.cfg.blur_correction {
             let sp = self.estimate_sigma(image, self.sigma_profile);
             self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
@@ -514,12 +541,14 @@ impl Tracker {
                 m += 1;
             }
         }
+        // Smoothed edges scatter about half as much: the gate follows (and gives hysteresis).
+        let gate = if pre_smoothed { 0.5 } else { 1.0 } * self.cfg.smooth_above_rms_px;
         self.noisy = m > 0
             && *rms_sorted[..m]
                 .select_nth_unstable_by(m / 2, f64::total_cmp)
                 .1
-                > self.cfg.smooth_above_rms_px;
-        if self.noisy {
+                > gate;
+        if self.noisy && !pre_smoothed {
             // The blur estimate itself is unreliable at this noise level, so the kernel is fixed.
             let smooth = self.cfg.noisy_smooth_px;
             kernel_var = smooth * smooth;
@@ -570,7 +599,7 @@ impl Tracker {
             }
         }
         let before = out.len();
-        if steady.is_some() && !self.noisy {
+        if steady.is_some() && (!self.noisy || pre_smoothed) {
             // Steady and quiet: the corrected corners of pass 1 are final.
             for ti in 0..self.plan.len() {
                 let Some(quad_n) = self.quads[ti] else {
