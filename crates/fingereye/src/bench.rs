@@ -169,9 +169,11 @@ fn measure_method(
     let mut last: Vec<Option<Run>> = (0..n).map(|_| None).collect();
     let mut in_mode = vec![true; n];
     let (outcome, cpu) = crate::cputime::measure(|| -> Result<()> {
-        for rep in 0..repeats {
-            let keep = rep + 1 == repeats;
-            for (i, (k, img)) in input.frames.iter().enumerate() {
+        // Frame by frame, its repeats back to back: a sensor tracking a video stays warm in the cache,
+        // and so does each method here (interleaving 50 tracking sessions measured cold caches).
+        for (i, (k, img)) in input.frames.iter().enumerate() {
+            for rep in 0..repeats {
+                let keep = rep + 1 == repeats;
                 let r = run(i, img, keep).with_context(|| input.truth.frames[*k].file.clone())?;
                 times[i].push(r.elapsed_s);
                 in_mode[i] &= r.in_mode;
