@@ -259,6 +259,8 @@ pub struct Tracker {
     lost_since: Vec<u64>,
     /// Whether the current frame is tracked from the previous one (not a fresh acquisition).
     steady_frame: bool,
+    /// The measured median peak width the blur was last estimated from, px.
+    last_width_median: std::cell::Cell<f64>,
     widths: Vec<f64>,
     tag_rms: Vec<f64>,
     /// Blur σ of the image's edges (blur ⊛ pixel), px.
@@ -371,6 +373,7 @@ impl Tracker {
             frame: 0,
             lost_since: vec![0; n],
             steady_frame: false,
+            last_width_median: std::cell::Cell::new(0.0),
             widths: Vec::with_capacity(n * 4 * MAX_SAMPLES),
             tag_rms: vec![0.0; n],
             sigma: 1.0,
@@ -966,6 +969,13 @@ impl Tracker {
             *v = self.widths[(i * stride).min(self.widths.len() - 1)];
         }
         let measured_median = *sorted[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1;
+        // Steady and unchanged widths: the blur has not changed either.
+        if self.steady_frame
+            && (measured_median - self.last_width_median.get()).abs() < 0.005 * measured_median
+        {
+            return start;
+        }
+        self.last_width_median.set(measured_median);
         // A subset of samples spread over all tags, with their levels (which do not depend on σ).
         let mut subset = [(
             EdgeGeometry {

@@ -244,6 +244,7 @@ fn profile_impl<const N: usize>(
     let step = if horizontal { axis.x } else { axis.y } as i64;
     // Smoothing kernel over the differences, in pixels along the axis ([1, 2, 1]/4 by default).
     let smooth = p.smooth_sigma_px >= 0.5;
+    // Only the smoothed path reads the kernel; the short path never fills it.
     let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
     let radius = if smooth {
         let sa = p.smooth_sigma_px / cos;
@@ -280,18 +281,19 @@ fn profile_impl<const N: usize>(
     } else {
         (first * w + li, step * w)
     };
-    let mut prof = [0.0f64; N];
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for (i, v) in prof.iter_mut().enumerate().take(n) {
-        let x = raw[(start + stride * i as i64) as usize] as f64;
+    // Pixels as integers: min/max and the short kernel's sums stay in integer arithmetic.
+    let mut pix = [0i32; N];
+    let (mut lo, mut hi) = (i32::MAX, i32::MIN);
+    for (i, v) in pix.iter_mut().enumerate().take(n) {
+        let x = i32::from(raw[(start + stride * i as i64) as usize]);
         lo = lo.min(x);
         hi = hi.max(x);
         *v = x;
     }
-    if hi - lo < p.min_contrast_dn {
+    if f64::from(hi - lo) < p.min_contrast_dn {
         return None;
     }
-    // Smoothed pixel differences g[i] = Σ_j k_j (prof[i+j+1] − prof[i+j]), located half-way between
+    // Smoothed pixel differences g[i] = Σ_j k_j (p[i+j+1] − p[i+j]), located half-way between
     // pixels i and i + 1: smoothing lowers the noise of the peak at the cost of a wider, still
     // symmetric, peak.
     let mut g = [0.0f64; N];
@@ -303,7 +305,7 @@ fn profile_impl<const N: usize>(
             let mut acc = 0.0;
             for (j, k) in kernel[..taps].iter().enumerate() {
                 let q = i + j - radius;
-                acc += k * (prof[q + 1] - prof[q]);
+                acc += k * f64::from(pix[q + 1] - pix[q]);
             }
             g[i] = acc;
             if acc > best_g {
@@ -313,13 +315,21 @@ fn profile_impl<const N: usize>(
         }
     } else {
         // [1, 2, 1]/4 over the differences is (p[i+2] + p[i+1] − p[i] − p[i−1]) / 4.
+        let mut best_i = 0i32;
+        let mut gi = [0i32; N];
         for i in 1..n - 2 {
-            let acc = 0.25 * ((prof[i + 2] + prof[i + 1]) - (prof[i] + prof[i - 1]));
-            g[i] = acc;
-            if acc > best_g {
-                best_g = acc;
+            let acc = (pix[i + 2] + pix[i + 1]) - (pix[i] + pix[i - 1]);
+            gi[i] = acc;
+            if acc > best_i {
+                best_i = acc;
                 best = i;
             }
+        }
+        best_g = 0.25 * f64::from(best_i);
+        if best >= 1 && best + 1 < n {
+            g[best - 1] = 0.25 * f64::from(gi[best - 1]);
+            g[best] = best_g;
+            g[best + 1] = 0.25 * f64::from(gi[best + 1]);
         }
     }
     if best < radius + 1 || best + radius + 2 >= n {
@@ -328,7 +338,7 @@ fn profile_impl<const N: usize>(
     let (gm, g0, gp) = (g[best - 1], best_g, g[best + 1]);
     // Sub-pixel peak: a log-parabola (exact for a Gaussian) when all three are positive.
     let (frac, width) = if gm > 0.0 && gp > 0.0 {
-        let (dm, dp) = ((gm / g0).ln(), (gp / g0).ln());
+        let (dm, dp) = (ln_fast(gm / g0), ln_fast(gp / g0));
         let curv = dm + dp;
         if curv < 0.0 {
             (
@@ -374,6 +384,36 @@ fn round_fast(x: f64) -> f64 {
     } else {
         -(((0.5 - x) as i64) as f64)
     }
+}
+
+/// Natural logarithm of a positive, finite `x` to ~1e-9 relative: exponent from the bits, then
+/// ln((1 + t)/(1 − t)) = 2·atanh(t) on the mantissa in [√½, √2). About a third of `f64::ln`'s cost,
+/// which matters at two calls per edge sample.
+#[inline]
+fn ln_fast(x: f64) -> f64 {
+    if !(x > 0.0 && x.is_finite()) {
+        return x.ln();
+    }
+    let bits = x.to_bits();
+    let mut e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    if e == -1023 {
+        return x.ln(); // subnormal
+    }
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    if m > std::f64::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    // 2·(t + t³/3 + … + t¹³/13): |t| ≤ 0.1716, so the next term is below 1e-12.
+    let series = t
+        * (2.0
+            + t2 * (2.0 / 3.0
+                + t2 * (2.0 / 5.0
+                    + t2 * (2.0 / 7.0
+                        + t2 * (2.0 / 9.0 + t2 * (2.0 / 11.0 + t2 * (2.0 / 13.0)))))));
+    e as f64 * std::f64::consts::LN_2 + series
 }
 
 /// Smallest integer ≥ `x` for finite, moderate positive `x`.
@@ -705,6 +745,19 @@ pub fn refine_quad(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_log_matches_the_library() {
+        for i in 1..2000 {
+            let x = i as f64 * 0.0037 + 1e-3;
+            assert!(
+                (ln_fast(x) - x.ln()).abs() < 1e-12 * (1.0 + x.ln().abs()),
+                "x = {x}"
+            );
+        }
+        assert!((ln_fast(1e-300) - 1e-300f64.ln()).abs() < 1e-9);
+        assert!(ln_fast(0.0) == f64::NEG_INFINITY);
+    }
 
     #[test]
     fn line_fit_recovers_known_line_and_rejects_outlier() {
