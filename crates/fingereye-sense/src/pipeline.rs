@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 
 use fingereye_tags::{BoardLayout, Detection, Detector, DetectorConfig, TagFamily};
 use image::GrayImage;
-use nalgebra::{Isometry3, Vector2, Vector3};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::{
@@ -385,6 +385,14 @@ impl PlateSensor {
             mode = TrackMode::Acquire;
             outcome = self.acquire(image);
         }
+        if let Ok(slot) = outcome {
+            if self.cfg.tracker.size_correction
+                && self.scratch[slot].tags_used >= 4
+                && gate(&self.cfg.quality, &self.scratch[slot]).is_none()
+            {
+                outcome = Ok(self.correct_tag_sizes(slot));
+            }
+        }
         let report = &mut self.report;
         report.frame = frame;
         report.mode = mode;
@@ -438,6 +446,60 @@ impl PlateSensor {
         report.elapsed = start.elapsed();
         self.timing.push(report.elapsed, mode);
         Ok(&self.report)
+    }
+
+    /// Removes each used tag's apparent growth or shrinkage against the pooled pose, then re-solves;
+    /// returns the slot of the pose to report.
+    ///
+    /// A printed black square does not change size, so a tag whose corners all sit inward (or outward)
+    /// of the board pose's reprojection shows an edge-location bias: saturated whites clip the edge
+    /// profile and pull it toward the dark side by up to 0.5 px, and what the blur model leaves over.
+    /// That one radial mode per tag is measured against the pose (which the tag centres fix) and taken
+    /// out; the other seven degrees of freedom of the four corners stay as measured.
+    fn correct_tag_sizes(&mut self, slot: usize) -> usize {
+        let pose = self.scratch[slot].camera_from_plate;
+        self.saved_tags.clear();
+        self.saved_tags.extend_from_slice(&self.report.tags);
+        for t in self.report.tags.iter_mut().filter(|t| t.used) {
+            let Some(placement) = self.layout.tag(t.id) else {
+                continue;
+            };
+            let object = self.layout.corners(placement);
+            let centre = t.corners.iter().sum::<Vector2<f64>>() / 4.0;
+            let mut shift = 0.0;
+            let mut dirs = [Vector2::zeros(); 4];
+            let mut ok = true;
+            for k in 0..4 {
+                let Some(r) = self
+                    .camera
+                    .project(&(pose * Point3::new(object[k].x, object[k].y, 0.0)).coords)
+                else {
+                    ok = false;
+                    break;
+                };
+                let d = t.corners[k] - centre;
+                let n = d.norm();
+                if !(n > 0.0) {
+                    ok = false;
+                    break;
+                }
+                dirs[k] = d / n;
+                shift += (t.corners[k] - r).dot(&dirs[k]) / 4.0;
+            }
+            if ok {
+                for k in 0..4 {
+                    t.corners[k] -= dirs[k] * shift;
+                }
+            }
+        }
+        let other = if slot == 0 { 1 } else { 0 };
+        match self.solve(Some(&pose), other) {
+            Ok(()) if gate(&self.cfg.quality, &self.scratch[other]).is_none() => other,
+            _ => {
+                std::mem::swap(&mut self.report.tags, &mut self.saved_tags);
+                slot
+            }
+        }
     }
 
     /// Tracks every layout tag from `prior`, then solves into scratch slot 0; `Err` means tracking is

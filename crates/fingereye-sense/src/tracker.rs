@@ -49,6 +49,9 @@ pub struct TrackerConfig {
     pub smooth_above_rms_px: f64,
     /// σ of the smoothing across edges on noisy frames, px (default: 1.5).
     pub noisy_smooth_px: f64,
+    /// Remove each tag's apparent growth or shrinkage against the pooled board pose (an edge-location
+    /// bias, e.g. from saturated whites) and re-solve (default: true). Needs at least 4 tags.
+    pub size_correction: bool,
 }
 
 impl Default for TrackerConfig {
@@ -65,6 +68,7 @@ impl Default for TrackerConfig {
             blur_correction: true,
             smooth_above_rms_px: 0.2,
             noisy_smooth_px: 1.5,
+            size_correction: true,
         }
     }
 }

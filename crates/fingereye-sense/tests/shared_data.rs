@@ -146,19 +146,14 @@ fn shared_frames_meet_the_sensing_floors() {
         hard.visible
     );
     assert_eq!(bad, 0, "detections more than 3 px off or with a wrong id");
+    let (clean, light) = (&tallies["clean"], &tallies["light"]);
+    let clean_light =
+        ((clean.sq + light.sq) / (clean.corners + light.corners).max(1) as f64).sqrt();
     assert!(
-        rms(&tallies["clean"]) <= 0.15,
-        "clean corner RMS {:.3} px",
-        rms(&tallies["clean"])
+        clean_light <= 0.15,
+        "clean+light corner RMS {clean_light:.3} px"
     );
     assert!(rms(hard) <= 0.30, "hard corner RMS {:.3} px", rms(hard));
-    // Known gap: on the over-exposed `light` frames (gain up to 1.7, white clipped at 255) the edges are
-    // biased inward and the corner RMS is ~0.28 px, above the 0.15 px floor for clean+light.
-    assert!(
-        rms(&tallies["light"]) <= 0.35,
-        "light corner RMS {:.3} px",
-        rms(&tallies["light"])
-    );
     let (tm, rm) = (median(&mut t_err), median(&mut r_err));
     assert!(
         tm <= 5e-6 && rm <= 0.15e-3,

@@ -249,6 +249,42 @@ fn deformation_against_a_tare_recovers_a_known_press() {
     );
 }
 
+/// Over-exposure clips the white quiet zones at 255 and pulls every edge toward the dark side; the
+/// per-tag size correction against the board pose takes that shrinkage out again.
+#[test]
+fn saturated_frames_keep_their_corners_with_the_size_correction() {
+    let cam = camera();
+    let layout = ring_layout();
+    let family = TagFamily::tag25h9();
+    let p = pose(0.04, -0.03, 0.2, [0.2e-3, 0.1e-3, 10e-3]);
+    let mut o = opts(11);
+    o.gain = 1.8;
+    let img = render_plate(&cam, &p, &layout, &family, &o).unwrap();
+    let truth = project_corners(&cam, &p, &layout);
+    let rms_with = |size_correction: bool| {
+        let mut cfg = SensorConfig::default();
+        cfg.tracker.size_correction = size_correction;
+        let mut sensor =
+            PlateSensor::new(cam.clone(), layout.clone(), family.clone(), cfg).unwrap();
+        let rep = sensor.process(&img).unwrap();
+        assert!(rep.valid);
+        let found: Vec<_> = rep.tags.iter().map(|t| (t.id, t.corners)).collect();
+        max_corner_error(&found, &truth).2
+    };
+    let (off, on) = (rms_with(false), rms_with(true));
+    eprintln!(
+        "saturated render: corner RMS {off:.3} px without, {on:.3} px with the size correction"
+    );
+    assert!(
+        off > 0.2,
+        "the clipped render should bias the edges (RMS {off:.3} px without correction)"
+    );
+    assert!(
+        on < 0.6 * off && on < 0.15,
+        "corner RMS {on:.3} px with the correction, {off:.3} px without"
+    );
+}
+
 mod property {
     //! Valid means accurate: whatever random contact blobs, glare and noise do to a frame, a pose the
     //! pipeline flags valid is close to the truth, and nothing panics.
