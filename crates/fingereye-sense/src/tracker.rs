@@ -26,7 +26,7 @@ use crate::{
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Edge samples per tag side, about one per pixel row of a 30 px tag (default: 22).
+    /// Edge samples per tag side, about one per pixel row of a 28 px tag (default: 20).
     pub samples_per_edge: usize,
     /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
     pub search_px: f64,
@@ -57,7 +57,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            samples_per_edge: 22,
+            samples_per_edge: 20,
             search_px: 3.0,
             min_edge_fraction: 0.35,
             outlier_px: 0.5,

@@ -389,7 +389,7 @@ fn round_fast(x: f64) -> f64 {
 /// Natural logarithm of a positive, finite `x` to ~1e-9 relative: exponent from the bits, then
 /// ln((1 + t)/(1 − t)) = 2·atanh(t) on the mantissa in [√½, √2). About a third of `f64::ln`'s cost,
 /// which matters at two calls per edge sample.
-#[inline]
+#[inline(always)]
 fn ln_fast(x: f64) -> f64 {
     if !(x > 0.0 && x.is_finite()) {
         return x.ln();
