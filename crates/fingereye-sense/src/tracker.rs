@@ -789,7 +789,6 @@ impl Tracker {
         };
         let mut masks = [0u32; 4];
         let expected = ns.div_ceil(stride) as f64;
-        let plan = &self.plan[ti];
         let mut lines = [Line2 {
             normal: Vector2::zeros(),
             c: 0.0,
@@ -828,14 +827,14 @@ impl Tracker {
                 }
                 let mut xn = m.xn;
                 if let (Some((sig, _)), Some((d0, d1))) = (sigma, side_model) {
-                    let sp = &plan.sides[s][k];
-                    let mut iv = [(0.0, 0.0); MAX_INTERVALS];
-                    for (dst, src) in iv.iter_mut().zip(&sp.intervals[..sp.n_intervals]) {
-                        *dst = (src.0 * m.along_px_per_m, src.1 * m.along_px_per_m);
+                    if (d1 - d0).abs() < 2e-3 {
+                        // The white bits inside the border are too far to matter at this blur.
+                        xn -= m.dn_shift * d0;
+                    } else {
+                        xn -= m.dn_shift * self.inner_correction(ti, s, k, m, d0, d1, sig);
                     }
-                    let cov = inner_coverage(&iv[..sp.n_intervals], sig);
-                    xn -= m.dn_shift * (d0 + cov * (d1 - d0));
                 }
+
                 pts[k] = xn;
                 wts[k] = m.strength;
                 keep[k] = seed.is_none_or(|masks| masks[s] & (1 << k) != 0);
@@ -908,6 +907,28 @@ impl Tracker {
             }
         }
         Some((corners, (ss / count.max(1) as f64).sqrt(), masks))
+    }
+
+    /// The correction of sample `k` of side `s`: δ interpolated in the blur-weighted coverage of the
+    /// white data cells beside the border there.
+    #[allow(clippy::too_many_arguments)]
+    fn inner_correction(
+        &self,
+        ti: usize,
+        s: usize,
+        k: usize,
+        m: &Measured,
+        d0: f64,
+        d1: f64,
+        sig: f64,
+    ) -> f64 {
+        let sp = &self.plan[ti].sides[s][k];
+        let mut iv = [(0.0, 0.0); MAX_INTERVALS];
+        for (dst, src) in iv.iter_mut().zip(&sp.intervals[..sp.n_intervals]) {
+            *dst = (src.0 * m.along_px_per_m, src.1 * m.along_px_per_m);
+        }
+        let cov = inner_coverage(&iv[..sp.n_intervals], sig);
+        d0 + cov * (d1 - d0)
     }
 
     /// The blur-model correction of one side at zero and at full inner coverage, px along the normal;
