@@ -838,13 +838,16 @@ impl Tracker {
                 pts[k] = xn;
                 wts[k] = m.strength;
                 keep[k] = seed.is_none_or(|masks| masks[s] & (1 << k) != 0);
-                px_per_n += 1.0 / m.dn_per_px.norm().max(1e-15);
+                if n_ok == 0 {
+                    // The pixel scale barely changes along a side: the first sample's serves.
+                    px_per_n = 1.0 / m.dn_per_px.norm().max(1e-15);
+                }
                 n_ok += 1;
             }
             if (n_ok as f64) < self.cfg.min_edge_fraction * expected || n_ok < 2 {
                 return None;
             }
-            px_per_n /= n_ok as f64;
+
             // The final, blur-corrected fit starts from the inliers of the first fit: the correction
             // moves points by hundredths of a pixel, not across the outlier gate.
             let gate = self.cfg.outlier_px / px_per_n;
