@@ -270,8 +270,6 @@ pub struct PlateSensor {
     solver: PnpSolver,
     reference: Option<TareReference>,
     last_pose: Option<Isometry3<f64>>,
-    /// The pose before `last_pose`, when both came from consecutive valid frames.
-    prev_pose: Option<Isometry3<f64>>,
     report: FrameReport,
     detections: Vec<Detection>,
     correspondences: Vec<TagCorrespondence>,
@@ -305,7 +303,6 @@ impl PlateSensor {
             solver,
             reference: None,
             last_pose: None,
-            prev_pose: None,
             report: FrameReport::empty(),
             detections: Vec::with_capacity(64),
             correspondences: Vec::with_capacity(64),
@@ -332,7 +329,6 @@ impl PlateSensor {
     /// Forgets the previous pose, so the next frame runs full-frame acquisition.
     pub fn reset_tracking(&mut self) {
         self.last_pose = None;
-        self.prev_pose = None;
     }
 
     /// Sets the no-contact reference used for ΔL.
@@ -368,19 +364,13 @@ impl PlateSensor {
         let start = Instant::now();
         let frame = self.timing.frames;
         let mut mode = TrackMode::Track;
-        // Constant-velocity prediction: a pressing or sliding plate moves smoothly between frames.
-        let prior = match (self.last_pose, self.prev_pose) {
-            (Some(last), Some(prev)) => Some(last * (prev.inverse() * last)),
-            (last, _) => last,
-        };
-        let mut outcome = match prior {
+        // Tracking starts from the last pose. (A constant-velocity prediction was tried: a fresh,
+        // single-pass measurement of the edges follows its prediction slightly near the tag corners, and
+        // the extrapolation turned that into a diverging loop on a static plate.)
+        let mut outcome = match self.last_pose {
             Some(prior) => self.track_and_solve(image, &prior),
             None => Err(InvalidReason::NoTags),
         };
-        if let (Err(_), Some(last), Some(_)) = (&outcome, self.last_pose, self.prev_pose) {
-            // The motion stopped or reversed: the last pose itself may still be close.
-            outcome = self.track_and_solve(image, &last);
-        }
         if outcome.is_err() {
             mode = TrackMode::Acquire;
             outcome = self.acquire(image);
@@ -412,12 +402,6 @@ impl PlateSensor {
                     // Tags the solver rejected as outliers did not fit the board: they are not reported
                     // (their ids stay in `pose.rejected_ids`).
                     report.tags.retain(|t| t.used);
-                    // Only consecutive tracked frames give a velocity.
-                    self.prev_pose = if mode == TrackMode::Track {
-                        self.last_pose
-                    } else {
-                        None
-                    };
                     self.last_pose = Some(pose.camera_from_plate);
                     report.deformation = self
                         .reference
@@ -425,7 +409,6 @@ impl PlateSensor {
                         .map(|r| r.deformation(&pose.camera_from_plate));
                 } else {
                     self.last_pose = None;
-                    self.prev_pose = None;
                 }
                 // Swap buffers rather than clone: no allocation per frame once warmed up.
                 if let Some(p) = &mut report.pose {
@@ -440,7 +423,6 @@ impl PlateSensor {
                 report.valid = false;
                 report.invalid_reason = Some(reason);
                 self.last_pose = None;
-                self.prev_pose = None;
             }
         }
         report.elapsed = start.elapsed();

@@ -329,3 +329,30 @@ mod property {
         }
     }
 }
+
+/// Regression: a static plate tracked for many frames must stay put. With a constant-velocity
+/// prediction, the corner samples' slight pull toward their prediction fed back through the
+/// extrapolation and the pose ran away in z after ~30 identical frames.
+#[test]
+fn a_static_plate_stays_locked_for_hundreds_of_frames() {
+    let cam = camera();
+    let layout = ring_layout();
+    let family = TagFamily::tag25h9();
+    let p = pose(0.03, -0.02, 0.1, [0.2e-3, -0.1e-3, 10e-3]);
+    let img = render_plate(&cam, &p, &layout, &family, &opts(21)).unwrap();
+    let mut sensor = PlateSensor::new(cam, layout, family, SensorConfig::default()).unwrap();
+    let first = sensor
+        .process(&img)
+        .unwrap()
+        .pose
+        .as_ref()
+        .unwrap()
+        .camera_from_plate;
+    for f in 0..300 {
+        let rep = sensor.process(&img).unwrap();
+        assert_eq!(rep.mode, TrackMode::Track, "frame {f} lost the track");
+        let est = rep.pose.as_ref().unwrap().camera_from_plate;
+        let drift = (est.translation.vector - first.translation.vector).norm();
+        assert!(drift < 1e-6, "frame {f}: drifted {:.2} µm", drift * 1e6);
+    }
+}
