@@ -356,3 +356,69 @@ fn a_static_plate_stays_locked_for_hundreds_of_frames() {
         assert!(drift < 1e-6, "frame {f}: drifted {:.2} µm", drift * 1e6);
     }
 }
+
+/// A slow press (a fifth of a pixel per frame at the ring) is tracked in a single pass per frame: the
+/// estimate must not lag behind it. Lag is measured against the same frames acquired from scratch
+/// (same image noise, no prior).
+#[test]
+fn a_slow_press_is_followed_without_lag() {
+    let cam = camera();
+    let layout = ring_layout();
+    let family = TagFamily::tag25h9();
+    let reference = pose(0.03, -0.02, 0.1, [0.2e-3, -0.1e-3, 10e-3]);
+    let mut tracked = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .unwrap();
+    let mut fresh = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .unwrap();
+    let img = render_plate(&cam, &reference, &layout, &family, &opts(40)).unwrap();
+    tracked.process(&img).unwrap();
+    let (mut sum, mut worst): (f64, f64) = (0.0, 0.0);
+    for f in 1..=12 {
+        let depth = 10e-6 * f as f64;
+        let pressed = reference
+            * Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, -depth),
+                UnitQuaternion::identity(),
+            );
+        let img = render_plate(&cam, &pressed, &layout, &family, &opts(60 + f)).unwrap();
+        let rep = tracked.process(&img).unwrap();
+        assert_eq!(rep.mode, TrackMode::Track, "frame {f}");
+        let z_tracked = rep.pose.as_ref().unwrap().camera_from_plate.translation.z;
+        fresh.reset_tracking();
+        let z_fresh = fresh
+            .process(&img)
+            .unwrap()
+            .pose
+            .as_ref()
+            .unwrap()
+            .camera_from_plate
+            .translation
+            .z;
+        // The plate moves toward the camera: a lagging estimate stays farther (larger z).
+        let lag = z_tracked - z_fresh;
+        sum += lag;
+        worst = worst.max(lag.abs());
+    }
+    let mean = sum / 12.0;
+    eprintln!(
+        "slow press: tracked − fresh z, mean {:.3} µm, worst {:.3} µm",
+        mean * 1e6,
+        worst * 1e6
+    );
+    assert!(
+        mean.abs() < 0.1e-6 && worst < 0.3e-6,
+        "tracking lags a 10 µm/frame press by {:.2} µm on average (worst {:.2} µm)",
+        mean * 1e6,
+        worst * 1e6
+    );
+}
