@@ -2,6 +2,12 @@
 //! accuracy from the image gradient, correct each edge point for the blur of its neighbouring edges
 //! (see [`crate::edge_model`]), and keep the tags whose edges still fit straight lines.
 
+mod config;
+mod plan;
+
+pub use config::TrackerConfig;
+use plan::{build_plan, SamplePlan, TagPlan, MAX_INTERVALS};
+
 use fingereye_tags::{
     detect::homography4,
     refine::{
@@ -10,8 +16,7 @@ use fingereye_tags::{
     BoardLayout, TagError, TagFamily,
 };
 use image::GrayImage;
-use nalgebra::{Isometry3, Matrix2, Point3, Vector2, Vector3};
-use serde::{Deserialize, Serialize};
+use nalgebra::{Isometry3, Matrix2, Vector2, Vector3};
 
 use crate::{
     camera::CameraModel,
@@ -22,171 +27,8 @@ use crate::{
     pipeline::TagReport,
 };
 
-/// Tracker settings; every field has a default.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrackerConfig {
-    /// Edge samples per tag side, about one per pixel row of a 28 px tag (default: 20).
-    pub samples_per_edge: usize,
-    /// How far from the predicted edge to search, px (default: 3.0): the largest inter-frame motion.
-    pub search_px: f64,
-    /// Fewest edge samples a side must keep, as a fraction: a tag whose border is partly
-    /// hidden is still used while every side keeps this much (default: 0.35).
-    pub min_edge_fraction: f64,
-    /// Edge samples farther than this from their fitted line are dropped, px (default: 0.5).
-    pub outlier_px: f64,
-    /// Largest accepted RMS of the kept samples about their lines, px (default: 1.0).
-    pub max_edge_rms_px: f64,
-    /// Smallest dark-to-bright rise across an edge, DN (default: 8).
-    pub min_contrast_dn: f64,
-    /// Keep away from the image border, px (default: 3).
-    pub border_px: f64,
-    /// Width of the white quiet zone printed around each black square, mm (default: 0.2).
-    pub quiet_zone_mm: f64,
-    /// Correct edge points for the blur of neighbouring edges (default: true).
-    pub blur_correction: bool,
-    /// Median edge-fit RMS above which a frame is re-measured with matched smoothing, px (default: 0.2).
-    pub smooth_above_rms_px: f64,
-    /// σ of the smoothing across edges on noisy frames, px (default: 1.5).
-    pub noisy_smooth_px: f64,
-    /// Remove each tag's apparent growth or shrinkage against the pooled board pose (an edge-location
-    /// bias, e.g. from saturated whites) and re-solve (default: true). Needs at least 4 tags.
-    pub size_correction: bool,
-}
-
-impl Default for TrackerConfig {
-    fn default() -> Self {
-        Self {
-            samples_per_edge: 20,
-            search_px: 3.0,
-            min_edge_fraction: 0.35,
-            outlier_px: 0.5,
-            max_edge_rms_px: 1.0,
-            min_contrast_dn: 8.0,
-            border_px: 3.0,
-            quiet_zone_mm: 0.2,
-            blur_correction: true,
-            smooth_above_rms_px: 0.2,
-            noisy_smooth_px: 1.5,
-            size_correction: true,
-        }
-    }
-}
-
-impl TrackerConfig {
-    /// Checks every field against its rule; the error names the field.
-    pub fn validate(&self) -> Result<(), SenseError> {
-        if !(2..=MAX_SAMPLES).contains(&self.samples_per_edge) {
-            return Err(SenseError::config(
-                "tracker.samples_per_edge",
-                self.samples_per_edge,
-                "must lie in 2..=32",
-            ));
-        }
-        if !(self.search_px.is_finite() && self.search_px >= 0.5 && self.search_px <= 12.0) {
-            return Err(SenseError::config(
-                "tracker.search_px",
-                self.search_px,
-                "must lie in [0.5, 12]",
-            ));
-        }
-        if !(self.min_edge_fraction > 0.0 && self.min_edge_fraction <= 1.0) {
-            return Err(SenseError::config(
-                "tracker.min_edge_fraction",
-                self.min_edge_fraction,
-                "must lie in (0, 1]",
-            ));
-        }
-        if !(self.outlier_px.is_finite() && self.outlier_px > 0.0) {
-            return Err(SenseError::config(
-                "tracker.outlier_px",
-                self.outlier_px,
-                "must be finite and > 0",
-            ));
-        }
-        if !(self.max_edge_rms_px.is_finite() && self.max_edge_rms_px > 0.0) {
-            return Err(SenseError::config(
-                "tracker.max_edge_rms_px",
-                self.max_edge_rms_px,
-                "must be finite and > 0",
-            ));
-        }
-        if !(self.min_contrast_dn.is_finite() && self.min_contrast_dn >= 0.0) {
-            return Err(SenseError::config(
-                "tracker.min_contrast_dn",
-                self.min_contrast_dn,
-                "must be finite and ≥ 0",
-            ));
-        }
-        if !(self.border_px.is_finite() && self.border_px >= 0.0) {
-            return Err(SenseError::config(
-                "tracker.border_px",
-                self.border_px,
-                "must be finite and ≥ 0",
-            ));
-        }
-        if !(self.smooth_above_rms_px.is_finite() && self.smooth_above_rms_px > 0.0) {
-            return Err(SenseError::config(
-                "tracker.smooth_above_rms_px",
-                self.smooth_above_rms_px,
-                "must be finite and > 0",
-            ));
-        }
-        if !(self.noisy_smooth_px.is_finite() && (0.5..=4.0).contains(&self.noisy_smooth_px)) {
-            return Err(SenseError::config(
-                "tracker.noisy_smooth_px",
-                self.noisy_smooth_px,
-                "must lie in [0.5, 4]",
-            ));
-        }
-        if !(self.quiet_zone_mm.is_finite()
-            && self.quiet_zone_mm > 0.0
-            && self.quiet_zone_mm < 10.0)
-        {
-            return Err(SenseError::config(
-                "tracker.quiet_zone_mm",
-                self.quiet_zone_mm,
-                "must lie in (0, 10)",
-            ));
-        }
-        Ok(())
-    }
-}
-
 /// Most samples per side.
 const MAX_SAMPLES: usize = 32;
-/// Most white stretches beside one sample.
-const MAX_INTERVALS: usize = 4;
-
-/// What the tracker knows in advance about one edge sample, in tag-local units.
-#[derive(Clone, Copy, Debug)]
-struct SamplePlan {
-    /// The sample on the black square's edge, tag-local (m).
-    local: Vector2<f64>,
-    /// Outward normal in tag-local coordinates.
-    outward: Vector2<f64>,
-    /// Width of the white band outside, m.
-    white: f64,
-    /// Whether the band ends at another tag's black square.
-    next_black: bool,
-    /// White data stretches beside the border along the edge, relative to the sample, m.
-    intervals: [(f64, f64); MAX_INTERVALS],
-    /// How many of `intervals` are used.
-    n_intervals: usize,
-}
-
-/// One layout tag as the tracker needs it.
-#[derive(Clone, Debug)]
-struct TagPlan {
-    id: u32,
-    /// Plate-frame corners (m), TL, TR, BR, BL.
-    corners: [Point3<f64>; 4],
-    /// Tag-local corners (m).
-    local_corners: [Vector2<f64>; 4],
-    /// Samples per side.
-    sides: [Vec<SamplePlan>; 4],
-}
-
 /// One measured edge sample of the current frame.
 #[derive(Clone, Copy, Debug, Default)]
 struct Measured {
@@ -291,78 +133,8 @@ impl Tracker {
                 rule: "need at least one tag",
             }));
         }
-        let h = layout.tag_size / 2.0;
         let cell = layout.tag_size / family.width_at_border as f64;
-        let quiet = cfg.quiet_zone_mm * 1e-3;
-        let local_corners = [
-            Vector2::new(-h, -h),
-            Vector2::new(h, -h),
-            Vector2::new(h, h),
-            Vector2::new(-h, h),
-        ];
-        let mut plan = Vec::with_capacity(layout.tags.len());
-        for t in &layout.tags {
-            let bitmap = family.bitmap(t.id).ok_or_else(|| TagError::Invalid {
-                field: format!("tags[id={}]", t.id),
-                value: t.id.to_string(),
-                rule: "id is not in the family",
-            })?;
-            let corners = layout.corners(t).map(|p| Point3::new(p.x, p.y, 0.0));
-            let mut sides: [Vec<SamplePlan>; 4] = Default::default();
-            for (s, side) in sides.iter_mut().enumerate() {
-                let (a, b) = (local_corners[s], local_corners[(s + 1) % 4]);
-                let along = (b - a).normalize();
-                let outward = Vector2::new(along.y, -along.x);
-                for k in 0..cfg.samples_per_edge {
-                    let f = 0.04 + 0.92 * (k as f64 + 0.5) / cfg.samples_per_edge as f64;
-                    let local = a + (b - a) * f;
-                    let (white, next_black) = white_band(
-                        layout,
-                        t.id,
-                        layout.local_to_plate(t, local),
-                        rotate(t.theta, outward),
-                        quiet,
-                    );
-                    // White data cells beside the border: sample the bitmap one and a half cells inside.
-                    let mut intervals = [(0.0, 0.0); MAX_INTERVALS];
-                    let mut n = 0usize;
-                    let probe_depth = 1.5 * cell;
-                    let mut run_start: Option<f64> = None;
-                    let steps = 56;
-                    for j in 0..=steps {
-                        let u = -2.0 * cell + 4.0 * cell * j as f64 / steps as f64;
-                        let p = local - outward * probe_depth + along * u;
-                        let white_here =
-                            j < steps && cell_white(&bitmap, family, layout.tag_size, p);
-                        match (white_here, run_start) {
-                            (true, None) => run_start = Some(u),
-                            (false, Some(u0)) => {
-                                if n < MAX_INTERVALS {
-                                    intervals[n] = (u0, u);
-                                    n += 1;
-                                }
-                                run_start = None;
-                            }
-                            _ => {}
-                        }
-                    }
-                    side.push(SamplePlan {
-                        local,
-                        outward,
-                        white,
-                        next_black,
-                        intervals,
-                        n_intervals: n,
-                    });
-                }
-            }
-            plan.push(TagPlan {
-                id: t.id,
-                corners,
-                local_corners,
-                sides,
-            });
-        }
+        let plan = build_plan(layout, family, &cfg)?;
         let n = plan.len();
         Ok(Self {
             cfg,
@@ -1089,73 +861,4 @@ fn levels_of(image: &GrayImage, m: &Measured) -> Option<LevelSamples> {
         far: bilinear(image, m.edge_px + m.normal * far)?,
         far_px: far,
     })
-}
-
-fn rotate(theta: f64, v: Vector2<f64>) -> Vector2<f64> {
-    let (s, c) = theta.sin_cos();
-    Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
-}
-
-/// Whether the tag-local point `p` (m) falls in a white cell of the bitmap.
-fn cell_white(bitmap: &[Vec<bool>], family: &TagFamily, tag_size: f64, p: Vector2<f64>) -> bool {
-    let cell = tag_size / family.width_at_border as f64;
-    let half_total = family.total_width as f64 / 2.0;
-    let col = (p.x / cell + half_total).floor();
-    let row = (p.y / cell + half_total).floor();
-    if col < 0.0 || row < 0.0 {
-        return false;
-    }
-    let (r, c) = (row as usize, col as usize);
-    bitmap
-        .get(r)
-        .and_then(|line| line.get(c))
-        .copied()
-        .unwrap_or(false)
-}
-
-/// Width of the white band outward from the plate point `p` on tag `id`'s black edge along the plate
-/// direction `dir`, and whether it ends at another tag's black square.
-fn white_band(
-    layout: &BoardLayout,
-    id: u32,
-    p: Vector2<f64>,
-    dir: Vector2<f64>,
-    quiet: f64,
-) -> (f64, bool) {
-    let h = layout.tag_size / 2.0;
-    let step = quiet / 50.0;
-    let reach = 20.0 * quiet;
-    // Only tags near the ray matter; their frames are precomputed once.
-    let near: Vec<(u32, Vector2<f64>, f64, f64)> = layout
-        .tags
-        .iter()
-        .filter(|t| (Vector2::new(t.x, t.y) - p).norm() < reach + 2.0 * (h + quiet))
-        .map(|t| {
-            let (s, c) = t.theta.sin_cos();
-            (t.id, Vector2::new(t.x, t.y), c, s)
-        })
-        .collect();
-    let inside = |q: Vector2<f64>, half: f64| -> Option<u32> {
-        near.iter().find_map(|&(tid, centre, c, s)| {
-            let d = q - centre;
-            let (lx, ly) = (c * d.x + s * d.y, -s * d.x + c * d.y);
-            (lx.abs() <= half && ly.abs() <= half).then_some(tid)
-        })
-    };
-    let mut s = step;
-    while s < reach {
-        let q = p + dir * s;
-        if near.iter().any(|&(tid, centre, c, sn)| {
-            let d = q - centre;
-            let (lx, ly) = (c * d.x + sn * d.y, -sn * d.x + c * d.y);
-            tid != id && lx.abs() <= h && ly.abs() <= h
-        }) {
-            return (s, true);
-        }
-        if inside(q, h + quiet).is_none() {
-            return (s, false);
-        }
-        s += step;
-    }
-    (quiet, false)
 }
