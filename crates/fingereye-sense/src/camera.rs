@@ -231,6 +231,21 @@ impl Radial {
 }
 
 impl CameraModel {
+    /// The simulated FingerEye tip camera: 640×480, fx = fy = 190 px, principal point at the centre,
+    /// barrel distortion k1 = −0.15, k2 = 0.03 (about 120° horizontal field; the geometry of
+    /// `research/tag-anchors.md` §1 and of `fingereye demo`).
+    pub fn simulated_tip() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+            fx: 190.0,
+            fy: 190.0,
+            cx: 319.5,
+            cy: 239.5,
+            distortion: [-0.15, 0.03, 0.0, 0.0, 0.0],
+        }
+    }
+
     /// Parses a camera model from TOML text and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, CameraError> {
         Self::parse(text, "a string")
@@ -542,15 +557,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn wide() -> CameraModel {
-        CameraModel {
-            width: 640,
-            height: 480,
-            fx: 190.0,
-            fy: 190.0,
-            cx: 319.5,
-            cy: 239.5,
-            distortion: [-0.15, 0.03, 0.0, 0.0, 0.0],
-        }
+        CameraModel::simulated_tip()
     }
 
     fn reference_a() -> CameraModel {

@@ -7,6 +7,7 @@
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
+use crate::pnp::is_finite_pose;
 use crate::SenseError;
 
 /// Karcher-mean iterations; the update shrinks quadratically for tare spreads of milliradians, so this
@@ -66,14 +67,6 @@ pub struct TareReference {
     /// Per-axis sample standard deviation of the frames' rotation vectors relative to the mean, in the
     /// mean plate frame, radians (zero for one frame).
     pub rotation_std: Vector3<f64>,
-}
-
-fn is_finite_pose(p: &Isometry3<f64>) -> bool {
-    p.translation
-        .vector
-        .iter()
-        .chain(p.rotation.coords.iter())
-        .all(|v| v.is_finite())
 }
 
 impl TareReference {

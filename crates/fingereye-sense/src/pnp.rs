@@ -799,7 +799,8 @@ fn symmetric6(upper: &[f64; 21]) -> Matrix6<f64> {
     m
 }
 
-fn is_finite_pose(p: &Isometry3<f64>) -> bool {
+/// Whether every component of `p` is finite.
+pub(crate) fn is_finite_pose(p: &Isometry3<f64>) -> bool {
     p.translation
         .vector
         .iter()
@@ -845,15 +846,7 @@ mod tests {
     const MM: f64 = 1e-3;
 
     fn camera() -> CameraModel {
-        CameraModel {
-            width: 640,
-            height: 480,
-            fx: 190.0,
-            fy: 190.0,
-            cx: 319.5,
-            cy: 239.5,
-            distortion: [-0.15, 0.03, 0.0, 0.0, 0.0],
-        }
+        CameraModel::simulated_tip()
     }
 
     /// The shared data set's board: a 4×4 cluster at 2.4 mm pitch plus 19 tangential tags on a 9 mm ring.

@@ -39,15 +39,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn steady_tracking_allocates_nothing() {
-    let cam = CameraModel {
-        width: 640,
-        height: 480,
-        fx: 190.0,
-        fy: 190.0,
-        cx: 319.5,
-        cy: 239.5,
-        distortion: [-0.15, 0.03, 0.0, 0.0, 0.0],
-    };
+    let cam = CameraModel::simulated_tip();
     let layout = BoardLayout::fingereye_default();
     let family = TagFamily::tag25h9();
     let frames: Vec<_> = (0..6)

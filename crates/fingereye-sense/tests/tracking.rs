@@ -8,15 +8,7 @@ use fingereye_tags::{
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 fn camera() -> CameraModel {
-    CameraModel {
-        width: 640,
-        height: 480,
-        fx: 190.0,
-        fy: 190.0,
-        cx: 319.5,
-        cy: 239.5,
-        distortion: [-0.15, 0.03, 0.0, 0.0, 0.0],
-    }
+    CameraModel::simulated_tip()
 }
 
 /// The shared data set's board (4×4 cluster at 2.4 mm pitch + 19 tags on a 9 mm ring, tangential).

@@ -279,29 +279,20 @@ impl Detector {
                 out.push(det);
             }
         }
-        // Keep the best of duplicate ids (nested or split components).
-        let mut i = first;
-        while i < out.len() {
-            let mut j = i + 1;
-            let mut removed = false;
-            while j < out.len() {
-                if out[j].id == out[i].id {
-                    let better_j =
-                        (out[j].hamming, -out[j].bit_margin) < (out[i].hamming, -out[i].bit_margin);
-                    if better_j {
-                        out.swap_remove(i);
-                        removed = true;
-                        break;
-                    }
-                    out.swap_remove(j);
-                } else {
-                    j += 1;
-                }
-            }
-            if !removed {
-                i += 1;
+        // Keep the best of duplicate ids (nested or split components): sorted by id, best first.
+        out[first..].sort_unstable_by(|a, b| {
+            (a.id, a.hamming)
+                .cmp(&(b.id, b.hamming))
+                .then(b.bit_margin.total_cmp(&a.bit_margin))
+        });
+        let mut kept = first;
+        for i in first..out.len() {
+            if kept == first || out[kept - 1].id != out[i].id {
+                out[kept] = out[i];
+                kept += 1;
             }
         }
+        out.truncate(kept);
     }
 
     /// 3×3 box filter into `self.smooth`: thresholding noisy frames pixel by pixel breaks the thin white

@@ -33,50 +33,6 @@ pub fn bilinear(img: &GrayImage, p: Vector2<f64>) -> Option<f64> {
     Some((a + (b - a) * fx) * (1.0 - fy) + (c + (d - c) * fx) * fy)
 }
 
-/// Keys cubic-convolution weights (a = −0.5) for the four taps around a fractional offset `t` ∈ [0, 1).
-#[inline]
-fn cubic_weights(t: f64) -> [f64; 4] {
-    let t2 = t * t;
-    let t3 = t2 * t;
-    [
-        -0.5 * t3 + t2 - 0.5 * t,
-        1.5 * t3 - 2.5 * t2 + 1.0,
-        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
-        0.5 * t3 - 0.5 * t2,
-    ]
-}
-
-/// Bicubic (Keys, a = −0.5) sample of `img` at `p`; `None` within 2 px of the border.
-///
-/// Edge profiles need it: a bilinear profile is piecewise linear between pixel centres, so its
-/// derivative is piecewise constant and a sub-pixel gradient peak is pulled toward pixel boundaries
-/// (up to 0.16 px). The cubic interpolant has a continuous derivative.
-#[inline]
-pub fn bicubic(img: &GrayImage, p: Vector2<f64>) -> Option<f64> {
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    if !(p.x >= 1.0 && p.y >= 1.0) {
-        return None;
-    }
-    let (x0, y0) = (p.x as usize, p.y as usize);
-    if x0 + 2 >= w || y0 + 2 >= h {
-        return None;
-    }
-    let wx = cubic_weights(p.x - x0 as f64);
-    let wy = cubic_weights(p.y - y0 as f64);
-    let raw = img.as_raw();
-    let mut acc = 0.0;
-    for (j, wyj) in wy.iter().enumerate() {
-        let row = (y0 + j - 1) * w + x0 - 1;
-        let r = &raw[row..row + 4];
-        acc += wyj
-            * (wx[0] * r[0] as f64
-                + wx[1] * r[1] as f64
-                + wx[2] * r[2] as f64
-                + wx[3] * r[3] as f64);
-    }
-    Some(acc)
-}
-
 /// The identity lens: normalised coordinates are pixels (used when no calibration is known).
 #[derive(Clone, Copy, Debug)]
 pub struct PixelLens {
@@ -133,23 +89,6 @@ impl LocalLens {
             .try_inverse()
             .map(|ji| self.xn + ji * (p - self.px))
     }
-}
-
-/// One edge point measured across an edge.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EdgePoint {
-    /// Edge location in normalised coordinates.
-    pub xn: Vector2<f64>,
-    /// Signed offset of the edge from the predicted point along the outward pixel normal, px.
-    pub offset_px: f64,
-    /// Gradient magnitude at the edge, DN per px.
-    pub strength: f64,
-    /// Width of the gradient peak (Gaussian σ of a log-parabola fit), px.
-    pub width_px: f64,
-    /// Intensity on the inside (dark) end of the profile, DN.
-    pub inner_dn: f64,
-    /// Intensity on the outside (bright) end, DN.
-    pub outer_dn: f64,
 }
 
 /// Settings of one edge-profile measurement.

@@ -20,21 +20,11 @@ use crate::load::Board;
 use crate::report::{median, mode_name};
 use crate::sensing::Session;
 
-/// The demo camera: 640×480, fx = fy = 190 px, principal point at the centre, barrel distortion
-/// k1 = −0.15, k2 = 0.03 (about 120° horizontal field, as in `research/tag-anchors.md` §1).
-pub const DEMO_CAMERA_TOML: &str = "\
-width = 640
-height = 480
-fx = 190.0
-fy = 190.0
-cx = 319.5
-cy = 239.5
-distortion = [-0.15, 0.03, 0.0, 0.0, 0.0]
-";
-
-/// The demo camera model.
+/// The demo camera model: the simulated FingerEye tip camera (see [`CameraModel::simulated_tip`]).
 pub fn demo_camera() -> Result<CameraModel> {
-    crate::load::camera_from_str(DEMO_CAMERA_TOML).context("the built-in demo camera")
+    let camera = CameraModel::simulated_tip();
+    camera.validate().context("the built-in demo camera")?;
+    Ok(camera)
 }
 
 /// What the demo simulates.

@@ -27,6 +27,9 @@ use crate::{
     pipeline::TagReport,
 };
 
+/// Search half-length around edges whose position is already known to a pixel, px.
+const SHORT_SEARCH_PX: f64 = 1.5;
+
 /// Most samples per side.
 const MAX_SAMPLES: usize = 32;
 /// One measured edge sample of the current frame.
@@ -168,11 +171,6 @@ impl Tracker {
         self.sigma
     }
 
-    /// Whether the last frame was noisy enough to be re-measured with matched smoothing.
-    pub fn was_noisy(&self) -> bool {
-        self.noisy
-    }
-
     /// Re-measures every layout tag predicted by `camera_from_plate`, appending accepted tags to `out`.
     /// Returns how many were accepted.
     ///
@@ -205,6 +203,8 @@ impl Tracker {
         let kernel_var1 = if pre_smoothed { smooth1 * smooth1 } else { 0.5 };
         let steady = (!fresh && self.cfg.blur_correction)
             .then(|| (self.sigma, (self.sigma * self.sigma + kernel_var1).sqrt()));
+        // The search around edges already located (steady frames, and every second round).
+        let short = SHORT_SEARCH_PX.min(self.cfg.search_px);
         // Pass 1: predict, measure with the long search, re-measure around the refined edges.
         for ti in 0..self.plan.len() {
             self.quads[ti] = None;
@@ -240,7 +240,6 @@ impl Tracker {
             // Steady video: one round with the short search around the prediction. When the edges moved
             // further (or were not found), round 1 uses a quarter of the samples with the long search and
             // round 2 all of them around the new edges.
-            let short = 1.5_f64.min(self.cfg.search_px);
             let mut ok = false;
             if let Some((q, rms)) =
                 self.measure_tag(image, camera, ti, &quad_n, short, 1, smooth1, steady)
@@ -335,7 +334,7 @@ impl Tracker {
             for ti in 0..self.plan.len() {
                 // Tags lost in the noise of the first pass get another chance from their prediction.
                 let (start, search) = match (self.quads[ti], self.predicted[ti]) {
-                    (Some(q), _) => (q, 1.5_f64.min(self.cfg.search_px)),
+                    (Some(q), _) => (q, short),
                     (None, Some(p)) => {
                         match self.measure_tag(
                             image,
@@ -347,7 +346,7 @@ impl Tracker {
                             smooth,
                             None,
                         ) {
-                            Some((q, _)) => (q, 1.5_f64.min(self.cfg.search_px)),
+                            Some((q, _)) => (q, short),
                             None => continue,
                         }
                     }
