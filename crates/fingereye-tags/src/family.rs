@@ -533,19 +533,9 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-    use std::path::Path;
 
     fn data_file(name: &str) -> Option<String> {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/tags")
-            .join(name);
-        match std::fs::read_to_string(&p) {
-            Ok(s) => Some(s),
-            Err(_) => {
-                println!("note: {} is absent; skipping", p.display());
-                None
-            }
-        }
+        crate::test_data::shared_file(name).and_then(|p| std::fs::read_to_string(p).ok())
     }
 
     #[test]

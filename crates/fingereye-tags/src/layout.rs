@@ -381,19 +381,8 @@ fn fmt_mm(v: f64) -> String {
 #[allow(clippy::unwrap_used)] // tests fail loudly on unexpected errors
 mod tests {
     use super::*;
+    use crate::test_data::shared_file as data_file;
     use proptest::prelude::*;
-
-    fn data_file(name: &str) -> Option<std::path::PathBuf> {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/tags")
-            .join(name);
-        if p.exists() {
-            Some(p)
-        } else {
-            println!("note: {} is absent; skipping", p.display());
-            None
-        }
-    }
 
     const MINIMAL: &str = r#"
 family = "tag25h9"

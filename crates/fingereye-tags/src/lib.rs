@@ -16,6 +16,8 @@ pub mod layout;
 pub mod lens;
 pub mod refine;
 pub mod render;
+#[cfg(test)]
+mod test_data;
 
 pub use detect::{Detection, Detector, DetectorConfig, DetectorStats};
 pub use error::TagError;

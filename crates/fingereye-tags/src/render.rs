@@ -902,8 +902,8 @@ fn draw_occluder(dn: &mut [f64], w: usize, h: usize, o: &Occluder) {
 #[allow(clippy::unwrap_used)] // tests fail loudly on unexpected errors
 mod tests {
     use super::*;
+    use crate::test_data::shared_file as data;
     use nalgebra::{Translation3, UnitQuaternion};
-    use std::path::Path;
     use std::time::Instant;
 
     /// Pinhole + radial (k1, k2) distortion with a Newton inverse: enough to test the renderer without
@@ -961,18 +961,6 @@ mod tests {
             c: Vector2::new(319.5, 239.5),
             k1: -0.15,
             k2: 0.03,
-        }
-    }
-
-    fn data(name: &str) -> Option<std::path::PathBuf> {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/tags")
-            .join(name);
-        if p.exists() {
-            Some(p)
-        } else {
-            println!("note: {} is absent; skipping", p.display());
-            None
         }
     }
 
