@@ -244,6 +244,8 @@ struct Refined {
 pub struct PnpSolver {
     cfg: PnpConfig,
     obs: Vec<TagObs>,
+    /// Whether `obs[..].normalized` holds the undistorted corners yet.
+    normalized_ready: bool,
     scratch: Vec<f64>,
 }
 
@@ -254,6 +256,7 @@ impl PnpSolver {
         Ok(Self {
             cfg,
             obs: Vec::new(),
+            normalized_ready: false,
             scratch: Vec::new(),
         })
     }
@@ -323,6 +326,7 @@ impl PnpSolver {
         // redundant; the mirror check below still guards against it being on the wrong branch.
         let fits = |r: &Refined| (r.ssr / r.corners as f64).sqrt() <= self.cfg.outlier_tag_rms_px;
         if !best.as_ref().is_some_and(fits) {
+            self.ensure_normalized(camera);
             match self.closed_form().and_then(|p| self.refine(camera, p)) {
                 Ok(r) => {
                     iterations += r.iterations;
@@ -391,17 +395,24 @@ impl PnpSolver {
 
     /// Fills `obs` with the usable tags: finite corners that all undistort.
     fn load(&mut self, camera: &CameraModel, tags: &[TagCorrespondence]) {
+        // Only the closed-form start needs undistorted points, and a tracked frame with a good prior
+        // skips it. On a lens that never folds back every finite pixel undistorts, so the (Newton)
+        // undistortion waits until the closed form asks for it; a folding lens needs it now, to drop
+        // the corners on the wrong branch.
+        let folds = camera.monotonic_radius().is_finite();
         let undistorter = camera.undistorter();
         self.obs.clear();
         'tags: for (index, tag) in tags.iter().enumerate() {
-            let mut normalized = [Vector2::zeros(); 4];
+            let mut normalized = [Vector2::repeat(f64::NAN); 4];
             for ((xn, p), uv) in normalized.iter_mut().zip(&tag.object).zip(&tag.image) {
-                if !p.iter().all(|v| v.is_finite()) {
+                if !(p.iter().all(|v| v.is_finite()) && uv.x.is_finite() && uv.y.is_finite()) {
                     continue 'tags;
                 }
-                match undistorter.pixel_to_normalized(*uv) {
-                    Some(x) => *xn = x,
-                    None => continue 'tags,
+                if folds {
+                    match undistorter.pixel_to_normalized(*uv) {
+                        Some(x) => *xn = x,
+                        None => continue 'tags,
+                    }
                 }
             }
             self.obs.push(TagObs {
@@ -413,6 +424,25 @@ impl PnpSolver {
                 rms_px: 0.0,
             });
         }
+        self.normalized_ready = folds;
+    }
+
+    /// Undistorts the corners [`PnpSolver::load`] left for later; a tag whose corners do not undistort
+    /// is set inactive.
+    fn ensure_normalized(&mut self, camera: &CameraModel) {
+        if self.normalized_ready {
+            return;
+        }
+        let undistorter = camera.undistorter();
+        for o in &mut self.obs {
+            for k in 0..4 {
+                match undistorter.pixel_to_normalized(o.image[k]) {
+                    Some(x) => o.normalized[k] = x,
+                    None => o.active = false,
+                }
+            }
+        }
+        self.normalized_ready = true;
     }
 
     /// Corners of the active tags as (object point, undistorted normalised image point).
