@@ -6,19 +6,27 @@
 //! PnP over every accepted corner, its quality figures, and the deformation ΔL against an explicit tare
 //! reference (see `design.md`: t = R_refᵀ(t − t_ref), R = R_refᵀR, press depth = −Δz). SI units inside.
 //!
-//! Does not open cameras, render or fit wrench models (yet).
+//! [`wrench`] turns ΔL into a contact wrench: the model, its calibration and the sensitivity analysis.
+//! [`onset`] detects contact onset on the press depth, with the paper's delicate-object presets.
+//!
+//! Does not open cameras or render.
 
 pub mod camera;
 pub mod deformation;
 pub mod edge_model;
 pub mod error;
+pub mod onset;
 pub mod pipeline;
 pub mod pnp;
 pub mod tracker;
+pub mod wrench;
 
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareReference};
 pub use error::SenseError;
+pub use onset::{
+    ObjectPreset, Onset, OnsetConfig, OnsetDetector, OnsetError, OnsetEvent, OnsetPresets,
+};
 pub use pipeline::{
     FrameReport, InvalidReason, PlateSensor, SensorConfig, TagReport, TimingStats, TrackMode,
 };

@@ -22,6 +22,10 @@ pub enum Command {
     Sense(SenseArgs),
     /// Run a benchmark.
     Bench(BenchArgs),
+    /// Wrench model: fit it to wrench–deformation pairs, simulate pairs, or analyse its sensitivity.
+    Calibrate(CalibrateArgs),
+    /// Simulated delicate grasp: close until each FingerEye detects contact onset, then lift.
+    Grasp(crate::cmd::grasp::GraspArgs),
     /// Simulate a pressed plate, run the pipeline on it and report true vs estimated deformation.
     Demo(DemoArgs),
 }
@@ -97,4 +101,146 @@ pub struct DemoArgs {
     /// Seed of the rendering noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+}
+
+/// Arguments of `fingereye calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub action: CalibrateAction,
+}
+
+/// The `calibrate` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum CalibrateAction {
+    /// Fit F = K·ΔL + b to single-axis loading pairs (per axis 80 % fit / 20 % held out).
+    Fit(CalibrateFitArgs),
+    /// Make pairs without a load cell: render the plate at the deformation each load causes on a
+    /// ground-truth stiffness and run the real sensing pipeline on the frames.
+    Simulate(CalibrateSimulateArgs),
+    /// Minimum detectable deformation (analytic and from static frames) and, with a model, wrench.
+    Sensitivity(CalibrateSensitivityArgs),
+}
+
+/// Arguments of `fingereye calibrate fit`.
+#[derive(Debug, Args)]
+pub struct CalibrateFitArgs {
+    /// Pairs CSV: axis,dx_mm,dy_mm,dz_mm,rx_rad,ry_rad,rz_rad,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm.
+    #[arg(long, value_name = "PAIRS.csv")]
+    pub pairs: PathBuf,
+    /// Where to write the model TOML.
+    #[arg(long, value_name = "WRENCH.toml")]
+    pub out: PathBuf,
+    /// Folder for the predicted-vs-measured PNGs (default: the folder of --out).
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// Fraction of each axis's pairs held out for testing.
+    #[arg(long, default_value_t = 0.2)]
+    pub test_fraction: f64,
+    /// Seed of the fit/test split.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Ridge penalty on standardised features (0: ordinary least squares).
+    #[arg(long, default_value_t = 0.0)]
+    pub ridge: f64,
+    /// Also fit quadratic terms ΔL_i·ΔL_j (single-axis data usually needs --ridge with it).
+    #[arg(long)]
+    pub quadratic: bool,
+    /// Fewest pairs per loading axis.
+    #[arg(long, default_value_t = 10)]
+    pub min_pairs_per_axis: usize,
+    /// A ground-truth model to compare the fitted K with (e.g. from `calibrate simulate --truth-out`).
+    #[arg(long, value_name = "TRUE.toml")]
+    pub truth: Option<PathBuf>,
+    /// Print one JSON object as the last line: r2_test, rmse, k, b (SI).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye calibrate simulate`.
+#[derive(Debug, Args)]
+pub struct CalibrateSimulateArgs {
+    /// Where to write the pairs CSV.
+    #[arg(long, value_name = "PAIRS.csv")]
+    pub out: PathBuf,
+    /// Ground-truth wrench model (its K must be symmetric positive definite; default: built-in).
+    #[arg(long, value_name = "TRUE.toml")]
+    pub truth: Option<PathBuf>,
+    /// Also write the ground-truth model used, for `calibrate fit --truth`.
+    #[arg(long, value_name = "TRUE.toml")]
+    pub truth_out: Option<PathBuf>,
+    /// Pairs per loading axis.
+    #[arg(long, default_value_t = 200)]
+    pub pairs_per_axis: usize,
+    /// Own-axis peak deflection of the force trials, mm.
+    #[arg(long, default_value_t = 0.5)]
+    pub max_translation_mm: f64,
+    /// Own-axis peak rotation of the torque trials, rad.
+    #[arg(long, default_value_t = 0.05)]
+    pub max_rotation_rad: f64,
+    /// Load-cell noise on forces, mN (1σ).
+    #[arg(long, default_value_t = 2.0)]
+    pub force_noise_mn: f64,
+    /// Load-cell noise on torques, mN·m (1σ).
+    #[arg(long, default_value_t = 0.002)]
+    pub torque_noise_mnm: f64,
+    /// Renderer area samples per pixel side.
+    #[arg(long, default_value_t = 2)]
+    pub supersample: u32,
+    /// Seed of the load and image noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye calibrate sensitivity`.
+#[derive(Debug, Args)]
+pub struct CalibrateSensitivityArgs {
+    /// Wrench model to propagate the deformation resolution through (else only ΔL_min is given).
+    #[arg(long, value_name = "WRENCH.toml")]
+    pub model: Option<PathBuf>,
+    /// Sub-pixel corner accuracy d_R, px.
+    #[arg(long, default_value_t = 0.25)]
+    pub d_r_px: f64,
+    /// Physical tag width w_tag, mm.
+    #[arg(long, default_value_t = 2.0)]
+    pub w_tag_mm: f64,
+    /// Observed tag width w_img, px.
+    #[arg(long, default_value_t = 37.0)]
+    pub w_img_px: f64,
+    /// Reference rotation θ, rad (default: π/12).
+    #[arg(long, default_value_t = std::f64::consts::PI / 12.0)]
+    pub theta_rad: f64,
+    /// Chord radius r (half the tag image width), px.
+    #[arg(long, default_value_t = 18.5)]
+    pub r_px: f64,
+    /// Static frames rendered for the empirical figure when no --images are given (0: skip it).
+    #[arg(long, default_value_t = 100)]
+    pub static_frames: usize,
+    /// Real static (no-contact) frames for the empirical figure: the first --tare of them are the
+    /// tare, the rest are measured. Needs --camera and --layout.
+    #[arg(long, value_name = "IMAGE", num_args = 1..)]
+    pub images: Vec<PathBuf>,
+    /// Tare frames at the start of --images.
+    #[arg(long, default_value_t = 10)]
+    pub tare: usize,
+    /// Camera model TOML of --images.
+    #[arg(long, value_name = "CAMERA.toml", requires = "images")]
+    pub camera: Option<PathBuf>,
+    /// Board layout TOML of --images.
+    #[arg(long, value_name = "LAYOUT.toml", requires = "images")]
+    pub layout: Option<PathBuf>,
+    /// Sensor configuration TOML for --images.
+    #[arg(long, value_name = "SENSOR.toml", requires = "images")]
+    pub config: Option<PathBuf>,
+    /// Seed of the rendered static frames.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print one JSON object as the last line: delta_l_min, f_min_analytic, f_min_empirical
+    /// (mm, rad, N, N·m).
+    #[arg(long)]
+    pub json: bool,
 }

@@ -7,6 +7,8 @@
 
 pub mod anchor;
 pub mod bench;
+pub mod calibration;
+pub mod calibsim;
 pub mod cli;
 pub mod cmd;
 pub mod cputime;

@@ -1,4 +1,5 @@
-//! Pictures for reports: a frame with the detected corners drawn, and the press-depth plot of the demo.
+//! Pictures for reports: a frame with the detected corners drawn, line plots (the demo's press depth)
+//! and predicted-vs-measured parity plots (the wrench calibration).
 //!
 //! Drawing goes through plotters' bitmap backend into an RGB buffer that the `image` crate writes as
 //! PNG. Text uses DejaVu Sans (`assets/fonts/`, Bitstream Vera licence), compiled into the binary and
@@ -216,6 +217,97 @@ pub fn line_plot(
     RgbImage::from_raw(w, h, buf).context("building the plot image")
 }
 
+/// A predicted-vs-measured scatter plot: each series as dots, plus the y = x line, with equal axis
+/// ranges so the line is the diagonal.
+pub fn parity_plot(
+    title: &str,
+    axis_label: &str,
+    series: &[Series<'_>],
+    size: (u32, u32),
+) -> Result<RgbImage> {
+    register_font()?;
+    let (w, h) = size;
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let (lo, hi) = series
+        .iter()
+        .flat_map(|s| s.points.iter().filter(finite))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &(x, y)| {
+            (a.min(x).min(y), b.max(x).max(y))
+        });
+    let (lo, hi) = if lo < hi {
+        let pad = (hi - lo) * 0.05;
+        (lo - pad, hi + pad)
+    } else if lo.is_finite() {
+        (lo - 1.0, lo + 1.0)
+    } else {
+        (0.0, 1.0)
+    };
+    let span = hi - lo;
+    let digits = if span >= 100.0 {
+        0
+    } else if span >= 10.0 {
+        1
+    } else if span >= 1.0 {
+        2
+    } else {
+        3
+    };
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 22))
+            .margin(14)
+            .x_label_area_size(46)
+            .y_label_area_size(70)
+            .build_cartesian_2d(lo..hi, lo..hi)
+            .map_err(plot_err)?;
+        let fmt = move |v: &f64| format!("{v:.digits$}");
+        chart
+            .configure_mesh()
+            .x_desc(format!("measured {axis_label}"))
+            .y_desc(format!("predicted {axis_label}"))
+            .label_style((FONT, 14))
+            .x_label_formatter(&fmt)
+            .y_label_formatter(&fmt)
+            .axis_desc_style((FONT, 16))
+            .draw()
+            .map_err(plot_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                vec![(lo, lo), (hi, hi)],
+                BLACK.mix(0.5).stroke_width(1),
+            ))
+            .map_err(plot_err)?
+            .label("y = x")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+        for s in series {
+            let color = s.color;
+            chart
+                .draw_series(
+                    s.points
+                        .iter()
+                        .filter(finite)
+                        .map(|&(x, y)| Circle::new((x, y), 2, color.filled())),
+                )
+                .map_err(plot_err)?
+                .label(s.label)
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    RgbImage::from_raw(w, h, buf).context("building the parity plot image")
+}
+
 /// Writes an RGB image as PNG.
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     img.save_with_format(path, image::ImageFormat::Png)
@@ -261,5 +353,18 @@ mod tests {
         assert_eq!(plot.dimensions(), (320, 240));
         let empty = line_plot("t", "x", "y", &[], (100, 80));
         assert!(empty.is_ok());
+        let parity = parity_plot(
+            "p",
+            "fx (mN)",
+            &[Series {
+                label: "held out",
+                points: vec![(0.0, 0.1), (5.0, 4.9), (f64::NAN, 1.0)],
+                color: BLUE,
+                markers: true,
+            }],
+            (300, 300),
+        )
+        .expect("plots");
+        assert_eq!(parity.dimensions(), (300, 300));
     }
 }

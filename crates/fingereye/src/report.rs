@@ -14,7 +14,7 @@
 //! `{"file": ..., "error": "...", "valid": false}`.
 
 use std::fmt::Write as _;
-use std::time::Duration;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use fingereye_sense::{Deformation, FrameReport, TrackMode};
 use nalgebra::Isometry3;
@@ -281,9 +281,47 @@ pub fn median(values: &[f64]) -> f64 {
     quantile(&v, 0.5)
 }
 
+/// Civil UTC date and time of an instant: (year, month, day, hour, minute, second).
+fn utc_civil(t: SystemTime) -> (i64, i64, i64, u64, u64, u64) {
+    let secs = t.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's days_from_civil, inverted).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+/// `YYYYmmdd-HHMMSS` of a time, in UTC (run folder names).
+pub fn utc_stamp(t: SystemTime) -> String {
+    let (y, m, d, hh, mm, ss) = utc_civil(t);
+    format!("{y:04}{m:02}{d:02}-{hh:02}{mm:02}{ss:02}")
+}
+
+/// RFC 3339 `YYYY-mm-ddTHH:MM:SSZ` of a time (file metadata).
+pub fn utc_rfc3339(t: SystemTime) -> String {
+    let (y, m, d, hh, mm, ss) = utc_civil(t);
+    format!("{y:04}-{m:02}-{d:02}T{hh:02}:{mm:02}:{ss:02}Z")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn utc_stamps_of_known_instants() {
+        assert_eq!(utc_stamp(UNIX_EPOCH), "19700101-000000");
+        // 2024-02-29 12:34:56 UTC
+        let t = UNIX_EPOCH + Duration::from_secs(1_709_210_096);
+        assert_eq!(utc_stamp(t), "20240229-123456");
+        assert_eq!(utc_rfc3339(t), "2024-02-29T12:34:56Z");
+    }
 
     #[test]
     fn quantiles_of_known_sets() {

@@ -3,12 +3,19 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::SystemTime;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
+use fingereye_sense::wrench::{
+    fit, write_pairs_csv, AnalyticSensitivity, FitOptions, SensitivityInputs,
+};
+use indicatif::{ProgressBar, ProgressStyle};
 use plotters::style::{BLUE, RED};
 
+use crate::calibration::{self, FitJson, SensitivityReport};
+use crate::calibsim::{self, CalibSimConfig};
 use crate::cli::DemoArgs;
+use crate::cmd::grasp;
 use crate::demo::{self, DemoConfig, FrameResult};
 use crate::plot::{self, Series};
 
@@ -18,7 +25,10 @@ use crate::plot::{self, Series};
 pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     let out = match &args.out {
         Some(dir) => dir.clone(),
-        None => PathBuf::from("runs").join(format!("demo-{}", utc_stamp(SystemTime::now()))),
+        None => PathBuf::from("runs").join(format!(
+            "demo-{}",
+            crate::report::utc_stamp(SystemTime::now())
+        )),
     };
     std::fs::create_dir_all(&out)
         .with_context(|| format!("creating the run folder {}", out.display()))?;
@@ -80,20 +90,193 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         &out.join("detections.png"),
     )?;
     write_press_plot(&outcome.frames, &out.join("press_depth.png"))?;
-    let json = serde_json::json!({
-        "units": "summary: as named (µm, mrad, ms); frames: translation m, rotation rad (rotation vector), time ms",
+    let mut json = serde_json::json!({
+        "units": "summary: as named (µm, mrad, ms); frames: translation m, rotation rad (rotation vector), time ms; calibration: SI (N, N·m, m, rad) unless named",
         "summary": s,
         "frames": outcome.frames,
     });
-    let text = serde_json::to_string_pretty(&json).context("serialising the summary")?;
-    std::fs::write(out.join("summary.json"), text + "\n")
-        .with_context(|| format!("writing {}", out.join("summary.json").display()))?;
+    // Written now and again after each later section, so a failing section still leaves the earlier ones.
+    write_summary(&out, &json)?;
     outln!(
         "wrote {}/{{detections.png, press_depth.png, summary.json}}",
         out.display()
     );
     demo::check_sanity(s)?;
+
+    json["calibration"] = calibration_section(&out, args.seed)?;
+    write_summary(&out, &json)?;
+    json["grasp"] = grasp_section(args.seed)?;
+    write_summary(&out, &json)?;
+    outln!("\nwrote {}", out.join("summary.json").display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Objects of the grasp section: a firm one, the most delicate one (0.01 mm, 150 frames), the fastest.
+const GRASP_OBJECTS: [&str; 3] = ["grape", "seaweed", "balloon"];
+
+/// Section 3: the delicate-grasp controller in real time against the simulated hand, per-finger stops
+/// at contact onset, then the lift. Returns the section's summary.
+fn grasp_section(seed: u64) -> Result<serde_json::Value> {
+    outln!("\n3. delicate grasp (simulated hand and objects, real-time 20 ms control loop)");
+    outln!(
+        "thumb and index close along the authors' joint-space trajectory; each stops when its own plate's press \
+         depth crosses the object's onset threshold (per-finger policy), then the arm lifts 60 mm"
+    );
+    let presets = fingereye_sense::OnsetPresets::builtin();
+    let mut runs = Vec::new();
+    for name in GRASP_OBJECTS {
+        let preset = presets.get(name)?;
+        let run = grasp::simulate(
+            preset,
+            &grasp::GraspScene {
+                seed,
+                ..grasp::GraspScene::default()
+            },
+        )?;
+        outln!("");
+        grasp::print_run(&run)?;
+        let on_time = run
+            .report
+            .fingers
+            .iter()
+            .zip(&run.crossing)
+            .filter_map(|(f, c)| c.map(|c| (f.stop_frame, c)))
+            .all(|(stop, c)| stop.is_some_and(|s| s.abs_diff(c) <= 1));
+        if run.broken || !on_time {
+            bail!(
+                "grasp of {name}: a finger missed its onset by more than one frame or the object broke: the onset \
+                 detector or the controller is broken"
+            );
+        }
+        runs.push(run.to_json());
+    }
+    Ok(serde_json::Value::Array(runs))
+}
+
+/// Writes `summary.json` into the run folder.
+fn write_summary(out: &Path, json: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(json).context("serialising the summary")?;
+    std::fs::write(out.join("summary.json"), text + "\n")
+        .with_context(|| format!("writing {}", out.join("summary.json").display()))
+}
+
+/// Section 2: simulated calibration pairs on the built-in ground-truth stiffness, the fit, its table
+/// and plots, and the analytic vs empirical minimum detectable wrench. Returns the section's summary.
+fn calibration_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
+    let cfg = CalibSimConfig {
+        seed,
+        ..CalibSimConfig::default()
+    };
+    let truth = calibsim::default_truth();
+    outln!("\n2. wrench calibration");
+    outln!(
+        "ground-truth plate stiffness: coupled 6×6 SPD, diagonal {:.0}, {:.0}, {:.0} N/m and {:.3}, {:.3}, {:.2} N·m/rad; \
+         single-axis loads to ±{:.1} mm / ±{:.2} rad own-axis deflection, {} pairs per axis, \
+         load-cell noise {:.1} mN / {:.3} mN·m; every frame rendered and run through the sensing pipeline",
+        truth.k[(0, 0)],
+        truth.k[(1, 1)],
+        truth.k[(2, 2)],
+        truth.k[(3, 3)],
+        truth.k[(4, 4)],
+        truth.k[(5, 5)],
+        cfg.max_translation_m * 1e3,
+        cfg.max_rotation_rad,
+        cfg.pairs_per_axis,
+        cfg.force_noise_n * 1e3,
+        cfg.torque_noise_nm * 1e3
+    );
+    let bar = ProgressBar::new((6 * cfg.pairs_per_axis) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("rendering + sensing {bar:40} {pos}/{len} frames ({eta})")
+            .context("progress bar style")?,
+    );
+    let sim = calibsim::simulate(&truth, &cfg, |done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    let pairs = sim.calibration_pairs();
+    let err = sim.deformation_rms_error();
+    outln!(
+        "{} frames: {} pairs ({} without a valid deformation); ΔL error RMS {:.2}/{:.2}/{:.2} µm, {:.3}/{:.3}/{:.3} mrad; \
+         rendering {:.0} ms/frame",
+        sim.frames,
+        pairs.len(),
+        sim.invalid_frames,
+        err[0] * 1e6,
+        err[1] * 1e6,
+        err[2] * 1e6,
+        err[3] * 1e3,
+        err[4] * 1e3,
+        err[5] * 1e3,
+        sim.render_ms
+    );
+    let mut csv = Vec::new();
+    write_pairs_csv(&mut csv, &pairs).context("encoding the pairs")?;
+    std::fs::write(out.join("calibration_pairs.csv"), &csv)
+        .with_context(|| format!("writing {}", out.join("calibration_pairs.csv").display()))?;
+    std::fs::write(out.join("calibration_truth.toml"), truth.to_toml_string()?)
+        .with_context(|| format!("writing {}", out.join("calibration_truth.toml").display()))?;
+
+    let mut cal = fit(
+        &pairs,
+        &FitOptions {
+            seed,
+            ..FitOptions::default()
+        },
+    )
+    .context("fitting the simulated pairs")?;
+    cal.model.metadata.source = Some("calibration_pairs.csv".into());
+    cal.model.metadata.source_sha256 = Some(calibration::sha256_hex(&csv));
+    cal.model.metadata.software = Some(format!("fingereye {}", env!("CARGO_PKG_VERSION")));
+    cal.model.metadata.created_utc = Some(crate::report::utc_rfc3339(SystemTime::now()));
+    std::fs::write(
+        out.join("calibration_wrench.toml"),
+        cal.model.to_toml_string()?,
+    )
+    .with_context(|| format!("writing {}", out.join("calibration_wrench.toml").display()))?;
+    let k_err = calibsim::relative_frobenius_error(&cal.model.k, &truth.k);
+    outln!("fit F = K·ΔL + b, 80 % of each axis's pairs, scored on the held-out 20 %:");
+    out!("{}", calibration::stats_table(&cal));
+    outln!(
+        "fitted K vs ground truth: relative Frobenius error {:.3} % (diagonal: {})",
+        100.0 * k_err,
+        (0..6)
+            .map(|i| format!(
+                "{:+.2} %",
+                100.0 * (cal.model.k[(i, i)] / truth.k[(i, i)] - 1.0)
+            ))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    calibration::write_fit_plots(&cal, &pairs, out, "calibration")?;
+
+    let statics = calibsim::static_deformations(&cfg, 100)?;
+    let sens = SensitivityReport::new(
+        AnalyticSensitivity::new(SensitivityInputs::default())?,
+        Some(&statics),
+        Some(&cal.model),
+    )?;
+    outln!("minimum detectable deformation and wrench through the fitted model (analytic: the paper's d_R 0.25 px on a 37 px tag; empirical: 3σ of ΔL over 100 static frames):");
+    out!("{}", sens.table());
+    outln!(
+        "wrote {}/{{calibration_pairs.csv, calibration_truth.toml, calibration_wrench.toml, calibration_<fx..tz>.png, calibration_all.png}}",
+        out.display()
+    );
+    let r2 = cal.r2_test();
+    if !(r2[..3].iter().all(|&r| r >= 0.999) && r2[3..].iter().all(|&r| r >= 0.99) && k_err <= 0.02)
+    {
+        bail!(
+            "the calibration demo is outside its bounds (R² test {r2:?}, K error {:.2} %): the sensing or the fit is broken",
+            100.0 * k_err
+        );
+    }
+    Ok(serde_json::json!({
+        "config": cfg,
+        "frames": sim.frames,
+        "pairs": pairs.len(),
+        "invalid_frames": sim.invalid_frames,
+        "deformation_rms_error": err,
+        "fit": FitJson::new(&cal, Some(&truth.k)),
+        "sensitivity": sens.to_json(),
+    }))
 }
 
 /// One table row: true vs estimated press, shear and tilt, tags used/found, mode, time.
@@ -173,42 +356,4 @@ fn write_press_plot(frames: &[FrameResult], path: &Path) -> Result<()> {
         (900, 560),
     )?;
     plot::save_png(&img, path)
-}
-
-/// `YYYYmmdd-HHMMSS` of a time, in UTC.
-pub fn utc_stamp(t: SystemTime) -> String {
-    let secs = t.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's days_from_civil, inverted).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::time::Duration;
-
-    #[test]
-    fn utc_stamps_of_known_instants() {
-        assert_eq!(utc_stamp(UNIX_EPOCH), "19700101-000000");
-        // 2024-02-29 12:34:56 UTC
-        assert_eq!(
-            utc_stamp(UNIX_EPOCH + Duration::from_secs(1_709_210_096)),
-            "20240229-123456"
-        );
-    }
 }

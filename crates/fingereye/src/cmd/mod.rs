@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 
-use crate::cli::{BenchTarget, Cli, Command};
+use crate::cli::{BenchTarget, CalibrateAction, Cli, Command};
 
 /// `println!` to stdout that returns an error (for `?`) instead of panicking when stdout is closed,
 /// e.g. by `fingereye ... | head`.
@@ -29,7 +29,9 @@ macro_rules! out {
 }
 
 pub mod bench;
+pub mod calibrate;
 pub mod demo;
+pub mod grasp;
 pub mod layout;
 pub mod sense;
 
@@ -42,6 +44,12 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Bench(args) => match args.target {
             BenchTarget::Sense(args) => bench::run(&args),
         },
+        Command::Calibrate(args) => match args.action {
+            CalibrateAction::Fit(args) => calibrate::fit(&args),
+            CalibrateAction::Simulate(args) => calibrate::simulate(&args),
+            CalibrateAction::Sensitivity(args) => calibrate::sensitivity(&args),
+        },
+        Command::Grasp(args) => grasp::run(&args),
         Command::Demo(args) => demo::run(&args),
     }
 }

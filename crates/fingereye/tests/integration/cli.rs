@@ -7,12 +7,12 @@ use fingereye_tags::BoardLayout;
 use serde_json::Value;
 
 /// The `fingereye` binary under test.
-fn fingereye() -> Command {
+pub(crate) fn fingereye() -> Command {
     Command::new(env!("CARGO_BIN_EXE_fingereye"))
 }
 
 /// Runs the binary with `args`.
-fn run(args: &[&str]) -> Output {
+pub(crate) fn run(args: &[&str]) -> Output {
     fingereye()
         .args(args)
         .output()
@@ -20,7 +20,7 @@ fn run(args: &[&str]) -> Output {
 }
 
 /// A fresh scratch folder for one test.
-fn scratch(name: &str) -> PathBuf {
+pub(crate) fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-{name}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("scratch folder");
@@ -38,11 +38,13 @@ fn data_dir() -> Option<PathBuf> {
     }
 }
 
-fn stdout(o: &Output) -> String {
+/// The process's stdout as text.
+pub(crate) fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
-fn stderr(o: &Output) -> String {
+/// The process's stderr as text.
+pub(crate) fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
@@ -347,4 +349,35 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
         "{summary}"
     );
     assert_eq!(summary["frames"].as_array().map(Vec::len), Some(30));
+
+    // Section 2, the wrench calibration: ≥ 1,000 simulated pairs over all six axes, rendered and
+    // sensed; held-out R² ≥ 0.999 (forces) and ≥ 0.99 (torques); fitted K within 2 % of the truth.
+    let cal = &summary["calibration"];
+    assert!(cal["pairs"].as_u64().is_some_and(|n| n >= 1000), "{cal}");
+    let r2: Vec<f64> = cal["fit"]["r2_test"]
+        .as_array()
+        .expect("r2_test")
+        .iter()
+        .filter_map(Value::as_f64)
+        .collect();
+    assert_eq!(r2.len(), 6, "{cal}");
+    assert!(r2[..3].iter().all(|&r| r >= 0.999), "{r2:?}");
+    assert!(r2[3..].iter().all(|&r| r >= 0.99), "{r2:?}");
+    assert!(
+        cal["fit"]["k_relative_error"]
+            .as_f64()
+            .is_some_and(|e| e <= 0.02),
+        "{cal}"
+    );
+    assert!(cal["sensitivity"]["f_min_empirical"].is_array(), "{cal}");
+    for c in ["fx", "fy", "fz", "tx", "ty", "tz", "all"] {
+        assert!(dir.join(format!("calibration_{c}.png")).is_file(), "{c}");
+    }
+    for f in [
+        "calibration_pairs.csv",
+        "calibration_truth.toml",
+        "calibration_wrench.toml",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
 }

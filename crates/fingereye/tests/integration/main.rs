@@ -1,4 +1,5 @@
 //! Integration tests of the `fingereye` binary and its library path, built as one test binary.
 
+mod calibrate;
 mod cli;
 mod fuzz;

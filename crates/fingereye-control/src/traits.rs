@@ -1,0 +1,293 @@
+//! The hardware-neutral interfaces the control loops are written against, their clocks, and the
+//! crate's error type.
+
+use std::cell::Cell;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+use fingereye_sense::OnsetError;
+use nalgebra::Vector3;
+
+/// What a device implementation reports when a call fails (the driver's own error).
+pub type DeviceError = Box<dyn std::error::Error + Send + Sync>;
+
+/// A position-controlled multi-joint hand. Joint positions in radians.
+pub trait Hand {
+    /// Number of joints; command and read slices have this length.
+    fn joint_count(&self) -> usize;
+    /// Sends joint position targets.
+    fn command_positions(&mut self, positions: &[f64]) -> Result<(), DeviceError>;
+    /// Reads the measured joint positions into `out`.
+    fn read_positions(&mut self, out: &mut [f64]) -> Result<(), DeviceError>;
+}
+
+/// An arm under Cartesian velocity control.
+pub trait Arm {
+    /// Commands a linear velocity of the end effector in the arm base frame, m/s (held until the next
+    /// command or [`stop`](Self::stop)).
+    fn command_velocity(&mut self, velocity_mps: Vector3<f64>) -> Result<(), DeviceError>;
+    /// Stops all motion.
+    fn stop(&mut self) -> Result<(), DeviceError>;
+}
+
+/// The newest processed frame of one FingerEye module.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlateReading {
+    /// Frame sequence number of the module; a repeated number means no new frame.
+    pub seq: u64,
+    /// Capture timestamp on the controller's monotonic clock, ns.
+    pub timestamp_ns: u64,
+    /// Press depth −δz, metres; `None` when the frame gave no valid pose.
+    pub press_depth_m: Option<f64>,
+}
+
+/// A source of FingerEye readings, one per module (sensor index).
+pub trait PlateStream {
+    /// Number of modules.
+    fn module_count(&self) -> usize;
+    /// The newest reading of `module`, `None` before its first frame. Must not block.
+    fn latest(&mut self, module: usize) -> Result<Option<PlateReading>, DeviceError>;
+}
+
+/// A monotonic time source that can sleep until a deadline.
+pub trait Clock {
+    /// Now, ns since the clock's origin.
+    fn now_ns(&self) -> u64;
+    /// Returns no earlier than `deadline_ns` (at once when it is past).
+    fn sleep_until(&mut self, deadline_ns: u64);
+}
+
+/// Wall-clock time from [`Instant`]; copies share the origin.
+#[derive(Clone, Copy, Debug)]
+pub struct MonotonicClock {
+    origin: Instant,
+}
+
+impl MonotonicClock {
+    /// A clock whose origin is now.
+    pub fn new() -> Self {
+        Self {
+            origin: Instant::now(),
+        }
+    }
+}
+
+impl Default for MonotonicClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock for MonotonicClock {
+    fn now_ns(&self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+
+    fn sleep_until(&mut self, deadline_ns: u64) {
+        let now = self.now_ns();
+        if deadline_ns > now {
+            std::thread::sleep(Duration::from_nanos(deadline_ns - now));
+        }
+    }
+}
+
+/// Simulated time that only moves when someone sleeps; clones share the same time, so a simulated
+/// device holding a clone can inject a delay by sleeping. Deterministic.
+#[derive(Clone, Debug, Default)]
+pub struct SimClock {
+    now: Rc<Cell<u64>>,
+}
+
+impl SimClock {
+    /// A clock at `start_ns`.
+    pub fn new(start_ns: u64) -> Self {
+        Self {
+            now: Rc::new(Cell::new(start_ns)),
+        }
+    }
+
+    /// Moves time forward by `dt_ns` (a processing delay).
+    pub fn advance(&self, dt_ns: u64) {
+        self.now.set(self.now.get() + dt_ns);
+    }
+}
+
+impl Clock for SimClock {
+    fn now_ns(&self) -> u64 {
+        self.now.get()
+    }
+
+    fn sleep_until(&mut self, deadline_ns: u64) {
+        self.now.set(self.now.get().max(deadline_ns));
+    }
+}
+
+/// Which device a [`ControlError::Device`] came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeviceKind {
+    /// The hand.
+    Hand,
+    /// The arm.
+    Arm,
+    /// The FingerEye stream.
+    Stream,
+}
+
+impl std::fmt::Display for DeviceKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Hand => "hand",
+            Self::Arm => "arm",
+            Self::Stream => "FingerEye stream",
+        })
+    }
+}
+
+/// Anything that stops a control loop.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlError {
+    /// A configuration value is out of range.
+    #[error("invalid grasp configuration: `{field}` = {value}: {rule}")]
+    Config {
+        /// The offending field, dotted path.
+        field: String,
+        /// The value as given.
+        value: String,
+        /// What the value must satisfy.
+        rule: &'static str,
+    },
+    /// An onset detector or preset is invalid.
+    #[error(transparent)]
+    Onset(#[from] OnsetError),
+    /// The hardware does not match the configuration.
+    #[error("the {device} has {got} {what}, the configuration needs {need}")]
+    Mismatch {
+        /// Which device.
+        device: DeviceKind,
+        /// What is counted (joints, modules).
+        what: &'static str,
+        /// What the device has.
+        got: usize,
+        /// What the configuration needs.
+        need: usize,
+    },
+    /// The hand is not at the initial pose, so the first interpolated command would jump.
+    #[error(
+        "hand joint {joint} is at {measured_rad:.4} rad, {:.4} rad from the initial pose \
+         (tolerance {tolerance_rad:.4} rad)", (measured_rad - initial_rad).abs()
+    )]
+    NotAtInitialPose {
+        /// The joint.
+        joint: usize,
+        /// Its measured position, rad.
+        measured_rad: f64,
+        /// The configured initial position, rad.
+        initial_rad: f64,
+        /// The accepted difference, rad.
+        tolerance_rad: f64,
+    },
+    /// A sensed module delivered no new frame within the sensor timeout; the hand was frozen at its
+    /// last command and the arm stopped.
+    #[error(
+        "FingerEye module {module} (finger `{finger}`) delivered no new frame for {last_frame_age_s:.3} s \
+         (timeout {timeout_s:.3} s); hand frozen at its last command, arm stopped"
+    )]
+    SensorStalled {
+        /// The module index.
+        module: usize,
+        /// The finger it senses.
+        finger: String,
+        /// Time since its last new frame (or since the start, if none came), s.
+        last_frame_age_s: f64,
+        /// The configured timeout, s.
+        timeout_s: f64,
+    },
+    /// A sensed module delivered frames but no valid press depth within the sensor timeout (e.g. the
+    /// plate left the view); the hand was frozen and the arm stopped.
+    #[error(
+        "FingerEye module {module} (finger `{finger}`) gave no valid press depth for {invalid_for_s:.3} s \
+         (timeout {timeout_s:.3} s); hand frozen at its last command, arm stopped"
+    )]
+    SensorInvalid {
+        /// The module index.
+        module: usize,
+        /// The finger it senses.
+        finger: String,
+        /// Time since its last valid frame (or since the start), s.
+        invalid_for_s: f64,
+        /// The configured timeout, s.
+        timeout_s: f64,
+    },
+    /// A device call failed.
+    #[error("{device}: {action} failed: {source}")]
+    Device {
+        /// Which device.
+        device: DeviceKind,
+        /// What was being done.
+        action: &'static str,
+        /// What the device said.
+        #[source]
+        source: DeviceError,
+    },
+}
+
+impl ControlError {
+    /// Builds a [`ControlError::Config`].
+    pub fn config(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        rule: &'static str,
+    ) -> Self {
+        Self::Config {
+            field: field.into(),
+            value: value.to_string(),
+            rule,
+        }
+    }
+}
+
+/// Adds device context to a device call's result.
+pub(crate) fn dev<T>(
+    r: Result<T, DeviceError>,
+    device: DeviceKind,
+    action: &'static str,
+) -> Result<T, ControlError> {
+    r.map_err(|source| ControlError::Device {
+        device,
+        action,
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sim_clock_clones_share_time_and_never_go_back() {
+        let mut a = SimClock::new(5);
+        let b = a.clone();
+        a.sleep_until(100);
+        assert_eq!(b.now_ns(), 100);
+        b.advance(7);
+        a.sleep_until(50); // already past: returns at once
+        assert_eq!(a.now_ns(), 107);
+        let m = MonotonicClock::new();
+        let (t0, t1) = (m.now_ns(), m.now_ns());
+        assert!(t1 >= t0);
+    }
+
+    #[test]
+    fn errors_carry_their_context() {
+        let e = dev::<()>(
+            Err("bus timeout on id 3".into()),
+            DeviceKind::Hand,
+            "commanding joint positions",
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "hand: commanding joint positions failed: bus timeout on id 3"
+        );
+    }
+}
