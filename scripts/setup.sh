@@ -1,18 +1,30 @@
 #!/usr/bin/env bash
 # Installs what fingereye's build and tests need on a fresh Debian machine; safe to run again.
 #
-#   scripts/setup.sh              the default build (pure Rust: only a C linker and pkg-config)
+#   scripts/setup.sh              the default build: a C linker, pkg-config, and the MuJoCo library
 #   scripts/setup.sh --apriltag   also libapriltag-dev, for `--features apriltag` (the bench anchor)
+#   scripts/setup.sh --python     also MuJoCo's Python bindings (same version), for `fingereye bench sim`
 #
-# Uses apt-get only (cargo fetches crates from crates.io during the build). A Rust toolchain
-# (cargo, rustc >= 1.85) must already be installed.
+# Uses apt-get and pip (cargo fetches crates from crates.io during the build). A Rust toolchain
+# (cargo, rustc >= 1.85) and python3 with pip must already be installed.
+#
+# MuJoCo: the digital twin links libmujoco dynamically through the `mujoco-rs` crate, whose version is
+# pinned to one MuJoCo release. The library is taken from the PyPI wheel of exactly that release (the
+# only source reachable here) into third_party/mujoco/lib/; .cargo/config.toml points the build there
+# and the binaries carry an rpath to it, so nothing needs exporting.
 set -euo pipefail
 
 want=(pkg-config)
 command -v cc >/dev/null 2>&1 || want+=(gcc libc6-dev)
-if [[ "${1:-}" == "--apriltag" || "${FINGEREYE_APRILTAG:-0}" == "1" ]]; then
-    want+=(libapriltag-dev)
-fi
+python_bindings=0
+for arg in "$@"; do
+    case "$arg" in
+        --apriltag) want+=(libapriltag-dev) ;;
+        --python) python_bindings=1 ;;
+        *) echo "setup: unknown option $arg" >&2; exit 2 ;;
+    esac
+done
+if [[ "${FINGEREYE_APRILTAG:-0}" == "1" ]]; then want+=(libapriltag-dev); fi
 
 missing=()
 for pkg in "${want[@]}"; do
@@ -29,8 +41,36 @@ if ((${#missing[@]})); then
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
+root="$(cd "$(dirname "$0")/.." && pwd)"
+# Keep in step with the `mujoco-rs = "=7.0.0"` pin in Cargo.toml (its version suffix is +mj-3.17.0).
+MUJOCO_VERSION=3.17.0
+lib_dir="$root/third_party/mujoco/lib"
+if [[ ! -f "$lib_dir/libmujoco.so.$MUJOCO_VERSION" || ! -e "$lib_dir/libmujoco.so" ]]; then
+    command -v python3 >/dev/null 2>&1 || { echo "setup: python3 (with pip) is needed to fetch MuJoCo" >&2; exit 1; }
+    echo "setup: fetching libmujoco $MUJOCO_VERSION from the PyPI wheel"
+    wheels="$(mktemp -d)"
+    trap 'rm -rf "$wheels"' EXIT
+    python3 -m pip download -q "mujoco==$MUJOCO_VERSION" --no-deps --only-binary=:all: -d "$wheels"
+    mkdir -p "$lib_dir"
+    python3 - "$wheels" "$lib_dir" "$MUJOCO_VERSION" <<'PY'
+import pathlib, sys, zipfile
+wheels, lib_dir, version = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
+wheel = next(wheels.glob(f"mujoco-{version}-*.whl"))
+name = f"mujoco/libmujoco.so.{version}"
+with zipfile.ZipFile(wheel) as z:
+    (lib_dir / f"libmujoco.so.{version}").write_bytes(z.read(name))
+PY
+    ln -sf "libmujoco.so.$MUJOCO_VERSION" "$lib_dir/libmujoco.so"
+fi
+if ((python_bindings)); then
+    if ! python3 -c "import mujoco, sys; sys.exit(mujoco.__version__ != '$MUJOCO_VERSION')" 2>/dev/null; then
+        echo "setup: installing MuJoCo $MUJOCO_VERSION Python bindings"
+        python3 -m pip install -q "mujoco==$MUJOCO_VERSION"
+    fi
+fi
+
 if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found: install a Rust toolchain (rustc >= 1.85) first" >&2
     exit 1
 fi
-echo "setup: ok ($(cargo --version))"
+echo "setup: ok ($(cargo --version); MuJoCo $MUJOCO_VERSION in third_party/mujoco/lib)"

@@ -123,25 +123,9 @@ impl CalibSimConfig {
     }
 }
 
-/// The built-in ground truth: a coupled SPD stiffness of the size the paper's figures imply
-/// (diagonal 320, 310, 740 N/m and 0.025, 0.012, 0.6 N·m/rad, from F_min / ΔL_min), with the couplings
-/// a compliant ring shows: shear x with tilt about y, shear y with tilt about x (a shear load tilts the
-/// plate), and weaker shear–shear and tilt–tilt terms.
+/// The built-in ground truth: [`WrenchModel::reference`], labelled as the simulated ground truth.
 pub fn default_truth() -> WrenchModel {
-    let d = Vector6::<f64>::new(320.0, 310.0, 740.0, 0.025, 0.012, 0.6);
-    let mut corr = Matrix6::<f64>::identity();
-    for (i, j, c) in [
-        (0, 4, 0.35),
-        (1, 3, -0.35),
-        (0, 1, 0.08),
-        (3, 4, 0.1),
-        (2, 5, 0.05),
-    ] {
-        corr[(i, j)] = c;
-        corr[(j, i)] = c;
-    }
-    let k = Matrix6::from_fn(|i, j| corr[(i, j)] * (d[i] * d[j]).sqrt());
-    let mut m = WrenchModel::linear(k, Vector6::zeros());
+    let mut m = WrenchModel::reference();
     m.metadata.note = Some(
         "simulated ground truth: coupled SPD stiffness of the paper's magnitudes (fingereye calibrate simulate)"
             .into(),

@@ -213,6 +213,30 @@ impl WrenchModel {
         }
     }
 
+    /// The reference plate: a coupled SPD stiffness of the size the paper's figures imply (diagonal
+    /// 320, 310, 740 N/m and 0.025, 0.012, 0.6 N·m/rad, from F_min / ΔL_min), with the couplings a
+    /// compliant ring shows: shear x with tilt about y, shear y with tilt about x (a shear load tilts
+    /// the plate), and weaker shear–shear, tilt–tilt and press–twist terms. Zero offset. The default
+    /// ground truth of simulated calibration and the default plate of the digital twin.
+    pub fn reference() -> Self {
+        let d = Vector6::<f64>::new(320.0, 310.0, 740.0, 0.025, 0.012, 0.6);
+        let mut corr = Matrix6::<f64>::identity();
+        for (i, j, c) in [
+            (0, 4, 0.35),
+            (1, 3, -0.35),
+            (0, 1, 0.08),
+            (3, 4, 0.1),
+            (2, 5, 0.05),
+        ] {
+            corr[(i, j)] = c;
+            corr[(j, i)] = c;
+        }
+        Self::linear(
+            Matrix6::from_fn(|i, j| corr[(i, j)] * (d[i] * d[j]).sqrt()),
+            Vector6::zeros(),
+        )
+    }
+
     /// F = g(ΔL) for ΔL = [δx, δy, δz, δθx, δθy, δθz] (m, rad); returns [fx, fy, fz, τx, τy, τz] (N, N·m).
     pub fn predict(&self, dl: &[f64; 6]) -> [f64; 6] {
         let mut f = self.k * Vector6::from_column_slice(dl) + self.b;

@@ -1,0 +1,487 @@
+//! Our MJCF model of the right LEAP Hand on a position-controlled wrist, with FingerEye modules on
+//! the index and thumb tips (optionally the middle), each plate a separate body on six virtual joints.
+//!
+//! Kinematics and link geometry are the numbers of `research/leap-hand-facts.md` (joint origins,
+//! axes, ranges; collision boxes; holder and plate extents), written here as our own MJCF. Frames:
+//! the palm frame has +x toward the fingertips and −z on the pad side, so the wrist body's identity
+//! orientation holds the pads facing down (−z world).
+//!
+//! Plate joints, in chain order inside the plate body: slide x, y, z then hinge x, y, z about the
+//! plate link frame, whose local −x is the outward normal. Our plate frame (`design.md`: z out of the
+//! fingertip, away from the camera) is x = local z, y = local y, z = −local x, so pressing (local +x)
+//! is δz < 0 and press depth = −δz, as everywhere else.
+
+use std::fmt::Write as _;
+
+use fingereye_sense::wrench::WrenchModel;
+
+/// A collision box: half sizes and centre in its link frame.
+type BoxGeom = ([f64; 3], [f64; 3]);
+
+/// A palm collision box: full size, centre, optional Euler angles (rad).
+type PalmBox = ([f64; 3], [f64; 3], Option<[f64; 3]>);
+
+/// One link: name, parent-frame offset (pos, quat w x y z), its joint (name, range; local axis
+/// −z as every LEAP joint) if any, collision boxes and inertial (mass, diagonal inertia).
+struct Link {
+    name: String,
+    pos: [f64; 3],
+    quat: [f64; 4],
+    joint: Option<(String, [f64; 2])>,
+    boxes: Vec<BoxGeom>,
+    mass: f64,
+    inertia: [f64; 3],
+}
+
+/// The plate springs of one module, in our plate frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlateSpring {
+    /// Stiffness [kx, ky, kz] (N/m) and [krx, kry, krz] (N·m/rad), our plate axes.
+    pub stiffness: [f64; 6],
+    /// Damping as a fraction of critical (1: critical) at the plate's effective mass/inertia.
+    pub damping_ratio: f64,
+    /// Plate mass (ring + acrylic), kg.
+    pub mass_kg: f64,
+    /// Largest ω·dt allowed per plate joint (ω = √(k / (m + armature))): MuJoCo integrates joint
+    /// springs explicitly, so a stiff spring on a 4 g plate needs armature to stay stable; each joint
+    /// gets just the armature that brings it to this bound (default 0.5), so soft axes keep their
+    /// fast response.
+    pub max_omega_dt: f64,
+}
+
+/// The plate's principal inertia about its frame axes (local x thickness 11 mm, y 41.69 mm, z 30 mm).
+fn plate_inertia(mass: f64) -> [f64; 3] {
+    let (a, b, c) = (0.011f64, 0.04169f64, 0.030f64);
+    [
+        mass * (b * b + c * c) / 12.0,
+        mass * (a * a + c * c) / 12.0,
+        mass * (a * a + b * b) / 12.0,
+    ]
+}
+
+impl PlateSpring {
+    /// The diagonal of a wrench model's stiffness (the coupled terms are not representable as
+    /// independent joint springs), with critical damping and the default plate mass and armature.
+    pub fn from_model(model: &WrenchModel) -> Result<Self, String> {
+        let k: [f64; 6] = std::array::from_fn(|i| model.k[(i, i)]);
+        if let Some(i) = k.iter().position(|v| !(*v > 0.0 && v.is_finite())) {
+            return Err(format!(
+                "the wrench model's K[{i}][{i}] = {} is not a positive stiffness",
+                k[i]
+            ));
+        }
+        Ok(Self {
+            stiffness: k,
+            damping_ratio: 1.0,
+            mass_kg: 0.004,
+            max_omega_dt: 0.5,
+        })
+    }
+
+    /// Per MJCF joint (slide x, y, z, hinge x, y, z in the plate link frame) at time step `dt`:
+    /// stiffness, damping, armature.
+    pub fn joint_params(&self, dt: f64) -> [(f64, f64, f64); 6] {
+        let k = &self.stiffness;
+        // local slide x = our −z (normal), y = y, z = x; hinges likewise.
+        let local_k = [k[2], k[1], k[0], k[5], k[4], k[3]];
+        let inertia = plate_inertia(self.mass_kg);
+        let local_i = [inertia[0], inertia[1], inertia[2]];
+        std::array::from_fn(|j| {
+            let m = if j < 3 { self.mass_kg } else { local_i[j - 3] };
+            let arm = (local_k[j] * (dt / self.max_omega_dt).powi(2) - m).max(0.0);
+            let c = 2.0 * self.damping_ratio * (local_k[j] * (m + arm)).sqrt();
+            (local_k[j], c, arm)
+        })
+    }
+}
+
+/// How the hand is built.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HandConfig {
+    /// Plate springs (all modules alike).
+    pub plate: PlateSpring,
+    /// Also put a module on the middle finger.
+    pub middle_module: bool,
+    /// Position gain of the finger servos, N·m/rad (Dynamixel XC330-class: about 3).
+    pub finger_kp: f64,
+    /// Velocity gain of the finger servos, N·m·s/rad.
+    pub finger_kv: f64,
+    /// Torque limit of the finger servos, N·m (the LEAP's effort limit 0.95).
+    pub finger_torque_limit: f64,
+    /// Position gain of the wrist (the xArm's Cartesian position control), N/m.
+    pub wrist_kp: f64,
+    /// Force limit of the wrist, N.
+    pub wrist_force_limit: f64,
+}
+
+impl HandConfig {
+    /// Defaults with the plate springs of `model`.
+    pub fn new(plate: PlateSpring) -> Self {
+        Self {
+            plate,
+            middle_module: false,
+            finger_kp: 3.0,
+            finger_kv: 0.08,
+            finger_torque_limit: 0.95,
+            wrist_kp: 3000.0,
+            wrist_force_limit: 60.0,
+        }
+    }
+}
+
+/// The LEAP joints in our actuator order: index 0–3, middle 4–7, ring 8–11, thumb 12–15, named by
+/// the LEAP motor ids (`leap_1` is index MCP flexion, see the facts file).
+pub const HAND_JOINTS: [&str; 16] = [
+    "leap_1", "leap_0", "leap_2", "leap_3", "leap_5", "leap_4", "leap_6", "leap_7", "leap_9",
+    "leap_8", "leap_10", "leap_11", "leap_12", "leap_13", "leap_14", "leap_15",
+];
+
+/// Modules by name: the plate body names are `<module>_plate`, the holder `<module>_holder`.
+pub const MODULES: [&str; 3] = ["index", "thumb", "middle"];
+
+const Q_MCP: [f64; 4] = [0.500003, 0.5, 0.5, -0.499997];
+const Q_SIDE: [f64; 4] = [0.500003, -0.5, -0.499997, 0.5];
+const Q_PIP: [f64; 4] = [0.500003, 0.5, -0.5, 0.499997];
+const ID: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
+
+/// Half-size and centre of a box given by full size and centre.
+fn bx(size: [f64; 3], centre: [f64; 3]) -> BoxGeom {
+    ([size[0] / 2.0, size[1] / 2.0, size[2] / 2.0], centre)
+}
+
+/// The chain of one long finger (index/middle/ring) up to its holder.
+fn long_finger(prefix: &str, mcp_pos: [f64; 3], dip_y: f64, joints: [&str; 4]) -> Vec<Link> {
+    let mcp_boxes = vec![
+        bx([0.02, 0.006, 0.034], [0.0, 0.018, 0.0147]),
+        bx([0.028, 0.04, 0.02], [-0.027, 0.042, 0.015]),
+        bx([0.034, 0.006, 0.02], [-0.0262, 0.02, 0.0146]),
+        bx([0.02, 0.024, 0.008], [-0.0295, 0.035, 0.029]),
+    ];
+    let dip_boxes = vec![
+        bx([0.016, 0.006, 0.026], [0.0, -0.02, 0.015]),
+        bx([0.02, 0.004, 0.034], [0.0, -0.016, 0.015]),
+        bx([0.034, 0.022, 0.026], [0.0075, -0.035, 0.015]),
+    ];
+    vec![
+        Link {
+            name: format!("{prefix}_mcp"),
+            pos: mcp_pos,
+            quat: Q_MCP,
+            joint: Some((joints[0].into(), [-0.314, 2.23])),
+            boxes: mcp_boxes,
+            mass: 0.044,
+            inertia: [1.15e-5, 7.8e-6, 1.48e-5],
+        },
+        Link {
+            name: format!("{prefix}_pip"),
+            pos: [-0.0122, 0.0381, 0.0145],
+            quat: Q_SIDE,
+            joint: Some((joints[1].into(), [-1.047, 1.047])),
+            boxes: vec![bx([0.034, 0.026, 0.022], [0.0075, -0.0002, -0.011])],
+            mass: 0.032,
+            inertia: [4.8e-6, 2.9e-6, 4.2e-6],
+        },
+        Link {
+            name: format!("{prefix}_dip"),
+            pos: [0.015, 0.0143, -0.013],
+            quat: Q_PIP,
+            joint: Some((joints[2].into(), [-0.506, 1.885])),
+            boxes: dip_boxes,
+            mass: 0.037,
+            inertia: [5.5e-6, 5.7e-6, 6.7e-6],
+        },
+        Link {
+            name: format!("{prefix}_holder"),
+            pos: [0.0, dip_y, 0.0002],
+            quat: ID,
+            joint: Some((joints[3].into(), [-0.366, 2.042])),
+            // The holder body (holder-frame x −0.0037 → 0.0112, y −0.0539 → −0.0170, z −0.0005 → 0.0295).
+            boxes: vec![bx([0.01497, 0.03688, 0.030], [0.003745, -0.03542, 0.0145])],
+            mass: 0.016,
+            inertia: [3.4e-6, 1.6e-6, 2.9e-6],
+        },
+    ]
+}
+
+/// The thumb chain up to its fingertip (which carries the thumb module's holder).
+fn thumb() -> Vec<Link> {
+    vec![
+        Link {
+            name: "thumb_base".into(),
+            pos: [-0.0693, -0.0012, -0.0216],
+            quat: [0.707109, 0.0, 0.707105, 0.0],
+            joint: Some(("leap_12".into(), [-0.349, 2.094])),
+            boxes: vec![bx([0.034, 0.026, 0.022], [0.0075, -0.0002, -0.011])],
+            mass: 0.032,
+            inertia: [4.8e-6, 2.9e-6, 4.2e-6],
+        },
+        Link {
+            name: "thumb_pip".into(),
+            pos: [0.0, 0.0143, -0.013],
+            quat: Q_PIP,
+            joint: Some(("leap_13".into(), [-0.47, 2.443])),
+            boxes: vec![bx([0.018, 0.033, 0.004], [0.0, 0.0, -0.0015])],
+            mass: 0.003,
+            inertia: [6e-7, 5.5e-7, 2.2e-7],
+        },
+        Link {
+            name: "thumb_dip".into(),
+            pos: [0.0, 0.0145, -0.017],
+            quat: [0.707109, -0.707105, 0.0, 0.0],
+            joint: Some(("leap_14".into(), [-1.2, 1.9])),
+            boxes: vec![
+                bx([0.02, 0.04, 0.024], [0.0, 0.0105, -0.014]),
+                bx([0.02, 0.004, 0.032], [0.0, 0.031, -0.015]),
+            ],
+            mass: 0.038,
+            inertia: [8.5e-6, 3.8e-6, 7.7e-6],
+        },
+        Link {
+            name: "thumb_holder".into(),
+            pos: [0.0, 0.0466, 0.0002],
+            quat: [0.000001, 0.0, 0.0, 1.0],
+            joint: Some(("leap_15".into(), [-1.34, 1.88])),
+            // Stock fingertip box and the holder body (x −0.0067 → 0.0082, y −0.0644 → −0.0275,
+            // z −0.0295 → 0.0005).
+            boxes: vec![
+                bx([0.02, 0.036, 0.024], [0.0, -0.0085, -0.015]),
+                bx([0.01497, 0.03686, 0.030], [0.000755, -0.04593, -0.0145]),
+            ],
+            mass: 0.049,
+            inertia: [2.0e-5, 4.3e-6, 1.98e-5],
+        },
+    ]
+}
+
+fn v3(v: [f64; 3]) -> String {
+    format!("{} {} {}", v[0], v[1], v[2])
+}
+
+fn v4(v: [f64; 4]) -> String {
+    format!("{} {} {} {}", v[0], v[1], v[2], v[3])
+}
+
+/// Emits the plate body of `module` at `offset` in its holder frame.
+fn plate_body(
+    out: &mut String,
+    module: &str,
+    offset: [f64; 3],
+    plate: &PlateSpring,
+    normal_range: [f64; 2],
+    dt: f64,
+) {
+    let p = plate.joint_params(dt);
+    let inertia = plate_inertia(plate.mass_kg);
+    let _ = writeln!(
+        out,
+        r#"<body name="{module}_plate" pos="{}" gravcomp="1">
+<inertial pos="0 0 0" mass="{}" diaginertia="{}"/>"#,
+        v3(offset),
+        plate.mass_kg,
+        v3(inertia)
+    );
+    let names = ["sx", "sy", "sz", "hx", "hy", "hz"];
+    let axes = ["1 0 0", "0 1 0", "0 0 1", "1 0 0", "0 1 0", "0 0 1"];
+    for j in 0..6 {
+        let (k, c, arm) = p[j];
+        let (kind, range) = if j < 3 {
+            (
+                "slide",
+                if j == 0 {
+                    normal_range
+                } else {
+                    [-0.001, 0.001]
+                },
+            )
+        } else {
+            ("hinge", [-0.1, 0.1])
+        };
+        let _ = writeln!(
+            out,
+            r#"<joint name="{module}_plate_{}" type="{kind}" axis="{}" stiffness="{k}" damping="{c}" armature="{arm}" range="{} {}" limited="true"/>"#,
+            names[j], axes[j], range[0], range[1]
+        );
+    }
+    // Ring + acrylic: local x −0.011 → 0 (outer face at −0.011), y −0.02326 → 0.01843, z ±0.015.
+    let _ = writeln!(
+        out,
+        r#"<geom name="{module}_plate_geom" type="box" size="0.0055 0.020845 0.015" pos="-0.0055 -0.002415 0" rgba="0.7 0.85 1 0.5" contype="2" conaffinity="1" friction="1 0.02 0.0001"/>
+<site name="{module}_plate_face" pos="-0.011 -0.002415 0" size="0.001"/>
+</body>"#
+    );
+}
+
+/// Emits a chain of links, nesting each in the previous; `tip` is called inside the last link.
+fn chain(out: &mut String, links: &[Link], tip: &dyn Fn(&mut String)) {
+    for l in links {
+        let _ = writeln!(
+            out,
+            r#"<body name="{}" pos="{}" quat="{}" gravcomp="1">
+<inertial pos="0 0 0" mass="{}" diaginertia="{}"/>"#,
+            l.name,
+            v3(l.pos),
+            v4(l.quat),
+            l.mass,
+            v3(l.inertia)
+        );
+        if let Some((j, r)) = &l.joint {
+            let _ = writeln!(
+                out,
+                r#"<joint name="{j}" type="hinge" axis="0 0 -1" range="{} {}" limited="true" damping="0.01" armature="0.001"/>"#,
+                r[0], r[1]
+            );
+        }
+        for (half, centre) in &l.boxes {
+            let _ = writeln!(
+                out,
+                r#"<geom type="box" size="{}" pos="{}" rgba="0.2 0.2 0.22 1" contype="2" conaffinity="1"/>"#,
+                v3(*half),
+                v3(*centre)
+            );
+        }
+    }
+    tip(out);
+    for _ in links {
+        out.push_str("</body>\n");
+    }
+}
+
+/// The hand as MJCF pieces to splice into a scene: the wrist body (for `<worldbody>`), the
+/// actuators (for `<actuator>`) and the contact exclusions (for `<contact>`).
+pub struct HandMjcf {
+    /// `<body name="wrist">…</body>` with three slide joints and the palm.
+    pub body: String,
+    /// Position actuators: `wrist_x/y/z` then the 16 LEAP joints in [`HAND_JOINTS`] order.
+    pub actuators: String,
+    /// `<exclude>` pairs between plates and their holders.
+    pub contact: String,
+}
+
+/// Builds the hand with the wrist (palm origin) at `wrist_pos` in the world, for time step `dt`.
+pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
+    let mut b = String::new();
+    let _ = writeln!(
+        b,
+        r#"<body name="wrist" pos="{}" gravcomp="1">
+<inertial pos="0 0 0" mass="0.5" diaginertia="0.001 0.001 0.001"/>
+<joint name="wrist_x" type="slide" axis="1 0 0" damping="60" range="-0.3 0.3" limited="true"/>
+<joint name="wrist_y" type="slide" axis="0 1 0" damping="60" range="-0.3 0.3" limited="true"/>
+<joint name="wrist_z" type="slide" axis="0 0 1" damping="60" range="-0.3 0.3" limited="true"/>
+<body name="palm" gravcomp="1">
+<inertial pos="-0.048 -0.036 -0.012" mass="0.237" diaginertia="0.000354 0.000261 0.000529"/>"#,
+        v3(wrist_pos)
+    );
+    let palm_boxes: [PalmBox; 8] = [
+        ([0.022, 0.026, 0.034], [-0.009, 0.008, -0.011], None),
+        ([0.022, 0.026, 0.034], [-0.009, -0.037, -0.011], None),
+        ([0.022, 0.026, 0.034], [-0.009, -0.082, -0.011], None),
+        (
+            [0.058, 0.02, 0.046],
+            [-0.066, -0.078, -0.0115],
+            Some([0.0, 0.0, -0.2967]),
+        ),
+        ([0.02, 0.12, 0.03], [-0.03, -0.035, -0.003], None),
+        ([0.024, 0.116, 0.046], [-0.048, -0.033, -0.0115], None),
+        ([0.044, 0.052, 0.046], [-0.078, -0.053, -0.0115], None),
+        ([0.044, 0.056, 0.004], [-0.078, -0.003, 0.01], None),
+    ];
+    for (size, centre, euler) in palm_boxes {
+        let e = euler.map_or(String::new(), |e| format!(r#" euler="{}""#, v3(e)));
+        let _ = writeln!(
+            b,
+            r#"<geom type="box" size="{}" pos="{}"{e} rgba="0.2 0.2 0.22 1" contype="2" conaffinity="1"/>"#,
+            v3([size[0] / 2.0, size[1] / 2.0, size[2] / 2.0]),
+            v3(centre)
+        );
+    }
+    let plate = cfg.plate.clone();
+    let plate2 = cfg.plate.clone();
+    let plate3 = cfg.plate.clone();
+    let index = long_finger(
+        "index",
+        [-0.007, 0.023, -0.0187],
+        -0.0361,
+        ["leap_1", "leap_0", "leap_2", "leap_3"],
+    );
+    chain(&mut b, &index, &move |o: &mut String| {
+        plate_body(
+            o,
+            "index",
+            [-0.0037, -0.03543, 0.0145],
+            &plate,
+            [-0.001, 0.001],
+            dt,
+        )
+    });
+    let middle = long_finger(
+        "middle",
+        [-0.0071, -0.0224, -0.0187],
+        -0.0361,
+        ["leap_5", "leap_4", "leap_6", "leap_7"],
+    );
+    let with_middle = cfg.middle_module;
+    chain(&mut b, &middle, &move |o: &mut String| {
+        if with_middle {
+            plate_body(
+                o,
+                "middle",
+                [-0.0037, -0.03543, 0.0145],
+                &plate2,
+                [-0.001, 0.001],
+                dt,
+            )
+        }
+    });
+    let ring = long_finger(
+        "ring",
+        [-0.00709, -0.0678, -0.0187],
+        -0.03609,
+        ["leap_9", "leap_8", "leap_10", "leap_11"],
+    );
+    chain(&mut b, &ring, &|_o: &mut String| {});
+    chain(&mut b, &thumb(), &move |o: &mut String| {
+        plate_body(
+            o,
+            "thumb",
+            [-0.0067, -0.04593, -0.0145],
+            &plate3,
+            [-0.001, 0.002],
+            dt,
+        )
+    });
+    b.push_str("</body>\n</body>\n");
+
+    let mut a = String::new();
+    for axis in ["x", "y", "z"] {
+        let _ = writeln!(
+            a,
+            r#"<position name="wrist_{axis}" joint="wrist_{axis}" kp="{}" forcerange="-{f} {f}" forcelimited="true" ctrlrange="-0.3 0.3" ctrllimited="true"/>"#,
+            cfg.wrist_kp,
+            f = cfg.wrist_force_limit
+        );
+    }
+    for j in HAND_JOINTS {
+        let _ = writeln!(
+            a,
+            r#"<position name="{j}" joint="{j}" kp="{}" kv="{}" forcerange="-{t} {t}" forcelimited="true"/>"#,
+            cfg.finger_kp,
+            cfg.finger_kv,
+            t = cfg.finger_torque_limit
+        );
+    }
+    let mut c = String::new();
+    for (m, holder) in [
+        ("index", "index_holder"),
+        ("thumb", "thumb_holder"),
+        ("middle", "middle_holder"),
+    ] {
+        if m != "middle" || cfg.middle_module {
+            let _ = writeln!(c, r#"<exclude body1="{m}_plate" body2="{holder}"/>"#);
+        }
+    }
+    HandMjcf {
+        body: b,
+        actuators: a,
+        contact: c,
+    }
+}

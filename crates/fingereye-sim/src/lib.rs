@@ -1,0 +1,49 @@
+//! The FingerEye digital twin: our MuJoCo model of the right LEAP Hand on a position-controlled
+//! wrist with compliant FingerEye plates, read every step as ground-truth ΔL.
+//!
+//! [`physics`] wraps MuJoCo (through `mujoco-rs`, pinned with its library release); [`hand`] writes
+//! the hand as MJCF from the LEAP facts and a wrench model's plate stiffness; [`scene`] assembles a
+//! scene and reads the plates. SI units inside (m, rad, N, s).
+
+pub mod hand;
+pub mod physics;
+pub mod scene;
+
+pub use hand::{HandConfig, PlateSpring, HAND_JOINTS, MODULES};
+pub use physics::{check_library, Model, State, MUJOCO_VERSION};
+pub use scene::{Plate, Scene, SceneConfig};
+
+/// Anything that can go wrong building or running the twin.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The loaded libmujoco is not the pinned release.
+    #[error(
+        "libmujoco {found} is loaded but this build needs {expected}: run scripts/setup.sh (it installs the \
+         pinned release into third_party/mujoco/lib)"
+    )]
+    Library {
+        /// The version loaded.
+        found: String,
+        /// The version required.
+        expected: &'static str,
+    },
+    /// MuJoCo refused the model.
+    #[error("MuJoCo could not compile the model: {0}")]
+    Model(String),
+    /// A name is not in the model.
+    #[error("the model has no {kind} named {name:?}")]
+    Name {
+        /// body, joint or actuator.
+        kind: &'static str,
+        /// The name looked up.
+        name: String,
+    },
+    /// A configuration value is out of range.
+    #[error("invalid simulation setting `{field}`: {message}")]
+    Config {
+        /// The setting.
+        field: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+}

@@ -1,0 +1,174 @@
+//! The physics engine behind a small interface: one MuJoCo model (shared, read-only) and one data
+//! per environment. Everything MuJoCo-specific stays in this file.
+
+use std::sync::Arc;
+
+use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+
+use crate::SimError;
+
+/// The MuJoCo release `mujoco-rs` is pinned to (and `scripts/setup.sh` installs).
+pub const MUJOCO_VERSION: &str = "3.17.0";
+
+/// Checks that the loaded libmujoco is the pinned release (a mismatched ABI would corrupt memory).
+pub fn check_library() -> Result<(), SimError> {
+    let found = mujoco_rs::mujoco_version();
+    if found == MUJOCO_VERSION {
+        Ok(())
+    } else {
+        Err(SimError::Library {
+            found: found.to_owned(),
+            expected: MUJOCO_VERSION,
+        })
+    }
+}
+
+/// A compiled model, shared by every environment built from it.
+#[derive(Clone)]
+pub struct Model {
+    inner: Arc<MjModel>,
+}
+
+impl Model {
+    /// Compiles an MJCF document.
+    pub fn from_mjcf(xml: &str) -> Result<Self, SimError> {
+        check_library()?;
+        let inner = MjModel::from_xml_string(xml).map_err(|e| SimError::Model(e.to_string()))?;
+        Ok(Self {
+            inner: Arc::new(inner),
+        })
+    }
+
+    /// Physics time step, s.
+    pub fn timestep(&self) -> f64 {
+        self.inner.ffi().opt.timestep
+    }
+
+    fn id(&self, kind: MjtObjBase, what: &'static str, name: &str) -> Result<usize, SimError> {
+        self.inner
+            .name_to_id(kind, name)
+            .ok_or_else(|| SimError::Name {
+                kind: what,
+                name: name.to_owned(),
+            })
+    }
+
+    /// Id of a body.
+    pub fn body(&self, name: &str) -> Result<usize, SimError> {
+        self.id(MjtObjBase::mjOBJ_BODY, "body", name)
+    }
+
+    /// Id of an actuator.
+    pub fn actuator(&self, name: &str) -> Result<usize, SimError> {
+        self.id(MjtObjBase::mjOBJ_ACTUATOR, "actuator", name)
+    }
+
+    /// Address of a 1-DoF joint's position in qpos.
+    pub fn joint_qpos(&self, name: &str) -> Result<usize, SimError> {
+        let id = self.id(MjtObjBase::mjOBJ_JOINT, "joint", name)?;
+        Ok(self.inner.jnt_qposadr()[id] as usize)
+    }
+
+    /// Address of a 1-DoF joint's velocity in qvel.
+    pub fn joint_dof(&self, name: &str) -> Result<usize, SimError> {
+        let id = self.id(MjtObjBase::mjOBJ_JOINT, "joint", name)?;
+        Ok(self.inner.jnt_dofadr()[id] as usize)
+    }
+
+    /// Number of position coordinates.
+    pub fn nq(&self) -> usize {
+        self.inner.ffi().nq as usize
+    }
+
+    /// A fresh state of this model, at its reference configuration.
+    pub fn make_data(&self) -> State {
+        let mut data = MjData::new(self.inner.clone());
+        data.forward();
+        State { data }
+    }
+}
+
+/// The simulated state of one environment.
+pub struct State {
+    data: MjData<Arc<MjModel>>,
+}
+
+impl State {
+    /// Advances `n` physics steps.
+    pub fn step(&mut self, n: usize) {
+        for _ in 0..n {
+            self.data.step();
+        }
+    }
+
+    /// Recomputes derived quantities (poses, contacts) after qpos was set.
+    pub fn forward(&mut self) {
+        self.data.forward();
+    }
+
+    /// Back to the model's reference configuration, time 0.
+    pub fn reset(&mut self) {
+        self.data.reset();
+        self.data.forward();
+    }
+
+    /// Simulation time, s.
+    pub fn time(&self) -> f64 {
+        self.data.ffi().time
+    }
+
+    /// Generalised positions.
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    /// Generalised positions, to set a configuration (call [`State::forward`] after).
+    pub fn qpos_mut(&mut self) -> &mut [f64] {
+        self.data.qpos_mut()
+    }
+
+    /// Generalised velocities.
+    pub fn qvel(&self) -> &[f64] {
+        self.data.qvel()
+    }
+
+    /// Generalised velocities, to set or zero them.
+    pub fn qvel_mut(&mut self) -> &mut [f64] {
+        self.data.qvel_mut()
+    }
+
+    /// Sets actuator `id`'s control (position target for position actuators).
+    pub fn set_ctrl(&mut self, id: usize, value: f64) {
+        if let Some(c) = self.data.ctrl_mut().get_mut(id) {
+            *c = value;
+        }
+    }
+
+    /// Actuator `id`'s current control.
+    pub fn ctrl(&self, id: usize) -> f64 {
+        self.data.ctrl().get(id).copied().unwrap_or(f64::NAN)
+    }
+
+    /// Pose of body `id` in the world (`world_from_body`).
+    pub fn body_pose(&self, id: usize) -> Isometry3<f64> {
+        let p = self.data.xpos()[id];
+        let q = self.data.xquat()[id];
+        Isometry3::from_parts(
+            Translation3::new(p[0], p[1], p[2]),
+            UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3])),
+        )
+    }
+
+    /// Applies a world-frame force (N) and torque (N·m) at body `id`'s centre of mass until changed.
+    pub fn apply_wrench(&mut self, id: usize, force: Vector3<f64>, torque: Vector3<f64>) {
+        if let Some(w) = self.data.xfrc_applied_mut().get_mut(id) {
+            *w = [force.x, force.y, force.z, torque.x, torque.y, torque.z];
+        }
+    }
+
+    /// Number of active contacts.
+    pub fn contacts(&self) -> usize {
+        self.data.ffi().ncon as usize
+    }
+}
