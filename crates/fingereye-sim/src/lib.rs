@@ -3,15 +3,20 @@
 //!
 //! [`physics`] wraps MuJoCo (through `mujoco-rs`, pinned with its library release); [`hand`] writes
 //! the hand as MJCF from the LEAP facts and a wrench model's plate stiffness; [`scene`] assembles a
-//! scene and reads the plates. SI units inside (m, rad, N, s).
+//! scene and reads the plates; [`task`] is the episode loop and rollouts; [`tasks`] the three tasks. SI units inside (m, rad, N, s).
 
 pub mod hand;
 pub mod physics;
 pub mod scene;
+pub mod task;
+pub mod tasks;
 
 pub use hand::{HandConfig, PlateSpring, HAND_JOINTS, MODULES};
 pub use physics::{check_library, Model, State, MUJOCO_VERSION};
 pub use scene::{Plate, Scene, SceneConfig};
+pub use task::{
+    build_scene, rollout_expert, run_episode, wilson_ci95, Episode, EpisodeResult, Evaluation, Policy, Task,
+};
 
 /// Anything that can go wrong building or running the twin.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,1 @@
+//! Placeholder: the coin task is being written (see tasks/mod.rs).

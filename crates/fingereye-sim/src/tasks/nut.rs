@@ -1,0 +1,1 @@
+//! Placeholder: the nut task is being written (see tasks/mod.rs).

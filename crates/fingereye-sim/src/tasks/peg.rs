@@ -1,0 +1,1 @@
+//! Placeholder: the peg task is being written (see tasks/mod.rs).
