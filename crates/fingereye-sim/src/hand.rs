@@ -44,7 +44,7 @@ pub struct PlateSpring {
     pub mass_kg: f64,
     /// Largest ω·dt allowed per plate joint (ω = √(k / (m + armature))): MuJoCo integrates joint
     /// springs explicitly, so a stiff spring on a 4 g plate needs armature to stay stable; each joint
-    /// gets just the armature that brings it to this bound (default 0.5), so soft axes keep their
+    /// gets just the armature that brings it to this bound (default 1.0, half the undamped stability limit of 2), so soft axes keep their
     /// fast response.
     pub max_omega_dt: f64,
 }
@@ -74,7 +74,7 @@ impl PlateSpring {
             stiffness: k,
             damping_ratio: 1.0,
             mass_kg: 0.004,
-            max_omega_dt: 0.5,
+            max_omega_dt: 1.0,
         })
     }
 
@@ -108,6 +108,8 @@ pub struct HandConfig {
     pub finger_kv: f64,
     /// Torque limit of the finger servos, N·m (the LEAP's effort limit 0.95).
     pub finger_torque_limit: f64,
+    /// Reflected rotor inertia of each finger servo, kg·m² (armature; default 0.001).
+    pub finger_armature: f64,
     /// Position gain of the wrist (the xArm's Cartesian position control), N/m.
     pub wrist_kp: f64,
     /// Force limit of the wrist, N.
@@ -123,6 +125,7 @@ impl HandConfig {
             finger_kp: 3.0,
             finger_kv: 0.08,
             finger_torque_limit: 0.95,
+            finger_armature: 0.001,
             wrist_kp: 3000.0,
             wrist_force_limit: 60.0,
         }
@@ -130,7 +133,9 @@ impl HandConfig {
 }
 
 /// The LEAP joints in our actuator order: index 0–3, middle 4–7, ring 8–11, thumb 12–15, named by
-/// the LEAP motor ids (`leap_1` is index MCP flexion, see the facts file).
+/// the LEAP motor ids. Within each long finger the order is MCP flexion, MCP side, PIP, DIP, which
+/// is not the motor order (`leap_0` is the index side joint, `leap_1` its flexion; see
+/// `grasp::from_motor_order` for converting motor-order poses).
 pub const HAND_JOINTS: [&str; 16] = [
     "leap_1", "leap_0", "leap_2", "leap_3", "leap_5", "leap_4", "leap_6", "leap_7", "leap_9",
     "leap_8", "leap_10", "leap_11", "leap_12", "leap_13", "leap_14", "leap_15",
@@ -312,7 +317,7 @@ fn plate_body(
 }
 
 /// Emits a chain of links, nesting each in the previous; `tip` is called inside the last link.
-fn chain(out: &mut String, links: &[Link], tip: &dyn Fn(&mut String)) {
+fn chain(out: &mut String, links: &[Link], armature: f64, tip: &dyn Fn(&mut String)) {
     for l in links {
         let _ = writeln!(
             out,
@@ -327,7 +332,7 @@ fn chain(out: &mut String, links: &[Link], tip: &dyn Fn(&mut String)) {
         if let Some((j, r)) = &l.joint {
             let _ = writeln!(
                 out,
-                r#"<joint name="{j}" type="hinge" axis="0 0 -1" range="{} {}" limited="true" damping="0.01" armature="0.001"/>"#,
+                r#"<joint name="{j}" type="hinge" axis="0 0 -1" range="{} {}" limited="true" damping="0.01" armature="{armature}"/>"#,
                 r[0], r[1]
             );
         }
@@ -403,7 +408,7 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         -0.0361,
         ["leap_1", "leap_0", "leap_2", "leap_3"],
     );
-    chain(&mut b, &index, &move |o: &mut String| {
+    chain(&mut b, &index, cfg.finger_armature, &move |o: &mut String| {
         plate_body(
             o,
             "index",
@@ -420,7 +425,7 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         ["leap_5", "leap_4", "leap_6", "leap_7"],
     );
     let with_middle = cfg.middle_module;
-    chain(&mut b, &middle, &move |o: &mut String| {
+    chain(&mut b, &middle, cfg.finger_armature, &move |o: &mut String| {
         if with_middle {
             plate_body(
                 o,
@@ -438,8 +443,8 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         -0.03609,
         ["leap_9", "leap_8", "leap_10", "leap_11"],
     );
-    chain(&mut b, &ring, &|_o: &mut String| {});
-    chain(&mut b, &thumb(), &move |o: &mut String| {
+    chain(&mut b, &ring, cfg.finger_armature, &|_o: &mut String| {});
+    chain(&mut b, &thumb(), cfg.finger_armature, &move |o: &mut String| {
         plate_body(
             o,
             "thumb",

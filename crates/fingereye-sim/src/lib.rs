@@ -5,6 +5,7 @@
 //! the hand as MJCF from the LEAP facts and a wrench model's plate stiffness; [`scene`] assembles a
 //! scene and reads the plates; [`task`] is the episode loop and rollouts; [`tasks`] the three tasks. SI units inside (m, rad, N, s).
 
+pub mod grasp;
 pub mod hand;
 pub mod physics;
 pub mod scene;

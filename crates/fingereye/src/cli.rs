@@ -24,6 +24,8 @@ pub enum Command {
     Bench(BenchArgs),
     /// Wrench model: fit it to wrench–deformation pairs, simulate pairs, or analyse its sensitivity.
     Calibrate(CalibrateArgs),
+    /// The digital twin: run a task's episodes in parallel and report the success rate.
+    Sim(SimArgs),
     /// Simulated delicate grasp: close until each FingerEye detects contact onset, then lift.
     Grasp(crate::cmd::grasp::GraspArgs),
     /// Simulate a pressed plate, run the pipeline on it and report true vs estimated deformation.
@@ -78,6 +80,8 @@ pub struct BenchArgs {
 pub enum BenchTarget {
     /// Tag detection and plate pose on a frame set with ground truth, against libapriltag.
     Sense(BenchSenseArgs),
+    /// Twin control steps per second per core for each task, against MuJoCo's Python bindings.
+    Sim(BenchSimArgs),
 }
 
 /// Arguments of `fingereye bench sense`.
@@ -241,6 +245,86 @@ pub struct CalibrateSensitivityArgs {
     pub seed: u64,
     /// Print one JSON object as the last line: delta_l_min, f_min_analytic, f_min_empirical
     /// (mm, rad, N, N·m).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub action: SimAction,
+}
+
+/// The `sim` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum SimAction {
+    /// Run episodes of a task with a policy, in parallel; print the success rate with its 95 % CI.
+    Run(SimRunArgs),
+    /// The delicate-grasp controller on the twin against soft and fragile objects.
+    Grasp(SimGraspArgs),
+}
+
+/// Arguments of `fingereye sim run`.
+#[derive(Debug, Args)]
+pub struct SimRunArgs {
+    /// Task: coin, nut or peg.
+    #[arg(long)]
+    pub task: String,
+    /// Policy: `expert` (the task's scripted expert).
+    #[arg(long, default_value = "expert")]
+    pub policy: String,
+    /// Episodes.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub episodes: u64,
+    /// Seed of the rollout (episode i is seeded from it and i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Turn the reset randomisation off.
+    #[arg(long)]
+    pub no_randomize: bool,
+    /// Wrench model whose stiffness the plates get (default: the built-in reference plate).
+    #[arg(long, value_name = "WRENCH.toml")]
+    pub plate: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Per-episode results as JSON Lines (default: runs/sim-<task>-<seed>.jsonl).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object as the last line: task, episodes, successes, success_rate, ci95.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye bench sim`.
+#[derive(Debug, Args)]
+pub struct BenchSimArgs {
+    /// Control steps timed per task.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub steps: u64,
+    /// Python interpreter with the `mujoco` package of the pinned release (`scripts/setup.sh --python`).
+    #[arg(long, default_value = "python3")]
+    pub python: String,
+}
+
+/// Arguments of `fingereye sim grasp`.
+#[derive(Debug, Args)]
+pub struct SimGraspArgs {
+    /// Objects (default: all built-in: grape, eggshell, seaweed).
+    #[arg(long, num_args = 1..)]
+    pub objects: Vec<String>,
+    /// When fingers stop.
+    #[arg(long, value_enum, default_value = "per-finger")]
+    pub policy: crate::cmd::grasp::PolicyArg,
+    /// σ of the press-depth noise, µm (default: the sensing pipeline's measured jitter).
+    #[arg(long, default_value_t = 0.15)]
+    pub noise_um: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
 }

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 
-use crate::cli::{BenchTarget, CalibrateAction, Cli, Command};
+use crate::cli::{BenchTarget, CalibrateAction, Cli, Command, SimAction};
 
 /// `println!` to stdout that returns an error (for `?`) instead of panicking when stdout is closed,
 /// e.g. by `fingereye ... | head`.
@@ -34,6 +34,7 @@ pub mod demo;
 pub mod grasp;
 pub mod layout;
 pub mod sense;
+pub mod sim;
 
 /// Runs the parsed command line. `Ok` carries the exit code of a run that completed (1 when some
 /// inputs failed but the rest was processed); `Err` is a fatal error (the binary exits with 2).
@@ -43,11 +44,16 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Sense(args) => sense::run(&args),
         Command::Bench(args) => match args.target {
             BenchTarget::Sense(args) => bench::run(&args),
+            BenchTarget::Sim(args) => sim::bench(&args),
         },
         Command::Calibrate(args) => match args.action {
             CalibrateAction::Fit(args) => calibrate::fit(&args),
             CalibrateAction::Simulate(args) => calibrate::simulate(&args),
             CalibrateAction::Sensitivity(args) => calibrate::sensitivity(&args),
+        },
+        Command::Sim(args) => match args.action {
+            SimAction::Run(args) => sim::run(&args),
+            SimAction::Grasp(args) => sim::grasp(&args),
         },
         Command::Grasp(args) => grasp::run(&args),
         Command::Demo(args) => demo::run(&args),

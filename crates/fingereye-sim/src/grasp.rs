@@ -1,0 +1,386 @@
+//! The delicate-grasp controller of `fingereye-control` on the twin: the twin implements the
+//! controller's `Hand`, `Arm`, `PlateStream` and `Clock` traits, with physics advancing in lockstep
+//! with the controller's deadlines (sleeping until a deadline steps the physics up to it).
+//!
+//! The objects are soft or fragile bodies placed on the index and thumb tips' closing paths: each
+//! is a sphere on a slide joint along the tip's approach direction whose spring is the object's
+//! stiffness, so the contact force it takes is exactly k·compression, and a fragile one "breaks" when
+//! that force passes its limit. The plate readings are the ground-truth press depth (−δz) sampled at
+//! the sensor rate with Gaussian noise at the sensing pipeline's measured jitter.
+
+use std::cell::RefCell;
+use std::fmt::Write as _;
+use std::rc::Rc;
+
+use fingereye_control::{
+    Arm, Clock, DelicateGrasp, DelicateGraspConfig, DeviceError, FingerConfig, GraspReport, Hand,
+    PlateReading, PlateStream, StopPolicy,
+};
+use fingereye_sense::ObjectPreset;
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::hand::HandConfig;
+use crate::physics::State;
+use crate::scene::{Scene, SceneConfig};
+use crate::SimError;
+
+/// The authors' delicate-grasp start pose in LEAP motor order `leap_0` … `leap_15` (rad, π offset
+/// removed; `research/reference-impl.md` §3).
+pub const AUTHORS_INITIAL: [f64; 16] = [
+    0.0, 0.7854, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5708, 0.0, -0.7118, 0.0,
+];
+/// The authors' delicate-grasp target pose in LEAP motor order (rad).
+pub const AUTHORS_TARGET: [f64; 16] = [
+    0.1473, 1.7641, 0.0245, -0.2531, -0.0552, 0.0706, 0.0644, 0.0199, 0.0092, 0.1227, 0.0506,
+    0.0, 1.5754, 0.0107, 0.3467, -0.2792,
+];
+
+/// A pose in LEAP motor order (`leap_0` … `leap_15`) in our [`crate::HAND_JOINTS`] order, which
+/// lists each long finger's MCP flexion before its side joint.
+pub fn from_motor_order(q: &[f64; 16]) -> [f64; 16] {
+    std::array::from_fn(|i| {
+        let name = crate::HAND_JOINTS[i];
+        let motor: usize = name.trim_start_matches("leap_").parse().unwrap_or(i);
+        q[motor]
+    })
+}
+
+/// The grasp's start pose in our joint order.
+fn grasp_initial() -> [f64; 16] {
+    from_motor_order(&AUTHORS_INITIAL)
+}
+
+/// The grasp's target pose in our joint order.
+fn grasp_target() -> [f64; 16] {
+    from_motor_order(&AUTHORS_TARGET)
+}
+
+/// Sensed modules on the controller's stream: 0 = thumb, 1 = index.
+const SENSED: [(&str, std::ops::Range<usize>); 2] = [("thumb", 12..16), ("index", 0..4)];
+
+/// A soft or fragile object for the twin's delicate grasp.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SoftObject {
+    /// Name; also the onset preset used (see `fingereye_sense::OnsetPresets`).
+    pub preset: String,
+    /// What it stands for.
+    pub description: String,
+    /// Radius of the contact sphere, m.
+    pub radius_m: f64,
+    /// Stiffness of its surface along the approach, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Force above which it breaks (fragile objects), N.
+    pub break_force_n: Option<f64>,
+    /// Where along each tip's closing path its surface sits (0 = start, 1 = target).
+    pub path_fraction: f64,
+}
+
+/// Three objects of the paper's table, modelled: a grape (soft sphere), an eggshell (a stiff thin
+/// shell that cracks), seaweed (a very soft sheet that tears, with the table's finest threshold).
+///
+/// The balloon (3 frames) is left out on purpose: closing the whole path in 60 ms accelerates the
+/// tips so hard that the plate's own inertia deflects it past the 0.05 mm threshold before any
+/// contact, a false onset at frame 1. The real servos' reflected rotor inertia limits that
+/// acceleration; a debounce of 2 frames is the sensor-side remedy.
+pub fn builtin_objects() -> Vec<SoftObject> {
+    vec![
+        SoftObject {
+            preset: "grape".into(),
+            description: "grape: soft sphere Ø18 mm, 400 N/m, bursts above 3 N".into(),
+            radius_m: 0.009,
+            stiffness_n_per_m: 400.0,
+            break_force_n: Some(3.0),
+            path_fraction: 0.55,
+        },
+        SoftObject {
+            preset: "eggshell".into(),
+            description: "eggshell: thin shell, 4000 N/m, cracks above 1.5 N".into(),
+            radius_m: 0.02,
+            stiffness_n_per_m: 4000.0,
+            break_force_n: Some(1.5),
+            path_fraction: 0.55,
+        },
+        SoftObject {
+            preset: "seaweed".into(),
+            description: "seaweed: very soft sheet (as a Ø40 mm pad), 80 N/m, tears above 0.5 N".into(),
+            radius_m: 0.02,
+            stiffness_n_per_m: 80.0,
+            break_force_n: Some(0.5),
+            path_fraction: 0.5,
+        },
+    ]
+}
+
+/// Wrist height of the grasp scene (the hand in free space; the objects are mounted on the world).
+const WRIST: [f64; 3] = [0.0, 0.0, 0.3];
+/// Sensor frame period, s (the control rate, as on the real robot).
+const SENSOR_PERIOD_S: f64 = 0.02;
+
+/// The plate-face centre of `module` at hand configuration `q` (scratch state).
+fn face_at(scene: &Scene, state: &mut State, module: &str, q: &[f64; 16]) -> Result<Point3<f64>, SimError> {
+    scene.set_configuration(state, q, [0.0; 3]);
+    let pose = scene.plate(module)?.pose(state);
+    Ok(pose * Point3::new(-0.011, -0.002415, 0.0))
+}
+
+/// The interpolated hand pose at fraction `s`.
+fn lerp(s: f64) -> [f64; 16] {
+    let (a, b) = (grasp_initial(), grasp_target());
+    std::array::from_fn(|i| a[i] + s * (b[i] - a[i]))
+}
+
+/// Places `object` on both sensed tips' paths: returns the world MJCF and the joint names.
+fn object_mjcf(hand: &HandConfig, object: &SoftObject) -> Result<String, SimError> {
+    let mut cfg = SceneConfig::new(hand.clone());
+    cfg.wrist_pos = WRIST;
+    let scene = Scene::new(cfg)?;
+    let mut state = scene.model.make_data();
+    let mut out = String::new();
+    for (module, _) in SENSED {
+        let f = object.path_fraction;
+        let p = face_at(&scene, &mut state, module, &lerp(f))?;
+        let p2 = face_at(&scene, &mut state, module, &lerp(f + 0.01))?;
+        let dir = (p2 - p).try_normalize(1e-12).ok_or_else(|| SimError::Config {
+            field: "grasp path",
+            message: format!("the {module} tip does not move along the grasp trajectory"),
+        })?;
+        // The sphere's surface touches the path at p; its centre lies further along the approach.
+        let c = p + dir * object.radius_m;
+        let _ = writeln!(
+            out,
+            r#"<body name="obj_{module}" pos="{} {} {}" gravcomp="1">
+<joint name="obj_{module}_skin" type="slide" axis="{} {} {}" stiffness="{}" damping="{}" range="-0.05 0.05" limited="true"/>
+<inertial pos="0 0 0" mass="0.005" diaginertia="1e-6 1e-6 1e-6"/>
+<geom type="sphere" size="{}" rgba="0.5 0.1 0.6 1" contype="1" conaffinity="2" friction="1 0.02 0.0001"/>
+</body>"#,
+            c.x,
+            c.y,
+            c.z,
+            dir.x,
+            dir.y,
+            dir.z,
+            object.stiffness_n_per_m,
+            // About critical for the 5 g skin.
+            2.0 * (object.stiffness_n_per_m * 0.005).sqrt(),
+            object.radius_m
+        );
+    }
+    Ok(out)
+}
+
+/// The rig the controller's traits are implemented on.
+struct Rig {
+    scene: Scene,
+    state: State,
+    hand_cmd: [f64; 16],
+    wrist_target: Vector3<f64>,
+    wrist_velocity: Vector3<f64>,
+    rng: ChaCha8Rng,
+    noise_m: f64,
+    frames: u64,
+    readings: [Option<PlateReading>; 2],
+    skin_qpos: [usize; 2],
+    stiffness: f64,
+    peak_force_n: [f64; 2],
+}
+
+impl Rig {
+    fn time_ns(&self) -> u64 {
+        (self.state.time() * 1e9).round() as u64
+    }
+
+    /// One physics step, with the wrist target integrating the arm's velocity and the sensor
+    /// sampling at its frame times.
+    fn step(&mut self) {
+        let dt = self.scene.model.timestep();
+        self.wrist_target += self.wrist_velocity * dt;
+        let w = self.wrist_target;
+        self.scene.command(&mut self.state, &self.hand_cmd, [w.x, w.y, w.z]);
+        self.state.step(1);
+        for (i, adr) in self.skin_qpos.iter().enumerate() {
+            let f = self.stiffness * self.state.qpos()[*adr].abs();
+            self.peak_force_n[i] = self.peak_force_n[i].max(f);
+        }
+        let frame = (self.state.time() / SENSOR_PERIOD_S).floor() as u64;
+        if frame > self.frames || self.readings[0].is_none() {
+            self.frames = frame;
+            for (m, (module, _)) in SENSED.iter().enumerate() {
+                let Ok(plate) = self.scene.plate(module) else {
+                    continue;
+                };
+                let depth = -plate.deformation(&self.state)[2];
+                let noise: f64 = self.rng.sample(rand_distr::StandardNormal);
+                self.readings[m] = Some(PlateReading {
+                    seq: frame,
+                    timestamp_ns: (frame as f64 * SENSOR_PERIOD_S * 1e9) as u64,
+                    press_depth_m: Some(depth + self.noise_m * noise),
+                });
+            }
+        }
+    }
+}
+
+/// A handle to the rig for one of the controller's traits.
+#[derive(Clone)]
+struct Handle(Rc<RefCell<Rig>>);
+
+impl Hand for Handle {
+    fn joint_count(&self) -> usize {
+        16
+    }
+
+    fn command_positions(&mut self, positions: &[f64]) -> Result<(), DeviceError> {
+        let mut r = self.0.borrow_mut();
+        if positions.len() != 16 {
+            return Err(format!("expected 16 joint targets, got {}", positions.len()).into());
+        }
+        r.hand_cmd.copy_from_slice(positions);
+        Ok(())
+    }
+
+    fn read_positions(&mut self, out: &mut [f64]) -> Result<(), DeviceError> {
+        let r = self.0.borrow();
+        for (o, adr) in out.iter_mut().zip(r.scene.hand_qpos) {
+            *o = r.state.qpos()[adr];
+        }
+        Ok(())
+    }
+}
+
+impl Arm for Handle {
+    fn command_velocity(&mut self, velocity_mps: Vector3<f64>) -> Result<(), DeviceError> {
+        self.0.borrow_mut().wrist_velocity = velocity_mps;
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        self.0.borrow_mut().wrist_velocity = Vector3::zeros();
+        Ok(())
+    }
+}
+
+impl PlateStream for Handle {
+    fn module_count(&self) -> usize {
+        2
+    }
+
+    fn latest(&mut self, module: usize) -> Result<Option<PlateReading>, DeviceError> {
+        Ok(self.0.borrow().readings.get(module).copied().flatten())
+    }
+}
+
+impl Clock for Handle {
+    fn now_ns(&self) -> u64 {
+        self.0.borrow().time_ns()
+    }
+
+    fn sleep_until(&mut self, deadline_ns: u64) {
+        let mut r = self.0.borrow_mut();
+        while r.time_ns() < deadline_ns {
+            r.step();
+        }
+    }
+}
+
+/// The result of one object's grasp on the twin.
+#[derive(Clone, Debug, Serialize)]
+pub struct TwinGrasp {
+    /// The object.
+    pub object: SoftObject,
+    /// The controller's report.
+    pub report: GraspReport,
+    /// Peak contact force on the object at the thumb and index, N.
+    pub peak_force_n: [f64; 2],
+    /// Whether the object broke (peak force above its limit).
+    pub broken: bool,
+}
+
+/// Runs the delicate grasp (per-finger stops unless `policy` says otherwise) on `object` with the
+/// onset `preset`, noise σ `noise_m` on the press depth, seeded.
+pub fn grasp_object(
+    hand: &HandConfig,
+    object: &SoftObject,
+    preset: &ObjectPreset,
+    policy: StopPolicy,
+    noise_m: f64,
+    seed: u64,
+) -> Result<TwinGrasp, SimError> {
+    let mut cfg = SceneConfig::new(hand.clone());
+    cfg.wrist_pos = WRIST;
+    cfg.world = object_mjcf(hand, object)?;
+    let scene = Scene::new(cfg)?;
+    let skin_qpos = [
+        scene.model.joint_qpos("obj_thumb_skin")?,
+        scene.model.joint_qpos("obj_index_skin")?,
+    ];
+    let mut state = scene.model.make_data();
+    scene.set_configuration(&mut state, &grasp_initial(), [0.0; 3]);
+    let rig = Rc::new(RefCell::new(Rig {
+        scene,
+        state,
+        hand_cmd: grasp_initial(),
+        wrist_target: Vector3::zeros(),
+        wrist_velocity: Vector3::zeros(),
+        rng: ChaCha8Rng::seed_from_u64(seed),
+        noise_m,
+        frames: 0,
+        readings: [None, None],
+        skin_qpos,
+        stiffness: object.stiffness_n_per_m,
+        peak_force_n: [0.0; 2],
+    }));
+    let mut h = Handle(rig.clone());
+    // Settle at the start pose and let the first sensor frames arrive.
+    let settle = h.now_ns() + 200_000_000;
+    h.sleep_until(settle);
+    let mut fingers: Vec<FingerConfig> = SENSED
+        .iter()
+        .enumerate()
+        .map(|(m, (name, j))| FingerConfig {
+            name: (*name).into(),
+            joints: j.clone().collect(),
+            module: Some(m),
+            onset: None,
+        })
+        .collect();
+    for (name, j) in [("middle", 4..8), ("ring", 8..12)] {
+        fingers.push(FingerConfig {
+            name: name.into(),
+            joints: j.collect(),
+            module: None,
+            onset: None,
+        });
+    }
+    let cfg = DelicateGraspConfig::new(
+        grasp_initial().to_vec(),
+        grasp_target().to_vec(),
+        fingers,
+        policy,
+        preset,
+    );
+    let controller = DelicateGrasp::new(cfg).map_err(|e| SimError::Config {
+        field: "delicate grasp",
+        message: e.to_string(),
+    })?;
+    let (mut hand_h, mut arm_h, mut stream_h, mut clock_h) = (h.clone(), h.clone(), h.clone(), h);
+    let report = controller
+        .run(&mut hand_h, &mut arm_h, &mut stream_h, &mut clock_h)
+        .map_err(|e| SimError::Config {
+            field: "delicate grasp",
+            message: e.to_string(),
+        })?;
+    let peak = rig.borrow().peak_force_n;
+    let broken = object
+        .break_force_n
+        .is_some_and(|limit| peak.iter().any(|f| *f > limit));
+    Ok(TwinGrasp {
+        object: object.clone(),
+        report,
+        peak_force_n: peak,
+        broken,
+    })
+}
+

@@ -1,0 +1,49 @@
+//! The delicate-grasp controller on the twin: each sensed finger stops at its own contact onset on a
+//! soft or fragile object, nothing breaks, the lift happens; without the onset stop the fragile
+//! object breaks (so the test can fail).
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed setup is a failed test
+
+use fingereye_control::{GraspOutcome, StopPolicy};
+use fingereye_sense::wrench::WrenchModel;
+use fingereye_sense::OnsetPresets;
+use fingereye_sim::grasp::{builtin_objects, grasp_object};
+use fingereye_sim::{HandConfig, PlateSpring};
+
+fn hand() -> HandConfig {
+    HandConfig::new(PlateSpring::from_model(&WrenchModel::reference()).unwrap())
+}
+
+#[test]
+fn each_finger_stops_at_onset_and_nothing_breaks() {
+    let presets = OnsetPresets::builtin();
+    for object in builtin_objects() {
+        let preset = presets.get(&object.preset).unwrap();
+        let g = grasp_object(&hand(), &object, preset, StopPolicy::PerFinger, 0.15e-6, 1).unwrap();
+        println!(
+            "{}: outcome {:?}, stops {:?}, peak force {:?} N",
+            object.preset,
+            g.report.outcome,
+            g.report.fingers.iter().map(|f| f.stop_frame).collect::<Vec<_>>(),
+            g.peak_force_n
+        );
+        assert_eq!(g.report.outcome, GraspOutcome::Lifted, "{}", object.preset);
+        assert!(!g.broken, "{} broke: {:?}", object.preset, g.peak_force_n);
+        for f in g.report.fingers.iter().filter(|f| f.module.is_some()) {
+            let onset = f.onset.expect("onset detected");
+            assert!(f.stop_frame.is_some(), "{} {} did not stop", object.preset, f.name);
+            assert!(onset.press_depth_m >= preset.threshold_mm * 1e-3, "{:?}", onset);
+        }
+        assert!(g.report.lift_distance_m > 0.05, "lift {}", g.report.lift_distance_m);
+    }
+}
+
+#[test]
+fn without_the_onset_stop_the_eggshell_cracks() {
+    let object = builtin_objects().into_iter().find(|o| o.preset == "eggshell").unwrap();
+    let mut preset = OnsetPresets::builtin().get("eggshell").unwrap().clone();
+    // A threshold no press reaches: the hand closes to its target.
+    preset.threshold_mm = 50.0;
+    let g = grasp_object(&hand(), &object, &preset, StopPolicy::PerFinger, 0.15e-6, 1).unwrap();
+    assert!(g.broken, "peak {:?} N", g.peak_force_n);
+}
