@@ -107,6 +107,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["grasp"] = grasp_section(args.seed)?;
     write_summary(&out, &json)?;
+    json["twin"] = twin_section(args.seed)?;
+    write_summary(&out, &json)?;
     outln!("\nwrote {}", out.join("summary.json").display());
     Ok(ExitCode::SUCCESS)
 }
@@ -151,6 +153,68 @@ fn grasp_section(seed: u64) -> Result<serde_json::Value> {
         runs.push(run.to_json());
     }
     Ok(serde_json::Value::Array(runs))
+}
+
+/// Section 4: the MuJoCo digital twin: the plate springs against F/k, the delicate grasp on soft
+/// and fragile objects, and an expert episode of coin standing.
+fn twin_section(seed: u64) -> Result<serde_json::Value> {
+    use fingereye_sense::wrench::WrenchModel;
+    use fingereye_sim::{HandConfig, PlateSpring, Scene, SceneConfig};
+    outln!("\n4. digital twin (MuJoCo {}: our LEAP Hand model with FingerEye plates on six virtual joints)", fingereye_sim::MUJOCO_VERSION);
+    let spring = PlateSpring::from_model(&WrenchModel::reference()).map_err(anyhow::Error::msg)?;
+    let scene = Scene::new(SceneConfig::new(HandConfig::new(spring.clone())))?;
+    let plate = scene.plate("index")?.clone();
+    let mut state = scene.model.make_data();
+    scene.set_configuration(&mut state, &[0.0; 16], [0.0; 3]);
+    state.step(250);
+    let mut settle = Vec::new();
+    for axis in 0..6 {
+        let target = if axis < 3 { 0.3e-3 } else { 0.03 };
+        let mut w = [0.0; 6];
+        w[axis] = spring.stiffness[axis] * target;
+        let rest = plate.deformation(&state);
+        for _ in 0..400 {
+            plate.apply_wrench(&mut state, &w);
+            state.step(1);
+        }
+        settle.push((plate.deformation(&state)[axis] - rest[axis]) / target);
+        plate.apply_wrench(&mut state, &[0.0; 6]);
+        state.step(400);
+    }
+    outln!(
+        "index plate under a static wrench of k·(0.3 mm | 0.03 rad) per axis: settled at {} of F/k",
+        settle.iter().map(|r| format!("{:.4}", r)).collect::<Vec<_>>().join(", ")
+    );
+    outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
+    let grasps = crate::cmd::sim::twin_grasps(&[], fingereye_control::StopPolicy::PerFinger, 0.15, seed)?;
+    crate::cmd::sim::print_twin_grasps(&grasps)?;
+    let coin = match fingereye_sim::tasks::by_name("coin") {
+        Some(task) => {
+            let scene = fingereye_sim::build_scene(task.as_ref(), HandConfig::new(spring))?;
+            let mut state = scene.model.make_data();
+            let r = fingereye_sim::run_episode(task.as_ref(), &scene, &mut state, None, seed, 0, true)?;
+            outln!(
+                "coin standing, expert, seed {seed}: {} after {} control steps ({:.1} s), final progress {:.2}",
+                if r.success { "SUCCESS" } else { "failure" },
+                r.steps,
+                r.steps as f64 * fingereye_sim::task::CONTROL_DT,
+                r.final_progress
+            );
+            serde_json::to_value(&r).context("encoding the episode")?
+        }
+        None => {
+            outln!("coin standing: not available in this build");
+            serde_json::Value::Null
+        }
+    };
+    if settle.iter().any(|r| (r - 1.0).abs() > 0.01) || grasps.iter().any(|g| g.broken) {
+        bail!("the twin is outside its bounds (plate settle {settle:?} of F/k, or an object broke)");
+    }
+    Ok(serde_json::json!({
+        "plate_settle_ratio": settle,
+        "grasps": grasps,
+        "coin_episode": coin,
+    }))
 }
 
 /// Writes `summary.json` into the run folder.

@@ -133,12 +133,23 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
         "task", "substeps", "raw Rust ctl steps/s", "raw Python ctl steps/s", "Rust/Python", "episode ctl steps/s"
     );
     let mut python_note = None;
-    for name in tasks::NAMES {
-        let Some(task) = tasks::by_name(name) else {
-            outln!("{name:<5} (not available)");
-            continue;
+    for name in std::iter::once("hand").chain(tasks::NAMES) {
+        // "hand": the hand alone over the table, so the anchor ratio exists even without tasks.
+        let task = if name == "hand" {
+            None
+        } else {
+            match tasks::by_name(name) {
+                Some(t) => Some(t),
+                None => {
+                    outln!("{name:<5} (not available)");
+                    continue;
+                }
+            }
         };
-        let scene = build_scene(task.as_ref(), hand(None)?)?;
+        let scene = match &task {
+            Some(t) => build_scene(t.as_ref(), hand(None)?)?,
+            None => fingereye_sim::Scene::new(fingereye_sim::SceneConfig::new(hand(None)?))?,
+        };
         let n_sub = substeps(&scene);
         // Raw physics: the reference configuration, controls zero, as the Python script does.
         let mut state = scene.model.make_data();
@@ -147,15 +158,20 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
         state.step(steps * n_sub);
         let rust_raw = steps as f64 / t.elapsed().as_secs_f64();
         // Our loop: expert episodes back to back until `steps` control steps are done.
-        let mut state = scene.model.make_data();
-        let (mut done, mut i) = (0usize, 0usize);
-        let t = Instant::now();
-        while done < steps {
-            let r = run_episode(task.as_ref(), &scene, &mut state, None, episode_seed(0, i), i, true)?;
-            done += r.steps;
-            i += 1;
-        }
-        let episode_rate = done as f64 / t.elapsed().as_secs_f64();
+        let episode_rate = match &task {
+            Some(task) => {
+                let mut state = scene.model.make_data();
+                let (mut done, mut i) = (0usize, 0usize);
+                let t = Instant::now();
+                while done < steps {
+                    let r = run_episode(task.as_ref(), &scene, &mut state, None, episode_seed(0, i), i, true)?;
+                    done += r.steps;
+                    i += 1;
+                }
+                Some(done as f64 / t.elapsed().as_secs_f64())
+            }
+            None => None,
+        };
         let file = dir.join(format!("{name}.xml"));
         std::fs::write(&file, scene.config.mjcf()).with_context(|| format!("writing {}", file.display()))?;
         let py = std::process::Command::new(&args.python)
@@ -191,9 +207,10 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
             }
         };
         outln!(
-            "{name:<5} {n_sub:>9} {rust_raw:>22.1} {:>22} {:>12} {episode_rate:>22.1}",
+            "{name:<5} {n_sub:>9} {rust_raw:>22.1} {:>22} {:>12} {:>22}",
             python_raw.map_or("—".to_owned(), |p| format!("{p:.1}")),
             python_raw.map_or("—".to_owned(), |p| format!("{:.2}×", rust_raw / p)),
+            episode_rate.map_or("—".to_owned(), |r| format!("{r:.1}")),
         );
     }
     if let Some(note) = python_note {
