@@ -28,9 +28,24 @@ use crate::scene::{Scene, SceneConfig};
 use crate::SimError;
 
 /// The authors' delicate-grasp start pose in LEAP motor order `leap_0` … `leap_15` (rad, π offset
-/// removed; `research/reference-impl.md` §3).
+/// removed; `research/reference-impl.md` §3 lists 0.7854 and 1.5708: π/4 and π/2 rounded).
 pub const AUTHORS_INITIAL: [f64; 16] = [
-    0.0, 0.7854, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5708, 0.0, -0.7118, 0.0,
+    0.0,
+    std::f64::consts::FRAC_PI_4,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    std::f64::consts::FRAC_PI_2,
+    0.0,
+    -0.7118,
+    0.0,
 ];
 /// The authors' delicate-grasp target pose in LEAP motor order (rad).
 pub const AUTHORS_TARGET: [f64; 16] = [

@@ -20,6 +20,8 @@ pub struct SceneConfig {
     pub world: String,
     /// Extra `<default>` classes / `<asset>` MJCF, spliced into `<asset>`.
     pub assets: String,
+    /// Extra `<contact>` MJCF (`<exclude>` pairs of task bodies).
+    pub contact: String,
 }
 
 impl SceneConfig {
@@ -31,6 +33,7 @@ impl SceneConfig {
             timestep: 0.002,
             world: String::new(),
             assets: String::new(),
+            contact: String::new(),
         }
     }
 
@@ -52,7 +55,7 @@ impl SceneConfig {
 <actuator>
 {act}</actuator>
 <contact>
-{contact}</contact>
+{contact}{extra_contact}</contact>
 </mujoco>
 "#,
             dt = self.timestep,
@@ -60,10 +63,14 @@ impl SceneConfig {
             world = self.world,
             body = hand.body,
             act = hand.actuators,
-            contact = hand.contact
+            contact = hand.contact,
+            extra_contact = self.contact
         )
     }
 }
+
+/// Centre of the plate's outer contact face in the plate link frame (outward normal local −x).
+pub const FACE_CENTRE: Vector3<f64> = Vector3::new(-0.011, -0.002415, 0.0);
 
 /// Our plate frame from the plate link frame: x = local z, y = local y, z = −local x.
 fn ours_from_local() -> Matrix3<f64> {
@@ -110,6 +117,15 @@ impl Plate {
     /// World pose of the plate link frame.
     pub fn pose(&self, state: &State) -> Isometry3<f64> {
         state.body_pose(self.plate_body)
+    }
+
+    /// The contact face: its centre and outward unit normal in the world.
+    pub fn face(&self, state: &State) -> (nalgebra::Point3<f64>, Vector3<f64>) {
+        let pose = self.pose(state);
+        (
+            pose * nalgebra::Point3::from(FACE_CENTRE),
+            pose.rotation * Vector3::new(-1.0, 0.0, 0.0),
+        )
     }
 }
 

@@ -75,7 +75,7 @@ pub trait Task: Send + Sync {
     fn expert(&self, episode: &Episode) -> Box<dyn Policy>;
 }
 
-/// The 8-D hand action of the coin and peg tasks (index leap_1, leap_0, leap_2, leap_3 and thumb
+/// The 8-D hand action of the tasks (index leap_1, leap_0, leap_2, leap_3 and thumb
 /// leap_12 … leap_15, absolute targets in rad) written into a full 16-joint target, the other
 /// fingers held at `hold`.
 pub fn hand_targets(action8: &[f64], hold: &[f64; 16]) -> [f64; 16] {
@@ -131,7 +131,9 @@ pub fn run_episode(
     randomize: bool,
 ) -> Result<EpisodeResult, SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let episode = task.reset(scene, state, &mut rng, randomize)?;
+    let mut episode = task.reset(scene, state, &mut rng, randomize)?;
+    // `reset` sees only the generator; the seed is recorded here.
+    episode.seed = seed;
     let mut policy = policy.unwrap_or_else(|| task.expert(&episode));
     let n_sub = substeps(scene);
     let (mut success_step, mut max_progress, mut last) = (None, 0.0f64, 0.0);
