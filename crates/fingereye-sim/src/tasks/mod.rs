@@ -7,6 +7,7 @@ pub mod peg;
 /// The task called `name` on the command line.
 pub fn by_name(name: &str) -> Option<Box<dyn crate::Task>> {
     match name {
+        "coin" => Some(Box::new(coin::CoinTask::default())),
         "nut" => Some(Box::new(nut::NutTask::default())),
         _ => None,
     }
