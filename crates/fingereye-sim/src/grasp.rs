@@ -49,8 +49,8 @@ pub const AUTHORS_INITIAL: [f64; 16] = [
 ];
 /// The authors' delicate-grasp target pose in LEAP motor order (rad).
 pub const AUTHORS_TARGET: [f64; 16] = [
-    0.1473, 1.7641, 0.0245, -0.2531, -0.0552, 0.0706, 0.0644, 0.0199, 0.0092, 0.1227, 0.0506,
-    0.0, 1.5754, 0.0107, 0.3467, -0.2792,
+    0.1473, 1.7641, 0.0245, -0.2531, -0.0552, 0.0706, 0.0644, 0.0199, 0.0092, 0.1227, 0.0506, 0.0,
+    1.5754, 0.0107, 0.3467, -0.2792,
 ];
 
 /// A pose in LEAP motor order (`leap_0` … `leap_15`) in our [`crate::HAND_JOINTS`] order, which
@@ -120,7 +120,8 @@ pub fn builtin_objects() -> Vec<SoftObject> {
         },
         SoftObject {
             preset: "seaweed".into(),
-            description: "seaweed: very soft sheet (as a Ø40 mm pad), 80 N/m, tears above 0.5 N".into(),
+            description: "seaweed: very soft sheet (as a Ø40 mm pad), 80 N/m, tears above 0.5 N"
+                .into(),
             radius_m: 0.02,
             stiffness_n_per_m: 80.0,
             break_force_n: Some(0.5),
@@ -135,7 +136,12 @@ const WRIST: [f64; 3] = [0.0, 0.0, 0.3];
 const SENSOR_PERIOD_S: f64 = 0.02;
 
 /// The plate-face centre of `module` at hand configuration `q` (scratch state).
-fn face_at(scene: &Scene, state: &mut State, module: &str, q: &[f64; 16]) -> Result<Point3<f64>, SimError> {
+fn face_at(
+    scene: &Scene,
+    state: &mut State,
+    module: &str,
+    q: &[f64; 16],
+) -> Result<Point3<f64>, SimError> {
     scene.set_configuration(state, q, [0.0; 3]);
     let pose = scene.plate(module)?.pose(state);
     Ok(pose * Point3::new(-0.011, -0.002415, 0.0))
@@ -158,10 +164,12 @@ fn object_mjcf(hand: &HandConfig, object: &SoftObject) -> Result<String, SimErro
         let f = object.path_fraction;
         let p = face_at(&scene, &mut state, module, &lerp(f))?;
         let p2 = face_at(&scene, &mut state, module, &lerp(f + 0.01))?;
-        let dir = (p2 - p).try_normalize(1e-12).ok_or_else(|| SimError::Config {
-            field: "grasp path",
-            message: format!("the {module} tip does not move along the grasp trajectory"),
-        })?;
+        let dir = (p2 - p)
+            .try_normalize(1e-12)
+            .ok_or_else(|| SimError::Config {
+                field: "grasp path",
+                message: format!("the {module} tip does not move along the grasp trajectory"),
+            })?;
         // The sphere's surface touches the path at p; its centre lies further along the approach.
         let c = p + dir * object.radius_m;
         let _ = writeln!(
@@ -213,7 +221,8 @@ impl Rig {
         let dt = self.scene.model.timestep();
         self.wrist_target += self.wrist_velocity * dt;
         let w = self.wrist_target;
-        self.scene.command(&mut self.state, &self.hand_cmd, [w.x, w.y, w.z]);
+        self.scene
+            .command(&mut self.state, &self.hand_cmd, [w.x, w.y, w.z]);
         self.state.step(1);
         for (i, adr) in self.skin_qpos.iter().enumerate() {
             let f = self.stiffness * self.state.qpos()[*adr].abs();
@@ -398,4 +407,3 @@ pub fn grasp_object(
         broken,
     })
 }
-

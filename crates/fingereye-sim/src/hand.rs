@@ -408,16 +408,21 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         -0.0361,
         ["leap_1", "leap_0", "leap_2", "leap_3"],
     );
-    chain(&mut b, &index, cfg.finger_armature, &move |o: &mut String| {
-        plate_body(
-            o,
-            "index",
-            [-0.0037, -0.03543, 0.0145],
-            &plate,
-            [-0.001, 0.001],
-            dt,
-        )
-    });
+    chain(
+        &mut b,
+        &index,
+        cfg.finger_armature,
+        &move |o: &mut String| {
+            plate_body(
+                o,
+                "index",
+                [-0.0037, -0.03543, 0.0145],
+                &plate,
+                [-0.001, 0.001],
+                dt,
+            )
+        },
+    );
     let middle = long_finger(
         "middle",
         [-0.0071, -0.0224, -0.0187],
@@ -425,18 +430,23 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         ["leap_5", "leap_4", "leap_6", "leap_7"],
     );
     let with_middle = cfg.middle_module;
-    chain(&mut b, &middle, cfg.finger_armature, &move |o: &mut String| {
-        if with_middle {
-            plate_body(
-                o,
-                "middle",
-                [-0.0037, -0.03543, 0.0145],
-                &plate2,
-                [-0.001, 0.001],
-                dt,
-            )
-        }
-    });
+    chain(
+        &mut b,
+        &middle,
+        cfg.finger_armature,
+        &move |o: &mut String| {
+            if with_middle {
+                plate_body(
+                    o,
+                    "middle",
+                    [-0.0037, -0.03543, 0.0145],
+                    &plate2,
+                    [-0.001, 0.001],
+                    dt,
+                )
+            }
+        },
+    );
     let ring = long_finger(
         "ring",
         [-0.00709, -0.0678, -0.0187],
@@ -444,16 +454,21 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         ["leap_9", "leap_8", "leap_10", "leap_11"],
     );
     chain(&mut b, &ring, cfg.finger_armature, &|_o: &mut String| {});
-    chain(&mut b, &thumb(), cfg.finger_armature, &move |o: &mut String| {
-        plate_body(
-            o,
-            "thumb",
-            [-0.0067, -0.04593, -0.0145],
-            &plate3,
-            [-0.001, 0.002],
-            dt,
-        )
-    });
+    chain(
+        &mut b,
+        &thumb(),
+        cfg.finger_armature,
+        &move |o: &mut String| {
+            plate_body(
+                o,
+                "thumb",
+                [-0.0067, -0.04593, -0.0145],
+                &plate3,
+                [-0.001, 0.002],
+                dt,
+            )
+        },
+    );
     b.push_str("</body>\n</body>\n");
 
     let mut a = String::new();

@@ -192,7 +192,15 @@ pub fn rollout_expert(
         .map_init(
             || scene.model.make_data(),
             |state, i| {
-                let r = run_episode(task, scene, state, None, episode_seed(seed, i), i, randomize);
+                let r = run_episode(
+                    task,
+                    scene,
+                    state,
+                    None,
+                    episode_seed(seed, i),
+                    i,
+                    randomize,
+                );
                 progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 r
             },
@@ -227,7 +235,10 @@ mod tests {
     fn wilson_interval_of_known_cases() {
         // 55 of 64: p = 0.859; the Wilson interval is about [0.754, 0.924].
         let (lo, hi) = wilson_ci95(55, 64);
-        assert!((lo - 0.7539).abs() < 2e-3 && (hi - 0.9243).abs() < 2e-3, "{lo} {hi}");
+        assert!(
+            (lo - 0.7539).abs() < 2e-3 && (hi - 0.9243).abs() < 2e-3,
+            "{lo} {hi}"
+        );
         assert_eq!(wilson_ci95(0, 0), (0.0, 1.0));
         let (lo, hi) = wilson_ci95(64, 64);
         assert!(hi == 1.0 && lo > 0.94);

@@ -24,23 +24,43 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
             "{}: outcome {:?}, stops {:?}, peak force {:?} N",
             object.preset,
             g.report.outcome,
-            g.report.fingers.iter().map(|f| f.stop_frame).collect::<Vec<_>>(),
+            g.report
+                .fingers
+                .iter()
+                .map(|f| f.stop_frame)
+                .collect::<Vec<_>>(),
             g.peak_force_n
         );
         assert_eq!(g.report.outcome, GraspOutcome::Lifted, "{}", object.preset);
         assert!(!g.broken, "{} broke: {:?}", object.preset, g.peak_force_n);
         for f in g.report.fingers.iter().filter(|f| f.module.is_some()) {
             let onset = f.onset.expect("onset detected");
-            assert!(f.stop_frame.is_some(), "{} {} did not stop", object.preset, f.name);
-            assert!(onset.press_depth_m >= preset.threshold_mm * 1e-3, "{:?}", onset);
+            assert!(
+                f.stop_frame.is_some(),
+                "{} {} did not stop",
+                object.preset,
+                f.name
+            );
+            assert!(
+                onset.press_depth_m >= preset.threshold_mm * 1e-3,
+                "{:?}",
+                onset
+            );
         }
-        assert!(g.report.lift_distance_m > 0.05, "lift {}", g.report.lift_distance_m);
+        assert!(
+            g.report.lift_distance_m > 0.05,
+            "lift {}",
+            g.report.lift_distance_m
+        );
     }
 }
 
 #[test]
 fn without_the_onset_stop_the_eggshell_cracks() {
-    let object = builtin_objects().into_iter().find(|o| o.preset == "eggshell").unwrap();
+    let object = builtin_objects()
+        .into_iter()
+        .find(|o| o.preset == "eggshell")
+        .unwrap();
     let mut preset = OnsetPresets::builtin().get("eggshell").unwrap().clone();
     // A threshold no press reaches: the hand closes to its target.
     preset.threshold_mm = 50.0;

@@ -9,6 +9,7 @@ pub fn by_name(name: &str) -> Option<Box<dyn crate::Task>> {
     match name {
         "coin" => Some(Box::new(coin::CoinTask::default())),
         "nut" => Some(Box::new(nut::NutTask::default())),
+        "peg" => Some(Box::new(peg::PegTask::default())),
         _ => None,
     }
 }

@@ -183,16 +183,22 @@ fn twin_section(seed: u64) -> Result<serde_json::Value> {
     }
     outln!(
         "index plate under a static wrench of k·(0.3 mm | 0.03 rad) per axis: settled at {} of F/k",
-        settle.iter().map(|r| format!("{:.4}", r)).collect::<Vec<_>>().join(", ")
+        settle
+            .iter()
+            .map(|r| format!("{:.4}", r))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
-    let grasps = crate::cmd::sim::twin_grasps(&[], fingereye_control::StopPolicy::PerFinger, 0.15, seed)?;
+    let grasps =
+        crate::cmd::sim::twin_grasps(&[], fingereye_control::StopPolicy::PerFinger, 0.15, seed)?;
     crate::cmd::sim::print_twin_grasps(&grasps)?;
     let coin = match fingereye_sim::tasks::by_name("coin") {
         Some(task) => {
             let scene = fingereye_sim::build_scene(task.as_ref(), HandConfig::new(spring))?;
             let mut state = scene.model.make_data();
-            let r = fingereye_sim::run_episode(task.as_ref(), &scene, &mut state, None, seed, 0, true)?;
+            let r =
+                fingereye_sim::run_episode(task.as_ref(), &scene, &mut state, None, seed, 0, true)?;
             outln!(
                 "coin standing, expert, seed {seed}: {} after {} control steps ({:.1} s), final progress {:.2}",
                 if r.success { "SUCCESS" } else { "failure" },
@@ -208,7 +214,9 @@ fn twin_section(seed: u64) -> Result<serde_json::Value> {
         }
     };
     if settle.iter().any(|r| (r - 1.0).abs() > 0.01) || grasps.iter().any(|g| g.broken) {
-        bail!("the twin is outside its bounds (plate settle {settle:?} of F/k, or an object broke)");
+        bail!(
+            "the twin is outside its bounds (plate settle {settle:?} of F/k, or an object broke)"
+        );
     }
     Ok(serde_json::json!({
         "plate_settle_ratio": settle,

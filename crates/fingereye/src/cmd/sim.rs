@@ -8,7 +8,9 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use fingereye_sense::wrench::WrenchModel;
 use fingereye_sim::task::{episode_seed, run_episode, substeps};
-use fingereye_sim::{build_scene, rollout_expert, tasks, wilson_ci95, HandConfig, PlateSpring, Task};
+use fingereye_sim::{
+    build_scene, rollout_expert, tasks, wilson_ci95, HandConfig, PlateSpring, Task,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::{BenchSimArgs, SimGraspArgs, SimRunArgs};
@@ -82,10 +84,15 @@ pub fn run(args: &SimRunArgs) -> Result<ExitCode> {
         std::fs::File::create(&out).with_context(|| format!("creating {}", out.display()))?,
     );
     for r in &results {
-        writeln!(file, "{}", serde_json::to_string(r).context("encoding a result")?)
-            .with_context(|| format!("writing {}", out.display()))?;
+        writeln!(
+            file,
+            "{}",
+            serde_json::to_string(r).context("encoding a result")?
+        )
+        .with_context(|| format!("writing {}", out.display()))?;
     }
-    file.flush().with_context(|| format!("writing {}", out.display()))?;
+    file.flush()
+        .with_context(|| format!("writing {}", out.display()))?;
     let successes = results.iter().filter(|r| r.success).count();
     let (lo, hi) = wilson_ci95(successes, n);
     let steps: usize = results.iter().map(|r| r.steps).sum();
@@ -130,7 +137,12 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
     );
     outln!(
         "{:<5} {:>9} {:>22} {:>22} {:>12} {:>22}",
-        "task", "substeps", "raw Rust ctl steps/s", "raw Python ctl steps/s", "Rust/Python", "episode ctl steps/s"
+        "task",
+        "substeps",
+        "raw Rust ctl steps/s",
+        "raw Python ctl steps/s",
+        "Rust/Python",
+        "episode ctl steps/s"
     );
     let mut python_note = None;
     for name in std::iter::once("hand").chain(tasks::NAMES) {
@@ -164,7 +176,15 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
                 let (mut done, mut i) = (0usize, 0usize);
                 let t = Instant::now();
                 while done < steps {
-                    let r = run_episode(task.as_ref(), &scene, &mut state, None, episode_seed(0, i), i, true)?;
+                    let r = run_episode(
+                        task.as_ref(),
+                        &scene,
+                        &mut state,
+                        None,
+                        episode_seed(0, i),
+                        i,
+                        true,
+                    )?;
                     done += r.steps;
                     i += 1;
                 }
@@ -173,9 +193,13 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
             None => None,
         };
         let file = dir.join(format!("{name}.xml"));
-        std::fs::write(&file, scene.config.mjcf()).with_context(|| format!("writing {}", file.display()))?;
+        std::fs::write(&file, scene.config.mjcf())
+            .with_context(|| format!("writing {}", file.display()))?;
         let py = std::process::Command::new(&args.python)
-            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../../bench/mujoco_steps.py"))
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../bench/mujoco_steps.py"
+            ))
             .arg(&file)
             .arg(steps.to_string())
             .arg(n_sub.to_string())
@@ -183,7 +207,10 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
         let python_raw = match py {
             Ok(o) if o.status.success() => {
                 let v: serde_json::Value = serde_json::from_slice(
-                    o.stdout.split(|b| *b == b'\n').find(|l| l.starts_with(b"{")).unwrap_or_default(),
+                    o.stdout
+                        .split(|b| *b == b'\n')
+                        .find(|l| l.starts_with(b"{"))
+                        .unwrap_or_default(),
                 )
                 .context("reading the Python bench's JSON")?;
                 if v["mujoco"].as_str() != Some(fingereye_sim::MUJOCO_VERSION) {
@@ -197,7 +224,10 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
             Ok(o) => {
                 python_note = Some(format!(
                     "the Python anchor failed ({}): install it with scripts/setup.sh --python",
-                    String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("no message")
+                    String::from_utf8_lossy(&o.stderr)
+                        .lines()
+                        .last()
+                        .unwrap_or("no message")
                 ));
                 None
             }
@@ -240,12 +270,18 @@ pub fn twin_grasps(
         names
             .iter()
             .map(|n| {
-                all.iter().find(|o| &o.preset == n).cloned().with_context(|| {
-                    format!(
-                        "no twin object {n:?}; objects: {}",
-                        all.iter().map(|o| o.preset.as_str()).collect::<Vec<_>>().join(", ")
-                    )
-                })
+                all.iter()
+                    .find(|o| &o.preset == n)
+                    .cloned()
+                    .with_context(|| {
+                        format!(
+                            "no twin object {n:?}; objects: {}",
+                            all.iter()
+                                .map(|o| o.preset.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )
+                    })
             })
             .collect::<Result<_>>()?
     };
@@ -253,7 +289,14 @@ pub fn twin_grasps(
         .iter()
         .map(|o| {
             let preset = presets.get(&o.preset)?;
-            Ok(grasp_object(&hand(None)?, o, preset, policy, noise_um * 1e-6, seed)?)
+            Ok(grasp_object(
+                &hand(None)?,
+                o,
+                preset,
+                policy,
+                noise_um * 1e-6,
+                seed,
+            )?)
         })
         .collect()
 }
@@ -262,7 +305,15 @@ pub fn twin_grasps(
 pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()> {
     outln!(
         "{:<9} {:>9} {:>9} {:>11} {:>11} {:>14} {:>14} {:<7} {:>6}",
-        "object", "thr mm", "frames", "thumb stop", "index stop", "thumb peak mN", "index peak mN", "outcome", "broke"
+        "object",
+        "thr mm",
+        "frames",
+        "thumb stop",
+        "index stop",
+        "thumb peak mN",
+        "index peak mN",
+        "outcome",
+        "broke"
     );
     for g in runs {
         let stop = |m: usize| {
@@ -306,8 +357,17 @@ pub fn grasp(args: &SimGraspArgs) -> Result<ExitCode> {
     let runs = twin_grasps(&args.objects, args.policy.into(), args.noise_um, args.seed)?;
     print_twin_grasps(&runs)?;
     if args.json {
-        outln!("{}", serde_json::to_string(&runs).context("encoding the results")?);
+        outln!(
+            "{}",
+            serde_json::to_string(&runs).context("encoding the results")?
+        );
     }
-    let ok = runs.iter().all(|g| !g.broken && g.report.outcome == fingereye_control::GraspOutcome::Lifted);
-    Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    let ok = runs
+        .iter()
+        .all(|g| !g.broken && g.report.outcome == fingereye_control::GraspOutcome::Lifted);
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

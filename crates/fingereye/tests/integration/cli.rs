@@ -382,14 +382,27 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
     }
 
     // Section 3, the grasp against the simulated world; section 4, the twin.
-    assert_eq!(summary["grasp"].as_array().map(Vec::len), Some(3), "{}", summary["grasp"]);
+    assert_eq!(
+        summary["grasp"].as_array().map(Vec::len),
+        Some(3),
+        "{}",
+        summary["grasp"]
+    );
     let twin = &summary["twin"];
-    let settle = twin["plate_settle_ratio"].as_array().expect("settle ratios");
+    let settle = twin["plate_settle_ratio"]
+        .as_array()
+        .expect("settle ratios");
     assert_eq!(settle.len(), 6);
     assert!(
-        settle.iter().all(|r| r.as_f64().is_some_and(|r| (r - 1.0).abs() < 0.01)),
+        settle
+            .iter()
+            .all(|r| r.as_f64().is_some_and(|r| (r - 1.0).abs() < 0.01)),
         "{twin}"
     );
     assert_eq!(twin["grasps"].as_array().map(Vec::len), Some(3));
-    assert_eq!(twin["coin_episode"]["success"].as_bool(), Some(true), "{twin}");
+    assert_eq!(
+        twin["coin_episode"]["success"].as_bool(),
+        Some(true),
+        "{twin}"
+    );
 }
