@@ -26,6 +26,8 @@ pub enum Command {
     Calibrate(CalibrateArgs),
     /// The digital twin: run a task's episodes in parallel and report the success rate.
     Sim(SimArgs),
+    /// Episode datasets: summarise or validate one.
+    Dataset(DatasetArgs),
     /// Simulated delicate grasp: close until each FingerEye detects contact onset, then lift.
     Grasp(crate::cmd::grasp::GraspArgs),
     /// Simulate a pressed plate, run the pipeline on it and report true vs estimated deformation.
@@ -327,4 +329,29 @@ pub struct SimGraspArgs {
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Arguments of `fingereye dataset`.
+#[derive(Debug, Args)]
+pub struct DatasetArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub action: DatasetAction,
+}
+
+/// The `dataset` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum DatasetAction {
+    /// Spec, cameras, arrays and episodes (with late and dropped frame counts); changes nothing on disk.
+    Info(DatasetPathArgs),
+    /// Check every array, chunk, episode end and timestamp; exit code 1 when a problem is found.
+    Validate(DatasetPathArgs),
+}
+
+/// A dataset path.
+#[derive(Debug, Args)]
+pub struct DatasetPathArgs {
+    /// The dataset folder (zarr v3).
+    #[arg(value_name = "DATASET")]
+    pub path: PathBuf,
 }

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 
-use crate::cli::{BenchTarget, CalibrateAction, Cli, Command, SimAction};
+use crate::cli::{BenchTarget, CalibrateAction, Cli, Command, DatasetAction, SimAction};
 
 /// `println!` to stdout that returns an error (for `?`) instead of panicking when stdout is closed,
 /// e.g. by `fingereye ... | head`.
@@ -30,6 +30,7 @@ macro_rules! out {
 
 pub mod bench;
 pub mod calibrate;
+pub mod dataset;
 pub mod demo;
 pub mod grasp;
 pub mod layout;
@@ -54,6 +55,10 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Sim(args) => match args.action {
             SimAction::Run(args) => sim::run(&args),
             SimAction::Grasp(args) => sim::grasp(&args),
+        },
+        Command::Dataset(args) => match args.action {
+            DatasetAction::Info(args) => dataset::info(&args),
+            DatasetAction::Validate(args) => dataset::validate(&args),
         },
         Command::Grasp(args) => grasp::run(&args),
         Command::Demo(args) => demo::run(&args),

@@ -2,4 +2,5 @@
 
 mod calibrate;
 mod cli;
+mod dataset;
 mod fuzz;

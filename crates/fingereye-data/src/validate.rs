@@ -1,0 +1,348 @@
+//! Read-only consistency check of a dataset on disk.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use zarrs::array::{data_type, Array, ArrayBytes, DataType};
+
+use crate::dataset::{
+    all_arrays, read_json, read_spec, span, zarr_path, CommitLog, OpenMarker, COMMIT_FILE,
+    OPEN_FILE,
+};
+use crate::spec::{Dtype, TIMESTAMP_KEY};
+use crate::store::AtomicStore;
+
+/// One thing wrong with a dataset.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Problem {
+    /// The root group, its spec or the commit log cannot be read.
+    #[error("not a readable fingereye dataset: {0}")]
+    NotADataset(String),
+    /// An array of the spec (or `meta/episode_ends`) is missing or unreadable.
+    #[error("missing array {key}: {reason}")]
+    MissingArray {
+        /// Zarr path (`data/...` or `meta/episode_ends`).
+        key: String,
+        /// What opening it said.
+        reason: String,
+    },
+    /// An array's dtype or per-frame shape disagrees with the spec.
+    #[error("array {key} does not match the spec: {detail}")]
+    ArrayMismatch {
+        /// Zarr path.
+        key: String,
+        /// What differs.
+        detail: String,
+    },
+    /// A chunk inside the committed frames is absent.
+    #[error("array {key}: chunk {chunk} (frames {first}..{last}) is missing")]
+    MissingChunk {
+        /// Zarr path.
+        key: String,
+        /// Chunk index along the frame axis.
+        chunk: u64,
+        /// First frame of the chunk.
+        first: u64,
+        /// One past its last frame.
+        last: u64,
+    },
+    /// A chunk inside the committed frames does not decode (truncated or corrupt file).
+    #[error("array {key}: chunk {chunk} (frames {first}..{last}) is corrupt: {error}")]
+    CorruptChunk {
+        /// Zarr path.
+        key: String,
+        /// Chunk index along the frame axis.
+        chunk: u64,
+        /// First frame of the chunk.
+        first: u64,
+        /// One past its last frame.
+        last: u64,
+        /// Decoder error.
+        error: String,
+    },
+    /// `episode_ends` is not strictly increasing (or starts at 0 or below).
+    #[error("meta/episode_ends[{index}] = {value} does not increase on the previous end {prev}")]
+    NonIncreasingEpisodeEnds {
+        /// Index into `episode_ends`.
+        index: usize,
+        /// Previous end (0 before the first).
+        prev: i64,
+        /// Offending end.
+        value: i64,
+    },
+    /// The last episode end lies beyond an array's length.
+    #[error("meta/episode_ends ends at frame {end} but array {key} has only {len} frames")]
+    EpisodeEndsOverrun {
+        /// Zarr path.
+        key: String,
+        /// Its length.
+        len: u64,
+        /// Last episode end.
+        end: u64,
+    },
+    /// The arrays do not all have the same number of frames.
+    #[error("arrays have mismatched lengths: {}", .lengths.iter().map(|(k, n)| format!("{k}={n}")).collect::<Vec<_>>().join(", "))]
+    LengthMismatch {
+        /// (zarr path, frames) of every array.
+        lengths: Vec<(String, u64)>,
+    },
+    /// `meta/episode_ends` and `meta/commit.json` disagree.
+    #[error("meta/episode_ends {stored:?} disagrees with meta/commit.json {committed:?}")]
+    EndsDisagree {
+        /// In the zarr array.
+        stored: Vec<i64>,
+        /// In the commit log.
+        committed: Vec<u64>,
+    },
+    /// Timestamps within an episode do not increase strictly.
+    #[error("episode {episode}: timestamp_ns at frame {frame} is {value}, not after the previous {prev}")]
+    NonMonotonicTimestamp {
+        /// Episode index.
+        episode: usize,
+        /// Global frame index.
+        frame: u64,
+        /// Previous timestamp.
+        prev: i64,
+        /// Offending timestamp.
+        value: i64,
+    },
+}
+
+/// Result of [`validate`].
+#[derive(Debug, Clone, Default)]
+pub struct ValidationReport {
+    /// Problems found (empty: valid).
+    pub problems: Vec<Problem>,
+    /// Notes that are not problems (e.g. an open episode that the next open will drop).
+    pub notes: Vec<String>,
+    /// Committed frames (by `meta/episode_ends`).
+    pub frames: u64,
+    /// Committed episodes.
+    pub episodes: usize,
+    /// Chunks decoded.
+    pub chunks_checked: u64,
+}
+
+impl ValidationReport {
+    /// No problems.
+    pub fn is_ok(&self) -> bool {
+        self.problems.is_empty()
+    }
+}
+
+impl std::fmt::Display for ValidationReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "{} episodes, {} frames, {} chunks decoded: {}",
+            self.episodes,
+            self.frames,
+            self.chunks_checked,
+            if self.is_ok() {
+                "valid".to_string()
+            } else {
+                format!("{} problems", self.problems.len())
+            }
+        )?;
+        for p in &self.problems {
+            writeln!(f, "  problem: {p}")?;
+        }
+        for n in &self.notes {
+            writeln!(f, "  note: {n}")?;
+        }
+        Ok(())
+    }
+}
+
+fn zarr_dtype(d: Dtype) -> DataType {
+    match d {
+        Dtype::U8 => data_type::uint8(),
+        Dtype::U16 => data_type::uint16(),
+        Dtype::I64 => data_type::int64(),
+        Dtype::F32 => data_type::float32(),
+        Dtype::F64 => data_type::float64(),
+    }
+}
+
+/// Checks the dataset at `path` without changing it: spec, commit log, every array's presence, type and
+/// length, `episode_ends`, every chunk inside the committed frames, and timestamp monotonicity.
+pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
+    let root = path.as_ref();
+    let mut r = ValidationReport::default();
+    let store = match AtomicStore::new(root) {
+        Ok(s) => Arc::new(s),
+        Err(e) => {
+            r.problems.push(Problem::NotADataset(e));
+            return r;
+        }
+    };
+    let spec = match read_spec(&store, root) {
+        Ok(s) => s,
+        Err(e) => {
+            r.problems.push(Problem::NotADataset(e.to_string()));
+            return r;
+        }
+    };
+    let log: Option<CommitLog> = match read_json(&root.join(COMMIT_FILE)) {
+        Ok(Some(l)) => Some(l),
+        Ok(None) => {
+            r.problems
+                .push(Problem::NotADataset(format!("{COMMIT_FILE} is missing")));
+            None
+        }
+        Err(e) => {
+            r.problems.push(Problem::NotADataset(e.to_string()));
+            None
+        }
+    };
+    if let Ok(Some(m)) = read_json::<OpenMarker>(&root.join(OPEN_FILE)) {
+        r.notes.push(format!(
+            "an episode starting at frame {} was left open ({} frames appended); the next open drops it",
+            m.start, m.frames_appended
+        ));
+    }
+    // episode_ends
+    let mut ends: Vec<i64> = Vec::new();
+    match Array::open(store.clone(), "/meta/episode_ends") {
+        Err(e) => r.problems.push(Problem::MissingArray {
+            key: "meta/episode_ends".into(),
+            reason: e.to_string(),
+        }),
+        Ok(a) => {
+            let n = a.shape().first().copied().unwrap_or(0);
+            if a.shape().len() != 1 || a.data_type() != &data_type::int64() {
+                r.problems.push(Problem::ArrayMismatch {
+                    key: "meta/episode_ends".into(),
+                    detail: "must be a 1-D int64 array".into(),
+                });
+            } else {
+                match a.retrieve_array_subset::<Vec<i64>>(&span(0, n)) {
+                    Ok(v) => ends = v,
+                    Err(e) => r.problems.push(Problem::CorruptChunk {
+                        key: "meta/episode_ends".into(),
+                        chunk: 0,
+                        first: 0,
+                        last: n,
+                        error: e.to_string(),
+                    }),
+                }
+            }
+        }
+    }
+    let mut prev = 0i64;
+    for (i, &e) in ends.iter().enumerate() {
+        if e <= prev {
+            r.problems.push(Problem::NonIncreasingEpisodeEnds {
+                index: i,
+                prev,
+                value: e,
+            });
+        }
+        prev = prev.max(e);
+    }
+    if let Some(log) = &log {
+        let want: Vec<i64> = log.episode_ends.iter().map(|&e| e as i64).collect();
+        if want != ends {
+            r.problems.push(Problem::EndsDisagree {
+                stored: ends.clone(),
+                committed: log.episode_ends.clone(),
+            });
+        }
+    }
+    let end = ends.last().copied().unwrap_or(0).max(0) as u64;
+    r.frames = end;
+    r.episodes = ends.len();
+    // arrays
+    let mut lengths = Vec::new();
+    let mut timestamps: Option<Vec<i64>> = None;
+    for a in all_arrays(&spec) {
+        let key = format!("data/{}", a.key);
+        let array = match Array::open(store.clone(), &zarr_path(&a.key)) {
+            Ok(x) => x,
+            Err(e) => {
+                r.problems.push(Problem::MissingArray {
+                    key,
+                    reason: e.to_string(),
+                });
+                continue;
+            }
+        };
+        let shape = array.shape().to_vec();
+        if shape.len() != a.shape.len() + 1
+            || shape[1..] != a.shape[..]
+            || array.data_type() != &zarr_dtype(a.dtype)
+        {
+            r.problems.push(Problem::ArrayMismatch {
+                key,
+                detail: format!(
+                    "stored shape {shape:?} / {}, spec [frames, {:?}] / {}",
+                    array.data_type(),
+                    a.shape,
+                    a.dtype.name()
+                ),
+            });
+            continue;
+        }
+        let len = shape[0];
+        lengths.push((key.clone(), len));
+        if len < end {
+            r.problems.push(Problem::EpisodeEndsOverrun {
+                key: key.clone(),
+                len,
+                end,
+            });
+        }
+        let upto = len.min(end);
+        let cf = array
+            .chunk_shape(&vec![0; shape.len()])
+            .map(|c| c[0].get())
+            .unwrap_or(a.chunk_frames);
+        for c in 0..upto.div_ceil(cf) {
+            let mut idx = vec![0u64; shape.len()];
+            idx[0] = c;
+            let (first, last) = (c * cf, ((c + 1) * cf).min(len));
+            match array.retrieve_chunk_if_exists::<ArrayBytes<'static>>(&idx) {
+                Ok(Some(_)) => r.chunks_checked += 1,
+                Ok(None) => r.problems.push(Problem::MissingChunk {
+                    key: key.clone(),
+                    chunk: c,
+                    first,
+                    last,
+                }),
+                Err(e) => r.problems.push(Problem::CorruptChunk {
+                    key: key.clone(),
+                    chunk: c,
+                    first,
+                    last,
+                    error: e.to_string(),
+                }),
+            }
+        }
+        if a.key == TIMESTAMP_KEY {
+            timestamps = array.retrieve_array_subset::<Vec<i64>>(&span(0, upto)).ok();
+        }
+    }
+    if lengths.windows(2).any(|w| w[0].1 != w[1].1) {
+        r.problems.push(Problem::LengthMismatch { lengths });
+    }
+    if let Some(ts) = timestamps {
+        let mut start = 0u64;
+        for (ep, &e) in ends.iter().enumerate() {
+            let e = (e.max(0) as u64).min(ts.len() as u64);
+            for f in (start + 1)..e {
+                let (p, v) = (ts[f as usize - 1], ts[f as usize]);
+                if v <= p {
+                    r.problems.push(Problem::NonMonotonicTimestamp {
+                        episode: ep,
+                        frame: f,
+                        prev: p,
+                        value: v,
+                    });
+                    break;
+                }
+            }
+            start = start.max(e);
+        }
+    }
+    r
+}

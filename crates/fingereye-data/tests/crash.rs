@@ -1,0 +1,171 @@
+//! SIGKILL during recording loses only the open episode: the test re-executes its own binary as a child
+//! recorder and kills it (`Child::kill` sends SIGKILL on Unix) at different moments.
+#![allow(clippy::unwrap_used, clippy::single_range_in_vec_init)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+use fingereye_data::{validate, Dataset, Problem};
+
+const CHILD_DIR: &str = "FE_DATA_CRASH_DIR";
+const CHILD_MODE: &str = "FE_DATA_CRASH_MODE";
+
+/// Episode `ep`'s length in the child (short after the third, so that kills often land inside commits).
+fn len_of(ep: u64) -> u64 {
+    if ep < 3 {
+        5 + 3 * ep
+    } else {
+        1 + ep % 3
+    }
+}
+
+/// Child mode only (does nothing in a normal run): records until killed.
+/// Mode `open`: 3 committed episodes, then one open episode appended to forever.
+/// Mode `commits`: commits episodes back to back forever.
+#[test]
+fn crash_child() {
+    let (Ok(dir), Ok(mode)) = (std::env::var(CHILD_DIR), std::env::var(CHILD_MODE)) else {
+        return;
+    };
+    let dir = PathBuf::from(dir);
+    let s = spec();
+    let mut ds = Dataset::create(&dir, &s).unwrap();
+    let ready = dir.with_extension("ready");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut ep = 0;
+    while Instant::now() < deadline {
+        if mode == "open" && ep == 3 {
+            let mut w = ds.begin_episode().unwrap();
+            let mut i = 0;
+            while Instant::now() < deadline {
+                w.append(&frame(&s, ep, i)).unwrap();
+                i += 1;
+                if i == 4 {
+                    std::fs::write(&ready, b"").unwrap();
+                }
+            }
+            return;
+        }
+        record(&mut ds, ep, len_of(ep));
+        ep += 1;
+        if mode == "commits" && ep == 3 {
+            std::fs::write(&ready, b"").unwrap();
+        }
+    }
+}
+
+fn run_and_kill(dir: &Path, mode: &str, delay: Duration) {
+    let ready = dir.with_extension("ready");
+    let _ = std::fs::remove_file(&ready);
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_DIR, dir)
+        .env(CHILD_MODE, mode)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !ready.exists() {
+        assert!(child.try_wait().unwrap().is_none(), "child exited early");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "child never got ready"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    std::thread::sleep(delay);
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the child must die by the signal");
+    let _ = std::fs::remove_file(&ready);
+}
+
+fn check_after_crash(dir: &Path, expect_episodes: Option<usize>) -> (usize, bool) {
+    // Committed episodes are readable and the dataset is valid even before recovery, except when the
+    // kill hit the few metadata renames inside `commit` (an open episode is then noted, and the only
+    // problems are array lengths / episode_ends between the old and new end, which open settles).
+    let report = validate(dir);
+    let in_commit = !report.is_ok();
+    if in_commit {
+        assert!(expect_episodes.is_none(), "before reopen: {report}");
+        assert!(!report.notes.is_empty(), "before reopen: {report}");
+        assert!(
+            report.problems.iter().all(|p| matches!(
+                p,
+                Problem::LengthMismatch { .. } | Problem::EndsDisagree { .. }
+            )),
+            "before reopen: {report}"
+        );
+    }
+    let ds = Dataset::open(dir).unwrap();
+    let n = ds.num_episodes();
+    if let Some(e) = expect_episodes {
+        assert_eq!(n, e, "{:?}", ds.recovery());
+    }
+    for i in 0..n {
+        assert_eq!(
+            ds.episodes()[i].end - ds.episodes()[i].start,
+            len_of(i as u64)
+        );
+        assert_episode(&ds, i, i as u64);
+    }
+    drop(ds);
+    let report = validate(dir);
+    assert!(
+        report.is_ok() && report.notes.is_empty(),
+        "after reopen: {report}"
+    );
+    // Recording goes on after recovery.
+    let mut ds = Dataset::open(dir).unwrap();
+    assert!(ds.recovery().is_clean());
+    record(&mut ds, 100, 6);
+    assert_episode(&ds, n, 100);
+    assert!(validate(dir).is_ok());
+    (n, in_commit)
+}
+
+#[test]
+fn sigkill_while_recording_loses_only_the_open_episode() {
+    for (run, delay_ms) in [0u64, 2, 5, 11, 23].into_iter().enumerate() {
+        let dir = scratch(&format!("kill-open-{run}"));
+        run_and_kill(&dir, "open", Duration::from_millis(delay_ms));
+        let ds = Dataset::open_read_only(&dir).unwrap();
+        assert_eq!(ds.num_episodes(), 3);
+        drop(ds);
+        {
+            let ds = Dataset::open(&dir).unwrap();
+            let dropped = ds
+                .recovery()
+                .dropped_episode
+                .clone()
+                .expect("the open episode is reported");
+            assert_eq!(dropped.start_frame, len_of(0) + len_of(1) + len_of(2));
+            assert!(dropped.frames_at_least >= 4, "{dropped:?}");
+            println!(
+                "run {run}: {}",
+                fingereye_data::describe_recovery(ds.recovery())
+            );
+        }
+        check_after_crash(&dir, Some(3));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn sigkill_between_and_inside_commits_keeps_every_committed_episode() {
+    let mut seen = Vec::new();
+    for (run, delay_ms) in [2u64, 20, 45, 80, 130, 190].into_iter().enumerate() {
+        let dir = scratch(&format!("kill-commits-{run}"));
+        run_and_kill(&dir, "commits", Duration::from_millis(delay_ms));
+        let (n, in_commit) = check_after_crash(&dir, None);
+        assert!(n >= 3);
+        seen.push((n, in_commit));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    println!("(episodes committed before the kill, killed inside a commit): {seen:?}");
+}

@@ -1,0 +1,367 @@
+//! Round trip, validation of corrupted datasets, frame checks and dropped-frame counting.
+#![allow(clippy::unwrap_used, clippy::single_range_in_vec_init)]
+
+mod common;
+
+use std::path::Path;
+use std::sync::Arc;
+
+use common::*;
+use fingereye_data::{
+    validate, DataError, Dataset, Dtype, Frame, FrameTiming, Problem, SpecError, Values,
+};
+use zarrs::array::Array;
+use zarrs::filesystem::FilesystemStore;
+
+/// Episodes 0, 2, 3 committed (lengths 7, 20, 13); episode 1 (9 frames) discarded.
+fn good_dataset(name: &str) -> std::path::PathBuf {
+    let dir = scratch(name);
+    let mut ds = Dataset::create(&dir, &spec()).unwrap();
+    record(&mut ds, 0, 7);
+    let s = ds.spec().clone();
+    let mut w = ds.begin_episode().unwrap();
+    for i in 0..9 {
+        w.append(&frame(&s, 1, i)).unwrap();
+    }
+    assert_eq!(w.discard().unwrap(), 9);
+    record(&mut ds, 2, 20);
+    record(&mut ds, 3, 13);
+    dir
+}
+
+#[test]
+fn round_trip_is_bit_identical() {
+    let dir = good_dataset("roundtrip");
+    for reopen in [false, true] {
+        let ds = if reopen {
+            Dataset::open(&dir).unwrap()
+        } else {
+            Dataset::open_read_only(&dir).unwrap()
+        };
+        assert!(ds.recovery().is_clean(), "{:?}", ds.recovery());
+        assert_eq!(ds.episodes(), vec![0..7, 7..27, 27..40]);
+        assert_eq!(ds.num_frames(), 40);
+        assert_eq!(ds.spec(), &spec());
+        for (index, ep) in [(0, 0), (1, 2), (2, 3)] {
+            assert_episode(&ds, index, ep);
+            let m = ds.episode_meta(index).unwrap();
+            assert_eq!((m.index, m.first_timestamp_ns), (index, ts(ep, 0)));
+            assert_eq!((m.drop_events, m.late_frames, m.dropped_frames), (0, 0, 0));
+        }
+        // A range across episodes equals the concatenation.
+        let all = ds.read_array("obs/proprio", 5..30).unwrap();
+        assert_eq!(all.shape, vec![25, 4]);
+        assert!(matches!(
+            ds.read_array("obs/proprio", 30..41),
+            Err(DataError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            ds.read_array("nope", 0..1),
+            Err(DataError::NoSuchArray(_))
+        ));
+    }
+    let mut ro = Dataset::open_read_only(&dir).unwrap();
+    let summary = ro.summary();
+    assert!(
+        summary.contains("3 episodes, 40 frames") && summary.contains("data/obs/proprio f32 [4]"),
+        "{summary}"
+    );
+    assert!(matches!(ro.begin_episode(), Err(DataError::ReadOnly)));
+    let report = validate(&dir);
+    assert!(report.is_ok(), "{report}");
+    assert_eq!((report.episodes, report.frames), (3, 40));
+    // The stored layout is the Diffusion-Policy one.
+    assert!(dir.join("meta/episode_ends/zarr.json").is_file());
+    assert!(dir.join("data/obs/tip_index/rgb/c/39/0/0/0").is_file());
+    assert!(
+        !dir.join("data/obs/tip_index/rgb/c/40").exists(),
+        "discarded frames must leave no chunks"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn zarr_array(dir: &Path, path: &str) -> Array<FilesystemStore> {
+    Array::open(Arc::new(FilesystemStore::new(dir).unwrap()), path).unwrap()
+}
+
+fn set_ends(dir: &Path, ends: &[i64]) {
+    let mut a = zarr_array(dir, "/meta/episode_ends");
+    a.set_shape(vec![ends.len() as u64]).unwrap();
+    a.store_array_subset(&[0..ends.len() as u64], ends).unwrap();
+    a.store_metadata().unwrap();
+}
+
+fn problems(dir: &Path) -> Vec<Problem> {
+    let r = validate(dir);
+    println!("{r}");
+    r.problems
+}
+
+#[test]
+fn validate_names_each_corruption() {
+    // Truncated chunk.
+    let dir = good_dataset("truncated");
+    let chunk = dir.join("data/obs/tip_index/rgb/c/3/0/0/0");
+    let bytes = std::fs::read(&chunk).unwrap();
+    std::fs::write(&chunk, &bytes[..bytes.len() / 2]).unwrap();
+    let p = problems(&dir);
+    assert!(
+        p.iter()
+            .any(|x| matches!(x, Problem::CorruptChunk { key, chunk: 3, .. } if key == "data/obs/tip_index/rgb")),
+        "{p:?}"
+    );
+    assert_eq!(p.len(), 1, "{p:?}");
+    assert!(p[0].to_string().contains("data/obs/tip_index/rgb: chunk 3"));
+    // A missing chunk file.
+    std::fs::remove_file(dir.join("data/obs/counter/c/2/0")).unwrap();
+    let p = problems(&dir);
+    assert!(
+        p.iter()
+            .any(|x| matches!(x, Problem::MissingChunk { key, chunk: 2, .. } if key == "data/obs/counter")),
+        "{p:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // Missing array.
+    let dir = good_dataset("missing");
+    std::fs::remove_dir_all(dir.join("data/action")).unwrap();
+    let p = problems(&dir);
+    assert!(
+        matches!(&p[..], [Problem::MissingArray { key, .. }] if key == "data/action"),
+        "{p:?}"
+    );
+    assert!(p[0].to_string().starts_with("missing array data/action"));
+    assert!(Dataset::open(&dir).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // episode_ends that overruns the arrays.
+    let dir = good_dataset("overrun");
+    set_ends(&dir, &[7, 27, 100]);
+    let p = problems(&dir);
+    assert!(
+        p.iter()
+            .any(|x| matches!(x, Problem::EpisodeEndsOverrun { key, len: 40, end: 100 } if key == "data/action")),
+        "{p:?}"
+    );
+    assert!(p.iter().any(|x| matches!(x, Problem::EndsDisagree { .. })));
+    // Non-increasing episode_ends.
+    set_ends(&dir, &[7, 5, 40]);
+    let p = problems(&dir);
+    assert!(
+        p.iter().any(|x| matches!(
+            x,
+            Problem::NonIncreasingEpisodeEnds {
+                index: 1,
+                prev: 7,
+                value: 5
+            }
+        )),
+        "{p:?}"
+    );
+    // Open repairs episode_ends from the commit log.
+    let ds = Dataset::open(&dir).unwrap();
+    assert!(ds.recovery().rewrote_episode_ends);
+    drop(ds);
+    assert!(validate(&dir).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // Mismatched lengths: one array's stored shape cut to 30 frames.
+    let dir = good_dataset("lengths");
+    let meta = dir.join("data/obs/proprio/zarr.json");
+    let mut json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&meta).unwrap()).unwrap();
+    json["shape"][0] = 30.into();
+    std::fs::write(&meta, serde_json::to_vec(&json).unwrap()).unwrap();
+    let p = problems(&dir);
+    let lm = p
+        .iter()
+        .find(|x| matches!(x, Problem::LengthMismatch { .. }))
+        .unwrap();
+    assert!(lm.to_string().contains("data/obs/proprio=30"), "{lm}");
+    assert!(lm.to_string().contains("data/action=40"), "{lm}");
+    assert!(p
+        .iter()
+        .any(|x| matches!(x, Problem::EpisodeEndsOverrun { key, len: 30, .. } if key == "data/obs/proprio")));
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // Non-monotonic timestamps inside episode 1 (global frame 10).
+    let dir = good_dataset("timestamps");
+    let a = zarr_array(&dir, "/data/timestamp_ns");
+    a.store_array_subset(&[10..11], &[ts(2, 1)][..]).unwrap();
+    let p = problems(&dir);
+    assert!(
+        matches!(
+            &p[..],
+            [Problem::NonMonotonicTimestamp {
+                episode: 1,
+                frame: 10,
+                ..
+            }]
+        ),
+        "{p:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn frames_are_checked_and_errors_name_the_key() {
+    let dir = scratch("frames");
+    let s = spec();
+    let mut ds = Dataset::create(&dir, &s).unwrap();
+    let mut w = ds.begin_episode().unwrap();
+    let good = frame(&s, 0, 0);
+    let mut f = good.clone();
+    f.values.remove("action");
+    assert!(matches!(w.append(&f), Err(DataError::MissingKey(k)) if k == "action"));
+    let f = good.clone().with("extra", vec![1u8]);
+    assert!(matches!(w.append(&f), Err(DataError::UnknownKey(k)) if k == "extra"));
+    let f = good.clone().with("timestamp_ns", vec![1i64]);
+    assert!(matches!(w.append(&f), Err(DataError::UnknownKey(k)) if k == "timestamp_ns"));
+    let f = good.clone().with("obs/proprio", vec![0.0f64; 4]);
+    let e = w.append(&f).unwrap_err();
+    assert!(
+        matches!(&e, DataError::DtypeMismatch { key, expected: Dtype::F32, got: Dtype::F64 } if key == "obs/proprio")
+    );
+    let f = good.clone().with("obs/proprio", vec![0.0f32; 5]);
+    let e = w.append(&f).unwrap_err();
+    assert!(
+        e.to_string().contains("\"obs/proprio\" takes 4 elements"),
+        "{e}"
+    );
+    assert_eq!(w.len(), 0, "rejected frames are not appended");
+    w.append(&good).unwrap();
+    let mut same = frame(&s, 0, 1);
+    same.timestamp_ns = good.timestamp_ns;
+    assert!(matches!(
+        w.append(&same),
+        Err(DataError::NonIncreasingTimestamp { .. })
+    ));
+    w.append(&frame(&s, 0, 1)).unwrap();
+    w.commit().unwrap();
+    assert!(matches!(
+        ds.begin_episode().unwrap().commit(),
+        Err(DataError::EmptyEpisode)
+    ));
+    assert_eq!(ds.num_episodes(), 1);
+    assert!(validate(&dir).is_ok());
+    assert!(matches!(
+        Dataset::create(&dir, &s),
+        Err(DataError::Exists(_))
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn spec_errors_are_precise() {
+    let check = |f: &dyn Fn(&mut fingereye_data::DatasetSpec)| {
+        let mut s = spec();
+        f(&mut s);
+        s.validate().unwrap_err()
+    };
+    assert!(matches!(
+        check(&|s| s.arrays[2].names.pop().map(|_| ()).unwrap()),
+        SpecError::NamesLength {
+            names: 3,
+            elements: 4,
+            ..
+        }
+    ));
+    assert!(matches!(
+        check(&|s| s.arrays.push(s.arrays[2].clone())),
+        SpecError::KeyCollision { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.arrays[2].key = "obs/plate".into()),
+        SpecError::KeyCollision { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.arrays[3].shape = vec![0]),
+        SpecError::ZeroSize { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.arrays[3].chunk_frames = 0),
+        SpecError::ZeroSize {
+            what: "chunk_frames",
+            ..
+        }
+    ));
+    assert!(matches!(
+        check(&|s| s.arrays[3].key = "timestamp_ns".into()),
+        SpecError::BadKey { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.arrays[3].key = "obs//x".into()),
+        SpecError::BadKey { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.cameras[0].width = 31),
+        SpecError::CameraShape { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.cameras[1].intrinsics.fx = f64::NAN),
+        SpecError::BadCamera { .. }
+    ));
+    assert!(matches!(
+        check(&|s| s.cameras.push(s.cameras[0].clone())),
+        SpecError::DuplicateCamera(_)
+    ));
+    assert!(matches!(
+        check(&|s| s.record_rate_hz = 0.0),
+        SpecError::Rate { .. }
+    ));
+    let dir = scratch("badspec");
+    let mut bad = spec();
+    bad.arrays[0].shape = vec![24, 0, 3];
+    assert!(matches!(
+        Dataset::create(&dir, &bad),
+        Err(DataError::Spec(_))
+    ));
+}
+
+#[test]
+fn dropped_and_late_frames_are_counted() {
+    let dir = scratch("drops");
+    let s = spec();
+    let mut ds = Dataset::create(&dir, &s).unwrap();
+    let mut w = ds.begin_episode().unwrap();
+    let ms = 1_000_000i64;
+    let times = [0, 100, 200, 330, 700, 800, 1000, 1100];
+    let want = [
+        FrameTiming::OnTime,
+        FrameTiming::OnTime,
+        FrameTiming::OnTime,
+        FrameTiming::Late,
+        FrameTiming::AfterDrop(3),
+        FrameTiming::OnTime,
+        FrameTiming::AfterDrop(1),
+        FrameTiming::OnTime,
+    ];
+    for (i, (&t, &expected)) in times.iter().zip(&want).enumerate() {
+        let mut f: Frame = frame(&s, 0, i as u64);
+        f.timestamp_ns = t * ms;
+        assert_eq!(w.append(&f).unwrap(), expected, "frame {i}");
+    }
+    assert_eq!(w.timing_counts(), (1, 2, 4));
+    w.set_attr("success", serde_json::json!(true));
+    let m = w.commit().unwrap();
+    assert_eq!(
+        (
+            m.late_frames,
+            m.drop_events,
+            m.dropped_frames,
+            m.max_interval_ns
+        ),
+        (1, 2, 4, 370 * ms)
+    );
+    let ds = Dataset::open(&dir).unwrap();
+    let m = ds.episode_meta(0).unwrap();
+    assert_eq!((m.late_frames, m.drop_events, m.dropped_frames), (1, 2, 4));
+    assert_eq!(m.attrs["success"], serde_json::json!(true));
+    // Nothing was filled in: 8 frames stored, timestamps as given.
+    let t = ds.read_episode("timestamp_ns", 0).unwrap();
+    assert_eq!(
+        t.values,
+        Values::I64(times.iter().map(|t| t * ms).collect())
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
