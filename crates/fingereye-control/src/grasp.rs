@@ -55,6 +55,26 @@ pub struct FingerConfig {
     pub onset: Option<OnsetConfig>,
 }
 
+/// The LEAP Hand's four fingers as joint groups (index 0–3, middle 4–7, ring 8–11, thumb 12–15),
+/// the thumb and index sensed as modules 0 and 1 and the others unsensed; onset settings come from
+/// a preset ([`DelicateGraspConfig::new`]).
+pub fn leap_fingers() -> Vec<FingerConfig> {
+    [
+        ("thumb", 12..16, Some(0)),
+        ("index", 0..4, Some(1)),
+        ("middle", 4..8, None),
+        ("ring", 8..12, None),
+    ]
+    .into_iter()
+    .map(|(name, joints, module)| FingerConfig {
+        name: name.into(),
+        joints: joints.collect(),
+        module,
+        onset: None,
+    })
+    .collect()
+}
+
 fn default_lift_velocity() -> [f64; 3] {
     [0.0, 0.0, 0.03]
 }

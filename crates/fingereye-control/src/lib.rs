@@ -11,8 +11,8 @@ pub mod sim;
 pub mod traits;
 
 pub use grasp::{
-    DelicateGrasp, DelicateGraspConfig, FingerConfig, FingerReport, GraspOutcome, GraspReport,
-    StopPolicy,
+    leap_fingers, DelicateGrasp, DelicateGraspConfig, FingerConfig, FingerReport, GraspOutcome,
+    GraspReport, StopPolicy,
 };
 pub use schedule::{DeadlineScheduler, LoopStats, Tick};
 pub use traits::{

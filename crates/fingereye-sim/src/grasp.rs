@@ -13,8 +13,8 @@ use std::fmt::Write as _;
 use std::rc::Rc;
 
 use fingereye_control::{
-    Arm, Clock, DelicateGrasp, DelicateGraspConfig, DeviceError, FingerConfig, GraspReport, Hand,
-    PlateReading, PlateStream, StopPolicy,
+    Arm, Clock, DelicateGrasp, DelicateGraspConfig, DeviceError, GraspReport, Hand, PlateReading,
+    PlateStream, StopPolicy,
 };
 use fingereye_sense::ObjectPreset;
 use nalgebra::{Point3, Vector3};
@@ -360,24 +360,7 @@ pub fn grasp_object(
     // Settle at the start pose and let the first sensor frames arrive.
     let settle = h.now_ns() + 200_000_000;
     h.sleep_until(settle);
-    let mut fingers: Vec<FingerConfig> = SENSED
-        .iter()
-        .enumerate()
-        .map(|(m, (name, j))| FingerConfig {
-            name: (*name).into(),
-            joints: j.clone().collect(),
-            module: Some(m),
-            onset: None,
-        })
-        .collect();
-    for (name, j) in [("middle", 4..8), ("ring", 8..12)] {
-        fingers.push(FingerConfig {
-            name: name.into(),
-            joints: j.collect(),
-            module: None,
-            onset: None,
-        });
-    }
+    let fingers = fingereye_control::leap_fingers();
     let cfg = DelicateGraspConfig::new(
         grasp_initial().to_vec(),
         grasp_target().to_vec(),

@@ -87,6 +87,14 @@ pub fn hand_targets(action8: &[f64], hold: &[f64; 16]) -> [f64; 16] {
     q
 }
 
+/// Names of the 8-D hand action's joints, in order (see [`hand_targets`]).
+pub fn hand_action_names() -> Vec<String> {
+    [0, 1, 2, 3, 12, 13, 14, 15]
+        .iter()
+        .map(|&i| crate::HAND_JOINTS[i].to_owned())
+        .collect()
+}
+
 /// The 8 actuated joints of a 16-joint vector (inverse of [`hand_targets`]).
 pub fn hand_action(q: &[f64; 16]) -> [f64; 8] {
     [q[0], q[1], q[2], q[3], q[12], q[13], q[14], q[15]]

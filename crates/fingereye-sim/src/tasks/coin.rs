@@ -194,12 +194,7 @@ impl Task for CoinTask {
     }
 
     fn action_names(&self) -> Vec<String> {
-        [
-            "leap_1", "leap_0", "leap_2", "leap_3", "leap_12", "leap_13", "leap_14", "leap_15",
-        ]
-        .iter()
-        .map(|s| (*s).to_owned())
-        .collect()
+        crate::task::hand_action_names()
     }
 
     fn param_names(&self) -> Vec<&'static str> {

@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use fingereye_control::sim::{SimConfig, SimFinger, SimFingerState, SimObject, SimWorld};
 use fingereye_control::{
-    DelicateGrasp, DelicateGraspConfig, FingerConfig, GraspOutcome, GraspReport, LoopStats,
-    MonotonicClock, StopPolicy,
+    DelicateGrasp, DelicateGraspConfig, GraspOutcome, GraspReport, LoopStats, MonotonicClock,
+    StopPolicy,
 };
 use fingereye_sense::{ObjectPreset, OnsetPresets};
 
@@ -214,24 +214,7 @@ pub fn simulate(preset: &ObjectPreset, scene: &GraspScene) -> Result<GraspRun> {
     );
 
     let sensed = [("thumb", 12..16), ("index", 0..4)];
-    let mut fingers: Vec<FingerConfig> = sensed
-        .iter()
-        .enumerate()
-        .map(|(m, (name, j))| FingerConfig {
-            name: (*name).into(),
-            joints: j.clone().collect(),
-            module: Some(m),
-            onset: None,
-        })
-        .collect();
-    for (name, j) in [("middle", 4..8), ("ring", 8..12)] {
-        fingers.push(FingerConfig {
-            name: name.into(),
-            joints: j.collect(),
-            module: None,
-            onset: None,
-        });
-    }
+    let fingers = fingereye_control::leap_fingers();
     let cfg = DelicateGraspConfig::new(
         INITIAL.to_vec(),
         TARGET.to_vec(),
