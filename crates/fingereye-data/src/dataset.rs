@@ -123,6 +123,9 @@ pub enum DataError {
     /// Asking for an episode that does not exist.
     #[error("no episode {0}")]
     NoSuchEpisode(usize),
+    /// An invalid split, normaliser or window-sampling request.
+    #[error("training data: {0}")]
+    Sampling(String),
 }
 
 /// Result with [`DataError`].

@@ -6,8 +6,12 @@
 //! go into chunks beyond the committed end while the stored array shapes stay at the committed end; commit
 //! stores the new shapes and then atomically replaces `meta/commit.json` (the commit point); open drops
 //! anything beyond it.
+//!
+//! Training data access ([`sampler`]): episode train/validation split, normalisers fitted on the training
+//! split, and (observation at t, action chunk t..t+T_p−1) windows padded by repeating the last action.
 
 pub mod dataset;
+pub mod sampler;
 pub mod spec;
 mod store;
 pub mod validate;
@@ -16,6 +20,10 @@ pub mod values;
 pub use dataset::{
     describe_recovery, timestamp_spec, DataError, Dataset, DroppedEpisode, EpisodeMeta,
     EpisodeWriter, FrameTiming, Recovery,
+};
+pub use sampler::{
+    EpisodeSplit, Normalizer, Normalizers, SplitConfig, Window, WindowSampler, MIN_STD,
+    NORMALIZERS_FILE,
 };
 pub use spec::{
     ArraySpec, CameraRole, CameraSpec, DatasetSpec, Dtype, Intrinsics, SpecError, FORMAT_VERSION,
