@@ -114,6 +114,16 @@ impl Plate {
         state.apply_wrench(self.plate_body, f, t);
     }
 
+    /// Holds `wrench` (our plate frame) on the plate for `steps` physics steps, re-applying it each
+    /// step in the plate's current frame (the plate rotates under torque), then releases it.
+    pub fn hold_wrench(&self, state: &mut State, wrench: &[f64; 6], steps: usize) {
+        for _ in 0..steps {
+            self.apply_wrench(state, wrench);
+            state.step(1);
+        }
+        self.apply_wrench(state, &[0.0; 6]);
+    }
+
     /// World pose of the plate link frame.
     pub fn pose(&self, state: &State) -> Isometry3<f64> {
         state.body_pose(self.plate_body)

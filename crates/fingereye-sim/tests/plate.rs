@@ -27,11 +27,7 @@ fn static_wrench_settles_at_f_over_k_on_every_axis() {
             let mut w = [0.0; 6];
             w[axis] = k * target;
             let rest = plate.deformation(&state);
-            for _ in 0..400 {
-                // Re-applied every step in the plate's current frame (it rotates under torque).
-                plate.apply_wrench(&mut state, &w);
-                state.step(1);
-            }
+            plate.hold_wrench(&mut state, &w, 400);
             let d = plate.deformation(&state);
             let moved = d[axis] - rest[axis];
             assert!(
@@ -39,7 +35,6 @@ fn static_wrench_settles_at_f_over_k_on_every_axis() {
                 "{} axis {axis}: moved {moved:e}, F/k {target:e}",
                 plate.module
             );
-            plate.apply_wrench(&mut state, &[0.0; 6]);
             state.step(400);
         }
     }
@@ -94,10 +89,7 @@ fn simulated_calibration_recovers_the_plate_stiffness() {
             let s = (i + 1) as f64 / per_axis as f64;
             let mut w = [0.0; 6];
             w[a] = full * (2.0 * std::f64::consts::PI * s).sin();
-            for _ in 0..20 {
-                plate.apply_wrench(&mut state, &w);
-                state.step(1);
-            }
+            plate.hold_wrench(&mut state, &w, 20);
             let d = plate.deformation(&state);
             pairs.push(CalibrationPair {
                 axis: *axis,

@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
-use crate::demo::{all_tags_inside, demo_camera, nominal_pose};
+use crate::demo::{demo_camera, nearest_distance, nominal_pose};
 use crate::load::Board;
 use crate::report::median;
 use crate::sensing::Session;
@@ -225,20 +225,10 @@ fn isometry(dl: &[f64; 6]) -> Isometry3<f64> {
     )
 }
 
-/// The nearest plate distance (10–30 mm, 0.5 mm steps) at which every tag stays in view at every pose.
+/// The nearest plate distance from 10 mm at which every tag stays in view at every pose.
 fn choose_distance(camera: &CameraModel, board: &Board, deformations: &[[f64; 6]]) -> Result<f64> {
-    for step in 0..=40 {
-        let d = 0.010 + 0.5e-3 * f64::from(step);
-        let reference = nominal_pose(d);
-        if all_tags_inside(camera, board, &reference, 4.0)
-            && deformations
-                .iter()
-                .all(|dl| all_tags_inside(camera, board, &(reference * isometry(dl)), 4.0))
-        {
-            return Ok(d);
-        }
-    }
-    bail!("no plate distance up to 30 mm keeps every tag in view over the load trial")
+    let poses: Vec<Isometry3<f64>> = deformations.iter().map(isometry).collect();
+    nearest_distance(camera, board, 0.010, &poses)
 }
 
 /// Renders frames `poses[i]` with seeds `seed0 + i`, spread over the machine's cores.

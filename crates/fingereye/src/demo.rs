@@ -143,26 +143,39 @@ pub fn all_tags_inside(
         })
 }
 
-/// The nearest distance (from `cfg.min_distance_m`, in 0.5 mm steps up to 30 mm) at which every tag is
-/// in view with a 4 px margin at the nominal pose and at every press frame.
-pub fn choose_distance(camera: &CameraModel, board: &Board, cfg: &DemoConfig) -> Result<f64> {
+/// The nearest distance (from `min_distance_m`, in 0.5 mm steps, up to 20 mm further) at which every
+/// tag is in view with a 4 px margin at the nominal pose and at every deformation
+/// (`reference_from_plate`) of `deformations`.
+pub fn nearest_distance(
+    camera: &CameraModel,
+    board: &Board,
+    min_distance_m: f64,
+    deformations: &[Isometry3<f64>],
+) -> Result<f64> {
     for step in 0..=40 {
-        let d = cfg.min_distance_m + 0.5e-3 * f64::from(step);
+        let d = min_distance_m + 0.5e-3 * f64::from(step);
         let reference = nominal_pose(d);
-        let ok = all_tags_inside(camera, board, &reference, 4.0)
-            && (0..cfg.press_frames).all(|k| {
-                all_tags_inside(
-                    camera,
-                    board,
-                    &(reference * press_deformation(cfg, k).isometry()),
-                    4.0,
-                )
-            });
-        if ok {
+        if all_tags_inside(camera, board, &reference, 4.0)
+            && deformations
+                .iter()
+                .all(|dl| all_tags_inside(camera, board, &(reference * dl), 4.0))
+        {
             return Ok(d);
         }
     }
-    bail!("no plate distance up to 30 mm keeps every tag in view")
+    bail!(
+        "no plate distance from {:.1} to {:.1} mm keeps every tag in view",
+        min_distance_m * 1e3,
+        (min_distance_m + 0.02) * 1e3
+    )
+}
+
+/// [`nearest_distance`] over the demo's press sequence.
+pub fn choose_distance(camera: &CameraModel, board: &Board, cfg: &DemoConfig) -> Result<f64> {
+    let presses: Vec<Isometry3<f64>> = (0..cfg.press_frames)
+        .map(|k| press_deformation(cfg, k).isometry())
+        .collect();
+    nearest_distance(camera, board, cfg.min_distance_m, &presses)
 }
 
 /// The rendering options of one frame: default print and background, the configured blur and noise,

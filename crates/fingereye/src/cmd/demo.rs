@@ -173,12 +173,8 @@ fn twin_section(seed: u64) -> Result<serde_json::Value> {
         let mut w = [0.0; 6];
         w[axis] = spring.stiffness[axis] * target;
         let rest = plate.deformation(&state);
-        for _ in 0..400 {
-            plate.apply_wrench(&mut state, &w);
-            state.step(1);
-        }
+        plate.hold_wrench(&mut state, &w, 400);
         settle.push((plate.deformation(&state)[axis] - rest[axis]) / target);
-        plate.apply_wrench(&mut state, &[0.0; 6]);
         state.step(400);
     }
     outln!(

@@ -1,7 +1,6 @@
 //! `fingereye grasp`: the delicate-grasp controller (contact-onset stop and lift) in real time against
 //! the simulated world, with an object preset.
 
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -15,16 +14,10 @@ use fingereye_sense::{ObjectPreset, OnsetPresets};
 
 /// LEAP hand joints: index 0–3, middle 4–7, ring 8–11, thumb 12–15.
 const JOINTS: usize = 16;
-/// The authors' delicate-grasp initial pose (rad, π offset removed; `research/reference-impl.md` §3
-/// lists 0.7854 and 1.5708: π/4 and π/2 rounded).
-const INITIAL: [f64; JOINTS] = [
-    0.0, FRAC_PI_4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, FRAC_PI_2, 0.0, -0.7118, 0.0,
-];
-/// The authors' delicate-grasp target pose (rad).
-const TARGET: [f64; JOINTS] = [
-    0.1473, 1.7641, 0.0245, -0.2531, -0.0552, 0.0706, 0.0644, 0.0199, 0.0092, 0.1227, 0.0506,
-    0.0000, 1.5754, 0.0107, 0.3467, -0.2792,
-];
+/// The authors' delicate-grasp poses, in LEAP motor order (`research/reference-impl.md` §3).
+const INITIAL: [f64; JOINTS] = fingereye_sim::grasp::AUTHORS_INITIAL;
+/// See [`INITIAL`].
+const TARGET: [f64; JOINTS] = fingereye_sim::grasp::AUTHORS_TARGET;
 /// Simulated tip travel per radian of finger joint motion, m/rad (about a LEAP finger's length).
 const LEVER_ARM_M: f64 = 0.05;
 /// Where along its full travel each sensed finger meets the object (thumb, index): the target pose
