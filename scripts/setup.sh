@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what fingereye's build and tests need on a fresh Debian machine; safe to run again.
 #
-#   scripts/setup.sh              the default build: a C linker, pkg-config, and the MuJoCo library
+#   scripts/setup.sh              the default build: a C linker, pkg-config, Vulkan (lavapipe), the MuJoCo library
 #   scripts/setup.sh --apriltag   also libapriltag-dev, for `--features apriltag` (the bench anchor)
 #   scripts/setup.sh --python     also MuJoCo's Python bindings (same version), for `fingereye bench sim`
 #
@@ -14,7 +14,9 @@
 # and the binaries carry an rpath to it, so nothing needs exporting.
 set -euo pipefail
 
-want=(pkg-config)
+# mesa-vulkan-drivers + libvulkan1: the simulated cameras render through wgpu on Vulkan (lavapipe on a CPU
+# machine; a GPU's own driver replaces it where there is one).
+want=(pkg-config mesa-vulkan-drivers libvulkan1)
 command -v cc >/dev/null 2>&1 || want+=(gcc libc6-dev)
 python_bindings=0
 for arg in "$@"; do
