@@ -1,0 +1,37 @@
+//! Batched camera rendering for the FingerEye digital twin, with `wgpu` (Vulkan: Mesa lavapipe on a
+//! CPU machine, the GPU's own driver where there is one; GL as a fallback).
+//!
+//! All views of all environments go into one output atlas in one submit with one readback. Each view
+//! has the camera model of the sensing pipeline (pinhole + plumb-bob distortion, OpenCV pixel
+//! centres): a world pass rasterises the scene with a pinhole wide enough for the lens, and a compose
+//! pass maps every output pixel through a per-view lens table computed in f64 by the same
+//! [`fingereye_sense::CameraModel`] the sensing pipeline uses. FingerEye views look through their
+//! transparent plate: the compose pass intersects sub-pixel rays with the plate plane and blends the
+//! printed tag array ([`PlateArt`]) over the world seen through it, so tag corners land exactly where
+//! the analytic projection of the layout puts them.
+
+pub mod augment;
+pub mod lens;
+pub mod mesh;
+pub mod plate;
+pub mod renderer;
+
+pub use augment::{augment, box_blur, CameraNoise, NoiseSample};
+pub use lens::LensTable;
+pub use mesh::{Mesh, Vertex};
+pub use plate::{PlateArt, PrintStyle};
+pub use renderer::{Instance, Light, RenderStats, Renderer, RendererDesc, ViewPose, ViewSpec};
+
+/// What can go wrong while rendering.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// No GPU or software (lavapipe) adapter could be opened.
+    #[error("no wgpu adapter: {0} (on a CPU machine install Mesa's Vulkan driver: scripts/setup.sh installs mesa-vulkan-drivers)")]
+    NoAdapter(String),
+    /// A bad description or frame input.
+    #[error("render input: {0}")]
+    Input(String),
+    /// The GPU reported an error.
+    #[error("gpu: {0}")]
+    Gpu(String),
+}

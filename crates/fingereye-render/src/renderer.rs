@@ -1,0 +1,1386 @@
+//! The batched renderer: every view of every environment in one submit. A world pass rasterises each
+//! view's scene with a pinhole into its region of a world atlas; a compose pass maps each output pixel
+//! through its lens table onto the world pass and blends the see-through tag plate over it; one copy
+//! and one map bring the whole output atlas back.
+
+use std::sync::mpsc;
+
+use bytemuck::{Pod, Zeroable};
+use fingereye_sense::CameraModel;
+use image::RgbImage;
+use nalgebra::{Isometry3, Matrix3, Matrix4};
+use wgpu::util::DeviceExt;
+
+use crate::lens::LensTable;
+use crate::mesh::{Mesh, Vertex};
+use crate::plate::PlateArt;
+use crate::RenderError;
+
+/// One camera view, fixed for the renderer's lifetime (its size and lens decide the atlas layout).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ViewSpec {
+    /// Name (for errors and file names).
+    pub name: String,
+    /// Intrinsics and distortion at the output resolution (OpenCV conventions).
+    pub camera: CameraModel,
+    /// Environment whose instances this view sees.
+    pub env: u32,
+    /// Instances of this group are hidden from the view (0: none), e.g. the module the camera is in.
+    pub hidden_group: u32,
+    /// Plate art (index into the renderer's plates) printed on the plate this view looks through.
+    pub plate: Option<u32>,
+    /// Sub-rays per pixel axis where the plate is sampled (1 to 8).
+    pub supersample: u32,
+    /// World pass focal length over the camera's (1: the same sampling density at the centre).
+    pub world_scale: f64,
+    /// Near and far clip distances (m).
+    pub clip: [f32; 2],
+}
+
+impl ViewSpec {
+    /// A view of environment 0 with no plate, default sampling and clip planes 1 mm to 10 m.
+    pub fn new(name: impl Into<String>, camera: CameraModel) -> Self {
+        Self {
+            name: name.into(),
+            camera,
+            env: 0,
+            hidden_group: 0,
+            plate: None,
+            supersample: 4,
+            world_scale: 1.0,
+            clip: [1e-3, 10.0],
+        }
+    }
+}
+
+/// Where a view is this frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewPose {
+    /// Camera pose in the world; the camera frame is OpenCV's (x right, y down, z forward).
+    pub world_from_camera: Isometry3<f64>,
+    /// Pose of the plate's tag frame in the camera frame, for views with a plate.
+    pub camera_from_plate: Option<Isometry3<f64>>,
+    /// Illumination of the print (multiplies its reflectance), per channel.
+    pub plate_light: [f32; 3],
+    /// Transmission of the plate for the world behind it, per channel.
+    pub plate_tint: [f32; 3],
+}
+
+impl ViewPose {
+    /// A pose with no plate.
+    pub fn new(world_from_camera: Isometry3<f64>) -> Self {
+        Self {
+            world_from_camera,
+            camera_from_plate: None,
+            plate_light: [1.0; 3],
+            plate_tint: [1.0; 3],
+        }
+    }
+}
+
+/// One environment's light: a directional light plus ambient.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// Direction the light travels, world (need not be unit).
+    pub direction: [f32; 3],
+    /// Colour × intensity (1: white at full scale).
+    pub color: [f32; 3],
+    /// Ambient fraction in [0, 1].
+    pub ambient: f32,
+}
+
+impl Default for Light {
+    fn default() -> Self {
+        Self {
+            direction: [0.3, 0.2, -1.0],
+            color: [1.0; 3],
+            ambient: 0.35,
+        }
+    }
+}
+
+/// One drawn object this frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Instance {
+    /// Mesh index.
+    pub mesh: u32,
+    /// Environment it belongs to.
+    pub env: u32,
+    /// Visibility group (see [`ViewSpec::hidden_group`]; 0: always visible).
+    pub group: u32,
+    /// Mesh frame in the world.
+    pub world_from_mesh: Isometry3<f64>,
+    /// Per-axis scale applied in the mesh frame before the pose.
+    pub scale: [f32; 3],
+    /// Base colour, linear RGBA (alpha < 1 is drawn blended after the opaque objects).
+    pub color: [f32; 4],
+    /// Material texture layer, if textured.
+    pub texture: Option<u32>,
+    /// Texture repeats per metre of surface.
+    pub uv_scale: f32,
+}
+
+impl Instance {
+    /// An opaque, untextured, unscaled instance of `mesh` in environment 0.
+    pub fn new(mesh: u32, world_from_mesh: Isometry3<f64>, color: [f32; 4]) -> Self {
+        Self {
+            mesh,
+            env: 0,
+            group: 0,
+            world_from_mesh,
+            scale: [1.0; 3],
+            color,
+            texture: None,
+            uv_scale: 1.0,
+        }
+    }
+}
+
+/// Everything fixed at construction.
+#[derive(Clone, Debug, Default)]
+pub struct RendererDesc {
+    /// Meshes that instances refer to by index.
+    pub meshes: Vec<Mesh>,
+    /// Material textures (all the same size), as RGBA8 images.
+    pub textures: Vec<image::RgbaImage>,
+    /// Plate arts that views refer to by index (all rasterised at the same size or smaller).
+    pub plates: Vec<PlateArt>,
+    /// The views.
+    pub views: Vec<ViewSpec>,
+    /// Colour of the world where nothing is drawn (linear RGB).
+    pub background: [f32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct GpuInstance {
+    m: [[f32; 4]; 3],
+    n: [[f32; 3]; 3],
+    color: [f32; 4],
+    info: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct WorldUniform {
+    view_proj: [[f32; 4]; 4],
+    light_dir: [f32; 4],
+    light_color: [f32; 4],
+    params: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct ComposeUniform {
+    out_origin: [f32; 4],
+    world_origin: [f32; 4],
+    world_k: [f32; 4],
+    plate_r: [[f32; 4]; 3],
+    plate_t: [f32; 4],
+    plate_rect: [f32; 4],
+    plate_light: [f32; 4],
+    plate_tint: [f32; 4],
+}
+
+/// Stride of per-view uniforms (the dynamic-offset alignment every adapter accepts).
+const UNIFORM_STRIDE: u64 = 256;
+/// Widest atlas row before the shelf packer starts a new shelf.
+const ATLAS_MAX_WIDTH: u32 = 4096;
+
+/// A mesh's place in the shared vertex and index buffers.
+#[derive(Clone, Copy, Debug)]
+struct MeshRange {
+    base_vertex: i32,
+    first_index: u32,
+    index_count: u32,
+}
+
+/// A view's fixed layout.
+#[derive(Clone, Debug)]
+struct ViewLayout {
+    out_origin: [u32; 2],
+    world_origin: [u32; 2],
+    world_k: [f64; 4],
+    world_size: [u32; 2],
+}
+
+/// One instanced draw: a mesh, a range of the sorted instance buffer.
+#[derive(Clone, Copy, Debug)]
+struct Draw {
+    mesh: u32,
+    first: u32,
+    count: u32,
+}
+
+/// Timing of the last frames (wall time around submit + readback), s.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RenderStats {
+    /// Frames rendered.
+    pub frames: u64,
+    /// Sum of frame times (s).
+    pub total_s: f64,
+    /// Longest frame (s).
+    pub max_s: f64,
+}
+
+/// The batched renderer.
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    adapter_name: String,
+    views: Vec<ViewSpec>,
+    layout: Vec<ViewLayout>,
+    meshes: Vec<MeshRange>,
+    plates: Vec<PlateArt>,
+    vertex_buf: wgpu::Buffer,
+    index_buf: wgpu::Buffer,
+    instance_buf: wgpu::Buffer,
+    instance_cap: usize,
+    world_uniforms: wgpu::Buffer,
+    compose_uniforms: wgpu::Buffer,
+    world_bind: wgpu::BindGroup,
+    world_bind_layout: wgpu::BindGroupLayout,
+    compose_bind: wgpu::BindGroup,
+    opaque_pipeline: wgpu::RenderPipeline,
+    blend_pipeline: wgpu::RenderPipeline,
+    compose_pipeline: wgpu::RenderPipeline,
+    world_view: wgpu::TextureView,
+    depth_view: wgpu::TextureView,
+    out_tex: wgpu::Texture,
+    out_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    out_size: [u32; 2],
+    plate_layer: [u32; 2],
+    padded_row: u32,
+    background: [f32; 3],
+    // Reused every frame (no per-frame allocation once warm).
+    sorted: Vec<GpuInstance>,
+    order: Vec<(u32, bool, u32, u32)>,
+    env_draws: Vec<(u32, bool, Draw)>,
+    atlas: Vec<u8>,
+    stats: RenderStats,
+}
+
+/// Packs rectangles into shelves no wider than [`ATLAS_MAX_WIDTH`]: origins and the atlas size.
+fn shelf_pack(sizes: &[[u32; 2]]) -> ([u32; 2], Vec<[u32; 2]>) {
+    let (mut x, mut y, mut shelf_h, mut w) = (0u32, 0u32, 0u32, 1u32);
+    let mut origins = Vec::with_capacity(sizes.len());
+    for s in sizes {
+        if x > 0 && x + s[0] > ATLAS_MAX_WIDTH {
+            y += shelf_h;
+            x = 0;
+            shelf_h = 0;
+        }
+        origins.push([x, y]);
+        x += s[0];
+        w = w.max(x);
+        shelf_h = shelf_h.max(s[1]);
+    }
+    ([w, (y + shelf_h).max(1)], origins)
+}
+
+/// The world-pass projection of a view: camera (OpenCV) frame to clip space, for its viewport.
+fn projection(k: [f64; 4], size: [u32; 2], clip: [f32; 2]) -> Matrix4<f64> {
+    let (w, h) = (f64::from(size[0]), f64::from(size[1]));
+    let (near, far) = (f64::from(clip[0]), f64::from(clip[1]));
+    let a = far / (far - near);
+    let b = -far * near / (far - near);
+    // Pixel centre (i, j) at integer coordinates ↔ viewport position i + 0.5.
+    Matrix4::new(
+        2.0 * k[0] / w,
+        0.0,
+        2.0 * (k[2] + 0.5) / w - 1.0,
+        0.0,
+        0.0,
+        -2.0 * k[1] / h,
+        1.0 - 2.0 * (k[3] + 0.5) / h,
+        0.0,
+        0.0,
+        0.0,
+        a,
+        b,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+    )
+}
+
+fn mat4_cols(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
+    let mut out = [[0f32; 4]; 4];
+    for c in 0..4 {
+        for r in 0..4 {
+            out[c][r] = m[(r, c)] as f32;
+        }
+    }
+    out
+}
+
+fn finite_pose(p: &Isometry3<f64>) -> bool {
+    p.translation.vector.iter().all(|v| v.is_finite()) && p.rotation.coords.iter().all(|v| v.is_finite())
+}
+
+impl Renderer {
+    /// Opens the first suitable adapter (Vulkan, then GL; `WGPU_BACKEND` overrides) and uploads
+    /// meshes, textures, plates and the views' lens tables.
+    pub fn new(desc: RendererDesc) -> Result<Self, RenderError> {
+        validate(&desc)?;
+        let adapter = open_adapter()?;
+        let info = adapter.get_info();
+        let adapter_name = format!("{} ({:?})", info.name, info.backend);
+        tracing::info!("render adapter: {adapter_name}");
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("fingereye-render"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+
+        // Lens tables and the atlas layout.
+        let tables: Vec<LensTable> = desc
+            .views
+            .iter()
+            .map(|v| LensTable::new(&v.camera, v.world_scale))
+            .collect();
+        let out_sizes: Vec<[u32; 2]> = tables.iter().map(|t| [t.width, t.height]).collect();
+        let world_sizes: Vec<[u32; 2]> = tables.iter().map(|t| t.world_size).collect();
+        let (out_size, out_origins) = shelf_pack(&out_sizes);
+        let (world_size, world_origins) = shelf_pack(&world_sizes);
+        let max_dim = limits.max_texture_dimension_2d;
+        for (what, s) in [("output", out_size), ("world", world_size)] {
+            if s[0] > max_dim || s[1] > max_dim {
+                return Err(RenderError::Input(format!(
+                    "{what} atlas {}×{} px exceeds the adapter's {max_dim} px; render fewer views per renderer",
+                    s[0], s[1]
+                )));
+            }
+        }
+        let layout: Vec<ViewLayout> = tables
+            .iter()
+            .enumerate()
+            .map(|(i, t)| ViewLayout {
+                out_origin: out_origins[i],
+                world_origin: world_origins[i],
+                world_k: t.world_k,
+                world_size: t.world_size,
+            })
+            .collect();
+
+        // Geometry.
+        let mut vertices: Vec<Vertex> = Vec::new();
+        let mut indices: Vec<u32> = Vec::new();
+        let mut meshes = Vec::with_capacity(desc.meshes.len());
+        for m in &desc.meshes {
+            meshes.push(MeshRange {
+                base_vertex: vertices.len() as i32,
+                first_index: indices.len() as u32,
+                index_count: m.indices.len() as u32,
+            });
+            vertices.extend_from_slice(&m.vertices);
+            indices.extend_from_slice(&m.indices);
+        }
+        if vertices.is_empty() {
+            vertices.push(Vertex {
+                position: [0.0; 3],
+                normal: [0.0, 0.0, 1.0],
+                uv: [0.0; 2],
+            });
+            indices.extend_from_slice(&[0, 0, 0]);
+        }
+        let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("vertices"),
+            contents: bytemuck::cast_slice(&vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let index_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("indices"),
+            contents: bytemuck::cast_slice(&indices),
+            usage: wgpu::BufferUsages::INDEX,
+        });
+        let instance_cap = 256;
+        let instance_buf = make_instance_buffer(&device, instance_cap);
+
+        // Material textures (a white layer when none are given).
+        let (tw, th) = desc
+            .textures
+            .first()
+            .map(|t| t.dimensions())
+            .unwrap_or((1, 1));
+        let layers = desc.textures.len().max(1) as u32;
+        let material_tex = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("materials"),
+            size: wgpu::Extent3d {
+                width: tw,
+                height: th,
+                depth_or_array_layers: layers,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let white = [255u8; 4];
+        for layer in 0..layers {
+            let data: &[u8] = desc
+                .textures
+                .get(layer as usize)
+                .map(|t| t.as_raw().as_slice())
+                .unwrap_or(&white);
+            write_layer(&queue, &material_tex, layer, tw, th, 4, data);
+        }
+        let material_view = material_tex.create_view(&wgpu::TextureViewDescriptor {
+            dimension: Some(wgpu::TextureViewDimension::D2Array),
+            ..Default::default()
+        });
+
+        // Plate arts, in one RG8 array sized to the largest.
+        let (pw, ph) = desc
+            .plates
+            .iter()
+            .fold((1, 1), |(w, h), p| (p.width.max(w), p.height.max(h)));
+        let plate_layers = desc.plates.len().max(1) as u32;
+        let plate_tex = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("plates"),
+            size: wgpu::Extent3d {
+                width: pw,
+                height: ph,
+                depth_or_array_layers: plate_layers,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rg8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        for (layer, p) in desc.plates.iter().enumerate() {
+            write_layer(
+                &queue,
+                &plate_tex,
+                layer as u32,
+                p.width,
+                p.height,
+                2,
+                &p.texels,
+            );
+        }
+        let plate_view = plate_tex.create_view(&wgpu::TextureViewDescriptor {
+            dimension: Some(wgpu::TextureViewDimension::D2Array),
+            ..Default::default()
+        });
+
+        // Lens tables in one RGBA32F texture laid out like the output atlas.
+        let lut_tex = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("lens tables"),
+            size: wgpu::Extent3d {
+                width: out_size[0],
+                height: out_size[1],
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        for (t, l) in tables.iter().zip(&layout) {
+            queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &lut_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d {
+                        x: l.out_origin[0],
+                        y: l.out_origin[1],
+                        z: 0,
+                    },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                bytemuck::cast_slice(&t.rays),
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(t.width * 16),
+                    rows_per_image: Some(t.height),
+                },
+                wgpu::Extent3d {
+                    width: t.width,
+                    height: t.height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+        let lut_view = lut_tex.create_view(&Default::default());
+
+        // Render targets.
+        let target = |label, size: [u32; 2], format, usage| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d {
+                    width: size[0],
+                    height: size[1],
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let world_tex = target(
+            "world atlas",
+            world_size,
+            wgpu::TextureFormat::Rgba8Unorm,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        );
+        let depth_tex = target(
+            "world depth",
+            world_size,
+            wgpu::TextureFormat::Depth32Float,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+        );
+        let out_tex = target(
+            "output atlas",
+            out_size,
+            wgpu::TextureFormat::Rgba8Unorm,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let world_view = world_tex.create_view(&Default::default());
+        let depth_view = depth_tex.create_view(&Default::default());
+        let out_view = out_tex.create_view(&Default::default());
+        let padded_row = (out_size[0] * 4).div_ceil(256) * 256;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: u64::from(padded_row) * u64::from(out_size[1]),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+
+        // Uniforms, one 256-byte slot per view.
+        let nviews = desc.views.len().max(1) as u64;
+        let uniform = |label| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: UNIFORM_STRIDE * nviews,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        let world_uniforms = uniform("world uniforms");
+        let compose_uniforms = uniform("compose uniforms");
+        let linear = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("linear"),
+            address_mode_u: wgpu::AddressMode::Repeat,
+            address_mode_v: wgpu::AddressMode::Repeat,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let clamp = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("linear clamp"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+
+        let uniform_entry = |size: u64| wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: true,
+                min_binding_size: wgpu::BufferSize::new(size),
+            },
+            count: None,
+        };
+        let tex_entry = |binding, dim, filterable| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable },
+                view_dimension: dim,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let sampler_entry = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+            count: None,
+        };
+        let world_bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("world"),
+            entries: &[
+                uniform_entry(std::mem::size_of::<WorldUniform>() as u64),
+                tex_entry(1, wgpu::TextureViewDimension::D2Array, true),
+                sampler_entry(2),
+            ],
+        });
+        let compose_bind_layout =
+            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("compose"),
+                entries: &[
+                    uniform_entry(std::mem::size_of::<ComposeUniform>() as u64),
+                    tex_entry(1, wgpu::TextureViewDimension::D2, true),
+                    tex_entry(2, wgpu::TextureViewDimension::D2, false),
+                    tex_entry(3, wgpu::TextureViewDimension::D2Array, true),
+                    sampler_entry(4),
+                ],
+            });
+        let world_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("world"),
+            layout: &world_bind_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: buffer_binding(&world_uniforms, std::mem::size_of::<WorldUniform>()),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&material_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::Sampler(&linear),
+                },
+            ],
+        });
+        let compose_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("compose"),
+            layout: &compose_bind_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: buffer_binding(
+                        &compose_uniforms,
+                        std::mem::size_of::<ComposeUniform>(),
+                    ),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&world_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::TextureView(&lut_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: wgpu::BindingResource::TextureView(&plate_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: wgpu::BindingResource::Sampler(&clamp),
+                },
+            ],
+        });
+
+        let world_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("world.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shaders/world.wgsl").into()),
+        });
+        let compose_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("compose.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shaders/compose.wgsl").into()),
+        });
+        let world_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("world"),
+            bind_group_layouts: &[Some(&world_bind_layout)],
+            immediate_size: 0,
+        });
+        let compose_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("compose"),
+            bind_group_layouts: &[Some(&compose_bind_layout)],
+            immediate_size: 0,
+        });
+        let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
+        let instance_attrs = wgpu::vertex_attr_array![
+            3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+            6 => Float32x3, 7 => Float32x3, 8 => Float32x3,
+            9 => Float32x4, 10 => Uint32x4
+        ];
+        let buffers = [
+            Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<Vertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &vertex_attrs,
+            }),
+            Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<GpuInstance>() as u64,
+                step_mode: wgpu::VertexStepMode::Instance,
+                attributes: &instance_attrs,
+            }),
+        ];
+        let world_pipeline = |label, blend: Option<wgpu::BlendState>, depth_write| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&world_pl),
+                vertex: wgpu::VertexState {
+                    module: &world_shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &buffers,
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: wgpu::TextureFormat::Depth32Float,
+                    depth_write_enabled: Some(depth_write),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &world_shader,
+                    entry_point: Some("fs_main"),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: wgpu::TextureFormat::Rgba8Unorm,
+                        blend,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let opaque_pipeline = world_pipeline("world opaque", None, true);
+        let blend_pipeline = world_pipeline(
+            "world blended",
+            Some(wgpu::BlendState::ALPHA_BLENDING),
+            false,
+        );
+        let compose_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("compose"),
+            layout: Some(&compose_pl),
+            vertex: wgpu::VertexState {
+                module: &compose_shader,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: Default::default(),
+            depth_stencil: None,
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &compose_shader,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: wgpu::TextureFormat::Rgba8Unorm,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+
+        Ok(Self {
+            device,
+            queue,
+            adapter_name,
+            views: desc.views,
+            layout,
+            meshes,
+            plates: desc.plates,
+            vertex_buf,
+            index_buf,
+            instance_buf,
+            instance_cap,
+            world_uniforms,
+            compose_uniforms,
+            world_bind,
+            world_bind_layout,
+            compose_bind,
+            opaque_pipeline,
+            blend_pipeline,
+            compose_pipeline,
+            world_view,
+            depth_view,
+            out_tex,
+            out_view,
+            readback,
+            out_size,
+            plate_layer: [pw, ph],
+            padded_row,
+            background: desc.background,
+            sorted: Vec::new(),
+            order: Vec::new(),
+            env_draws: Vec::new(),
+            atlas: vec![0; (out_size[0] * out_size[1] * 4) as usize],
+            stats: RenderStats::default(),
+        })
+    }
+
+    /// The adapter in use (e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)").
+    pub fn adapter_name(&self) -> &str {
+        &self.adapter_name
+    }
+
+    /// The views, in the order given at construction.
+    pub fn views(&self) -> &[ViewSpec] {
+        &self.views
+    }
+
+    /// Frame timing so far.
+    pub fn stats(&self) -> RenderStats {
+        self.stats
+    }
+
+    /// Renders one frame of every view: `instances` of all environments, `lights` per environment,
+    /// `poses` per view. The result stays in the renderer until the next call (see [`Renderer::view`]).
+    pub fn render(
+        &mut self,
+        instances: &[Instance],
+        lights: &[Light],
+        poses: &[ViewPose],
+    ) -> Result<(), RenderError> {
+        let start = std::time::Instant::now();
+        if poses.len() != self.views.len() {
+            return Err(RenderError::Input(format!(
+                "{} view poses for {} views",
+                poses.len(),
+                self.views.len()
+            )));
+        }
+        for (v, p) in self.views.iter().zip(poses) {
+            if lights.len() <= v.env as usize {
+                return Err(RenderError::Input(format!(
+                    "view {} is in environment {} but only {} lights were given",
+                    v.name,
+                    v.env,
+                    lights.len()
+                )));
+            }
+            if !finite_pose(&p.world_from_camera)
+                || p.camera_from_plate.is_some_and(|c| !finite_pose(&c))
+            {
+                return Err(RenderError::Input(format!(
+                    "view {} has a non-finite pose",
+                    v.name
+                )));
+            }
+            if v.plate.is_some() != p.camera_from_plate.is_some() {
+                return Err(RenderError::Input(format!(
+                    "view {}: a plate pose is needed exactly when the view has a plate",
+                    v.name
+                )));
+            }
+        }
+        self.upload_instances(instances)?;
+        self.write_uniforms(lights, poses);
+
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("frame"),
+            });
+        {
+            let bg = self.background;
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("world"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &self.world_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color {
+                            r: f64::from(bg[0]),
+                            g: f64::from(bg[1]),
+                            b: f64::from(bg[2]),
+                            a: 1.0,
+                        }),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.depth_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_vertex_buffer(0, self.vertex_buf.slice(..));
+            pass.set_vertex_buffer(1, self.instance_buf.slice(..));
+            pass.set_index_buffer(self.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+            for (vi, (v, l)) in self.views.iter().zip(&self.layout).enumerate() {
+                pass.set_viewport(
+                    l.world_origin[0] as f32,
+                    l.world_origin[1] as f32,
+                    l.world_size[0] as f32,
+                    l.world_size[1] as f32,
+                    0.0,
+                    1.0,
+                );
+                pass.set_scissor_rect(
+                    l.world_origin[0],
+                    l.world_origin[1],
+                    l.world_size[0],
+                    l.world_size[1],
+                );
+                let offset = (vi as u64 * UNIFORM_STRIDE) as u32;
+                pass.set_bind_group(0, &self.world_bind, &[offset]);
+                for blended in [false, true] {
+                    pass.set_pipeline(if blended {
+                        &self.blend_pipeline
+                    } else {
+                        &self.opaque_pipeline
+                    });
+                    for (env, b, d) in &self.env_draws {
+                        if *env != v.env || *b != blended {
+                            continue;
+                        }
+                        let m = self.meshes[d.mesh as usize];
+                        pass.draw_indexed(
+                            m.first_index..m.first_index + m.index_count,
+                            m.base_vertex,
+                            d.first..d.first + d.count,
+                        );
+                    }
+                }
+            }
+        }
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("compose"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &self.out_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.compose_pipeline);
+            for (vi, (v, l)) in self.views.iter().zip(&self.layout).enumerate() {
+                let (w, h) = (v.camera.width, v.camera.height);
+                pass.set_viewport(
+                    l.out_origin[0] as f32,
+                    l.out_origin[1] as f32,
+                    w as f32,
+                    h as f32,
+                    0.0,
+                    1.0,
+                );
+                pass.set_scissor_rect(l.out_origin[0], l.out_origin[1], w, h);
+                let offset = (vi as u64 * UNIFORM_STRIDE) as u32;
+                pass.set_bind_group(0, &self.compose_bind, &[offset]);
+                pass.draw(0..3, 0..1);
+            }
+        }
+        encoder.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.out_tex,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(self.padded_row),
+                    rows_per_image: Some(self.out_size[1]),
+                },
+            },
+            wgpu::Extent3d {
+                width: self.out_size[0],
+                height: self.out_size[1],
+                depth_or_array_layers: 1,
+            },
+        );
+        self.queue.submit([encoder.finish()]);
+
+        let slice = self.readback.slice(..);
+        let (tx, rx) = mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
+        rx.recv()
+            .map_err(|e| RenderError::Gpu(format!("readback callback lost: {e}")))?
+            .map_err(|e| RenderError::Gpu(format!("mapping the readback buffer: {e}")))?;
+        {
+            let data = slice
+                .get_mapped_range()
+                .map_err(|e| RenderError::Gpu(format!("reading the readback buffer: {e}")))?;
+            let row = (self.out_size[0] * 4) as usize;
+            for (y, out) in self.atlas.chunks_exact_mut(row).enumerate() {
+                let s = y * self.padded_row as usize;
+                out.copy_from_slice(&data[s..s + row]);
+            }
+        }
+        self.readback.unmap();
+        let dt = start.elapsed().as_secs_f64();
+        self.stats.frames += 1;
+        self.stats.total_s += dt;
+        self.stats.max_s = self.stats.max_s.max(dt);
+        Ok(())
+    }
+
+    /// Sorts this frame's instances by (environment, blended, mesh) into the instance buffer and
+    /// records one instanced draw per run.
+    fn upload_instances(&mut self, instances: &[Instance]) -> Result<(), RenderError> {
+        self.order.clear();
+        for (i, inst) in instances.iter().enumerate() {
+            if inst.mesh as usize >= self.meshes.len() {
+                return Err(RenderError::Input(format!(
+                    "instance {i} uses mesh {} of {}",
+                    inst.mesh,
+                    self.meshes.len()
+                )));
+            }
+            if !finite_pose(&inst.world_from_mesh)
+                || !inst.scale.iter().all(|s| s.is_finite() && *s != 0.0)
+            {
+                return Err(RenderError::Input(format!(
+                    "instance {i} has a non-finite pose or a zero scale"
+                )));
+            }
+            self.order
+                .push((inst.env, inst.color[3] < 0.999, inst.mesh, i as u32));
+        }
+        self.order.sort_unstable();
+        self.sorted.clear();
+        self.env_draws.clear();
+        for (k, &(env, blended, mesh, i)) in self.order.iter().enumerate() {
+            let inst = &instances[i as usize];
+            let r = inst.world_from_mesh.rotation.to_rotation_matrix();
+            let s = inst.scale;
+            let rs = r.matrix() * Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                f64::from(s[0]),
+                f64::from(s[1]),
+                f64::from(s[2]),
+            ));
+            let t = inst.world_from_mesh.translation.vector;
+            let nm = r.matrix()
+                * Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                    1.0 / f64::from(s[0]),
+                    1.0 / f64::from(s[1]),
+                    1.0 / f64::from(s[2]),
+                ));
+            let mut m = [[0f32; 4]; 3];
+            let mut n = [[0f32; 3]; 3];
+            for row in 0..3 {
+                for c in 0..3 {
+                    m[row][c] = rs[(row, c)] as f32;
+                    n[row][c] = nm[(row, c)] as f32;
+                }
+                m[row][3] = t[row] as f32;
+            }
+            let layer = inst.texture.map_or(0, |t| t + 1);
+            self.sorted.push(GpuInstance {
+                m,
+                n,
+                color: inst.color,
+                info: [inst.group, layer, inst.uv_scale.to_bits(), 0],
+            });
+            match self.env_draws.last_mut() {
+                Some((e, b, d)) if *e == env && *b == blended && d.mesh == mesh => d.count += 1,
+                _ => self.env_draws.push((
+                    env,
+                    blended,
+                    Draw {
+                        mesh,
+                        first: k as u32,
+                        count: 1,
+                    },
+                )),
+            }
+        }
+        if self.sorted.len() > self.instance_cap {
+            self.instance_cap = self.sorted.len().next_power_of_two();
+            self.instance_buf = make_instance_buffer(&self.device, self.instance_cap);
+        }
+        if !self.sorted.is_empty() {
+            self.queue
+                .write_buffer(&self.instance_buf, 0, bytemuck::cast_slice(&self.sorted));
+        }
+        Ok(())
+    }
+
+    fn write_uniforms(&mut self, lights: &[Light], poses: &[ViewPose]) {
+        let n = self.views.len();
+        let mut world = vec![0u8; n * UNIFORM_STRIDE as usize];
+        let mut compose = vec![0u8; n * UNIFORM_STRIDE as usize];
+        let inv_world = {
+            let (mut w, mut h) = (1u32, 1u32);
+            for l in &self.layout {
+                w = w.max(l.world_origin[0] + l.world_size[0]);
+                h = h.max(l.world_origin[1] + l.world_size[1]);
+            }
+            [1.0 / w as f32, 1.0 / h as f32]
+        };
+        for (i, ((v, l), p)) in self.views.iter().zip(&self.layout).zip(poses).enumerate() {
+            let light = lights[v.env as usize];
+            let camera_from_world = p.world_from_camera.inverse().to_homogeneous();
+            let vp = projection(l.world_k, l.world_size, v.clip) * camera_from_world;
+            let d = light.direction;
+            let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+            let wu = WorldUniform {
+                view_proj: mat4_cols(&vp),
+                light_dir: [d[0] / norm, d[1] / norm, d[2] / norm, 0.0],
+                light_color: [light.color[0], light.color[1], light.color[2], light.ambient],
+                params: [v.hidden_group, 0, 0, 0],
+            };
+            let s = i * UNIFORM_STRIDE as usize;
+            world[s..s + std::mem::size_of::<WorldUniform>()]
+                .copy_from_slice(bytemuck::bytes_of(&wu));
+            let mut cu = ComposeUniform {
+                out_origin: [
+                    l.out_origin[0] as f32,
+                    l.out_origin[1] as f32,
+                    v.camera.width as f32,
+                    v.camera.height as f32,
+                ],
+                world_origin: [
+                    l.world_origin[0] as f32,
+                    l.world_origin[1] as f32,
+                    inv_world[0],
+                    inv_world[1],
+                ],
+                world_k: l.world_k.map(|x| x as f32),
+                plate_r: [[0.0; 4]; 3],
+                plate_t: [0.0; 4],
+                plate_rect: [0.0; 4],
+                plate_light: [
+                    p.plate_light[0],
+                    p.plate_light[1],
+                    p.plate_light[2],
+                    v.supersample as f32,
+                ],
+                plate_tint: [p.plate_tint[0], p.plate_tint[1], p.plate_tint[2], 0.0],
+            };
+            if let (Some(art), Some(c)) = (
+                v.plate.and_then(|k| self.plates.get(k as usize)),
+                p.camera_from_plate,
+            ) {
+                let rt = c.rotation.to_rotation_matrix().matrix().transpose();
+                let rtt = rt * c.translation.vector;
+                for row in 0..3 {
+                    for col in 0..3 {
+                        cu.plate_r[row][col] = rt[(row, col)] as f32;
+                    }
+                }
+                cu.plate_r[0][3] = 1.0;
+                cu.plate_t = [
+                    rtt.x as f32,
+                    rtt.y as f32,
+                    rtt.z as f32,
+                    v.plate.unwrap_or(0) as f32,
+                ];
+                // The art fills the layer's top-left corner; the layer may be larger.
+                let e = [
+                    f64::from(self.plate_layer[0]) * art.texel,
+                    f64::from(self.plate_layer[1]) * art.texel,
+                ];
+                cu.plate_rect = [
+                    art.origin[0] as f32,
+                    art.origin[1] as f32,
+                    (1.0 / e[0]) as f32,
+                    (1.0 / e[1]) as f32,
+                ];
+            }
+            compose[s..s + std::mem::size_of::<ComposeUniform>()]
+                .copy_from_slice(bytemuck::bytes_of(&cu));
+        }
+        self.queue.write_buffer(&self.world_uniforms, 0, &world);
+        self.queue.write_buffer(&self.compose_uniforms, 0, &compose);
+    }
+
+    /// The last frame's output atlas (RGBA8, row-major) and its size.
+    pub fn atlas(&self) -> (&[u8], [u32; 2]) {
+        (&self.atlas, self.out_size)
+    }
+
+    /// Copies view `i` of the last frame into `out` as packed RGB8 (resized to fit).
+    pub fn view_into(&self, i: usize, out: &mut Vec<u8>) -> Result<[u32; 2], RenderError> {
+        let (v, l) = self
+            .views
+            .get(i)
+            .zip(self.layout.get(i))
+            .ok_or_else(|| RenderError::Input(format!("no view {i}")))?;
+        let (w, h) = (v.camera.width as usize, v.camera.height as usize);
+        out.clear();
+        out.reserve(w * h * 3);
+        let stride = self.out_size[0] as usize * 4;
+        for y in 0..h {
+            let s = (l.out_origin[1] as usize + y) * stride + l.out_origin[0] as usize * 4;
+            for px in self.atlas[s..s + w * 4].chunks_exact(4) {
+                out.extend_from_slice(&px[..3]);
+            }
+        }
+        Ok([w as u32, h as u32])
+    }
+
+    /// View `i` of the last frame as an RGB image.
+    pub fn view(&self, i: usize) -> Result<RgbImage, RenderError> {
+        let mut buf = Vec::new();
+        let [w, h] = self.view_into(i, &mut buf)?;
+        RgbImage::from_raw(w, h, buf)
+            .ok_or_else(|| RenderError::Gpu(format!("view {i}: image size mismatch")))
+    }
+
+    /// Index of the view called `name`.
+    pub fn view_index(&self, name: &str) -> Option<usize> {
+        self.views.iter().position(|v| v.name == name)
+    }
+
+    /// The bind-group layout of the world pass (kept so the layout outlives its bind group).
+    #[doc(hidden)]
+    pub fn world_layout(&self) -> &wgpu::BindGroupLayout {
+        &self.world_bind_layout
+    }
+}
+
+/// The first adapter of Vulkan, then GL (probing GL first would print EGL platform warnings on a
+/// headless machine); `WGPU_BACKEND` picks one explicitly.
+fn open_adapter() -> Result<wgpu::Adapter, RenderError> {
+    let from_env = std::env::var_os("WGPU_BACKEND").is_some();
+    let tries: &[wgpu::Backends] = if from_env {
+        &[wgpu::Backends::all()]
+    } else {
+        &[wgpu::Backends::VULKAN, wgpu::Backends::GL]
+    };
+    let mut last = String::from("no backend tried");
+    for &backends in tries {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backends;
+        let instance = wgpu::Instance::new(desc.with_env());
+        match pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            apply_limit_buckets: false,
+        })) {
+            Ok(a) => return Ok(a),
+            Err(e) => last = format!("{backends:?}: {e}"),
+        }
+    }
+    Err(RenderError::NoAdapter(last))
+}
+
+fn make_instance_buffer(device: &wgpu::Device, cap: usize) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("instances"),
+        size: (cap.max(1) * std::mem::size_of::<GpuInstance>()) as u64,
+        usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+fn write_layer(
+    queue: &wgpu::Queue,
+    tex: &wgpu::Texture,
+    layer: u32,
+    w: u32,
+    h: u32,
+    bytes_per_texel: u32,
+    data: &[u8],
+) {
+    queue.write_texture(
+        wgpu::TexelCopyTextureInfo {
+            texture: tex,
+            mip_level: 0,
+            origin: wgpu::Origin3d {
+                x: 0,
+                y: 0,
+                z: layer,
+            },
+            aspect: wgpu::TextureAspect::All,
+        },
+        data,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(w * bytes_per_texel),
+            rows_per_image: Some(h),
+        },
+        wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+    );
+}
+
+/// Checks a description before any GPU work, naming the first bad item.
+fn validate(desc: &RendererDesc) -> Result<(), RenderError> {
+    if desc.views.is_empty() {
+        return Err(RenderError::Input("no views to render".into()));
+    }
+    for v in &desc.views {
+        v.camera
+            .validate()
+            .map_err(|e| RenderError::Input(format!("view {}: {e}", v.name)))?;
+        if !(1..=8).contains(&v.supersample) {
+            return Err(RenderError::Input(format!(
+                "view {}: supersample {}; must be 1 to 8",
+                v.name, v.supersample
+            )));
+        }
+        if !(v.world_scale > 0.1 && v.world_scale <= 4.0) {
+            return Err(RenderError::Input(format!(
+                "view {}: world_scale {}; must be in (0.1, 4]",
+                v.name, v.world_scale
+            )));
+        }
+        if !(v.clip[0] > 0.0 && v.clip[1] > v.clip[0]) {
+            return Err(RenderError::Input(format!(
+                "view {}: clip {:?}; need 0 < near < far",
+                v.name, v.clip
+            )));
+        }
+        if let Some(p) = v.plate {
+            if p as usize >= desc.plates.len() {
+                return Err(RenderError::Input(format!(
+                    "view {}: plate {p} of {}",
+                    v.name,
+                    desc.plates.len()
+                )));
+            }
+        }
+    }
+    if let Some(first) = desc.textures.first() {
+        if desc.textures.iter().any(|t| t.dimensions() != first.dimensions()) {
+            return Err(RenderError::Input(
+                "material textures must all have the same size".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A uniform binding of the first `size` bytes of `buf` (the dynamic offset selects the view's slot).
+fn buffer_binding(buf: &wgpu::Buffer, size: usize) -> wgpu::BindingResource<'_> {
+    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+        buffer: buf,
+        offset: 0,
+        size: wgpu::BufferSize::new(size as u64),
+    })
+}

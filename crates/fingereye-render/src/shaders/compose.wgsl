@@ -1,0 +1,100 @@
+// Compose pass: one full-screen triangle per view. Each output pixel looks up its undistorted ray in
+// the lens table, samples the world pass there and, for views that look through a FingerEye plate,
+// intersects n x n sub-pixel rays with the plate plane and blends the printed tag array over the world.
+
+struct ComposeUniform {
+    // xy: output region origin in the atlas (px).
+    out_origin: vec4<f32>,
+    // xy: world region origin in the world atlas (px); zw: 1 / world atlas size.
+    world_origin: vec4<f32>,
+    // fx, fy, cx, cy of the world pass's pinhole (px, pixel centres at integers).
+    world_k: vec4<f32>,
+    // Rows of R^T (camera directions -> plate directions); r0.w = 1 when a plate is seen.
+    plate_r0: vec4<f32>,
+    plate_r1: vec4<f32>,
+    plate_r2: vec4<f32>,
+    // xyz: R^T t; w: plate texture layer.
+    plate_t: vec4<f32>,
+    // xy: plate-plane position of the texture's (0, 0) corner (m); zw: 1 / texture extent (1/m).
+    plate_rect: vec4<f32>,
+    // rgb: illumination of the print; a: sub-samples per axis.
+    plate_light: vec4<f32>,
+    // rgb: tint of the world seen through the plate; a: unused.
+    plate_tint: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> u: ComposeUniform;
+@group(0) @binding(1) var world_tex: texture_2d<f32>;
+@group(0) @binding(2) var lens_lut: texture_2d<f32>;
+@group(0) @binding(3) var plate_tex: texture_2d_array<f32>;
+@group(0) @binding(4) var linear_sampler: sampler;
+
+@vertex
+fn vs_main(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = f32(i32(i & 1u) * 4 - 1);
+    let y = f32(i32(i >> 1u) * 4 - 1);
+    return vec4<f32>(x, y, 0.0, 1.0);
+}
+
+fn world_at(xn: vec2<f32>) -> vec3<f32> {
+    let px = u.world_origin.xy + u.world_k.xy * xn + u.world_k.zw + vec2<f32>(0.5);
+    return textureSampleLevel(world_tex, linear_sampler, px * u.world_origin.zw, 0.0).rgb;
+}
+
+// (reflectance x coverage, coverage) of the print where the ray through normalised point xn meets the plate.
+fn print_at(xn: vec2<f32>) -> vec2<f32> {
+    let d = vec3<f32>(xn, 1.0);
+    let q = vec3<f32>(dot(u.plate_r0.xyz, d), dot(u.plate_r1.xyz, d), dot(u.plate_r2.xyz, d));
+    let lambda = u.plate_t.z / q.z;
+    if (!(lambda > 0.0)) {
+        return vec2<f32>(0.0, 0.0);
+    }
+    let p = lambda * q.xy - u.plate_t.xy;
+    let uv = (p - u.plate_rect.xy) * u.plate_rect.zw;
+    if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) {
+        return vec2<f32>(0.0, 0.0);
+    }
+    return textureSampleLevel(plate_tex, linear_sampler, uv, i32(u.plate_t.w), 0.0).rg;
+}
+
+@fragment
+fn fs_main(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let p = vec2<i32>(floor(frag.xy));
+    let size = vec2<i32>(textureDimensions(lens_lut));
+    let here = textureLoad(lens_lut, p, 0);
+    if (here.b < 0.5) {
+        // No ray through this pixel (beyond the lens model's valid radius).
+        return vec4<f32>(0.0, 0.0, 0.0, 1.0);
+    }
+    let xn = here.rg;
+    let world = world_at(xn);
+    if (u.plate_r0.w < 0.5) {
+        return vec4<f32>(world, 1.0);
+    }
+    // Lens Jacobian from the neighbouring table entries (one-sided at the region's far edges).
+    let o = vec2<i32>(u.out_origin.xy);
+    let r = textureLoad(lens_lut, p + vec2<i32>(1, 0), 0);
+    let l = textureLoad(lens_lut, p - vec2<i32>(1, 0), 0);
+    let dn = textureLoad(lens_lut, p + vec2<i32>(0, 1), 0);
+    let up = textureLoad(lens_lut, p - vec2<i32>(0, 1), 0);
+    var jx = r.rg - xn;
+    if (r.b < 0.5 || p.x + 1 >= o.x + i32(u.out_origin.z)) {
+        jx = xn - l.rg;
+    }
+    var jy = dn.rg - xn;
+    if (dn.b < 0.5 || p.y + 1 >= o.y + i32(u.out_origin.w)) {
+        jy = xn - up.rg;
+    }
+    let n = max(i32(u.plate_light.a), 1);
+    let through = world * u.plate_tint.rgb;
+    var acc = vec3<f32>(0.0);
+    for (var j = 0; j < n; j = j + 1) {
+        for (var i = 0; i < n; i = i + 1) {
+            let off = (vec2<f32>(f32(i), f32(j)) + vec2<f32>(0.5)) / f32(n) - vec2<f32>(0.5);
+            let x = xn + jx * off.x + jy * off.y;
+            let s = print_at(x);
+            acc = acc + through * (1.0 - s.y) + vec3<f32>(s.x) * u.plate_light.rgb;
+        }
+    }
+    return vec4<f32>(clamp(acc / f32(n * n), vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
+}

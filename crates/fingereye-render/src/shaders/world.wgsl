@@ -1,0 +1,75 @@
+// World pass: every instance of a view's environment, rasterised with a pinhole projection into the
+// view's region of the world atlas; Lambert diffuse from one directional light plus ambient.
+
+struct ViewUniform {
+    // world -> clip, column-major.
+    view_proj: mat4x4<f32>,
+    // Direction the light travels (world), unit.
+    light_dir: vec4<f32>,
+    // rgb: light colour x intensity; a: ambient fraction.
+    light_color: vec4<f32>,
+    // x: group hidden from this view (0: none).
+    params: vec4<u32>,
+};
+
+@group(0) @binding(0) var<uniform> view: ViewUniform;
+@group(0) @binding(1) var material_tex: texture_2d_array<f32>;
+@group(0) @binding(2) var material_sampler: sampler;
+
+struct VertexIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+    // Rows of the 3x4 world_from_mesh affine transform.
+    @location(3) m0: vec4<f32>,
+    @location(4) m1: vec4<f32>,
+    @location(5) m2: vec4<f32>,
+    // Rows of the normal matrix (inverse transpose of the linear part).
+    @location(6) n0: vec3<f32>,
+    @location(7) n1: vec3<f32>,
+    @location(8) n2: vec3<f32>,
+    @location(9) color: vec4<f32>,
+    // x: group, y: material texture layer + 1 (0: untextured); z: uv scale (f32 bits).
+    @location(10) info: vec4<u32>,
+};
+
+struct VertexOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) normal: vec3<f32>,
+    @location(1) uv: vec2<f32>,
+    @location(2) color: vec4<f32>,
+    @location(3) @interpolate(flat) layer: u32,
+};
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    var out: VertexOut;
+    let p = vec4<f32>(v.position, 1.0);
+    let world = vec4<f32>(dot(v.m0, p), dot(v.m1, p), dot(v.m2, p), 1.0);
+    out.clip = view.view_proj * world;
+    if (view.params.x != 0u && v.info.x == view.params.x) {
+        // Hidden from this view (e.g. the module the camera sits in): a degenerate, clipped vertex.
+        out.clip = vec4<f32>(0.0, 0.0, -1.0, 1.0);
+    }
+    out.normal = vec3<f32>(dot(v.n0, v.normal), dot(v.n1, v.normal), dot(v.n2, v.normal));
+    out.uv = v.uv * bitcast<f32>(v.info.z);
+    out.color = v.color;
+    out.layer = v.info.y;
+    return out;
+}
+
+@fragment
+fn fs_main(f: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    var base = f.color;
+    if (f.layer > 0u) {
+        base = base * textureSampleLevel(material_tex, material_sampler, f.uv, i32(f.layer - 1u), 0.0);
+    }
+    var n = normalize(f.normal);
+    if (!front) {
+        n = -n;
+    }
+    let diffuse = max(dot(n, -view.light_dir.xyz), 0.0);
+    let ambient = view.light_color.a;
+    let rgb = base.rgb * view.light_color.rgb * (ambient + (1.0 - ambient) * diffuse);
+    return vec4<f32>(clamp(rgb, vec3<f32>(0.0), vec3<f32>(1.0)), base.a);
+}

@@ -1,0 +1,174 @@
+//! The see-through plate as the tip camera renders it: against the CPU reference renderer, the
+//! analytic projection of the layout, and the sensing pipeline's pose.
+
+use fingereye_render::{Instance, Light, Mesh, PlateArt, PrintStyle, Renderer, RendererDesc, ViewPose, ViewSpec};
+use fingereye_sense::{CameraModel, PlateSensor, SensorConfig};
+use fingereye_tags::render::{project_corners, render_plate, Background, RenderOptions};
+use fingereye_tags::{BoardLayout, TagFamily};
+use image::GrayImage;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+const BACKGROUND: f32 = 0.35;
+
+fn tip_renderer(camera: &CameraModel) -> Renderer {
+    let layout = BoardLayout::fingereye_default();
+    let family = TagFamily::tag25h9();
+    let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6).expect("plate art");
+    let mut view = ViewSpec::new("tip", camera.clone());
+    view.plate = Some(0);
+    Renderer::new(RendererDesc {
+        meshes: vec![Mesh::cuboid([0.01, 0.01, 0.01])],
+        textures: Vec::new(),
+        plates: vec![art],
+        views: vec![view],
+        background: [BACKGROUND; 3],
+    })
+    .expect("renderer (lavapipe: scripts/setup.sh installs mesa-vulkan-drivers)")
+}
+
+fn pose(rx: f64, ry: f64, rz: f64, t: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::from_scaled_axis(Vector3::new(rx, ry, rz)),
+    )
+}
+
+fn render_gray(r: &mut Renderer, camera_from_plate: Isometry3<f64>) -> GrayImage {
+    let mut p = ViewPose::new(Isometry3::identity());
+    p.camera_from_plate = Some(camera_from_plate);
+    r.render(&[], &[Light::default()], &[p]).expect("render");
+    let rgb = r.view(0).expect("view");
+    GrayImage::from_fn(rgb.width(), rgb.height(), |x, y| image::Luma([rgb.get_pixel(x, y).0[1]]))
+}
+
+#[test]
+fn tip_view_matches_the_cpu_reference_renderer() {
+    let camera = CameraModel::simulated_tip();
+    let mut r = tip_renderer(&camera);
+    let layout = BoardLayout::fingereye_default();
+    let family = TagFamily::tag25h9();
+    let p = pose(0.04, -0.03, 0.2, [0.3e-3, -0.2e-3, 10.5e-3]);
+    let gpu = render_gray(&mut r, p);
+    let opts = RenderOptions {
+        background: Background::Uniform(f64::from(BACKGROUND)),
+        blur_sigma_px: 0.0,
+        read_noise_dn: 0.0,
+        shot_noise: 0.0,
+        ..RenderOptions::default()
+    };
+    let cpu = render_plate(&camera, &p, &layout, &family, &opts).expect("cpu render");
+    let n = f64::from(cpu.width() * cpu.height());
+    let (mut sum, mut big) = (0.0, 0usize);
+    for (a, b) in gpu.as_raw().iter().zip(cpu.as_raw()) {
+        let d = (f64::from(*a) - f64::from(*b)).abs();
+        sum += d;
+        big += usize::from(d > 24.0);
+    }
+    let mean = sum / n;
+    println!("GPU vs CPU tip render: mean |Δ| {mean:.3} DN, {big} pixels over 24 DN");
+    assert!(mean < 0.8, "mean |Δ| {mean} DN");
+    // Only edge pixels may differ much (4×4 sub-rays on both sides, placed differently).
+    assert!((big as f64) < 0.002 * n, "{big} pixels differ by more than 24 DN");
+}
+
+#[test]
+fn rendered_corners_and_pose_agree_with_the_analytic_projection() {
+    let camera = CameraModel::simulated_tip();
+    let mut r = tip_renderer(&camera);
+    let layout = BoardLayout::fingereye_default();
+    let family = TagFamily::tag25h9();
+    let mut sensor =
+        PlateSensor::new(camera.clone(), layout.clone(), family, SensorConfig::default()).expect("sensor");
+    let mut corner_errors = Vec::new();
+    let mut t_errors = Vec::new();
+    let mut r_errors = Vec::new();
+    for k in 0..8 {
+        let s = k as f64 / 7.0;
+        // A pressing sequence with some shear and tilt, as under a real contact.
+        let p = pose(
+            0.03 * s,
+            -0.02 * s,
+            0.01 * s,
+            [0.2e-3 * s, -0.15e-3 * s, 10.5e-3 - 0.4e-3 * s],
+        );
+        let img = render_gray(&mut r, p);
+        let rep = sensor.process(&img).expect("process");
+        assert!(rep.valid, "frame {k}: {:?}", rep.invalid_reason);
+        let truth = project_corners(&camera, &p, &layout);
+        for t in &rep.tags {
+            let (_, c, _) = truth.iter().find(|(id, _, _)| *id == t.id).expect("tag in layout");
+            for i in 0..4 {
+                corner_errors.push((t.corners[i] - c[i]).norm());
+            }
+        }
+        let est = rep.pose.as_ref().expect("pose").camera_from_plate;
+        t_errors.push((est.translation.vector - p.translation.vector).norm());
+        r_errors.push((est.rotation.inverse() * p.rotation).angle());
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (mc, mt, mr) = (
+        median(&mut corner_errors),
+        median(&mut t_errors),
+        median(&mut r_errors),
+    );
+    println!(
+        "corners: median {mc:.4} px over {} corners; pose: median {:.3} µm, {:.4} mrad",
+        corner_errors.len(),
+        mt * 1e6,
+        mr * 1e3
+    );
+    assert!(mc < 0.1, "median corner error {mc} px");
+    assert!(mt < 5e-6 && mr < 0.2e-3, "pose error {mt} m, {mr} rad");
+}
+
+#[test]
+fn a_box_in_front_of_a_pinhole_lands_where_it_projects() {
+    // 64×48 pinhole camera looking down +z at a 2 cm cube 0.5 m away: its silhouette must cover
+    // exactly the pixels whose centres project inside it.
+    let camera = CameraModel {
+        width: 64,
+        height: 48,
+        fx: 60.0,
+        fy: 60.0,
+        cx: 31.5,
+        cy: 23.5,
+        distortion: [0.0; 5],
+    };
+    let mut r = Renderer::new(RendererDesc {
+        meshes: vec![Mesh::cuboid([0.05, 0.05, 0.05])],
+        textures: Vec::new(),
+        plates: Vec::new(),
+        views: vec![ViewSpec::new("pinhole", camera.clone())],
+        background: [0.0; 3],
+    })
+    .expect("renderer");
+    let cube = Isometry3::translation(0.013, -0.007, 0.5);
+    let inst = Instance::new(0, cube, [1.0, 1.0, 1.0, 1.0]);
+    let light = Light {
+        direction: [0.0, 0.0, 1.0],
+        color: [1.0; 3],
+        ambient: 1.0,
+    };
+    r.render(&[inst], &[light], &[ViewPose::new(Isometry3::identity())])
+        .expect("render");
+    let img = r.view(0).expect("view");
+    let mut wrong = 0;
+    for v in 0..48u32 {
+        for u in 0..64u32 {
+            // The front face is at z = 0.45: the pixel centre's ray hits it inside |x|, |y| < 0.05.
+            let x = (f64::from(u) - 31.5) / 60.0 * 0.45 - 0.013;
+            let y = (f64::from(v) - 23.5) / 60.0 * 0.45 + 0.007;
+            let inside = x.abs() < 0.05 && y.abs() < 0.05;
+            let margin = (0.05 - x.abs()).abs().min((0.05 - y.abs()).abs());
+            if margin < 0.004 {
+                continue; // within half a pixel of the edge
+            }
+            let lit = img.get_pixel(u, v).0[0] > 128;
+            wrong += usize::from(lit != inside);
+        }
+    }
+    assert_eq!(wrong, 0, "{wrong} pixels on the wrong side of the cube's silhouette");
+}
