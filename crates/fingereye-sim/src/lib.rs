@@ -5,10 +5,13 @@
 //! the hand as MJCF from the LEAP facts and a wrench model's plate stiffness; [`scene`] assembles a
 //! scene and reads the plates; [`task`] is the episode loop and rollouts; [`tasks`] the three tasks. SI units inside (m, rad, N, s).
 
+pub mod cameras;
 pub mod grasp;
 pub mod hand;
 pub mod physics;
 pub mod scene;
+pub mod sensing;
+pub mod tactile;
 pub mod task;
 pub mod tasks;
 
@@ -45,6 +48,9 @@ pub enum SimError {
         /// The name looked up.
         name: String,
     },
+    /// The camera renderer failed.
+    #[error("rendering: {0}")]
+    Render(String),
     /// A configuration value is out of range.
     #[error("invalid simulation setting `{field}`: {message}")]
     Config {

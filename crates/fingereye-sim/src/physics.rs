@@ -81,6 +81,63 @@ impl Model {
         self.inner.ffi().nq as usize
     }
 
+    /// Every geom's static description (for rendering and tactile maps), in geom id order.
+    pub fn geoms(&self) -> Vec<GeomInfo> {
+        let m = &*self.inner;
+        let n = m.ffi().ngeom as usize;
+        let (types, sizes, rgba, bodies, data) = (
+            m.geom_type(),
+            m.geom_size(),
+            m.geom_rgba(),
+            m.geom_bodyid(),
+            m.geom_dataid(),
+        );
+        let (contype, conaff) = (m.geom_contype(), m.geom_conaffinity());
+        (0..n)
+            .map(|i| {
+                let kind = match types[i] as i32 {
+                    0 => GeomKind::Plane,
+                    2 => GeomKind::Sphere,
+                    3 => GeomKind::Capsule,
+                    4 => GeomKind::Ellipsoid,
+                    5 => GeomKind::Cylinder,
+                    6 => GeomKind::Box,
+                    7 => GeomKind::Mesh,
+                    _ => GeomKind::Other,
+                };
+                let mesh = (kind == GeomKind::Mesh && data[i] >= 0).then(|| {
+                    let id = data[i] as usize;
+                    let (va, vn) = (m.mesh_vertadr()[id] as usize, m.mesh_vertnum()[id] as usize);
+                    let (fa, fnum) = (m.mesh_faceadr()[id] as usize, m.mesh_facenum()[id] as usize);
+                    let verts = m.mesh_vert()[va..va + vn].to_vec();
+                    let faces = m.mesh_face()[fa..fa + fnum]
+                        .iter()
+                        .map(|f| f.map(|k| k.max(0) as u32))
+                        .collect();
+                    (verts, faces)
+                });
+                GeomInfo {
+                    id: i,
+                    name: m
+                        .id_to_name(MjtObjBase::mjOBJ_GEOM, i)
+                        .unwrap_or("")
+                        .to_owned(),
+                    kind,
+                    size: sizes[i],
+                    rgba: rgba[i],
+                    body: bodies[i].max(0) as usize,
+                    body_name: m
+                        .id_to_name(MjtObjBase::mjOBJ_BODY, bodies[i].max(0) as usize)
+                        .unwrap_or("")
+                        .to_owned(),
+                    root_body: m.body_rootid()[bodies[i].max(0) as usize].max(0) as usize,
+                    collides: contype[i] != 0 || conaff[i] != 0,
+                    mesh,
+                }
+            })
+            .collect()
+    }
+
     /// A fresh state of this model, at its reference configuration.
     pub fn make_data(&self) -> State {
         let mut data = MjData::new(self.inner.clone());
@@ -167,8 +224,65 @@ impl State {
         }
     }
 
+    /// Pose of geom `id` in the world (`world_from_geom`).
+    pub fn geom_pose(&self, id: usize) -> Isometry3<f64> {
+        let p = self.data.geom_xpos()[id];
+        let r = self.data.geom_xmat()[id];
+        let m = nalgebra::Matrix3::new(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
+        Isometry3::from_parts(
+            Translation3::new(p[0], p[1], p[2]),
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m)),
+        )
+    }
+
     /// Number of active contacts.
     pub fn contacts(&self) -> usize {
         self.data.ffi().ncon as usize
     }
+}
+
+/// MuJoCo geom types we render and measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GeomKind {
+    /// Infinite plane (size: half extents for rendering).
+    Plane,
+    /// Sphere (size[0]: radius).
+    Sphere,
+    /// Capsule along local z (radius, half length).
+    Capsule,
+    /// Ellipsoid (three semi-axes).
+    Ellipsoid,
+    /// Cylinder along local z (radius, half length).
+    Cylinder,
+    /// Box (three half sizes).
+    Box,
+    /// Triangle mesh.
+    Mesh,
+    /// Height fields and the rest: not drawn.
+    Other,
+}
+
+/// A geom's static description.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeomInfo {
+    /// Geom id.
+    pub id: usize,
+    /// Geom name ("" when unnamed).
+    pub name: String,
+    /// Type.
+    pub kind: GeomKind,
+    /// MuJoCo size parameters (m).
+    pub size: [f64; 3],
+    /// Colour.
+    pub rgba: [f32; 4],
+    /// Body id.
+    pub body: usize,
+    /// Body name.
+    pub body_name: String,
+    /// The body's ancestor that is a direct child of the world (0 for world geoms).
+    pub root_body: usize,
+    /// Whether it takes part in collisions.
+    pub collides: bool,
+    /// Vertices and faces of a mesh geom (in the geom frame).
+    pub mesh: Option<(Vec<[f32; 3]>, Vec<[u32; 3]>)>,
 }

@@ -124,6 +124,21 @@ impl Plate {
         self.apply_wrench(state, &[0.0; 6]);
     }
 
+    /// Body id of the plate.
+    pub fn plate_body(&self) -> usize {
+        self.plate_body
+    }
+
+    /// Body id of the holder the plate's springs and the module's cameras are fixed to.
+    pub fn holder_body(&self) -> usize {
+        self.holder_body
+    }
+
+    /// The plate link frame at zero deformation, in the holder frame.
+    pub fn holder_from_rest(&self) -> Isometry3<f64> {
+        self.holder_from_rest
+    }
+
     /// World pose of the plate link frame.
     pub fn pose(&self, state: &State) -> Isometry3<f64> {
         state.body_pose(self.plate_body)

@@ -1,0 +1,209 @@
+//! The sensing pipeline in the loop: each module's 640 × 480 tip render goes through detection,
+//! tracking, pooled PnP and deformation against a tare taken at reset, so simulated plate readings are
+//! what the real sensor would report. The ground truth is kept beside each reading.
+
+use fingereye_sense::{PlateSensor, SensorConfig, TareReference};
+use fingereye_tags::{BoardLayout, TagFamily};
+use image::{GrayImage, RgbImage};
+use nalgebra::Isometry3;
+use serde::Serialize;
+
+use crate::cameras::{CameraKind, TwinCameras};
+use crate::physics::State;
+use crate::scene::Scene;
+use crate::SimError;
+
+/// One module's reading for one step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlateReading {
+    /// Module name.
+    pub module: String,
+    /// Whether the pipeline's pose passed its quality gate.
+    pub valid: bool,
+    /// Why not, when not.
+    pub invalid_reason: Option<String>,
+    /// Estimated ΔL [δx, δy, δz, δθx, δθy, δθz] (m, rad) against the tare, when valid.
+    pub delta_l: Option<[f64; 6]>,
+    /// True ΔL of the tag frame against its tared pose (m, rad).
+    pub delta_l_true: [f64; 6],
+    /// Estimated camera_from_plate translation (m) and rotation vector (rad), when valid.
+    pub pose: Option<[f64; 6]>,
+    /// True camera_from_plate translation and rotation vector.
+    pub pose_true: [f64; 6],
+    /// Tags used by the pose.
+    pub tags_used: usize,
+}
+
+struct ModuleSensor {
+    module: String,
+    plate: usize,
+    slot: usize,
+    sensor: PlateSensor,
+    true_ref: Option<Isometry3<f64>>,
+}
+
+/// The pipeline of every module with a sensing camera, for one environment.
+pub struct LoopSensing {
+    modules: Vec<ModuleSensor>,
+    gray: GrayImage,
+}
+
+fn to_gray(rgb: &RgbImage, out: &mut GrayImage) {
+    if out.dimensions() != rgb.dimensions() {
+        *out = GrayImage::new(rgb.width(), rgb.height());
+    }
+    for (g, p) in out.pixels_mut().zip(rgb.pixels()) {
+        let [r, gr, b] = p.0;
+        // ITU-R BT.601 luma, as the UVC cameras' Y channel.
+        let y = 0.299 * f32::from(r) + 0.587 * f32::from(gr) + 0.114 * f32::from(b);
+        g.0 = [y.round().clamp(0.0, 255.0) as u8];
+    }
+}
+
+fn pose6(p: &Isometry3<f64>) -> [f64; 6] {
+    let t = p.translation.vector;
+    let r = p.rotation.scaled_axis();
+    [t.x, t.y, t.z, r.x, r.y, r.z]
+}
+
+impl LoopSensing {
+    /// A pipeline per sensing camera of `cameras` (default detector, tracker and PnP settings).
+    pub fn new(cameras: &TwinCameras, config: &SensorConfig) -> Result<Self, SimError> {
+        let layout = BoardLayout::fingereye_default();
+        let family = TagFamily::tag25h9();
+        let mut modules = Vec::new();
+        for (slot, s) in cameras.slots().iter().enumerate() {
+            if s.kind != CameraKind::TipSensing {
+                continue;
+            }
+            let module = s.module.clone().unwrap_or_default();
+            let plate = cameras
+                .plate_of(slot)
+                .ok_or_else(|| SimError::Config {
+                    field: "cameras",
+                    message: format!("sensing camera {} has no plate", s.name),
+                })?;
+            let sensor = PlateSensor::new(
+                s.lens.camera(),
+                layout.clone(),
+                family.clone(),
+                config.clone(),
+            )
+            .map_err(|e| SimError::Config {
+                field: "sensor",
+                message: e.to_string(),
+            })?;
+            modules.push(ModuleSensor {
+                module,
+                plate,
+                slot,
+                sensor,
+                true_ref: None,
+            });
+        }
+        if modules.is_empty() {
+            return Err(SimError::Config {
+                field: "cameras",
+                message: "no sensing cameras selected (CameraSelection::sensing)".into(),
+            });
+        }
+        Ok(Self {
+            modules,
+            gray: GrayImage::new(1, 1),
+        })
+    }
+
+    /// Tares every module on the last render of environment `env` (call after rendering the reset
+    /// state): the pipeline's pose becomes the reference, and so does the true pose.
+    pub fn tare(
+        &mut self,
+        cameras: &mut TwinCameras,
+        scene: &Scene,
+        state: &State,
+        env: usize,
+    ) -> Result<(), SimError> {
+        for m in &mut self.modules {
+            m.sensor.reset_tracking();
+            let rgb = cameras.image(env, m.slot)?;
+            to_gray(&rgb, &mut self.gray);
+            let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {
+                field: "sensor",
+                message: e.to_string(),
+            })?;
+            let pose = rep
+                .pose
+                .as_ref()
+                .filter(|_| rep.valid)
+                .map(|p| p.camera_from_plate)
+                .ok_or_else(|| SimError::Config {
+                    field: "tare",
+                    message: format!(
+                        "module {}: no valid plate pose at reset ({:?})",
+                        m.module, rep.invalid_reason
+                    ),
+                })?;
+            let reference = TareReference::from_poses(&[pose]).map_err(|e| SimError::Config {
+                field: "tare",
+                message: e.to_string(),
+            })?;
+            m.sensor.set_reference(reference);
+            m.true_ref = Some(true_camera_from_plate(cameras, scene, state, m.slot, m.plate));
+        }
+        Ok(())
+    }
+
+    /// Reads every module from the last render of environment `env`.
+    pub fn read(
+        &mut self,
+        cameras: &mut TwinCameras,
+        scene: &Scene,
+        state: &State,
+        env: usize,
+    ) -> Result<Vec<PlateReading>, SimError> {
+        let mut out = Vec::with_capacity(self.modules.len());
+        for m in &mut self.modules {
+            let rgb = cameras.image(env, m.slot)?;
+            to_gray(&rgb, &mut self.gray);
+            let truth = true_camera_from_plate(cameras, scene, state, m.slot, m.plate);
+            let reference = m.true_ref.unwrap_or(truth);
+            let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {
+                field: "sensor",
+                message: e.to_string(),
+            })?;
+            let delta_true = pose6(&(reference.inverse() * truth));
+            let pose = rep.pose.as_ref().map(|p| pose6(&p.camera_from_plate));
+            let delta_l = rep.deformation.as_ref().filter(|_| rep.valid).map(|d| {
+                [
+                    d.translation.x,
+                    d.translation.y,
+                    d.translation.z,
+                    d.rotation.x,
+                    d.rotation.y,
+                    d.rotation.z,
+                ]
+            });
+            out.push(PlateReading {
+                module: m.module.clone(),
+                valid: rep.valid,
+                invalid_reason: rep.invalid_reason.as_ref().map(|r| format!("{r:?}")),
+                delta_l,
+                delta_l_true: delta_true,
+                pose: pose.filter(|_| rep.valid),
+                pose_true: pose6(&truth),
+                tags_used: rep.pose.as_ref().map_or(0, |p| p.tags_used),
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// The true pose of plate `plate`'s tag frame in slot `slot`'s camera frame.
+pub fn true_camera_from_plate(
+    cameras: &TwinCameras,
+    scene: &Scene,
+    state: &State,
+    slot: usize,
+    plate: usize,
+) -> Isometry3<f64> {
+    cameras.camera_pose(scene, state, slot).inverse() * TwinCameras::tag_pose(scene, state, plate)
+}

@@ -1,0 +1,86 @@
+//! The twin's cameras with the sensing pipeline in the loop: a pressing sequence on the index plate,
+//! read from rendered 640 × 480 tip images, against the twin's ground truth.
+
+use fingereye_sense::wrench::WrenchModel;
+use fingereye_sense::SensorConfig;
+use fingereye_sim::cameras::{CameraRigConfig, CameraSelection, Randomization, TwinCameras};
+use fingereye_sim::sensing::LoopSensing;
+use fingereye_sim::{HandConfig, PlateSpring, Scene, SceneConfig};
+
+fn scene() -> Scene {
+    let spring = PlateSpring::from_model(&WrenchModel::reference()).expect("reference plate");
+    Scene::new(SceneConfig::new(HandConfig::new(spring))).expect("scene")
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
+    let scene = scene();
+    let mut state = scene.model.make_data();
+    let select = CameraSelection {
+        policy: true,
+        sensing: true,
+        third: true,
+    };
+    let rig = CameraRigConfig::default();
+    let mut cams =
+        TwinCameras::new(&scene, &rig, select, 1, Randomization::off(), 0).expect("cameras");
+    let mut sensing = LoopSensing::new(&cams, &SensorConfig::default()).expect("sensing");
+    state.step(50);
+    cams.render(&scene, &[&state]).expect("render");
+    if let Some(dir) = std::env::var_os("FINGEREYE_VIEWS_OUT") {
+        let dir = std::path::PathBuf::from(dir);
+        std::fs::create_dir_all(&dir).expect("out dir");
+        for (i, s) in cams.slots().to_vec().iter().enumerate() {
+            cams.image(0, i)
+                .expect("image")
+                .save(dir.join(format!("{}.png", s.name)))
+                .expect("png");
+        }
+    }
+    sensing.tare(&mut cams, &scene, &state, 0).expect("tare");
+    let index = scene
+        .plates
+        .iter()
+        .position(|p| p.module == "index")
+        .expect("index plate");
+    let (mut pt, mut pr, mut dt, mut dr) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut deepest: f64 = 0.0;
+    for k in 1..=6 {
+        let s = f64::from(k) / 6.0;
+        // A press (−z pushes the plate toward the camera) with some shear and tilt.
+        let w = [0.04 * s, -0.03 * s, -0.45 * s, 0.0008 * s, -0.0006 * s, 0.0];
+        scene.plates[index].hold_wrench(&mut state, &w, 150);
+        scene.plates[index].apply_wrench(&mut state, &w);
+        cams.render(&scene, &[&state]).expect("render");
+        let readings = sensing.read(&mut cams, &scene, &state, 0).expect("read");
+        for r in &readings {
+            assert!(r.valid, "module {} press {k}: {:?}", r.module, r.invalid_reason);
+            let (p, q) = (r.pose.expect("pose"), r.pose_true);
+            pt.push(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
+            pr.push(((p[3] - q[3]).powi(2) + (p[4] - q[4]).powi(2) + (p[5] - q[5]).powi(2)).sqrt());
+            let (d, e) = (r.delta_l.expect("ΔL"), r.delta_l_true);
+            dt.push(((d[0] - e[0]).powi(2) + (d[1] - e[1]).powi(2) + (d[2] - e[2]).powi(2)).sqrt());
+            dr.push(((d[3] - e[3]).powi(2) + (d[4] - e[4]).powi(2) + (d[5] - e[5]).powi(2)).sqrt());
+            if r.module == "index" {
+                deepest = deepest.min(e[2]);
+            }
+        }
+    }
+    let (mpt, mpr, mdt, mdr) = (median(&mut pt), median(&mut pr), median(&mut dt), median(&mut dr));
+    println!(
+        "twin press to {:.3} mm: pose error median {:.3} µm, {:.4} mrad; ΔL error median {:.3} µm, {:.4} mrad",
+        -deepest * 1e3,
+        mpt * 1e6,
+        mpr * 1e3,
+        mdt * 1e6,
+        mdr * 1e3
+    );
+    assert!(deepest < -0.5e-3, "the press reached only {deepest} m");
+    assert!(mpt < 5e-6 && mpr < 0.2e-3, "pose error {mpt} m, {mpr} rad");
+    assert!(mdt < 2e-6 && mdr < 0.2e-3, "ΔL error {mdt} m, {mdr} rad");
+}
