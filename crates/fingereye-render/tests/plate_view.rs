@@ -172,3 +172,59 @@ fn a_box_in_front_of_a_pinhole_lands_where_it_projects() {
     }
     assert_eq!(wrong, 0, "{wrong} pixels on the wrong side of the cube's silhouette");
 }
+
+#[test]
+fn a_textured_plane_shows_its_texture_the_right_way_round() {
+    // A 64 × 64 checker of 32-texel squares, red where (tx/32 + ty/32) is even, blue elsewhere.
+    let tex = image::RgbaImage::from_fn(64, 64, |x, y| {
+        if (x / 32 + y / 32) % 2 == 0 {
+            image::Rgba([255, 0, 0, 255])
+        } else {
+            image::Rgba([0, 0, 255, 255])
+        }
+    });
+    let camera = CameraModel {
+        width: 64,
+        height: 64,
+        fx: 80.0,
+        fy: 80.0,
+        cx: 31.5,
+        cy: 31.5,
+        distortion: [0.0; 5],
+    };
+    let mut r = Renderer::new(RendererDesc {
+        meshes: vec![Mesh::plane(0.1, 0.1)],
+        textures: vec![tex],
+        plates: Vec::new(),
+        views: vec![ViewSpec::new("pinhole", camera)],
+        background: [0.0; 3],
+    })
+    .expect("renderer");
+    // The plane faces the camera (rotated half a turn about x), so local +y is image-up.
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, 0.5),
+        UnitQuaternion::from_scaled_axis(Vector3::new(std::f64::consts::PI, 0.0, 0.0)),
+    );
+    let mut inst = Instance::new(0, pose, [1.0; 4]);
+    inst.texture = Some(0);
+    // uv = position × 2.5: local x, y in ±0.1 m cover uv ±0.25, i.e. one square per quadrant.
+    inst.uv_scale = 2.5;
+    let light = Light {
+        direction: [0.0, 0.0, 1.0],
+        color: [1.0; 3],
+        ambient: 1.0,
+    };
+    r.render(&[inst], &[light], &[ViewPose::new(Isometry3::identity())])
+        .expect("render");
+    let img = r.view(0).expect("view");
+    let red = |x, y| {
+        let p = img.get_pixel(x, y).0;
+        assert!(p[0] > 200 || p[2] > 200, "({x}, {y}) is neither: {p:?}");
+        p[0] > 200
+    };
+    // Quadrant centres: top-right and bottom-left red, the others blue.
+    assert!(red(44, 20), "top-right");
+    assert!(red(20, 44), "bottom-left");
+    assert!(!red(20, 20), "top-left");
+    assert!(!red(44, 44), "bottom-right");
+}

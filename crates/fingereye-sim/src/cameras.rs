@@ -42,25 +42,42 @@ pub fn link_from_tag() -> Isometry3<f64> {
     )
 }
 
-/// A camera mount: position and orientation in its parent frame.
+/// A camera mount in its parent frame: a position and either a rotation vector or a point to look at.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Mount {
     /// Position in the parent frame (m).
     pub position_m: [f64; 3],
-    /// Rotation vector of the camera (OpenCV axes) in the parent frame (rad).
+    /// Rotation vector of the camera (OpenCV axes: x right, y down, z forward) in the parent frame
+    /// (rad); ignored when `look_at_m` is given.
     #[serde(default)]
     pub rotation_rad: [f64; 3],
+    /// A point the optical axis goes through (m, parent frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub look_at_m: Option<[f64; 3]>,
+    /// With `look_at_m`: the parent-frame direction that is up in the image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub up: Option<[f64; 3]>,
 }
 
 impl Mount {
     /// The mount as `parent_from_camera`.
     pub fn isometry(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::from(Vector3::from(self.position_m)),
-            UnitQuaternion::from_scaled_axis(Vector3::from(self.rotation_rad)),
-        )
+        let rotation = match self.look_at_m {
+            Some(target) => look_at_rotation(self.position_m, target, self.up.unwrap_or([0.0, 0.0, 1.0])),
+            None => UnitQuaternion::from_scaled_axis(Vector3::from(self.rotation_rad)),
+        };
+        Isometry3::from_parts(Translation3::from(Vector3::from(self.position_m)), rotation)
     }
+}
+
+/// The rotation of a camera at `eye` looking at `target` with image-up along `up`.
+fn look_at_rotation(eye: [f64; 3], target: [f64; 3], up: [f64; 3]) -> UnitQuaternion<f64> {
+    let z = (Vector3::from(target) - Vector3::from(eye)).normalize();
+    let down = -Vector3::from(up);
+    let x = down.cross(&z).normalize();
+    let y = z.cross(&x);
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z])))
 }
 
 /// Intrinsics of one camera at one resolution (OpenCV: pixel centres at integers).
@@ -145,16 +162,13 @@ pub struct CameraRigConfig {
     pub plate_supersample: u32,
 }
 
-/// A camera looking from `eye` at `target` with image-down along −`up` (OpenCV axes), as a mount.
+/// A camera at `eye` looking at `target` with image-up along `up`, as a mount.
 pub fn look_at(eye: [f64; 3], target: [f64; 3], up: [f64; 3]) -> Mount {
-    let z = (Vector3::from(target) - Vector3::from(eye)).normalize();
-    let down = -Vector3::from(up);
-    let x = down.cross(&z).normalize();
-    let y = z.cross(&x);
-    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
     Mount {
         position_m: eye,
-        rotation_rad: r.scaled_axis().into(),
+        rotation_rad: [0.0; 3],
+        look_at_m: Some(target),
+        up: Some(up),
     }
 }
 
@@ -168,11 +182,15 @@ impl Default for CameraRigConfig {
             tip: Mount {
                 position_m: [0.0, 0.0, -0.010],
                 rotation_rad: [0.0; 3],
+                look_at_m: None,
+                up: None,
             },
             // Toward the finger root (+y), further back, tilted toward the fingertip (−y).
             root: Mount {
                 position_m: [0.0, 0.014, -0.012],
                 rotation_rad: [tilt, 0.0, 0.0],
+                look_at_m: None,
+                up: None,
             },
             wrist_lens: Intrinsics {
                 width: 256,
@@ -237,8 +255,19 @@ impl CameraRigConfig {
             ("wrist", &self.wrist),
             ("third", &self.third),
         ] {
-            if !m.position_m.iter().chain(&m.rotation_rad).all(|v| v.is_finite()) {
+            let extra = m.look_at_m.iter().chain(m.up.iter()).flatten();
+            if !m.position_m.iter().chain(&m.rotation_rad).chain(extra).all(|v| v.is_finite()) {
                 return bad("cameras", format!("{name}: mount must be finite"));
+            }
+            if let Some(t) = m.look_at_m {
+                let d = Vector3::from(t) - Vector3::from(m.position_m);
+                let up = Vector3::from(m.up.unwrap_or([0.0, 0.0, 1.0]));
+                if d.norm() < 1e-9 || d.cross(&up).norm() < 1e-9 * d.norm() * up.norm().max(1e-300) {
+                    return bad(
+                        "cameras",
+                        format!("{name}: look_at_m must differ from the position and not lie along `up`"),
+                    );
+                }
             }
         }
         if !(1..=8).contains(&self.plate_supersample) {
@@ -706,4 +735,35 @@ impl TwinCameras {
 /// A world point of the plate's tag frame (for tests and overlays).
 pub fn tag_point(scene: &Scene, state: &State, plate: usize, p: [f64; 3]) -> Point3<f64> {
     TwinCameras::tag_pose(scene, state, plate) * Point3::from(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_preset_file_is_the_default_rig() {
+        let preset = CameraRigConfig::from_toml_str(include_str!("../presets/cameras.toml"))
+            .expect("presets/cameras.toml");
+        assert_eq!(preset, CameraRigConfig::default());
+    }
+
+    #[test]
+    fn look_at_points_the_optical_axis_at_the_target_with_up_up() {
+        let m = look_at([1.0, 2.0, 3.0], [1.0, 5.0, 3.0], [0.0, 0.0, 1.0]);
+        let iso = m.isometry();
+        let z = iso.rotation * Vector3::z();
+        let y = iso.rotation * Vector3::y();
+        assert!((z - Vector3::y()).norm() < 1e-12, "{z}");
+        assert!((y + Vector3::z()).norm() < 1e-12, "image down is world down: {y}");
+    }
+
+    #[test]
+    fn bad_rigs_are_refused_with_the_field() {
+        let text = include_str!("../presets/cameras.toml").replace("plate_supersample = 4", "plate_supersample = 0");
+        let e = CameraRigConfig::from_toml_str(&text).expect_err("supersample 0");
+        assert!(e.to_string().contains("plate_supersample"), "{e}");
+        let text = include_str!("../presets/cameras.toml").replace("policy_size", "policy_sise");
+        assert!(CameraRigConfig::from_toml_str(&text).is_err());
+    }
 }

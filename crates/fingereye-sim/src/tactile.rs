@@ -171,7 +171,8 @@ mod tests {
         let q = Vector3::new(0.0, 0.0, 0.3);
         assert!((sdf(GeomKind::Sphere, &[0.1, 0.0, 0.0], &q) - 0.2).abs() < 1e-12);
         assert!((sdf(GeomKind::Box, &[0.1, 0.1, 0.1], &q) - 0.2).abs() < 1e-12);
-        assert!((sdf(GeomKind::Box, &[0.1, 0.1, 0.5], &q) + 0.2).abs() < 1e-12);
+        // Inside: the nearest face (x = ±0.1) is 0.1 away, nearer than the top (0.2 away).
+        assert!((sdf(GeomKind::Box, &[0.1, 0.1, 0.5], &q) + 0.1).abs() < 1e-12);
         assert!((sdf(GeomKind::Cylinder, &[0.1, 0.2, 0.0], &q) - 0.1).abs() < 1e-12);
         assert!((sdf(GeomKind::Capsule, &[0.05, 0.2, 0.0], &q) - 0.05).abs() < 1e-12);
         assert!((sdf(GeomKind::Plane, &[0.0; 3], &q) - 0.3).abs() < 1e-12);

@@ -84,3 +84,63 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
     assert!(mpt < 5e-6 && mpr < 0.2e-3, "pose error {mpt} m, {mpr} rad");
     assert!(mdt < 2e-6 && mdr < 0.2e-3, "ΔL error {mdt} m, {mdr} rad");
 }
+
+/// Renders the third-person view of a hand scene with `world` added.
+fn third_view(world: &str, assets: &str) -> image::RgbImage {
+    let spring = PlateSpring::from_model(&WrenchModel::reference()).expect("reference plate");
+    let mut cfg = SceneConfig::new(HandConfig::new(spring));
+    cfg.world = world.to_owned();
+    cfg.assets = assets.to_owned();
+    let scene = Scene::new(cfg).expect("scene");
+    let mut state = scene.model.make_data();
+    state.forward();
+    let select = CameraSelection {
+        policy: false,
+        sensing: false,
+        third: true,
+    };
+    let mut cams = TwinCameras::new(&scene, &CameraRigConfig::default(), select, 1, Randomization::off(), 0)
+        .expect("cameras");
+    cams.render(&scene, &[&state]).expect("render");
+    cams.image(0, 0).expect("image")
+}
+
+#[test]
+fn an_obj_mesh_renders_like_the_primitive_it_describes() {
+    // A 4 cm cube as an OBJ file (loaded by MuJoCo), against the same cube as a box geom.
+    let dir = std::env::temp_dir().join(format!("fingereye-obj-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let obj = dir.join("cube.obj");
+    let h = 0.02;
+    let mut text = String::new();
+    for z in [-h, h] {
+        for y in [-h, h] {
+            for x in [-h, h] {
+                text.push_str(&format!("v {x} {y} {z}\n"));
+            }
+        }
+    }
+    // Faces counter-clockwise from outside (1-based vertex indices; index = 1 + x + 2y + 4z).
+    for f in [
+        "1 3 4 2", "5 6 8 7", "1 2 6 5", "3 7 8 4", "1 5 7 3", "2 4 8 6",
+    ] {
+        text.push_str(&format!("f {f}\n"));
+    }
+    std::fs::write(&obj, text).expect("obj");
+    let placed = r#"pos="0.05 0.0 0.04" rgba="0.9 0.5 0.1 1""#;
+    let boxed = third_view(&format!(r#"<geom type="box" size="{h} {h} {h}" {placed}/>"#), "");
+    let meshed = third_view(
+        &format!(r#"<geom type="mesh" mesh="cube" {placed}/>"#),
+        &format!(r#"<mesh name="cube" file="{}"/>"#, obj.display()),
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let (mut differ, mut orange) = (0, 0);
+    for (a, b) in boxed.pixels().zip(meshed.pixels()) {
+        let d = (0..3).map(|c| (i32::from(a.0[c]) - i32::from(b.0[c])).abs()).max().unwrap_or(0);
+        differ += usize::from(d > 8);
+        orange += usize::from(a.0[0] > 150 && a.0[2] < 90);
+    }
+    println!("box vs OBJ cube: {orange} cube pixels, {differ} pixels differ by > 8 DN");
+    assert!(orange > 500, "the cube is not in view ({orange} pixels)");
+    assert!(differ < orange / 50, "{differ} pixels differ");
+}
