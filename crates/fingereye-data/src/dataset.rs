@@ -24,7 +24,7 @@ pub const OPEN_FILE: &str = "meta/open_episode.json";
 /// Episodes per chunk of `meta/episode_ends`.
 const ENDS_CHUNK: u64 = 1024;
 /// zstd level of every chunk.
-const ZSTD_LEVEL: i32 = 3;
+pub(crate) const ZSTD_LEVEL: i32 = 3;
 
 /// Anything that can go wrong creating, opening, recording or reading a dataset.
 #[derive(Debug, thiserror::Error)]
@@ -126,6 +126,9 @@ pub enum DataError {
     /// An invalid split, normaliser or window-sampling request.
     #[error("training data: {0}")]
     Sampling(String),
+    /// A derived array (e.g. backbone summaries) that cannot be created, resumed or read as asked.
+    #[error("derived array: {0}")]
+    Derived(String),
 }
 
 /// Result with [`DataError`].
@@ -139,7 +142,7 @@ pub(crate) fn zerr<E: Display>(context: impl Into<String>) -> impl FnOnce(E) -> 
     }
 }
 
-fn ioerr(path: &Path) -> impl FnOnce(std::io::Error) -> DataError + '_ {
+pub(crate) fn ioerr(path: &Path) -> impl FnOnce(std::io::Error) -> DataError + '_ {
     move |source| DataError::Io {
         path: path.to_path_buf(),
         source,
@@ -278,7 +281,7 @@ fn now_unix_ms() -> u64 {
         .unwrap_or(0)
 }
 
-fn write_opts() -> CodecOptions {
+pub(crate) fn write_opts() -> CodecOptions {
     CodecOptions::default().with_store_empty_chunks(true)
 }
 
@@ -310,7 +313,7 @@ fn build_array(store: &Arc<AtomicStore>, a: &ArraySpec) -> Result<Array<AtomicSt
 /// Removes chunk entries of `key` at chunk index ≥ `first_free` and any temporary file in the chunk at
 /// `first_free − 1` (the one straddling the committed end) or beside the metadata. Returns the files
 /// removed and a lower bound on the uncommitted frames they held.
-fn remove_tail(root: &Path, a: &ArraySpec, committed: u64) -> Result<(u64, u64)> {
+pub(crate) fn remove_tail(root: &Path, a: &ArraySpec, committed: u64) -> Result<(u64, u64)> {
     let dir = root.join("data").join(&a.key);
     let first_free = committed.div_ceil(a.chunk_frames);
     let straddle = committed / a.chunk_frames;
@@ -362,7 +365,7 @@ fn count_files(p: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-fn remove_tmp_files(dir: &Path) -> Result<u64> {
+pub(crate) fn remove_tmp_files(dir: &Path) -> Result<u64> {
     let mut n = 0;
     for e in std::fs::read_dir(dir).map_err(ioerr(dir))?.flatten() {
         let p = e.path();
@@ -658,13 +661,22 @@ impl Dataset {
         self.slots.iter().map(|s| s.spec.key.as_str()).collect()
     }
 
-    /// Reads committed frames `frames` of array `key` (e.g. `action`, `timestamp_ns`).
+    /// The store (for derived arrays, [`crate::derived`]).
+    pub(crate) fn store(&self) -> &Arc<AtomicStore> {
+        &self.store
+    }
+
+    /// Whether the dataset was opened read-only.
+    pub(crate) fn is_read_only(&self) -> bool {
+        self.read_only
+    }
+
+    /// Reads committed frames `frames` of array `key` (e.g. `action`, `timestamp_ns`; a derived array
+    /// such as `obs/<camera>/summary` reads its computed rows, see [`Dataset::read_derived`]).
     pub fn read_array(&self, key: &str, frames: Range<u64>) -> Result<ArrayData> {
-        let slot = self
-            .slots
-            .iter()
-            .find(|s| s.spec.key == key)
-            .ok_or_else(|| DataError::NoSuchArray(key.into()))?;
+        let Some(slot) = self.slots.iter().find(|s| s.spec.key == key) else {
+            return self.read_derived(key, frames);
+        };
         if frames.start > frames.end || frames.end > self.num_frames() {
             return Err(DataError::OutOfRange {
                 start: frames.start,

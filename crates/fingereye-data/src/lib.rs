@@ -11,6 +11,7 @@
 //! split, and (observation at t, action chunk t..t+T_p−1) windows padded by repeating the last action.
 
 pub mod dataset;
+pub mod derived;
 pub mod sampler;
 pub mod spec;
 mod store;
@@ -21,6 +22,7 @@ pub use dataset::{
     describe_recovery, timestamp_spec, DataError, Dataset, DroppedEpisode, EpisodeMeta,
     EpisodeWriter, FrameTiming, Recovery,
 };
+pub use derived::{DerivedSpec, DerivedWriter, DERIVED_FROM_ATTR};
 pub use sampler::{
     EpisodeSplit, Normalizer, Normalizers, SplitConfig, Window, WindowSampler, MIN_STD,
     NORMALIZERS_FILE,

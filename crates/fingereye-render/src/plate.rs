@@ -151,6 +151,41 @@ impl PlateArt {
         })
     }
 
+    /// The texels padded with transparent texels to `w × h` (at least the art's size), followed by
+    /// its mip chain down to 1 × 1, each level the 2 × 2 box average of the one above (the data is
+    /// premultiplied, so averaging is exact area filtering). Returns (width, height, texels) per level.
+    pub fn mip_chain(&self, w: u32, h: u32) -> Vec<(u32, u32, Vec<u8>)> {
+        let (w, h) = (w.max(self.width), h.max(self.height));
+        let mut base = vec![0u8; (w * h * 2) as usize];
+        for y in 0..self.height as usize {
+            let src = &self.texels[y * self.width as usize * 2..(y + 1) * self.width as usize * 2];
+            base[y * w as usize * 2..y * w as usize * 2 + src.len()].copy_from_slice(src);
+        }
+        let mut levels = vec![(w, h, base)];
+        while let Some((pw, ph, prev)) = levels.last() {
+            if *pw == 1 && *ph == 1 {
+                break;
+            }
+            let (nw, nh) = ((pw / 2).max(1), (ph / 2).max(1));
+            let mut next = vec![0u8; (nw * nh * 2) as usize];
+            for y in 0..nh {
+                for x in 0..nw {
+                    for c in 0..2 {
+                        let mut acc = 0u32;
+                        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                            let sx = (2 * x + dx).min(pw - 1);
+                            let sy = (2 * y + dy).min(ph - 1);
+                            acc += u32::from(prev[((sy * pw + sx) * 2 + c) as usize]);
+                        }
+                        next[((y * nw + x) * 2 + c) as usize] = ((acc + 2) / 4) as u8;
+                    }
+                }
+            }
+            levels.push((nw, nh, next));
+        }
+        levels
+    }
+
     /// Plate-plane extent of the texture (m).
     pub fn extent(&self) -> [f64; 2] {
         [

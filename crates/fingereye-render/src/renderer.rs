@@ -239,7 +239,6 @@ pub struct Renderer {
     world_uniforms: wgpu::Buffer,
     compose_uniforms: wgpu::Buffer,
     world_bind: wgpu::BindGroup,
-    world_bind_layout: wgpu::BindGroupLayout,
     compose_bind: wgpu::BindGroup,
     opaque_pipeline: wgpu::RenderPipeline,
     blend_pipeline: wgpu::RenderPipeline,
@@ -258,6 +257,8 @@ pub struct Renderer {
     order: Vec<(u32, bool, u32, u32)>,
     env_draws: Vec<(u32, bool, Draw)>,
     atlas: Vec<u8>,
+    world_bytes: Vec<u8>,
+    compose_bytes: Vec<u8>,
     stats: RenderStats,
 }
 
@@ -445,6 +446,7 @@ impl Renderer {
             .iter()
             .fold((1, 1), |(w, h), p| (p.width.max(w), p.height.max(h)));
         let plate_layers = desc.plates.len().max(1) as u32;
+        let plate_mips = 32 - pw.max(ph).leading_zeros();
         let plate_tex = device.create_texture(&wgpu::TextureDescriptor {
             label: Some("plates"),
             size: wgpu::Extent3d {
@@ -452,7 +454,7 @@ impl Renderer {
                 height: ph,
                 depth_or_array_layers: plate_layers,
             },
-            mip_level_count: 1,
+            mip_level_count: plate_mips,
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
             format: wgpu::TextureFormat::Rg8Unorm,
@@ -460,15 +462,12 @@ impl Renderer {
             view_formats: &[],
         });
         for (layer, p) in desc.plates.iter().enumerate() {
-            write_layer(
-                &queue,
-                &plate_tex,
-                layer as u32,
-                p.width,
-                p.height,
-                2,
-                &p.texels,
-            );
+            for (level, (w, h, texels)) in p.mip_chain(pw, ph).iter().enumerate() {
+                if level as u32 >= plate_mips {
+                    break;
+                }
+                write_level(&queue, &plate_tex, layer as u32, level as u32, *w, *h, 2, texels);
+            }
         }
         let plate_view = plate_tex.create_view(&wgpu::TextureViewDescriptor {
             dimension: Some(wgpu::TextureViewDimension::D2Array),
@@ -587,6 +586,7 @@ impl Renderer {
             label: Some("linear clamp"),
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: wgpu::MipmapFilterMode::Linear,
             ..Default::default()
         });
 
@@ -803,7 +803,6 @@ impl Renderer {
             world_uniforms,
             compose_uniforms,
             world_bind,
-            world_bind_layout,
             compose_bind,
             opaque_pipeline,
             blend_pipeline,
@@ -821,6 +820,8 @@ impl Renderer {
             order: Vec::new(),
             env_draws: Vec::new(),
             atlas: vec![0; (out_size[0] * out_size[1] * 4) as usize],
+            world_bytes: Vec::new(),
+            compose_bytes: Vec::new(),
             stats: RenderStats::default(),
         })
     }
@@ -1127,8 +1128,12 @@ impl Renderer {
 
     fn write_uniforms(&mut self, lights: &[Light], poses: &[ViewPose]) {
         let n = self.views.len();
-        let mut world = vec![0u8; n * UNIFORM_STRIDE as usize];
-        let mut compose = vec![0u8; n * UNIFORM_STRIDE as usize];
+        let mut world = std::mem::take(&mut self.world_bytes);
+        let mut compose = std::mem::take(&mut self.compose_bytes);
+        world.clear();
+        world.resize(n * UNIFORM_STRIDE as usize, 0);
+        compose.clear();
+        compose.resize(n * UNIFORM_STRIDE as usize, 0);
         let inv_world = {
             let (mut w, mut h) = (1u32, 1u32);
             for l in &self.layout {
@@ -1212,6 +1217,8 @@ impl Renderer {
         }
         self.queue.write_buffer(&self.world_uniforms, 0, &world);
         self.queue.write_buffer(&self.compose_uniforms, 0, &compose);
+        self.world_bytes = world;
+        self.compose_bytes = compose;
     }
 
     /// The last frame's output atlas (RGBA8, row-major) and its size.
@@ -1250,12 +1257,6 @@ impl Renderer {
     /// Index of the view called `name`.
     pub fn view_index(&self, name: &str) -> Option<usize> {
         self.views.iter().position(|v| v.name == name)
-    }
-
-    /// The bind-group layout of the world pass (kept so the layout outlives its bind group).
-    #[doc(hidden)]
-    pub fn world_layout(&self) -> &wgpu::BindGroupLayout {
-        &self.world_bind_layout
     }
 }
 
@@ -1304,10 +1305,25 @@ fn write_layer(
     bytes_per_texel: u32,
     data: &[u8],
 ) {
+    write_level(queue, tex, layer, 0, w, h, bytes_per_texel, data);
+}
+
+/// Writes mip level `level` of array layer `layer`.
+#[allow(clippy::too_many_arguments)]
+fn write_level(
+    queue: &wgpu::Queue,
+    tex: &wgpu::Texture,
+    layer: u32,
+    level: u32,
+    w: u32,
+    h: u32,
+    bytes_per_texel: u32,
+    data: &[u8],
+) {
     queue.write_texture(
         wgpu::TexelCopyTextureInfo {
             texture: tex,
-            mip_level: 0,
+            mip_level: level,
             origin: wgpu::Origin3d {
                 x: 0,
                 y: 0,

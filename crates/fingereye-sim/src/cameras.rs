@@ -158,8 +158,11 @@ pub struct CameraRigConfig {
     pub third_lens: Intrinsics,
     /// Third-person camera in the world.
     pub third: Mount,
-    /// Sub-rays per pixel axis where a plate is sampled.
+    /// Sub-rays per pixel axis where the 640 × 480 sensing views sample the plate.
     pub plate_supersample: u32,
+    /// Sub-rays per pixel axis where the policy-size FingerEye views sample the plate (the print is
+    /// mip-mapped, so one ray per pixel is already area-filtered).
+    pub policy_supersample: u32,
 }
 
 /// A camera at `eye` looking at `target` with image-up along `up`, as a mount.
@@ -210,6 +213,7 @@ impl Default for CameraRigConfig {
             },
             third: look_at([0.40, 0.42, 0.30], [0.04, -0.02, 0.06], [0.0, 0.0, 1.0]),
             plate_supersample: 4,
+            policy_supersample: 1,
         }
     }
 }
@@ -270,11 +274,13 @@ impl CameraRigConfig {
                 }
             }
         }
-        if !(1..=8).contains(&self.plate_supersample) {
-            return bad(
-                "cameras.plate_supersample",
-                format!("{}; must be 1 to 8", self.plate_supersample),
-            );
+        for (field, n) in [
+            ("cameras.plate_supersample", self.plate_supersample),
+            ("cameras.policy_supersample", self.policy_supersample),
+        ] {
+            if !(1..=8).contains(&n) {
+                return bad(field, format!("{n}; must be 1 to 8"));
+            }
         }
         Ok(())
     }
@@ -409,6 +415,7 @@ enum GeomRole {
 struct Drawable {
     geom: usize,
     mesh: u32,
+    scale: [f32; 3],
     rgba: [f32; 4],
     role: GeomRole,
 }
@@ -433,23 +440,28 @@ fn module_group(plate_index: usize) -> u32 {
     plate_index as u32 + 1
 }
 
-/// The mesh of a geom in its own frame (None for geoms we do not draw).
-fn geom_mesh(g: &GeomInfo) -> Option<Mesh> {
+/// A geom's mesh: a shared unit primitive with a per-axis scale where scaling is exact (box, sphere,
+/// ellipsoid, cylinder: one instanced draw for all of them), else its own mesh keyed by its shape.
+fn geom_mesh(g: &GeomInfo) -> Option<(String, Mesh, [f32; 3])> {
     let s = g.size.map(|v| v as f32);
     Some(match g.kind {
-        GeomKind::Box => Mesh::cuboid(s),
-        GeomKind::Sphere => Mesh::sphere(s[0]),
-        GeomKind::Capsule => Mesh::capsule(s[0], s[1]),
-        GeomKind::Cylinder => Mesh::cylinder(s[0], s[1]),
-        GeomKind::Ellipsoid => Mesh::ellipsoid(s),
+        GeomKind::Box => ("box".into(), Mesh::cuboid([1.0; 3]), s),
+        GeomKind::Sphere => ("sphere".into(), Mesh::sphere(1.0), [s[0]; 3]),
+        GeomKind::Ellipsoid => ("sphere".into(), Mesh::sphere(1.0), s),
+        GeomKind::Cylinder => ("cylinder".into(), Mesh::cylinder(1.0, 1.0), [s[0], s[0], s[1]]),
+        GeomKind::Capsule => (
+            format!("capsule {} {}", s[0], s[1]),
+            Mesh::capsule(s[0], s[1]),
+            [1.0; 3],
+        ),
         GeomKind::Plane => {
             let hx = if s[0] > 0.0 { s[0] } else { 2.0 };
             let hy = if s[1] > 0.0 { s[1] } else { 2.0 };
-            Mesh::plane(hx, hy)
+            (format!("plane {hx} {hy}"), Mesh::plane(hx, hy), [1.0; 3])
         }
         GeomKind::Mesh => {
             let (v, f) = g.mesh.as_ref()?;
-            Mesh::from_triangles(v, f)
+            (format!("mesh {}", g.id), Mesh::from_triangles(v, f), [1.0; 3])
         }
         GeomKind::Other => return None,
     })
@@ -476,9 +488,10 @@ impl TwinCameras {
         let palm_body = scene.model.body("palm")?;
         let wrist_root = scene.model.body("wrist")?;
         let mut meshes = Vec::new();
+        let mut mesh_ids: std::collections::BTreeMap<String, u32> = Default::default();
         let mut drawables = Vec::new();
         for g in &geoms {
-            let Some(mesh) = geom_mesh(g) else { continue };
+            let Some((key, mesh, scale)) = geom_mesh(g) else { continue };
             if g.rgba[3] <= 0.0 {
                 continue;
             }
@@ -496,13 +509,17 @@ impl TwinCameras {
             } else {
                 GeomRole::Object
             };
+            let id = *mesh_ids.entry(key).or_insert_with(|| {
+                meshes.push(mesh);
+                (meshes.len() - 1) as u32
+            });
             drawables.push(Drawable {
                 geom: g.id,
-                mesh: meshes.len() as u32,
+                mesh: id,
+                scale,
                 rgba: g.rgba,
                 role,
             });
-            meshes.push(mesh);
         }
         let layout = BoardLayout::fingereye_default();
         let family = TagFamily::tag25h9();
@@ -578,7 +595,11 @@ impl TwinCameras {
                 v.env = env as u32;
                 v.plate = s.plate.map(|_| 0);
                 v.hidden_group = s.plate.map_or(0, module_group);
-                v.supersample = rig.plate_supersample;
+                v.supersample = if s.kind == CameraKind::TipSensing {
+                    rig.plate_supersample
+                } else {
+                    rig.policy_supersample
+                };
                 views.push(v);
             }
         }
@@ -673,6 +694,7 @@ impl TwinCameras {
                     _ => {}
                 }
                 let mut inst = Instance::new(d.mesh, state.geom_pose(d.geom), color);
+                inst.scale = d.scale;
                 inst.env = env as u32;
                 if let GeomRole::Hand { group } = d.role {
                     inst.group = group;

@@ -26,12 +26,18 @@ pub enum Command {
     Calibrate(CalibrateArgs),
     /// The digital twin: run a task's episodes in parallel and report the success rate.
     Sim(SimArgs),
-    /// Episode datasets: summarise or validate one.
+    /// Episode datasets: summarise, validate, export (LeRobot v3) or import (reference zarr).
     Dataset(DatasetArgs),
+    /// Frozen-backbone summaries of every camera's images, stored in the dataset (resumable).
+    Cache(crate::cmd::cache::CacheArgs),
     /// Simulated delicate grasp: close until each FingerEye detects contact onset, then lift.
     Grasp(crate::cmd::grasp::GraspArgs),
     /// Simulate a pressed plate, run the pipeline on it and report true vs estimated deformation.
     Demo(DemoArgs),
+    /// Train the FingerEye policy on a dataset's cached summaries (resumable; checkpoints, loss curve).
+    Train(crate::cmd::train::TrainArgs),
+    /// Decoder attention diagnostics of a trained policy on a dataset.
+    Diagnose(crate::cmd::diagnose::DiagnoseArgs),
 }
 
 /// Arguments of `fingereye layout`.
@@ -84,6 +90,12 @@ pub enum BenchTarget {
     Sense(BenchSenseArgs),
     /// Twin control steps per second per core for each task, against MuJoCo's Python bindings.
     Sim(BenchSimArgs),
+    /// Policy train step (batch 256, paper size) and batch-1 inference, against the PyTorch twin.
+    Policy(crate::cmd::policy_bench::BenchPolicyArgs),
+    /// Simulated camera rendering: five-view sets per second, by environments per submit.
+    Render(BenchRenderArgs),
+    /// Backbone summary throughput (images/s), against onnxruntime's Python package on the same model.
+    Cache(crate::cmd::cache::BenchCacheArgs),
 }
 
 /// Arguments of `fingereye bench sense`.
@@ -266,6 +278,87 @@ pub enum SimAction {
     Run(SimRunArgs),
     /// The delicate-grasp controller on the twin against soft and fragile objects.
     Grasp(SimGraspArgs),
+    /// Render one step's camera views (FingerEye tip/root, wrist, third-person), tactile maps and the
+    /// sensing pipeline's readings of the rendered tip images.
+    Render(SimRenderArgs),
+    /// Demonstrations: run the scripted expert with every camera rendered and the sensing pipeline in
+    /// the loop, keep the successful episodes in a new dataset.
+    Collect(SimCollectArgs),
+}
+
+/// Arguments of `fingereye sim collect`.
+#[derive(Debug, Args)]
+pub struct SimCollectArgs {
+    /// Task: coin, nut or peg.
+    #[arg(long)]
+    pub task: String,
+    /// Successful episodes to keep.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub episodes: u64,
+    /// Most episodes to try (default: 3 × episodes).
+    #[arg(long)]
+    pub max_tries: Option<u64>,
+    /// Rollout seed (try i is seeded from it and i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Turn domain randomisation off (it is on by default for data generation).
+    #[arg(long)]
+    pub no_randomize: bool,
+    /// Also record the W+T tactile maps (index and thumb, 64 × 96).
+    #[arg(long)]
+    pub tactile: bool,
+    /// Camera rig TOML (default: the built-in rig).
+    #[arg(long, value_name = "CAMERAS.toml")]
+    pub cameras: Option<PathBuf>,
+    /// The new dataset's folder (must not exist).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye sim render`.
+#[derive(Debug, Args)]
+pub struct SimRenderArgs {
+    /// Task: coin, nut or peg.
+    #[arg(long, default_value = "coin")]
+    pub task: String,
+    /// Episode seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Control steps of the expert to run before rendering (0: the reset state).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    pub step: u64,
+    /// Domain randomisation (reset, lights, colours, camera noise) on.
+    #[arg(long)]
+    pub randomize: bool,
+    /// Camera rig TOML (default: the built-in rig, `crates/fingereye-sim/presets/cameras.toml`).
+    #[arg(long, value_name = "CAMERAS.toml")]
+    pub cameras: Option<PathBuf>,
+    /// Folder for the PNGs.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print one JSON object as the last line (files, readings, tactile maxima).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye bench render`.
+#[derive(Debug, Args)]
+pub struct BenchRenderArgs {
+    /// Environments per submit to measure.
+    #[arg(long, num_args = 1.., default_values_t = [1usize, 2, 4, 8])]
+    pub envs: Vec<usize>,
+    /// Timed frames per setting.
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub frames: u32,
+    /// Python interpreter with MuJoCo's bindings, for the anchor (`scripts/setup.sh --python`).
+    #[arg(long, default_value = "python3")]
+    pub python: String,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `fingereye sim run`.
@@ -298,6 +391,13 @@ pub struct SimRunArgs {
     /// Print one JSON object as the last line: task, episodes, successes, success_rate, ci95.
     #[arg(long)]
     pub json: bool,
+    /// Also record the first `--video-episodes` episodes as tiled videos of every camera (PNG
+    /// sequences; MP4 too when ffmpeg is installed) in this folder.
+    #[arg(long, value_name = "DIR")]
+    pub video: Option<PathBuf>,
+    /// Episodes to record with `--video`.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub video_episodes: u64,
 }
 
 /// Arguments of `fingereye bench sim`.
@@ -346,6 +446,10 @@ pub enum DatasetAction {
     Info(DatasetPathArgs),
     /// Check every array, chunk, episode end and timestamp; exit code 1 when a problem is found.
     Validate(DatasetPathArgs),
+    /// Export to another format (LeRobot v3.0).
+    Export(crate::cmd::interop::ExportArgs),
+    /// Import another layout (the reference implementation's zarr) into a new dataset.
+    Import(crate::cmd::interop::ImportArgs),
 }
 
 /// A dataset path.

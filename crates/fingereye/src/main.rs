@@ -7,6 +7,15 @@ use clap::Parser;
 use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
+    // Mesa's Vulkan driver probes Wayland at start-up and prints an "error" when XDG_RUNTIME_DIR is
+    // unset (headless machines, CI); a private runtime folder keeps that noise out of the output.
+    // Set before any thread starts.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let dir = std::env::temp_dir().join("fingereye-xdg-runtime");
+        if std::fs::create_dir_all(&dir).is_ok() {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
     // Logs go to stderr so that `sense --json` keeps stdout to one JSON object per line.
     tracing_subscriber::fmt()
         .with_env_filter(

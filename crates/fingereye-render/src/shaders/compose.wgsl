@@ -41,20 +41,29 @@ fn world_at(xn: vec2<f32>) -> vec3<f32> {
     return textureSampleLevel(world_tex, linear_sampler, px * u.world_origin.zw, 0.0).rgb;
 }
 
-// (reflectance x coverage, coverage) of the print where the ray through normalised point xn meets the plate.
-fn print_at(xn: vec2<f32>) -> vec2<f32> {
+// Plate texture coordinates where the ray through normalised point xn meets the plate; z = 1 when it
+// does (in front of the camera and inside the texture), 0 otherwise.
+fn plate_uv(xn: vec2<f32>) -> vec3<f32> {
     let d = vec3<f32>(xn, 1.0);
     let q = vec3<f32>(dot(u.plate_r0.xyz, d), dot(u.plate_r1.xyz, d), dot(u.plate_r2.xyz, d));
     let lambda = u.plate_t.z / q.z;
     if (!(lambda > 0.0)) {
-        return vec2<f32>(0.0, 0.0);
+        return vec3<f32>(0.0, 0.0, 0.0);
     }
     let p = lambda * q.xy - u.plate_t.xy;
     let uv = (p - u.plate_rect.xy) * u.plate_rect.zw;
     if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) {
+        return vec3<f32>(uv, 0.0);
+    }
+    return vec3<f32>(uv, 1.0);
+}
+
+// (reflectance x coverage, coverage) of the print at plate texture coordinates t, at mip level lod.
+fn print_at(t: vec3<f32>, lod: f32) -> vec2<f32> {
+    if (t.z < 0.5) {
         return vec2<f32>(0.0, 0.0);
     }
-    return textureSampleLevel(plate_tex, linear_sampler, uv, i32(u.plate_t.w), 0.0).rg;
+    return textureSampleLevel(plate_tex, linear_sampler, t.xy, i32(u.plate_t.w), lod).rg;
 }
 
 @fragment
@@ -87,12 +96,19 @@ fn fs_main(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     }
     let n = max(i32(u.plate_light.a), 1);
     let through = world * u.plate_tint.rgb;
+    // Mip level for the sub-ray spacing: the texture footprint of one sub-ray step, in texels.
+    let tex = vec2<f32>(textureDimensions(plate_tex));
+    let c = plate_uv(xn);
+    let ax = plate_uv(xn + jx / f32(n));
+    let ay = plate_uv(xn + jy / f32(n));
+    let footprint = max(length((ax.xy - c.xy) * tex), length((ay.xy - c.xy) * tex));
+    let lod = max(log2(max(footprint, 1e-6)), 0.0);
     var acc = vec3<f32>(0.0);
     for (var j = 0; j < n; j = j + 1) {
         for (var i = 0; i < n; i = i + 1) {
             let off = (vec2<f32>(f32(i), f32(j)) + vec2<f32>(0.5)) / f32(n) - vec2<f32>(0.5);
             let x = xn + jx * off.x + jy * off.y;
-            let s = print_at(x);
+            let s = print_at(plate_uv(x), lod);
             acc = acc + through * (1.0 - s.y) + vec3<f32>(s.x) * u.plate_light.rgb;
         }
     }

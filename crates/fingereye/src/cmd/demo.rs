@@ -109,6 +109,10 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["twin"] = twin_section(args.seed)?;
     write_summary(&out, &json)?;
+    json["cameras"] = crate::cmd::render::demo_section(&out, args.seed)?;
+    write_summary(&out, &json)?;
+    json["demonstrations"] = crate::cmd::collect::demo_section(&out, args.seed)?;
+    write_summary(&out, &json)?;
     outln!("\nwrote {}", out.join("summary.json").display());
     Ok(ExitCode::SUCCESS)
 }

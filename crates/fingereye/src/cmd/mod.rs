@@ -29,13 +29,21 @@ macro_rules! out {
 }
 
 pub mod bench;
+pub mod cache;
 pub mod calibrate;
+pub mod collect;
 pub mod dataset;
 pub mod demo;
+pub mod diagnose;
 pub mod grasp;
+pub mod interop;
 pub mod layout;
+#[path = "../policy_bench.rs"]
+pub mod policy_bench;
+pub mod render;
 pub mod sense;
 pub mod sim;
+pub mod train;
 
 /// Runs the parsed command line. `Ok` carries the exit code of a run that completed (1 when some
 /// inputs failed but the rest was processed); `Err` is a fatal error (the binary exits with 2).
@@ -46,6 +54,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Bench(args) => match args.target {
             BenchTarget::Sense(args) => bench::run(&args),
             BenchTarget::Sim(args) => sim::bench(&args),
+            BenchTarget::Policy(args) => policy_bench::run(&args),
+            BenchTarget::Render(args) => render::bench(&args),
+            BenchTarget::Cache(args) => cache::bench(&args),
         },
         Command::Calibrate(args) => match args.action {
             CalibrateAction::Fit(args) => calibrate::fit(&args),
@@ -55,12 +66,19 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Sim(args) => match args.action {
             SimAction::Run(args) => sim::run(&args),
             SimAction::Grasp(args) => sim::grasp(&args),
+            SimAction::Render(args) => render::render(&args),
+            SimAction::Collect(args) => collect::run(&args),
         },
         Command::Dataset(args) => match args.action {
             DatasetAction::Info(args) => dataset::info(&args),
             DatasetAction::Validate(args) => dataset::validate(&args),
+            DatasetAction::Export(args) => interop::export(&args),
+            DatasetAction::Import(args) => interop::import(&args),
         },
+        Command::Cache(args) => cache::run(&args),
         Command::Grasp(args) => grasp::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Diagnose(args) => diagnose::run(&args),
     }
 }

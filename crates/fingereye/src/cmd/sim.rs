@@ -16,7 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::cli::{BenchSimArgs, SimGraspArgs, SimRunArgs};
 
 /// The task called `name`, or an error listing the known ones.
-fn task(name: &str) -> Result<Box<dyn Task>> {
+pub fn task(name: &str) -> Result<Box<dyn Task>> {
     tasks::by_name(name).with_context(|| {
         format!(
             "unknown or unavailable task {name:?}; tasks: {}",
@@ -26,7 +26,7 @@ fn task(name: &str) -> Result<Box<dyn Task>> {
 }
 
 /// The hand with the plates of `plate` (a wrench model file) or of the reference plate.
-fn hand(plate: Option<&std::path::Path>) -> Result<HandConfig> {
+pub fn hand(plate: Option<&std::path::Path>) -> Result<HandConfig> {
     let model = match plate {
         Some(p) => WrenchModel::load(p).context("reading the plate's wrench model")?,
         None => WrenchModel::reference(),
@@ -108,6 +108,17 @@ pub fn run(args: &SimRunArgs) -> Result<ExitCode> {
         steps as f64 / wall
     );
     outln!("wrote {}", out.display());
+    if let Some(dir) = &args.video {
+        let seeds: Vec<u64> = (0..args.video_episodes as usize)
+            .map(|i| episode_seed(args.seed, i))
+            .collect();
+        let rig = crate::cmd::render::rig(None)?;
+        let files =
+            crate::cmd::render::record_video(task.as_ref(), &scene, &rig, &seeds, randomize, dir)?;
+        for f in &files {
+            outln!("video: {}", f.display());
+        }
+    }
     if args.json {
         let j = serde_json::json!({
             "task": task.name(),

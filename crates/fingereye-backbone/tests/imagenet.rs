@@ -1,0 +1,142 @@
+//! The default backbone is the real ImageNet EfficientNet-Lite0: tract reproduces torch's outputs (the
+//! reference dump made by `scripts/make_backbone.py`) and the full head classifies CC0 photographs.
+
+use std::path::PathBuf;
+
+use fingereye_backbone::{Backbone, BackboneConfig, BackboneError, OnnxBackbone, RgbImage};
+
+fn asset(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/backbone")
+        .join(rel)
+}
+
+fn load_rgb(rel: &str) -> image::RgbImage {
+    image::open(asset(rel))
+        .unwrap_or_else(|e| panic!("{rel}: {e}"))
+        .to_rgb8()
+}
+
+fn view(img: &image::RgbImage) -> RgbImage<'_> {
+    RgbImage::new(img.width(), img.height(), img.as_raw())
+}
+
+fn logits_model() -> OnnxBackbone {
+    let cfg = BackboneConfig {
+        summary_output: Some("logits".into()),
+        ..BackboneConfig::from_file(fingereye_backbone::default_config_path()).expect("config")
+    };
+    OnnxBackbone::load(cfg).expect("loads")
+}
+
+fn softmax_top(logits: &[f32]) -> (usize, f32) {
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let sum: f32 = logits.iter().map(|l| (l - max).exp()).sum();
+    let (i, l) = logits
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .expect("non-empty");
+    (i, (l - max).exp() / sum)
+}
+
+fn max_abs_diff(a: &[f32], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (f64::from(*x) - y).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn tract_matches_torch_reference_within_1e4() {
+    let reference: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(asset("test/reference_chelsea.json")).expect("reference dump"),
+    )
+    .expect("json");
+    let want = |k: &str| -> Vec<f64> {
+        reference[k]
+            .as_array()
+            .expect("array")
+            .iter()
+            .map(|v| v.as_f64().expect("number"))
+            .collect()
+    };
+    let img = load_rgb("test/chelsea_256x192.png");
+
+    let summary_model = OnnxBackbone::default_model().expect("default model loads");
+    assert_eq!(summary_model.summary_dim(), 1280);
+    assert_eq!(summary_model.id().len(), 64);
+    let summary = summary_model.summarize(&[view(&img)]).expect("runs");
+    let d_summary = max_abs_diff(&summary, &want("summary"));
+
+    let logits_model = logits_model();
+    assert_eq!(logits_model.summary_dim(), 1000);
+    let logits = logits_model.summarize(&[view(&img)]).expect("runs");
+    let d_logits = max_abs_diff(&logits, &want("logits"));
+    eprintln!("tract vs torch: max |Δ| summary {d_summary:.3e}, logits {d_logits:.3e}");
+    assert!(d_summary < 1e-4, "summary differs by {d_summary}");
+    assert!(d_logits < 1e-4, "logits differ by {d_logits}");
+}
+
+#[test]
+fn full_head_classifies_cc0_photographs() {
+    let m = logits_model();
+    let cat = load_rgb("test/chelsea_256x192.png");
+    let coffee = load_rgb("test/coffee_256x192.png");
+    // A batch of two, and the resize path: the cat at twice the input size.
+    let big = image::imageops::resize(&cat, 512, 384, image::imageops::FilterType::Triangle);
+    let out = m
+        .summarize(&[view(&cat), view(&coffee), view(&big)])
+        .expect("runs");
+    let (cat_class, cat_p) = softmax_top(&out[..1000]);
+    let (coffee_class, coffee_p) = softmax_top(&out[1000..2000]);
+    let (big_class, big_p) = softmax_top(&out[2000..]);
+    eprintln!(
+        "top-1: chelsea {cat_class} p {cat_p:.3}; coffee {coffee_class} p {coffee_p:.3}; \
+         chelsea 512x384 {big_class} p {big_p:.3}"
+    );
+    // ImageNet-1k: 285 "Egyptian cat" (281–285 are the domestic cats), 967 "espresso".
+    assert_eq!(cat_class, 285, "chelsea the cat");
+    assert!(cat_p > 0.5);
+    assert_eq!(coffee_class, 967, "the coffee cup");
+    assert!(coffee_p > 0.5);
+    assert!((281..=285).contains(&big_class), "resized cat: {big_class}");
+}
+
+#[test]
+fn precise_errors() {
+    let cfg = BackboneConfig {
+        summary_output: Some("no_such_tensor".into()),
+        ..BackboneConfig::lite0()
+    };
+    match OnnxBackbone::load(cfg) {
+        Err(BackboneError::NoSuchOutput { name, outputs, .. }) => {
+            assert_eq!(name, "no_such_tensor");
+            assert_eq!(outputs, vec!["summary".to_string(), "logits".to_string()]);
+        }
+        other => panic!("expected NoSuchOutput, got {other:?}"),
+    }
+    let missing = BackboneConfig {
+        model: "/nonexistent/model.onnx".into(),
+        ..BackboneConfig::lite0()
+    };
+    assert!(matches!(
+        OnnxBackbone::load(missing),
+        Err(BackboneError::Io { .. })
+    ));
+    let m = OnnxBackbone::default_model().expect("loads");
+    let short = [0u8; 10];
+    match m.summarize(&[RgbImage::new(4, 4, &short)]) {
+        Err(BackboneError::BadImage {
+            len: 10,
+            expected: 48,
+            ..
+        }) => {}
+        other => panic!("expected BadImage, got {other:?}"),
+    }
+    // An .onnx path finds its .toml beside it.
+    let opened = OnnxBackbone::open(fingereye_backbone::default_model_path()).expect("opens");
+    assert_eq!(opened.output_name(), "summary");
+    assert_eq!(opened.id(), m.id());
+}

@@ -1,0 +1,1046 @@
+//! Export to the LeRobot v3.0 layout (`huggingface/lerobot`, `CODEBASE_VERSION = "v3.0"`):
+//!
+//! ```text
+//! meta/info.json                                  codebase_version, fps, features, totals, paths, splits
+//! meta/stats.json                                 per feature: min, max, mean, std, count, q01 … q99
+//! meta/tasks.parquet                              task (the pandas index) → task_index
+//! meta/episodes/chunk-000/file-000.parquet        one row per episode (ranges, video spans, stats)
+//! data/chunk-000/file-000.parquet                 every frame of every episode
+//! videos/<video_key>/chunk-000/file-000.mp4       every frame of a camera (with ffmpeg), else
+//!                                                 the images are `image` features in the data file
+//! ```
+//!
+//! Feature names: `action` → `action`, `obs/proprio` → `observation.state`, `obs/<camera>/rgb` →
+//! `observation.images.<camera>`, any other `obs/a/b` → `observation.a.b`, other keys with `/` → `.`.
+//! Our recorded `timestamp_ns` (monotonic, ns) is exported as the feature `timestamp_ns`; LeRobot's
+//! `timestamp` is `frame_index / fps` (what its video decoding expects). Arrays of more than one
+//! dimension per frame (e.g. tactile maps `[8, 12]`) are flattened to 1-D features (shape `[96]`).
+//! Derived arrays (the summary cache's `obs/<camera>/summary`) are exported as float32 features.
+//! Everything goes into file 000 of chunk 000 (LeRobot rolls over to a new file beyond
+//! `data_files_size_in_mb` / `video_files_size_in_mb`; its reader follows the per-episode file indices,
+//! so one larger file is still read correctly).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::Arc;
+
+use arrow_array::builder::{ListBuilder, StringBuilder};
+use arrow_array::{
+    ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, RecordBatch,
+    StringArray, StructArray, UInt16Array, UInt8Array,
+};
+use arrow_schema::{DataType, Field, Fields, Schema};
+use fingereye_data::{Dataset, Dtype, Values};
+use image::ImageEncoder;
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::properties::WriterProperties;
+use serde_json::{json, Value};
+
+use crate::{fresh_dir, io_err, InteropError};
+
+/// LeRobot's codebase version written to `meta/info.json`.
+pub const CODEBASE_VERSION: &str = "v3.0";
+/// Episodes per chunk folder (`chunks_size`).
+pub const CHUNKS_SIZE: u64 = 1000;
+/// The data file path template.
+pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+/// The video file path template.
+pub const VIDEO_PATH: &str = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
+/// The first (and here only) data / video / episodes file.
+pub const FILE_000: &str = "chunk-000/file-000";
+
+/// How camera images are exported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VideoMode {
+    /// MP4 through `ffmpeg` when it is on PATH (and the image size suits the codec), else images.
+    Auto,
+    /// Always `image` features (PNG bytes in the data parquet).
+    Images,
+}
+
+/// Export options.
+#[derive(Debug, Clone)]
+pub struct ExportOptions {
+    /// Camera streams as video or images.
+    pub video: VideoMode,
+    /// Also export derived arrays (the summary cache's summaries).
+    pub include_derived: bool,
+    /// The ffmpeg executable.
+    pub ffmpeg: PathBuf,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        Self {
+            video: VideoMode::Auto,
+            include_derived: true,
+            ffmpeg: PathBuf::from("ffmpeg"),
+        }
+    }
+}
+
+/// What an export wrote.
+#[derive(Debug, Clone)]
+pub struct ExportReport {
+    /// Episodes written.
+    pub episodes: usize,
+    /// Frames written.
+    pub frames: u64,
+    /// LeRobot feature names and their dtypes (`float32`, `image`, `video`, ...), in info.json order.
+    pub features: Vec<(String, String)>,
+    /// The video codec used (`av1`, `h264`), if any camera went to MP4.
+    pub video_codec: Option<String>,
+    /// The fps written (LeRobot's fps is an integer).
+    pub fps: u64,
+    /// Things the user should know (rounded fps, flattened shapes, cameras kept as images, ...).
+    pub notes: Vec<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Numeric,
+    Image,
+    Video,
+}
+
+#[derive(Debug, Clone)]
+struct Feature {
+    key: String,
+    name: String,
+    kind: Kind,
+    dtype: Dtype,
+    shape: Vec<u64>,
+    names: Vec<String>,
+}
+
+impl Feature {
+    fn frame_len(&self) -> usize {
+        self.shape.iter().product::<u64>() as usize
+    }
+    fn lerobot_dtype(&self) -> &'static str {
+        match self.kind {
+            Kind::Image => "image",
+            Kind::Video => "video",
+            Kind::Numeric => dtype_name(self.dtype),
+        }
+    }
+}
+
+fn dtype_name(d: Dtype) -> &'static str {
+    match d {
+        Dtype::U8 => "uint8",
+        Dtype::U16 => "uint16",
+        Dtype::I64 => "int64",
+        Dtype::F32 => "float32",
+        Dtype::F64 => "float64",
+    }
+}
+
+fn arrow_type(d: Dtype) -> DataType {
+    match d {
+        Dtype::U8 => DataType::UInt8,
+        Dtype::U16 => DataType::UInt16,
+        Dtype::I64 => DataType::Int64,
+        Dtype::F32 => DataType::Float32,
+        Dtype::F64 => DataType::Float64,
+    }
+}
+
+/// The LeRobot feature name of our array key.
+pub fn feature_name(key: &str) -> String {
+    if key == "action" {
+        return "action".into();
+    }
+    if key == "obs/proprio" {
+        return "observation.state".into();
+    }
+    if let Some(rest) = key.strip_prefix("obs/") {
+        if let Some(cam) = rest.strip_suffix("/rgb") {
+            if !cam.contains('/') {
+                return format!("observation.images.{cam}");
+            }
+        }
+        return format!("observation.{}", rest.replace('/', "."));
+    }
+    key.replace('/', ".")
+}
+
+fn ffmpeg_codec(ffmpeg: &Path) -> Option<(&'static str, &'static str)> {
+    let out = Command::new(ffmpeg)
+        .args(["-hide_banner", "-encoders"])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let has = |name: &str| text.split_whitespace().any(|w| w == name);
+    if has("libsvtav1") {
+        Some(("libsvtav1", "av1"))
+    } else if has("libx264") {
+        Some(("libx264", "h264"))
+    } else if has("mpeg4") {
+        Some(("mpeg4", "mpeg4"))
+    } else {
+        None
+    }
+}
+
+/// Per-element running values of one numeric feature (all frames kept, for exact quantiles).
+#[derive(Debug, Default)]
+struct Column {
+    /// values[element][frame]
+    values: Vec<Vec<f64>>,
+}
+
+fn stats_of(values: &[Vec<f64>]) -> BTreeMap<&'static str, Value> {
+    let mut min = Vec::new();
+    let mut max = Vec::new();
+    let mut mean = Vec::new();
+    let mut std = Vec::new();
+    let mut count = Vec::new();
+    let mut qs: [Vec<f64>; 5] = Default::default();
+    for col in values {
+        let mut v: Vec<f64> = col.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        count.push(json!(n));
+        if n == 0 {
+            for s in [&mut min, &mut max, &mut mean, &mut std] {
+                s.push(f64::NAN);
+            }
+            for q in qs.iter_mut() {
+                q.push(f64::NAN);
+            }
+            continue;
+        }
+        let m = v.iter().sum::<f64>() / n as f64;
+        let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
+        min.push(v[0]);
+        max.push(v[n - 1]);
+        mean.push(m);
+        std.push(var.sqrt());
+        for (q, p) in qs.iter_mut().zip(QUANTILES) {
+            let pos = p * (n - 1) as f64;
+            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+            q.push(v[lo] + (v[hi] - v[lo]) * (pos - lo as f64));
+        }
+    }
+    let j = |v: Vec<f64>| json!(v.into_iter().map(json_f64).collect::<Vec<_>>());
+    let mut out = BTreeMap::new();
+    out.insert("min", j(min));
+    out.insert("max", j(max));
+    out.insert("mean", j(mean));
+    out.insert("std", j(std));
+    out.insert("count", json!(count));
+    for (q, name) in qs.into_iter().zip(QUANTILE_NAMES) {
+        out.insert(name, j(q));
+    }
+    out
+}
+
+const QUANTILES: [f64; 5] = [0.01, 0.10, 0.50, 0.90, 0.99];
+const QUANTILE_NAMES: [&str; 5] = ["q01", "q10", "q50", "q90", "q99"];
+
+fn json_f64(x: f64) -> Value {
+    serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
+}
+
+/// Image stats as LeRobot stores them: per channel, shape `[3, 1, 1]`, values in [0, 1].
+fn image_stats(hist: &[[u64; 256]; 3]) -> BTreeMap<&'static str, Value> {
+    let nest = |v: [f64; 3]| {
+        json!(v
+            .iter()
+            .map(|x| json!([[json_f64(*x)]]))
+            .collect::<Vec<_>>())
+    };
+    let mut min = [0.0; 3];
+    let mut max = [0.0; 3];
+    let mut mean = [0.0; 3];
+    let mut std = [0.0; 3];
+    let mut qv = [[0.0; 3]; 5];
+    let mut count = 0;
+    for c in 0..3 {
+        let h = &hist[c];
+        let n: u64 = h.iter().sum();
+        count = n;
+        if n == 0 {
+            continue;
+        }
+        let first = h.iter().position(|&k| k > 0).unwrap_or(0);
+        let last = h.iter().rposition(|&k| k > 0).unwrap_or(255);
+        let m = h
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| i as f64 * k as f64)
+            .sum::<f64>()
+            / n as f64;
+        let var = h
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| (i as f64 - m).powi(2) * k as f64)
+            .sum::<f64>()
+            / n as f64;
+        let at = |rank: u64| -> f64 {
+            let mut acc = 0;
+            for (i, &k) in h.iter().enumerate() {
+                acc += k;
+                if acc > rank {
+                    return i as f64;
+                }
+            }
+            255.0
+        };
+        min[c] = first as f64 / 255.0;
+        max[c] = last as f64 / 255.0;
+        mean[c] = m / 255.0;
+        std[c] = var.sqrt() / 255.0;
+        for (qi, p) in QUANTILES.iter().enumerate() {
+            let pos = p * (n - 1) as f64;
+            let (lo, hi) = (pos.floor() as u64, pos.ceil() as u64);
+            let (a, b) = (at(lo), at(hi));
+            qv[qi][c] = (a + (b - a) * (pos - lo as f64)) / 255.0;
+        }
+    }
+    let mut out = BTreeMap::new();
+    out.insert("min", nest(min));
+    out.insert("max", nest(max));
+    out.insert("mean", nest(mean));
+    out.insert("std", nest(std));
+    out.insert("count", json!([count / 3]));
+    for (q, name) in qv.into_iter().zip(QUANTILE_NAMES) {
+        out.insert(name, nest(q));
+    }
+    out
+}
+
+fn values_to_f64(v: &Values) -> Vec<f64> {
+    match v {
+        Values::U8(x) => x.iter().map(|&a| f64::from(a)).collect(),
+        Values::U16(x) => x.iter().map(|&a| f64::from(a)).collect(),
+        Values::I64(x) => x.iter().map(|&a| a as f64).collect(),
+        Values::F32(x) => x.iter().map(|&a| f64::from(a)).collect(),
+        Values::F64(x) => x.clone(),
+    }
+}
+
+fn primitive(v: Values) -> ArrayRef {
+    match v {
+        Values::U8(x) => Arc::new(UInt8Array::from(x)),
+        Values::U16(x) => Arc::new(UInt16Array::from(x)),
+        Values::I64(x) => Arc::new(Int64Array::from(x)),
+        Values::F32(x) => Arc::new(Float32Array::from(x)),
+        Values::F64(x) => Arc::new(Float64Array::from(x)),
+    }
+}
+
+/// `fixed_size_list<item: T>[n]`, as HF `Sequence(length=n)` stores it.
+fn list_field(n: usize, dtype: DataType) -> DataType {
+    DataType::FixedSizeList(Arc::new(Field::new("item", dtype, true)), n as i32)
+}
+
+fn image_struct() -> DataType {
+    DataType::Struct(Fields::from(vec![
+        Field::new("bytes", DataType::Binary, true),
+        Field::new("path", DataType::Utf8, true),
+    ]))
+}
+
+fn parquet_err(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> InteropError + '_ {
+    move |e| InteropError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn arrow_err(path: &Path) -> impl Fn(arrow_schema::ArrowError) -> InteropError + '_ {
+    move |e| InteropError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn writer_props(metadata: Vec<(String, String)>) -> WriterProperties {
+    let kv = metadata
+        .into_iter()
+        .map(|(k, v)| parquet::file::metadata::KeyValue::new(k, v))
+        .collect();
+    WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::default()))
+        .set_key_value_metadata(Some(kv))
+        .build()
+}
+
+fn write_parquet(
+    path: &Path,
+    batch: &RecordBatch,
+    metadata: Vec<(String, String)>,
+) -> Result<(), InteropError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    }
+    let file = std::fs::File::create(path).map_err(io_err(path))?;
+    let mut w = ArrowWriter::try_new(file, batch.schema(), Some(writer_props(metadata)))
+        .map_err(parquet_err(path))?;
+    w.write(batch).map_err(parquet_err(path))?;
+    w.close().map_err(parquet_err(path))?;
+    Ok(())
+}
+
+struct VideoWriter {
+    path: PathBuf,
+    child: Option<Child>,
+    stdin: Option<ChildStdin>,
+}
+
+impl VideoWriter {
+    fn start(
+        ffmpeg: &Path,
+        encoder: &str,
+        path: PathBuf,
+        w: u64,
+        h: u64,
+        fps: u64,
+    ) -> Result<Self, InteropError> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        }
+        let mut cmd = Command::new(ffmpeg);
+        cmd.args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo"])
+            .args([
+                "-pix_fmt",
+                "rgb24",
+                "-s",
+                &format!("{w}x{h}"),
+                "-r",
+                &fps.to_string(),
+            ])
+            .args(["-i", "-", "-c:v", encoder, "-pix_fmt", "yuv420p", "-g", "2"]);
+        if encoder != "mpeg4" {
+            cmd.args(["-crf", "30"]);
+        }
+        let mut child = cmd
+            .arg(&path)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| InteropError::Ffmpeg {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+        let stdin = child.stdin.take();
+        Ok(Self {
+            path,
+            child: Some(child),
+            stdin,
+        })
+    }
+
+    fn write(&mut self, frames: &[u8]) -> Result<(), InteropError> {
+        let ok = match &mut self.stdin {
+            Some(s) => s.write_all(frames).is_ok(),
+            None => false,
+        };
+        if ok {
+            Ok(())
+        } else {
+            // ffmpeg exited early: report its message.
+            Err(self.wait().err().unwrap_or_else(|| InteropError::Ffmpeg {
+                path: self.path.clone(),
+                message: "ffmpeg stopped reading frames".into(),
+            }))
+        }
+    }
+
+    /// Closes ffmpeg's input and waits for it; an error carries its last stderr line.
+    fn wait(&mut self) -> Result<(), InteropError> {
+        self.stdin = None;
+        let Some(child) = self.child.take() else {
+            return Ok(());
+        };
+        let o = child.wait_with_output().map_err(io_err(&self.path))?;
+        if o.status.success() {
+            return Ok(());
+        }
+        Err(InteropError::Ffmpeg {
+            path: self.path.clone(),
+            message: String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("ffmpeg failed")
+                .to_string(),
+        })
+    }
+}
+
+/// Exports `ds` (its committed episodes) to a LeRobot v3.0 dataset in `out` (which must not exist or be
+/// empty).
+pub fn export_lerobot(
+    ds: &Dataset,
+    out: &Path,
+    opts: &ExportOptions,
+) -> Result<ExportReport, InteropError> {
+    fresh_dir(out)?;
+    let spec = ds.spec();
+    let mut notes = Vec::new();
+    let fps_f = spec.record_rate_hz;
+    let fps = fps_f.round().max(1.0) as u64;
+    if (fps as f64 - fps_f).abs() > 1e-9 {
+        notes.push(format!(
+            "record rate {fps_f} Hz written as fps {fps} (LeRobot's fps is an integer)"
+        ));
+    }
+    let codec = match opts.video {
+        VideoMode::Auto => ffmpeg_codec(&opts.ffmpeg),
+        VideoMode::Images => None,
+    };
+    if opts.video == VideoMode::Auto && codec.is_none() {
+        notes.push(format!(
+            "{} not found (or without a usable encoder): cameras are image features",
+            opts.ffmpeg.display()
+        ));
+    }
+    // Features, in spec order, then derived arrays.
+    let camera_keys: Vec<String> = spec
+        .cameras
+        .iter()
+        .map(|c| format!("obs/{}/rgb", c.name))
+        .collect();
+    let mut features: Vec<Feature> = Vec::new();
+    for a in &spec.arrays {
+        let is_cam = camera_keys.contains(&a.key)
+            && a.dtype == Dtype::U8
+            && a.shape.len() == 3
+            && a.shape[2] == 3;
+        let kind = if is_cam {
+            let (h, w) = (a.shape[0], a.shape[1]);
+            match codec {
+                Some((enc, _))
+                    if h % 2 == 0 && w % 2 == 0 && (enc != "libsvtav1" || (h >= 64 && w >= 64)) =>
+                {
+                    Kind::Video
+                }
+                Some(_) => {
+                    notes.push(format!(
+                        "{}: {w}x{h} does not suit the video encoder; exported as images",
+                        a.key
+                    ));
+                    Kind::Image
+                }
+                None => Kind::Image,
+            }
+        } else {
+            Kind::Numeric
+        };
+        if kind == Kind::Numeric && a.shape.len() > 1 {
+            notes.push(format!(
+                "{} [{:?} per frame] flattened to shape [{}]",
+                a.key,
+                a.shape,
+                a.frame_len()
+            ));
+        }
+        features.push(Feature {
+            key: a.key.clone(),
+            name: feature_name(&a.key),
+            kind,
+            dtype: a.dtype,
+            shape: a.shape.clone(),
+            names: a.names.clone(),
+        });
+    }
+    if opts.include_derived {
+        for key in ds.derived_keys() {
+            let rows = ds.derived_rows(&key)?.unwrap_or(0);
+            if rows < ds.num_frames() {
+                notes.push(format!(
+                    "{key}: only {rows} of {} rows computed; not exported (run fingereye cache)",
+                    ds.num_frames()
+                ));
+                continue;
+            }
+            let probe = ds.read_derived(&key, 0..rows.min(1))?;
+            features.push(Feature {
+                name: feature_name(&key),
+                key,
+                kind: Kind::Numeric,
+                dtype: probe.values.dtype(),
+                shape: probe.shape[1..].to_vec(),
+                names: Vec::new(),
+            });
+        }
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for f in &features {
+        if !seen.insert(f.name.clone()) {
+            return Err(InteropError::Source {
+                path: ds.path().to_path_buf(),
+                reason: format!("two arrays map to the LeRobot feature {:?}", f.name),
+            });
+        }
+    }
+
+    // Video writers.
+    let mut videos: BTreeMap<String, VideoWriter> = BTreeMap::new();
+    if let Some((enc, _)) = codec {
+        for f in features.iter().filter(|f| f.kind == Kind::Video) {
+            let path = out
+                .join("videos")
+                .join(&f.name)
+                .join(format!("{FILE_000}.mp4"));
+            videos.insert(
+                f.name.clone(),
+                VideoWriter::start(&opts.ffmpeg, enc, path, f.shape[1], f.shape[0], fps)?,
+            );
+        }
+    }
+
+    // Data: one record batch per episode.
+    let data_path = out.join("data").join(format!("{FILE_000}.parquet"));
+    let mut fields = vec![
+        Field::new("timestamp", DataType::Float32, false),
+        Field::new("frame_index", DataType::Int64, false),
+        Field::new("episode_index", DataType::Int64, false),
+        Field::new("index", DataType::Int64, false),
+        Field::new("task_index", DataType::Int64, false),
+        Field::new("timestamp_ns", DataType::Int64, false),
+    ];
+    for f in &features {
+        match f.kind {
+            Kind::Video => {}
+            Kind::Image => fields.push(Field::new(&f.name, image_struct(), true)),
+            Kind::Numeric if f.frame_len() == 1 => {
+                fields.push(Field::new(&f.name, arrow_type(f.dtype), true))
+            }
+            Kind::Numeric => fields.push(Field::new(
+                &f.name,
+                list_field(f.frame_len(), arrow_type(f.dtype)),
+                true,
+            )),
+        }
+    }
+    let schema = Arc::new(Schema::new(fields));
+    std::fs::create_dir_all(data_path.parent().unwrap_or(out)).map_err(io_err(out))?;
+    let file = std::fs::File::create(&data_path).map_err(io_err(&data_path))?;
+    let mut writer = ArrowWriter::try_new(file, schema.clone(), Some(writer_props(Vec::new())))
+        .map_err(parquet_err(&data_path))?;
+
+    let mut columns: BTreeMap<String, Column> = BTreeMap::new();
+    let mut hists: BTreeMap<String, [[u64; 256]; 3]> = BTreeMap::new();
+    let mut ep_stats: Vec<BTreeMap<String, BTreeMap<&'static str, Value>>> = Vec::new();
+    let episodes = ds.episodes();
+    for (e, r) in episodes.iter().enumerate() {
+        let n = (r.end - r.start) as usize;
+        let ts = match ds.read_array("timestamp_ns", r.clone())?.values {
+            Values::I64(v) => v,
+            other => {
+                return Err(InteropError::Source {
+                    path: ds.path().to_path_buf(),
+                    reason: format!("timestamp_ns is {:?}, not i64", other.dtype()),
+                })
+            }
+        };
+        let frame_index: Vec<i64> = (0..n as i64).collect();
+        let mut cols: Vec<ArrayRef> = vec![
+            Arc::new(Float32Array::from_iter_values(
+                frame_index.iter().map(|&i| (i as f64 / fps as f64) as f32),
+            )),
+            Arc::new(Int64Array::from(frame_index.clone())),
+            Arc::new(Int64Array::from(vec![e as i64; n])),
+            Arc::new(Int64Array::from_iter_values(
+                (r.start..r.end).map(|i| i as i64),
+            )),
+            Arc::new(Int64Array::from(vec![0i64; n])),
+            Arc::new(Int64Array::from(ts)),
+        ];
+        let mut this_ep: BTreeMap<String, BTreeMap<&'static str, Value>> = BTreeMap::new();
+        for f in &features {
+            let data = ds.read_array(&f.key, r.clone())?;
+            match f.kind {
+                Kind::Video | Kind::Image => {
+                    let Values::U8(px) = &data.values else {
+                        continue;
+                    };
+                    let h = hists.entry(f.name.clone()).or_insert([[0; 256]; 3]);
+                    for (i, &b) in px.iter().enumerate() {
+                        h[i % 3][b as usize] += 1;
+                    }
+                    if f.kind == Kind::Video {
+                        if let Some(v) = videos.get_mut(&f.name) {
+                            v.write(px)?;
+                        }
+                        continue;
+                    }
+                    let (hh, ww) = (f.shape[0] as u32, f.shape[1] as u32);
+                    let mut pngs: Vec<Vec<u8>> = Vec::with_capacity(n);
+                    for frame in px.chunks_exact(f.frame_len()) {
+                        let mut buf = Vec::new();
+                        image::codecs::png::PngEncoder::new(&mut buf)
+                            .write_image(frame, ww, hh, image::ExtendedColorType::Rgb8)
+                            .map_err(|e| InteropError::Parquet {
+                                path: data_path.clone(),
+                                message: format!("PNG-encoding {}: {e}", f.key),
+                            })?;
+                        pngs.push(buf);
+                    }
+                    let bytes = BinaryArray::from_iter_values(pngs.iter().map(|b| b.as_slice()));
+                    let paths = StringArray::from(vec![None::<&str>; n]);
+                    let DataType::Struct(sf) = image_struct() else {
+                        unreachable!("image_struct is a struct")
+                    };
+                    cols.push(Arc::new(
+                        StructArray::try_new(sf, vec![Arc::new(bytes), Arc::new(paths)], None)
+                            .map_err(arrow_err(&data_path))?,
+                    ));
+                }
+                Kind::Numeric => {
+                    let len = f.frame_len();
+                    let flat = values_to_f64(&data.values);
+                    let mut per_elem: Vec<Vec<f64>> = vec![Vec::with_capacity(n); len];
+                    for (i, v) in flat.iter().enumerate() {
+                        per_elem[i % len].push(*v);
+                    }
+                    this_ep.insert(f.name.clone(), stats_of(&per_elem));
+                    let col = columns.entry(f.name.clone()).or_default();
+                    if col.values.is_empty() {
+                        col.values = vec![Vec::new(); len];
+                    }
+                    for (c, v) in col.values.iter_mut().zip(per_elem) {
+                        c.extend(v);
+                    }
+                    let prim = primitive(data.values);
+                    if len == 1 {
+                        cols.push(prim);
+                    } else {
+                        let item = Arc::new(Field::new("item", arrow_type(f.dtype), true));
+                        cols.push(Arc::new(
+                            FixedSizeListArray::try_new(item, len as i32, prim, None)
+                                .map_err(arrow_err(&data_path))?,
+                        ));
+                    }
+                }
+            }
+        }
+        // Stats of the default features, per episode.
+        let idx: Vec<f64> = (r.start..r.end).map(|i| i as f64).collect();
+        let fi: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        this_ep.insert(
+            "timestamp".into(),
+            stats_of(&[fi.iter().map(|i| i / fps as f64).collect()]),
+        );
+        this_ep.insert("frame_index".into(), stats_of(std::slice::from_ref(&fi)));
+        this_ep.insert("episode_index".into(), stats_of(&[vec![e as f64; n]]));
+        this_ep.insert("index".into(), stats_of(&[idx]));
+        this_ep.insert("task_index".into(), stats_of(&[vec![0.0; n]]));
+        ep_stats.push(this_ep);
+        let batch = RecordBatch::try_new(schema.clone(), cols).map_err(arrow_err(&data_path))?;
+        writer.write(&batch).map_err(parquet_err(&data_path))?;
+    }
+    writer.close().map_err(parquet_err(&data_path))?;
+    for v in videos.values_mut() {
+        v.wait()?;
+    }
+
+    // meta/stats.json: every feature over all frames.
+    let n_total = ds.num_frames();
+    let mut stats = serde_json::Map::new();
+    let all_idx: Vec<f64> = (0..n_total).map(|i| i as f64).collect();
+    let mut all_fi = Vec::new();
+    let mut all_ep = Vec::new();
+    for (e, r) in episodes.iter().enumerate() {
+        all_fi.extend((0..r.end - r.start).map(|i| i as f64));
+        all_ep.extend(std::iter::repeat_n(e as f64, (r.end - r.start) as usize));
+    }
+    let to_obj = |m: BTreeMap<&'static str, Value>| {
+        Value::Object(m.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+    };
+    stats.insert(
+        "timestamp".into(),
+        to_obj(stats_of(&[all_fi.iter().map(|i| i / fps as f64).collect()])),
+    );
+    stats.insert("frame_index".into(), to_obj(stats_of(&[all_fi])));
+    stats.insert("episode_index".into(), to_obj(stats_of(&[all_ep])));
+    stats.insert("index".into(), to_obj(stats_of(&[all_idx])));
+    stats.insert(
+        "task_index".into(),
+        to_obj(stats_of(&[vec![0.0; n_total as usize]])),
+    );
+    for f in &features {
+        let s = match f.kind {
+            Kind::Numeric => columns
+                .get(&f.name)
+                .map(|c| stats_of(&c.values))
+                .unwrap_or_default(),
+            Kind::Image | Kind::Video => hists.get(&f.name).map(image_stats).unwrap_or_default(),
+        };
+        stats.insert(f.name.clone(), to_obj(s));
+    }
+    let meta = out.join("meta");
+    std::fs::create_dir_all(&meta).map_err(io_err(&meta))?;
+    write_json(&meta.join("stats.json"), &Value::Object(stats))?;
+
+    // meta/tasks.parquet: the pandas index `task` → task_index.
+    let tasks_schema = Arc::new(Schema::new(vec![
+        Field::new("task_index", DataType::Int64, true),
+        Field::new("task", DataType::Utf8, true),
+    ]));
+    let tasks_path = meta.join("tasks.parquet");
+    let tasks = RecordBatch::try_new(
+        tasks_schema,
+        vec![
+            Arc::new(Int64Array::from(vec![0i64])),
+            Arc::new(StringArray::from(vec![spec.task.as_str()])),
+        ],
+    )
+    .map_err(arrow_err(&tasks_path))?;
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode",
+                            "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
+             "numpy_type": "int64", "metadata": null},
+            {"name": "task", "field_name": "task", "pandas_type": "unicode",
+             "numpy_type": "object", "metadata": null}
+        ],
+        "creator": {"library": "fingereye", "version": env!("CARGO_PKG_VERSION")},
+        "pandas_version": "2.2.3"
+    });
+    write_parquet(
+        &tasks_path,
+        &tasks,
+        vec![("pandas".into(), pandas.to_string())],
+    )?;
+
+    // meta/episodes/chunk-000/file-000.parquet
+    let ep_path = meta.join("episodes").join(format!("{FILE_000}.parquet"));
+    let n_ep = episodes.len();
+    let mut ep_fields = vec![
+        Field::new("episode_index", DataType::Int64, true),
+        Field::new(
+            "tasks",
+            DataType::List(Arc::new(Field::new("item", DataType::Utf8, true))),
+            true,
+        ),
+        Field::new("length", DataType::Int64, true),
+        Field::new("data/chunk_index", DataType::Int64, true),
+        Field::new("data/file_index", DataType::Int64, true),
+        Field::new("dataset_from_index", DataType::Int64, true),
+        Field::new("dataset_to_index", DataType::Int64, true),
+    ];
+    let mut tasks_b = ListBuilder::new(StringBuilder::new());
+    for _ in 0..n_ep {
+        tasks_b.values().append_value(&spec.task);
+        tasks_b.append(true);
+    }
+    let zeros = || -> ArrayRef { Arc::new(Int64Array::from(vec![0i64; n_ep])) };
+    let mut ep_cols: Vec<ArrayRef> = vec![
+        Arc::new(Int64Array::from_iter_values(0..n_ep as i64)),
+        Arc::new(tasks_b.finish()),
+        Arc::new(Int64Array::from_iter_values(
+            episodes.iter().map(|r| (r.end - r.start) as i64),
+        )),
+        zeros(),
+        zeros(),
+        Arc::new(Int64Array::from_iter_values(
+            episodes.iter().map(|r| r.start as i64),
+        )),
+        Arc::new(Int64Array::from_iter_values(
+            episodes.iter().map(|r| r.end as i64),
+        )),
+    ];
+    for f in features.iter().filter(|f| f.kind == Kind::Video) {
+        let k = &f.name;
+        ep_fields.push(Field::new(
+            format!("videos/{k}/chunk_index"),
+            DataType::Int64,
+            true,
+        ));
+        ep_fields.push(Field::new(
+            format!("videos/{k}/file_index"),
+            DataType::Int64,
+            true,
+        ));
+        ep_fields.push(Field::new(
+            format!("videos/{k}/from_timestamp"),
+            DataType::Float64,
+            true,
+        ));
+        ep_fields.push(Field::new(
+            format!("videos/{k}/to_timestamp"),
+            DataType::Float64,
+            true,
+        ));
+        ep_cols.push(zeros());
+        ep_cols.push(zeros());
+        ep_cols.push(Arc::new(Float64Array::from_iter_values(
+            episodes.iter().map(|r| r.start as f64 / fps as f64),
+        )));
+        ep_cols.push(Arc::new(Float64Array::from_iter_values(
+            episodes.iter().map(|r| r.end as f64 / fps as f64),
+        )));
+    }
+    ep_fields.push(Field::new(
+        "meta/episodes/chunk_index",
+        DataType::Int64,
+        true,
+    ));
+    ep_fields.push(Field::new(
+        "meta/episodes/file_index",
+        DataType::Int64,
+        true,
+    ));
+    ep_cols.push(zeros());
+    ep_cols.push(zeros());
+    // Flattened per-episode stats of the numeric and default features.
+    let stat_features: Vec<String> = [
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain(
+        features
+            .iter()
+            .filter(|f| f.kind == Kind::Numeric)
+            .map(|f| f.name.clone()),
+    )
+    .collect();
+    for name in &stat_features {
+        for stat in ["min", "max", "mean", "std", "count"] {
+            let is_count = stat == "count";
+            let item = if is_count {
+                DataType::Int64
+            } else {
+                DataType::Float64
+            };
+            ep_fields.push(Field::new(
+                format!("stats/{name}/{stat}"),
+                DataType::List(Arc::new(Field::new("item", item.clone(), true))),
+                true,
+            ));
+            let mut values_i: Vec<Option<Vec<Option<i64>>>> = Vec::new();
+            let mut values_f: Vec<Option<Vec<Option<f64>>>> = Vec::new();
+            for s in &ep_stats {
+                let list = s
+                    .get(name)
+                    .and_then(|m| m.get(stat))
+                    .and_then(Value::as_array);
+                if is_count {
+                    values_i.push(list.map(|l| l.iter().map(Value::as_i64).collect()));
+                } else {
+                    values_f.push(list.map(|l| l.iter().map(Value::as_f64).collect()));
+                }
+            }
+            if is_count {
+                ep_cols.push(Arc::new(arrow_array::ListArray::from_iter_primitive::<
+                    arrow_array::types::Int64Type,
+                    _,
+                    _,
+                >(values_i)));
+            } else {
+                ep_cols.push(Arc::new(arrow_array::ListArray::from_iter_primitive::<
+                    arrow_array::types::Float64Type,
+                    _,
+                    _,
+                >(values_f)));
+            }
+        }
+    }
+    let ep_batch = RecordBatch::try_new(Arc::new(Schema::new(ep_fields)), ep_cols)
+        .map_err(arrow_err(&ep_path))?;
+    write_parquet(&ep_path, &ep_batch, Vec::new())?;
+
+    // meta/info.json
+    let mut feats = serde_json::Map::new();
+    let scalar = |d: &str| json!({"dtype": d, "shape": [1], "names": null});
+    feats.insert("timestamp".into(), scalar("float32"));
+    feats.insert("frame_index".into(), scalar("int64"));
+    feats.insert("episode_index".into(), scalar("int64"));
+    feats.insert("index".into(), scalar("int64"));
+    feats.insert("task_index".into(), scalar("int64"));
+    feats.insert("timestamp_ns".into(), scalar("int64"));
+    let codec_name = codec.map(|(_, c)| c.to_string());
+    for f in &features {
+        let v = match f.kind {
+            Kind::Numeric => {
+                let names = if f.names.len() == f.frame_len() && !f.names.is_empty() {
+                    json!(f.names)
+                } else {
+                    Value::Null
+                };
+                json!({"dtype": f.lerobot_dtype(), "shape": [f.frame_len()], "names": names})
+            }
+            Kind::Image => json!({
+                "dtype": "image",
+                "shape": [f.shape[0], f.shape[1], 3],
+                "names": ["height", "width", "channels"],
+            }),
+            Kind::Video => json!({
+                "dtype": "video",
+                "shape": [f.shape[0], f.shape[1], 3],
+                "names": ["height", "width", "channels"],
+                "info": {
+                    "video.height": f.shape[0],
+                    "video.width": f.shape[1],
+                    "video.codec": codec_name,
+                    "video.pix_fmt": "yuv420p",
+                    "video.is_depth_map": false,
+                    "video.fps": fps,
+                    "video.channels": 3,
+                    "has_audio": false
+                }
+            }),
+        };
+        feats.insert(f.name.clone(), v);
+    }
+    let has_video = features.iter().any(|f| f.kind == Kind::Video);
+    let info = json!({
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": spec.robot,
+        "total_episodes": n_ep,
+        "total_frames": n_total,
+        "total_tasks": 1,
+        "chunks_size": CHUNKS_SIZE,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 200,
+        "fps": fps,
+        "splits": {"train": format!("0:{n_ep}")},
+        "data_path": DATA_PATH,
+        "video_path": if has_video { json!(VIDEO_PATH) } else { Value::Null },
+        "features": Value::Object(feats),
+    });
+    write_json(&meta.join("info.json"), &info)?;
+    let report_features = std::iter::once(("timestamp".to_string(), "float32".to_string()))
+        .chain(
+            features
+                .iter()
+                .map(|f| (f.name.clone(), f.lerobot_dtype().to_string())),
+        )
+        .collect();
+    Ok(ExportReport {
+        episodes: n_ep,
+        frames: n_total,
+        features: report_features,
+        video_codec: if has_video { codec_name } else { None },
+        fps,
+        notes,
+    })
+}
+
+fn write_json(path: &Path, v: &Value) -> Result<(), InteropError> {
+    let text = serde_json::to_string_pretty(v).map_err(|e| InteropError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    std::fs::write(path, text).map_err(io_err(path))
+}

@@ -1,0 +1,609 @@
+//! Import of the reference implementation's zarr layout (the authors' `pickle2zarr.py` / `pkl2zarr.py`,
+//! zarr v2; `reference-impl.md` §4.5 and §6.6) into our dataset.
+//!
+//! Source layout: `data/obs/rgb_images` (N, n_cam, 3, H, W) u8 (CHW per camera),
+//! `data/obs/rs_rgb_images` (N, 1, 3, H, W), `data/obs/all_qpos` (N, ds), `data/actions/original_actions`
+//! (N, da), optionally `data/obs/abs_tag_transforms`, `tag_ori`, `current_transforms`, `qpos`,
+//! `coin_pose`, `data/actions/delta_actions`, and any other per-frame array; `meta/episode_ends` (int64,
+//! exclusive ends); `meta/rgb_camera_name_list`, `meta/rs_camera_name_list` (strings, optional).
+//! Uncompressed, blosc, zstd or gzip chunks are read (through zarrs).
+//!
+//! What the import does about the layout's known problems:
+//! - **No timestamps**: frames get synthesized monotonic timestamps at the given rate (default 10 Hz, the
+//!   authors' `record_frequency`); every episode's metadata says so (`timestamps: "synthesized"`).
+//! - **Unsorted episode order** (the converter globbed pickles without sorting): the stored order is kept
+//!   (nothing in the store can recover the recording order) and each episode records its
+//!   `source_episode` index.
+//! - Per-frame uncompressed chunks: ours are zstd-compressed and sized for reading.
+//! - `*_radio` arrays (RADIO summaries of another backbone) are not imported; run `fingereye cache`.
+//!
+//! Key mapping: `obs/all_qpos` → `obs/proprio`, `actions/original_actions` → `action`,
+//! `actions/delta_actions` → `action_delta`, `obs/abs_tag_transforms` → `obs/tag_transforms`,
+//! `obs/current_transforms` → `obs/link_transforms`, images → `obs/<camera>/rgb` (HWC); any other
+//! `data/<key>` keeps `<key>`.
+
+// zarrs takes one range per dimension: a 1-D subset is an array of one range.
+#![allow(clippy::single_range_in_vec_init)]
+
+use std::ops::Range;
+use std::path::Path;
+use std::sync::Arc;
+
+use fingereye_data::{
+    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, Values,
+    FORMAT_VERSION,
+};
+use zarrs::array::{data_type, Array, DataType};
+use zarrs::filesystem::FilesystemStore;
+
+use crate::InteropError;
+
+/// Import options.
+#[derive(Debug, Clone)]
+pub struct ImportOptions {
+    /// Rate (Hz) of the synthesized timestamps (the layout records none).
+    pub rate_hz: f64,
+    /// Task name for our spec.
+    pub task: String,
+    /// Robot description for our spec.
+    pub robot: String,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        Self {
+            rate_hz: 10.0,
+            task: "imported".into(),
+            robot: "xarm7+leap_hand".into(),
+        }
+    }
+}
+
+/// What an import did.
+#[derive(Debug, Clone, Default)]
+pub struct ImportReport {
+    /// Episodes imported (in the stored order).
+    pub episodes: usize,
+    /// Frames imported.
+    pub frames: u64,
+    /// Cameras created (our names, from the store's name lists when readable).
+    pub cameras: Vec<String>,
+    /// Source array → our key(s).
+    pub arrays: Vec<(String, String)>,
+    /// Source arrays not imported, with the reason.
+    pub skipped: Vec<(String, String)>,
+    /// Things to know about the result.
+    pub notes: Vec<String>,
+}
+
+type Store = Arc<FilesystemStore>;
+
+/// A source array: its path below the store root, shape and element type.
+struct Source {
+    path: String,
+    array: Array<FilesystemStore>,
+}
+
+/// Walks `root` for array metadata (zarr v2 `.zarray` or v3 `zarr.json` with `node_type` array).
+fn find_arrays(root: &Path, rel: &Path, out: &mut Vec<String>) {
+    let Ok(entries) = std::fs::read_dir(root.join(rel)) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        if !p.is_dir() {
+            continue;
+        }
+        let sub = rel.join(e.file_name());
+        let v2 = p.join(".zarray").is_file();
+        let v3 = std::fs::read(p.join("zarr.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .is_some_and(|v| v["node_type"] == "array");
+        if v2 || v3 {
+            out.push(sub.to_string_lossy().replace('\\', "/"));
+        } else {
+            find_arrays(root, &sub, out);
+        }
+    }
+}
+
+fn our_dtype(d: &DataType) -> Option<(Dtype, &'static str)> {
+    let table: [(DataType, Dtype, &'static str); 11] = [
+        (data_type::uint8(), Dtype::U8, "uint8"),
+        (data_type::bool(), Dtype::U8, "bool"),
+        (data_type::uint16(), Dtype::U16, "uint16"),
+        (data_type::int8(), Dtype::I64, "int8"),
+        (data_type::int16(), Dtype::I64, "int16"),
+        (data_type::int32(), Dtype::I64, "int32"),
+        (data_type::int64(), Dtype::I64, "int64"),
+        (data_type::uint32(), Dtype::I64, "uint32"),
+        (data_type::float32(), Dtype::F32, "float32"),
+        (data_type::float64(), Dtype::F64, "float64"),
+        (data_type::float16(), Dtype::F32, "float16"),
+    ];
+    table
+        .into_iter()
+        .find(|(t, _, _)| t == d)
+        .map(|(_, o, n)| (o, n))
+}
+
+/// Reads `ranges` of `a` converted to our dtype.
+fn read(a: &Array<FilesystemStore>, ranges: &[Range<u64>], path: &str) -> Result<Values, String> {
+    let d = a.data_type().clone();
+    let e = |e: zarrs::array::ArrayError| format!("reading {path}: {e}");
+    Ok(if d == data_type::uint8() {
+        Values::U8(a.retrieve_array_subset::<Vec<u8>>(&ranges).map_err(e)?)
+    } else if d == data_type::bool() {
+        Values::U8(
+            a.retrieve_array_subset::<Vec<bool>>(&ranges)
+                .map_err(e)?
+                .into_iter()
+                .map(u8::from)
+                .collect(),
+        )
+    } else if d == data_type::uint16() {
+        Values::U16(a.retrieve_array_subset::<Vec<u16>>(&ranges).map_err(e)?)
+    } else if d == data_type::int8() {
+        Values::I64(
+            a.retrieve_array_subset::<Vec<i8>>(&ranges)
+                .map_err(e)?
+                .into_iter()
+                .map(i64::from)
+                .collect(),
+        )
+    } else if d == data_type::int16() {
+        Values::I64(
+            a.retrieve_array_subset::<Vec<i16>>(&ranges)
+                .map_err(e)?
+                .into_iter()
+                .map(i64::from)
+                .collect(),
+        )
+    } else if d == data_type::int32() {
+        Values::I64(
+            a.retrieve_array_subset::<Vec<i32>>(&ranges)
+                .map_err(e)?
+                .into_iter()
+                .map(i64::from)
+                .collect(),
+        )
+    } else if d == data_type::int64() {
+        Values::I64(a.retrieve_array_subset::<Vec<i64>>(&ranges).map_err(e)?)
+    } else if d == data_type::uint32() {
+        Values::I64(
+            a.retrieve_array_subset::<Vec<u32>>(&ranges)
+                .map_err(e)?
+                .into_iter()
+                .map(i64::from)
+                .collect(),
+        )
+    } else if d == data_type::float32() {
+        Values::F32(a.retrieve_array_subset::<Vec<f32>>(&ranges).map_err(e)?)
+    } else if d == data_type::float64() {
+        Values::F64(a.retrieve_array_subset::<Vec<f64>>(&ranges).map_err(e)?)
+    } else {
+        return Err(format!("{path}: unsupported data type {d}"));
+    })
+}
+
+fn full(shape: &[u64], frames: Range<u64>) -> Vec<Range<u64>> {
+    std::iter::once(frames)
+        .chain(shape[1..].iter().map(|&d| 0..d))
+        .collect()
+}
+
+fn sanitize(name: &str) -> String {
+    let s: String = name
+        .trim()
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() {
+        "camera".into()
+    } else {
+        s
+    }
+}
+
+fn read_names(store: &Store, path: &str) -> Option<Vec<String>> {
+    let a = Array::open(store.clone(), &format!("/{path}")).ok()?;
+    let n = *a.shape().first()?;
+    let r = [0..n];
+    a.retrieve_array_subset::<Vec<String>>(&r).ok()
+}
+
+/// A camera of the source: which image array, which slot in it, our name and spec.
+struct Camera {
+    source: usize,
+    slot: u64,
+    hwc: bool,
+    key: String,
+    spec: CameraSpec,
+}
+
+/// Nominal intrinsics at `w`×`h`: the tip eyes' calibrations of the reference config (640×480, scaled),
+/// otherwise a 120° horizontal field of view centred, no distortion.
+fn intrinsics(name: &str, w: u32, h: u32) -> Intrinsics {
+    let s = f64::from(w) / 640.0;
+    let table = [
+        (
+            "i_tip",
+            346.2013,
+            345.4282,
+            323.4810,
+            222.2400,
+            [-0.07940, 0.06302, -0.005239, 0.000907, -0.03785],
+        ),
+        (
+            "m_tip",
+            351.9166,
+            350.3317,
+            334.6598,
+            229.3330,
+            [-0.10122, 0.07904, 0.004250, 0.003450, -0.04636],
+        ),
+        (
+            "t_tip",
+            341.9500,
+            342.4871,
+            336.4566,
+            220.4004,
+            [-0.14676, 0.13713, -0.006448, 0.007438, -0.08850],
+        ),
+    ];
+    if (f64::from(h) / 480.0 - s).abs() < 1e-9 {
+        if let Some((_, fx, fy, cx, cy, d)) = table.iter().find(|t| t.0 == name) {
+            return Intrinsics {
+                fx: fx * s,
+                fy: fy * s,
+                cx: (cx + 0.5) * s - 0.5,
+                cy: (cy + 0.5) * s - 0.5,
+                distortion: *d,
+            };
+        }
+    }
+    let f = f64::from(w) / 2.0 / (60f64.to_radians()).tan();
+    Intrinsics {
+        fx: f,
+        fy: f,
+        cx: (f64::from(w) - 1.0) / 2.0,
+        cy: (f64::from(h) - 1.0) / 2.0,
+        distortion: [0.0; 5],
+    }
+}
+
+fn role_and_module(name: &str, wrist: bool) -> (CameraRole, Option<String>) {
+    if wrist {
+        return (CameraRole::Wrist, None);
+    }
+    let module = match name.chars().next() {
+        Some('i') => Some("index"),
+        Some('m') => Some("middle"),
+        Some('t') => Some("thumb"),
+        Some('r') => Some("ring"),
+        _ => None,
+    };
+    let role = if name.ends_with("tip") {
+        CameraRole::FingertipTip
+    } else if name.ends_with("root") {
+        CameraRole::FingertipRoot
+    } else {
+        CameraRole::Other
+    };
+    let module = if role == CameraRole::Other {
+        None
+    } else {
+        module.map(str::to_string)
+    };
+    (role, module)
+}
+
+fn renamed(key: &str) -> String {
+    match key {
+        "obs/all_qpos" => "obs/proprio".into(),
+        "actions/original_actions" => "action".into(),
+        "actions/delta_actions" => "action_delta".into(),
+        "obs/abs_tag_transforms" => "obs/tag_transforms".into(),
+        "obs/current_transforms" => "obs/link_transforms".into(),
+        k => k.to_string(),
+    }
+}
+
+/// Imports the reference-layout zarr store `src` into a new dataset at `out`.
+pub fn import_reference_zarr(
+    src: &Path,
+    out: &Path,
+    opts: &ImportOptions,
+) -> Result<ImportReport, InteropError> {
+    let bad = |reason: String| InteropError::Source {
+        path: src.to_path_buf(),
+        reason,
+    };
+    if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
+        return Err(bad(format!("rate {} Hz must be positive", opts.rate_hz)));
+    }
+    let store: Store = Arc::new(
+        FilesystemStore::new(src).map_err(|e| bad(format!("cannot open the store: {e}")))?,
+    );
+    let mut report = ImportReport::default();
+    // Episode ends.
+    let ends_a = Array::open(store.clone(), "/meta/episode_ends")
+        .map_err(|e| bad(format!("meta/episode_ends: {e}")))?;
+    let n_ep = ends_a.shape().first().copied().unwrap_or(0);
+    let ends: Vec<i64> = match read(&ends_a, &[0..n_ep], "meta/episode_ends").map_err(bad)? {
+        Values::I64(v) => v,
+        _ => return Err(bad("meta/episode_ends is not an integer array".into())),
+    };
+    let mut prev = 0i64;
+    for (i, &e) in ends.iter().enumerate() {
+        if e <= prev {
+            return Err(bad(format!(
+                "meta/episode_ends[{i}] = {e} does not increase on {prev}"
+            )));
+        }
+        prev = e;
+    }
+    let n = prev as u64;
+    if n == 0 {
+        return Err(bad("no episodes (meta/episode_ends is empty)".into()));
+    }
+    // Per-frame arrays.
+    let mut paths = Vec::new();
+    find_arrays(&src.join("data"), Path::new(""), &mut paths);
+    paths.sort();
+    let mut sources: Vec<Source> = Vec::new();
+    for p in paths {
+        let full_path = format!("data/{p}");
+        if p.ends_with("_radio") {
+            report.skipped.push((
+                full_path,
+                "RADIO summaries of the authors' backbone; compute ours with `fingereye cache`"
+                    .into(),
+            ));
+            continue;
+        }
+        let array = Array::open(store.clone(), &format!("/{full_path}"))
+            .map_err(|e| bad(format!("{full_path}: {e}")))?;
+        let len = array.shape().first().copied().unwrap_or(0);
+        if len != n {
+            return Err(bad(format!(
+                "{full_path} has {len} frames but meta/episode_ends ends at {n}"
+            )));
+        }
+        if our_dtype(array.data_type()).is_none() {
+            report.skipped.push((
+                full_path,
+                format!("data type {} is not supported", array.data_type()),
+            ));
+            continue;
+        }
+        sources.push(Source {
+            path: full_path,
+            array,
+        });
+    }
+    // Cameras from the image arrays.
+    let mut cameras: Vec<Camera> = Vec::new();
+    let mut arrays: Vec<(usize, ArraySpec)> = Vec::new();
+    let mut used_names = std::collections::BTreeSet::new();
+    for (i, s) in sources.iter().enumerate() {
+        let shape = s.array.shape().to_vec();
+        let key = s.path.strip_prefix("data/").unwrap_or(&s.path).to_string();
+        let is_u8 = s.array.data_type() == &data_type::uint8();
+        let image_kind = match key.as_str() {
+            "obs/rgb_images" => Some(("meta/rgb_camera_name_list", false, "cam")),
+            "obs/rs_rgb_images" => Some(("meta/rs_camera_name_list", true, "wrist")),
+            _ => None,
+        };
+        if let (Some((names_path, wrist, prefix)), true, 5) = (image_kind, is_u8, shape.len()) {
+            let (chw, hwc) = (shape[2] == 3, shape[4] == 3);
+            if !(chw || hwc) {
+                return Err(bad(format!(
+                    "{} has shape {shape:?}; expected (N, cameras, 3, H, W) or (N, cameras, H, W, 3)",
+                    s.path
+                )));
+            }
+            let (h, w) = if chw {
+                (shape[3], shape[4])
+            } else {
+                (shape[2], shape[3])
+            };
+            let names = read_names(&store, names_path);
+            if names.is_none() {
+                report.notes.push(format!(
+                    "{names_path} is missing or unreadable: cameras of {} are named {prefix}0, {prefix}1, ...",
+                    s.path
+                ));
+            }
+            for slot in 0..shape[1] {
+                let raw = names
+                    .as_ref()
+                    .and_then(|v| v.get(slot as usize).cloned())
+                    .unwrap_or_else(|| {
+                        if wrist && shape[1] == 1 {
+                            prefix.to_string()
+                        } else {
+                            format!("{prefix}{slot}")
+                        }
+                    });
+                let mut name = sanitize(&raw);
+                while !used_names.insert(name.clone()) {
+                    name.push('_');
+                }
+                let (role, module) = role_and_module(&name, wrist);
+                let (w32, h32) = (w as u32, h as u32);
+                let spec = CameraSpec {
+                    name: name.clone(),
+                    role,
+                    module,
+                    width: w32,
+                    height: h32,
+                    intrinsics: intrinsics(&name, w32, h32),
+                };
+                let k = format!("obs/{name}/rgb");
+                report
+                    .arrays
+                    .push((format!("{}[:, {slot}]", s.path), k.clone()));
+                arrays.push((usize::MAX, ArraySpec::rgb(k.clone(), h, w)));
+                cameras.push(Camera {
+                    source: i,
+                    slot,
+                    hwc,
+                    key: k,
+                    spec,
+                });
+            }
+            continue;
+        }
+        let Some((dtype, _)) = our_dtype(s.array.data_type()) else {
+            continue;
+        };
+        let dst = renamed(&key);
+        let per_frame: Vec<u64> = shape[1..].to_vec();
+        let frame_len: u64 = per_frame.iter().product::<u64>().max(1);
+        let elem = match dtype {
+            Dtype::U8 => 1,
+            Dtype::U16 => 2,
+            _ => 8,
+        };
+        let chunk_frames = (1_048_576 / (frame_len * elem)).clamp(1, 1024);
+        let spec = ArraySpec {
+            key: dst.clone(),
+            dtype,
+            shape: if per_frame.is_empty() {
+                vec![1]
+            } else {
+                per_frame
+            },
+            names: Vec::new(),
+            unit: if dst == "obs/proprio" {
+                "rad".into()
+            } else {
+                String::new()
+            },
+            chunk_frames,
+        };
+        report.arrays.push((s.path.clone(), dst));
+        arrays.push((i, spec));
+    }
+    if cameras.is_empty() {
+        report
+            .notes
+            .push("no image arrays (data/obs/rgb_images, data/obs/rs_rgb_images) found".into());
+    }
+    report.notes.push(format!(
+        "timestamps synthesized at {} Hz (the reference layout records none)",
+        opts.rate_hz
+    ));
+    report.notes.push(
+        "episodes kept in the stored order (the reference converter's glob order; the recording order \
+         cannot be recovered); each episode's source_episode attribute gives its index in the store"
+            .into(),
+    );
+    if cameras
+        .iter()
+        .any(|c| c.spec.intrinsics.distortion == [0.0; 5])
+    {
+        report.notes.push(
+            "intrinsics are nominal (120° field of view, no distortion) except the I/M/T tip eyes, whose \
+             reference calibrations were scaled to the stored size"
+                .into(),
+        );
+    }
+    let spec = DatasetSpec {
+        format_version: FORMAT_VERSION,
+        task: opts.task.clone(),
+        robot: opts.robot.clone(),
+        record_rate_hz: opts.rate_hz,
+        control_rate_hz: opts.rate_hz,
+        software_version: format!(
+            "fingereye {} (imported from reference zarr {})",
+            env!("CARGO_PKG_VERSION"),
+            src.display()
+        ),
+        cameras: cameras.iter().map(|c| c.spec.clone()).collect(),
+        arrays: arrays.iter().map(|(_, a)| a.clone()).collect(),
+    };
+    let needed: Vec<bool> = (0..sources.len())
+        .map(|i| arrays.iter().any(|(j, _)| *j == i) || cameras.iter().any(|c| c.source == i))
+        .collect();
+    let mut ds = Dataset::create(out, &spec)?;
+    let period_ns = (1e9 / opts.rate_hz).round().max(1.0) as i64;
+    let mut start = 0u64;
+    for (e, &end) in ends.iter().enumerate() {
+        let end = end as u64;
+        let len = (end - start) as usize;
+        // Read every source over the episode.
+        let mut data: Vec<Option<Values>> = Vec::with_capacity(sources.len());
+        for (i, s) in sources.iter().enumerate() {
+            data.push(if needed[i] {
+                Some(read(&s.array, &full(s.array.shape(), start..end), &s.path).map_err(bad)?)
+            } else {
+                None
+            });
+        }
+        let mut w = ds.begin_episode()?;
+        for f in 0..len {
+            let g = start + f as u64;
+            let mut frame = Frame::new(g as i64 * period_ns);
+            for (i, a) in arrays.iter().filter(|(i, _)| *i != usize::MAX) {
+                let Some(v) = &data[*i] else { continue };
+                frame.insert(a.key.clone(), slice(v, f, a.frame_len() as usize));
+            }
+            for c in &cameras {
+                let Some(Values::U8(px)) = &data[c.source] else {
+                    continue;
+                };
+                let (h, w_) = (u64::from(c.spec.height), u64::from(c.spec.width));
+                let n_cam = sources[c.source].array.shape()[1];
+                let per = (h * w_ * 3) as usize;
+                let base = (f as u64 * n_cam + c.slot) as usize * per;
+                let src_px = &px[base..base + per];
+                let img = if c.hwc {
+                    src_px.to_vec()
+                } else {
+                    let plane = (h * w_) as usize;
+                    let mut out = vec![0u8; per];
+                    for p in 0..plane {
+                        for ch in 0..3 {
+                            out[p * 3 + ch] = src_px[ch * plane + p];
+                        }
+                    }
+                    out
+                };
+                frame.insert(c.key.clone(), Values::U8(img));
+            }
+            w.append(&frame)?;
+        }
+        w.set_attr("source_episode", serde_json::json!(e));
+        w.set_attr(
+            "timestamps",
+            serde_json::json!(format!("synthesized at {} Hz", opts.rate_hz)),
+        );
+        w.commit()?;
+        start = end;
+    }
+    report.episodes = ends.len();
+    report.frames = n;
+    report.cameras = cameras.iter().map(|c| c.spec.name.clone()).collect();
+    Ok(report)
+}
+
+/// Frame `f`'s `len` elements of `v`.
+fn slice(v: &Values, f: usize, len: usize) -> Values {
+    let r = f * len..(f + 1) * len;
+    match v {
+        Values::U8(x) => Values::U8(x[r].to_vec()),
+        Values::U16(x) => Values::U16(x[r].to_vec()),
+        Values::I64(x) => Values::I64(x[r].to_vec()),
+        Values::F32(x) => Values::F32(x[r].to_vec()),
+        Values::F64(x) => Values::F64(x[r].to_vec()),
+    }
+}

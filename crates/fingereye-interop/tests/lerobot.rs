@@ -1,0 +1,417 @@
+//! LeRobot v3.0 export: `meta/info.json`, the parquet schemas and the episode index match the v3 layout
+//! facts (lerobot 7427f31: DEFAULT_FEATURES, Sequence → fixed_size_list, Image → struct{bytes, path},
+//! per-episode ranges and file indices), read back with the `parquet` crate (no pyarrow).
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::{
+    Array, BinaryArray, FixedSizeListArray, Float32Array, Int64Array, ListArray, RecordBatch,
+    StringArray, StructArray,
+};
+use arrow_schema::DataType;
+use fingereye_data::{
+    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, DerivedSpec, Dtype, Frame, Intrinsics,
+    Values, FORMAT_VERSION,
+};
+use fingereye_interop::lerobot::{export_lerobot, ExportOptions, VideoMode};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use serde_json::Value;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fe-interop-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+const LENS: [u64; 3] = [4, 6, 5];
+
+fn pixel(g: u64, i: usize) -> u8 {
+    ((g * 37 + i as u64 * 11) % 251) as u8
+}
+
+/// A dataset with one camera (w×h), proprio, action, a flag, a 2-D tactile map and a derived summary.
+fn make_dataset(name: &str, w: u32, h: u32) -> (PathBuf, Dataset) {
+    let dir = scratch(name);
+    let mut tactile = ArraySpec::vector("obs/tactile", Dtype::F32, &[], "N");
+    tactile.shape = vec![2, 3];
+    let spec = DatasetSpec {
+        format_version: FORMAT_VERSION,
+        task: "coin_standing".into(),
+        robot: "leap_hand".into(),
+        record_rate_hz: 10.0,
+        control_rate_hz: 10.0,
+        software_version: "test".into(),
+        cameras: vec![CameraSpec {
+            name: "tip".into(),
+            role: CameraRole::FingertipTip,
+            module: Some("index".into()),
+            width: w,
+            height: h,
+            intrinsics: Intrinsics {
+                fx: 50.0,
+                fy: 50.0,
+                cx: 8.0,
+                cy: 6.0,
+                distortion: [0.0; 5],
+            },
+        }],
+        arrays: vec![
+            ArraySpec::rgb("obs/tip/rgb", u64::from(h), u64::from(w)),
+            ArraySpec::vector("obs/proprio", Dtype::F32, &["j0", "j1", "j2", "j3"], "rad"),
+            ArraySpec::vector("action", Dtype::F32, &["a0", "a1", "a2"], "rad"),
+            ArraySpec::vector("obs/flag", Dtype::U8, &["valid"], "1"),
+            tactile,
+        ],
+    };
+    let mut ds = Dataset::create(&dir, &spec).unwrap();
+    let mut g = 0u64;
+    for len in LENS {
+        let mut wr = ds.begin_episode().unwrap();
+        for _ in 0..len {
+            let px: Vec<u8> = (0..(w * h * 3) as usize).map(|i| pixel(g, i)).collect();
+            let f = Frame::new(1_000 + g as i64 * 100_000_000)
+                .with("obs/tip/rgb", Values::U8(px))
+                .with(
+                    "obs/proprio",
+                    Values::F32((0..4).map(|k| g as f32 + k as f32 * 0.25).collect()),
+                )
+                .with(
+                    "action",
+                    Values::F32((0..3).map(|k| -(g as f32) - k as f32).collect()),
+                )
+                .with("obs/flag", Values::U8(vec![(g % 2) as u8]))
+                .with(
+                    "obs/tactile",
+                    Values::F32((0..6).map(|k| k as f32).collect()),
+                );
+            wr.append(&f).unwrap();
+            g += 1;
+        }
+        wr.commit().unwrap();
+    }
+    let mut sw = ds
+        .open_derived(&DerivedSpec {
+            key: "obs/tip/summary".into(),
+            dtype: Dtype::F32,
+            shape: vec![8],
+            chunk_rows: 4,
+            derived_from: Some("obs/tip/rgb".into()),
+            attrs: serde_json::Map::new(),
+        })
+        .unwrap();
+    sw.append(&Values::F32((0..15 * 8).map(|v| v as f32).collect()))
+        .unwrap();
+    (dir, ds)
+}
+
+fn read_parquet(
+    path: &Path,
+) -> (
+    Arc<arrow_schema::Schema>,
+    Vec<RecordBatch>,
+    Vec<(String, String)>,
+) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let b = ParquetRecordBatchReaderBuilder::try_new(file).unwrap();
+    let kv = b
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|v| {
+            v.iter()
+                .map(|k| (k.key.clone(), k.value.clone().unwrap_or_default()))
+                .collect()
+        })
+        .unwrap_or_default();
+    let schema = b.schema().clone();
+    let batches = b.build().unwrap().collect::<Result<Vec<_>, _>>().unwrap();
+    (schema, batches, kv)
+}
+
+fn concat_i64(batches: &[RecordBatch], col: &str) -> Vec<i64> {
+    batches
+        .iter()
+        .flat_map(|b| {
+            b.column_by_name(col)
+                .unwrap_or_else(|| panic!("no column {col}"))
+                .as_any()
+                .downcast_ref::<Int64Array>()
+                .unwrap()
+                .values()
+                .to_vec()
+        })
+        .collect()
+}
+
+#[test]
+fn export_matches_the_v3_layout() {
+    let (dir, ds) = make_dataset("lerobot", 16, 12);
+    let out = dir.with_extension("lerobot");
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = ExportOptions {
+        video: VideoMode::Images,
+        ..ExportOptions::default()
+    };
+    let report = export_lerobot(&ds, &out, &opts).unwrap();
+    assert_eq!((report.episodes, report.frames, report.fps), (3, 15, 10));
+    assert!(
+        report.notes.iter().any(|n| n.contains("obs/tactile")),
+        "{:?}",
+        report.notes
+    );
+
+    // meta/info.json
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(out.join("meta/info.json")).unwrap()).unwrap();
+    assert_eq!(info["codebase_version"], "v3.0");
+    assert_eq!(info["total_episodes"], 3);
+    assert_eq!(info["total_frames"], 15);
+    assert_eq!(info["total_tasks"], 1);
+    assert_eq!(info["chunks_size"], 1000);
+    assert_eq!(info["data_files_size_in_mb"], 100);
+    assert_eq!(info["video_files_size_in_mb"], 200);
+    assert_eq!(info["fps"], 10);
+    assert_eq!(info["robot_type"], "leap_hand");
+    assert_eq!(info["splits"]["train"], "0:3");
+    assert_eq!(
+        info["data_path"],
+        "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+    );
+    assert!(info["video_path"].is_null());
+    let feats = info["features"].as_object().unwrap();
+    for (k, d) in [
+        ("timestamp", "float32"),
+        ("frame_index", "int64"),
+        ("episode_index", "int64"),
+        ("index", "int64"),
+        ("task_index", "int64"),
+    ] {
+        assert_eq!(feats[k]["dtype"], d, "{k}");
+        assert_eq!(feats[k]["shape"], serde_json::json!([1]), "{k}");
+    }
+    assert_eq!(feats["action"]["dtype"], "float32");
+    assert_eq!(feats["action"]["shape"], serde_json::json!([3]));
+    assert_eq!(
+        feats["action"]["names"],
+        serde_json::json!(["a0", "a1", "a2"])
+    );
+    assert_eq!(feats["observation.state"]["shape"], serde_json::json!([4]));
+    assert_eq!(feats["observation.flag"]["dtype"], "uint8");
+    assert_eq!(
+        feats["observation.tactile"]["shape"],
+        serde_json::json!([6])
+    );
+    assert_eq!(
+        feats["observation.tip.summary"]["shape"],
+        serde_json::json!([8])
+    );
+    let img = &feats["observation.images.tip"];
+    assert_eq!(img["dtype"], "image");
+    assert_eq!(img["shape"], serde_json::json!([12, 16, 3]));
+    assert_eq!(
+        img["names"],
+        serde_json::json!(["height", "width", "channels"])
+    );
+
+    // data/chunk-000/file-000.parquet: schema and episode index
+    let (schema, batches, _) = read_parquet(&out.join("data/chunk-000/file-000.parquet"));
+    let ty = |n: &str| schema.field_with_name(n).unwrap().data_type().clone();
+    assert_eq!(ty("timestamp"), DataType::Float32);
+    for c in ["frame_index", "episode_index", "index", "task_index"] {
+        assert_eq!(ty(c), DataType::Int64, "{c}");
+    }
+    match ty("action") {
+        DataType::FixedSizeList(item, 3) => assert_eq!(item.data_type(), &DataType::Float32),
+        t => panic!("action is {t:?}"),
+    }
+    assert!(matches!(
+        ty("observation.state"),
+        DataType::FixedSizeList(_, 4)
+    ));
+    assert!(matches!(
+        ty("observation.tip.summary"),
+        DataType::FixedSizeList(_, 8)
+    ));
+    assert_eq!(ty("observation.flag"), DataType::UInt8);
+    match ty("observation.images.tip") {
+        DataType::Struct(f) => {
+            assert_eq!(f[0].name(), "bytes");
+            assert_eq!(f[0].data_type(), &DataType::Binary);
+            assert_eq!(f[1].name(), "path");
+        }
+        t => panic!("image column is {t:?}"),
+    }
+    let rows: usize = batches.iter().map(|b| b.num_rows()).sum();
+    assert_eq!(rows, 15);
+    let ep = concat_i64(&batches, "episode_index");
+    let want_ep: Vec<i64> = LENS
+        .iter()
+        .enumerate()
+        .flat_map(|(e, &l)| std::iter::repeat_n(e as i64, l as usize))
+        .collect();
+    assert_eq!(ep, want_ep);
+    assert_eq!(concat_i64(&batches, "index"), (0..15).collect::<Vec<i64>>());
+    let fi = concat_i64(&batches, "frame_index");
+    let want_fi: Vec<i64> = LENS.iter().flat_map(|&l| 0..l as i64).collect();
+    assert_eq!(fi, want_fi);
+    assert_eq!(concat_i64(&batches, "task_index"), vec![0; 15]);
+    assert_eq!(
+        concat_i64(&batches, "timestamp_ns")[5],
+        1_000 + 5 * 100_000_000
+    );
+    // Values: frame 5's action and image round-trip.
+    assert_eq!(batches.len(), 1, "15 rows read as one batch");
+    let b1 = &batches[0]; // row 5 = episode 1, frame 1
+    let action = b1
+        .column_by_name("action")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<FixedSizeListArray>()
+        .unwrap()
+        .value(5);
+    let action = action.as_any().downcast_ref::<Float32Array>().unwrap();
+    assert_eq!(action.values().to_vec(), vec![-5.0, -6.0, -7.0]);
+    let ts = b1
+        .column_by_name("timestamp")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<Float32Array>()
+        .unwrap();
+    assert_eq!(ts.value(5), 0.1);
+    let imgs = b1
+        .column_by_name("observation.images.tip")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<StructArray>()
+        .unwrap()
+        .column(0)
+        .as_any()
+        .downcast_ref::<BinaryArray>()
+        .unwrap()
+        .value(5)
+        .to_vec();
+    let decoded = image::load_from_memory(&imgs).unwrap().to_rgb8();
+    let want: Vec<u8> = (0..16 * 12 * 3).map(|i| pixel(5, i)).collect();
+    assert_eq!(decoded.as_raw(), &want);
+
+    // meta/episodes/chunk-000/file-000.parquet
+    let (eschema, eb, _) = read_parquet(&out.join("meta/episodes/chunk-000/file-000.parquet"));
+    for c in [
+        "episode_index",
+        "tasks",
+        "length",
+        "data/chunk_index",
+        "data/file_index",
+        "dataset_from_index",
+        "dataset_to_index",
+        "meta/episodes/chunk_index",
+        "meta/episodes/file_index",
+        "stats/action/mean",
+        "stats/index/max",
+    ] {
+        assert!(eschema.field_with_name(c).is_ok(), "episodes lack {c}");
+    }
+    assert_eq!(concat_i64(&eb, "episode_index"), vec![0, 1, 2]);
+    assert_eq!(concat_i64(&eb, "length"), vec![4, 6, 5]);
+    assert_eq!(concat_i64(&eb, "dataset_from_index"), vec![0, 4, 10]);
+    assert_eq!(concat_i64(&eb, "dataset_to_index"), vec![4, 10, 15]);
+    assert_eq!(concat_i64(&eb, "data/file_index"), vec![0, 0, 0]);
+    let tasks = eb[0]
+        .column_by_name("tasks")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<ListArray>()
+        .unwrap()
+        .value(2);
+    assert_eq!(
+        tasks
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .unwrap()
+            .value(0),
+        "coin_standing"
+    );
+
+    // meta/tasks.parquet: the pandas index "task" → task_index
+    let (_, tb, kv) = read_parquet(&out.join("meta/tasks.parquet"));
+    assert_eq!(concat_i64(&tb, "task_index"), vec![0]);
+    let t = tb[0].column_by_name("task").unwrap();
+    assert_eq!(
+        t.as_any().downcast_ref::<StringArray>().unwrap().value(0),
+        "coin_standing"
+    );
+    let pandas = kv.iter().find(|(k, _)| k == "pandas").unwrap();
+    let pandas: Value = serde_json::from_str(&pandas.1).unwrap();
+    assert_eq!(pandas["index_columns"], serde_json::json!(["task"]));
+
+    // meta/stats.json
+    let stats: Value =
+        serde_json::from_slice(&std::fs::read(out.join("meta/stats.json")).unwrap()).unwrap();
+    for k in [
+        "min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99",
+    ] {
+        assert_eq!(
+            stats["action"][k].as_array().unwrap().len(),
+            3,
+            "action {k}"
+        );
+    }
+    assert_eq!(stats["action"]["min"][0], -14.0);
+    assert_eq!(stats["action"]["count"][0], 15);
+    assert_eq!(stats["index"]["max"][0], 14.0);
+    let m = &stats["observation.images.tip"]["mean"];
+    assert_eq!(m.as_array().unwrap().len(), 3);
+    assert!(m[0][0][0].as_f64().unwrap() > 0.0 && m[0][0][0].as_f64().unwrap() < 1.0);
+
+    let _ = std::fs::remove_dir_all(&out);
+    assert!(matches!(
+        export_lerobot(&ds, &dir, &opts),
+        Err(fingereye_interop::InteropError::OutputExists(_))
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn cameras_become_mp4_when_ffmpeg_is_installed() {
+    let ok = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        eprintln!("ffmpeg is not on PATH: the video export is not tested here");
+        return;
+    }
+    let (dir, ds) = make_dataset("lerobot-video", 64, 64);
+    let out = dir.with_extension("lerobot");
+    let _ = std::fs::remove_dir_all(&out);
+    let report = export_lerobot(&ds, &out, &ExportOptions::default()).unwrap();
+    assert!(report.video_codec.is_some(), "{:?}", report.notes);
+    let mp4 = out.join("videos/observation.images.tip/chunk-000/file-000.mp4");
+    assert!(std::fs::metadata(&mp4).unwrap().len() > 0);
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(out.join("meta/info.json")).unwrap()).unwrap();
+    let v = &info["features"]["observation.images.tip"];
+    assert_eq!(v["dtype"], "video");
+    assert_eq!(v["info"]["video.fps"], 10);
+    assert_eq!(v["info"]["video.pix_fmt"], "yuv420p");
+    assert_eq!(
+        info["video_path"],
+        "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+    );
+    let (schema, _, _) = read_parquet(&out.join("data/chunk-000/file-000.parquet"));
+    assert!(schema.field_with_name("observation.images.tip").is_err());
+    let (_, eb, _) = read_parquet(&out.join("meta/episodes/chunk-000/file-000.parquet"));
+    let to = eb[0]
+        .column_by_name("videos/observation.images.tip/to_timestamp")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<arrow_array::Float64Array>()
+        .unwrap()
+        .values()
+        .to_vec();
+    assert_eq!(to, vec![0.4, 1.0, 1.5]);
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,46 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Errors of the policy library; each names what it was doing.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// The configuration is invalid (the message names the field, group or member).
+    #[error("policy config: {0}")]
+    Config(String),
+    /// An input does not match the configuration (wrong width, missing key, ...).
+    #[error("policy input: {0}")]
+    Input(String),
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A checkpoint is missing, corrupt or incompatible.
+    #[error("checkpoint {}: {message}", path.display())]
+    Checkpoint {
+        /// The checkpoint folder or file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The summaries were made by a different backbone than the checkpoint's.
+    #[error("backbone mismatch for {key:?}: the dataset's summaries come from sha256 {dataset}, the checkpoint was trained on {checkpoint}")]
+    BackboneMismatch {
+        /// The summary array key.
+        key: String,
+        /// The dataset array's `backbone_sha256`.
+        dataset: String,
+        /// The checkpoint's backbone hash.
+        checkpoint: String,
+    },
+    /// The dataset layer failed.
+    #[error(transparent)]
+    Data(#[from] fingereye_data::DataError),
+}
+
+/// Result with [`PolicyError`].
+pub type Result<T, E = PolicyError> = std::result::Result<T, E>;

@@ -1,0 +1,91 @@
+//! The dataset path: windows of a recorded fingereye-data dataset become normalised samples in token order,
+//! and a short training run on them works.
+
+mod common;
+
+use burn::tensor::Device;
+use fingereye_data::{
+    ArraySpec, Dataset, DatasetSpec, Dtype, EpisodeSplit, Frame, Normalizers, SplitConfig,
+    FORMAT_VERSION,
+};
+use fingereye_policy::config::{DecoderKind, EncoderKind};
+use fingereye_policy::data::{SampleSource, WindowSource};
+use fingereye_policy::train::Trainer;
+
+fn vector(key: &str, n: u64) -> ArraySpec {
+    let mut a = ArraySpec::vector(key, Dtype::F32, &[], "1");
+    a.shape = vec![n];
+    a.chunk_frames = 8;
+    a
+}
+
+#[test]
+fn dataset_windows_become_normalised_samples() {
+    // Summaries recorded as plain arrays here (the summary cache stores them as derived arrays).
+    let c = common::tiny(
+        common::groups(3, 2),
+        EncoderKind::GroupEnc,
+        DecoderKind::GroupDec,
+    );
+    let dir = std::env::temp_dir().join(format!("fingereye-policy-ds-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let spec = DatasetSpec {
+        format_version: FORMAT_VERSION,
+        task: "test".into(),
+        robot: "test".into(),
+        record_rate_hz: 10.0,
+        control_rate_hz: 10.0,
+        software_version: "fingereye-policy test".into(),
+        cameras: vec![],
+        arrays: vec![
+            vector("obs/fe0/summary", 8),
+            vector("obs/fe1/summary", 8),
+            vector("obs/wrist/summary", 8),
+            vector("obs/qpos", 4),
+            vector("action", 2),
+        ],
+    };
+    let mut ds = Dataset::create(&dir, &spec).expect("create");
+    for ep in 0..4u64 {
+        let mut w = ds.begin_episode().expect("episode");
+        for i in 0..10u64 {
+            let x = (ep * 10 + i) as f32;
+            let f = Frame::new((i * 100_000_000) as i64)
+                .with("obs/fe0/summary", vec![x; 8])
+                .with("obs/fe1/summary", vec![-x; 8])
+                .with("obs/wrist/summary", vec![0.5f32; 8])
+                .with("obs/qpos", vec![x, 2.0 * x, 0.0, 1.0])
+                .with("action", vec![x.sin(), x.cos()]);
+            w.append(&f).expect("append");
+        }
+        w.commit().expect("commit");
+    }
+    let split = EpisodeSplit::of(
+        &ds,
+        &SplitConfig {
+            val_fraction: 0.25,
+            seed: 0,
+        },
+    )
+    .expect("split");
+    let norms = Normalizers::fit(&ds, &split, &["obs/qpos"], "action").expect("fit");
+    let src = WindowSource::new(&ds, &split.train, &c, &norms).expect("source");
+    assert_eq!(src.len(), 30);
+    let s = src.sample(0).expect("sample");
+    // Tokens: fe0, fe1 (summaries, not normalised), wrist, proprio (min-max to [-1, 1]), plate? no (3 groups).
+    assert_eq!(s.tokens.len(), 4);
+    let x0 = (split.train[0] * 10) as f32;
+    assert_eq!(s.tokens[0], vec![x0; 8]);
+    assert_eq!(s.tokens[1], vec![-x0; 8]);
+    assert!(s.tokens[3].iter().all(|v| (-1.0..=1.0).contains(v)));
+    assert_eq!(s.mask.len(), c.model.horizon);
+    // The window at an episode's last frame is padded.
+    let last = src.sample(9).expect("last");
+    assert_eq!(last.mask, vec![true, false, false]);
+    let mut tr = Trainer::new(&c, &Device::flex()).expect("trainer");
+    let val = WindowSource::new(&ds, &split.val, &c, &norms).expect("val");
+    tr.run(&src, Some(&val), None, &mut |_| {}).expect("train");
+    assert_eq!(tr.step(), c.train.steps);
+    assert!(tr.history().iter().any(|p| p.val.is_some()));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,565 @@
+//! `fingereye sim render`, rollout videos, and `fingereye bench render`: the twin's simulated
+//! cameras (wgpu), the sensing pipeline on the rendered tip images, and the W+T tactile maps.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use fingereye_sense::SensorConfig;
+use fingereye_sim::cameras::{CameraRigConfig, CameraSelection, Randomization, TwinCameras};
+use fingereye_sim::sensing::{LoopSensing, PlateReading};
+use fingereye_sim::tactile::TactileSensor;
+use fingereye_sim::task::substeps;
+use fingereye_sim::{Scene, State, Task};
+use image::RgbImage;
+use plotters::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::cli::{BenchRenderArgs, SimRenderArgs};
+
+/// The camera rig: `path`'s TOML or the built-in default.
+pub fn rig(path: Option<&Path>) -> Result<CameraRigConfig> {
+    match path {
+        Some(p) => CameraRigConfig::load(p).with_context(|| format!("camera rig {}", p.display())),
+        None => Ok(CameraRigConfig::default()),
+    }
+}
+
+/// One labelled tile of a contact sheet.
+pub struct Tile<'a> {
+    /// Caption.
+    pub label: String,
+    /// Image.
+    pub image: &'a RgbImage,
+}
+
+/// Tiles `tiles` left to right in rows of `cols`, each scaled to `cell` px wide (height by aspect),
+/// with its caption; `border` colours a frame round the sheet (e.g. the success overlay).
+pub fn contact_sheet(
+    tiles: &[Tile<'_>],
+    cols: usize,
+    cell: u32,
+    footer: &str,
+    border: Option<[u8; 3]>,
+) -> Result<RgbImage> {
+    crate::plot::register_font()?;
+    let cols = cols.max(1);
+    let rows = tiles.len().div_ceil(cols);
+    let cell_h = tiles
+        .iter()
+        .map(|t| cell * t.image.height() / t.image.width().max(1))
+        .max()
+        .unwrap_or(cell);
+    let (pad, caption, foot) = (6u32, 18u32, 24u32);
+    let w = cols as u32 * (cell + pad) + pad;
+    let h = rows as u32 * (cell_h + caption + pad) + pad + foot;
+    let mut sheet = RgbImage::from_pixel(w, h, image::Rgb([24, 24, 28]));
+    for (i, t) in tiles.iter().enumerate() {
+        let (c, r) = ((i % cols) as u32, (i / cols) as u32);
+        let th = cell * t.image.height() / t.image.width().max(1);
+        let scaled = image::imageops::resize(t.image, cell, th, image::imageops::FilterType::Triangle);
+        let (x0, y0) = (pad + c * (cell + pad), pad + r * (cell_h + caption + pad) + caption);
+        image::imageops::overlay(&mut sheet, &scaled, i64::from(x0), i64::from(y0));
+    }
+    let mut buf = sheet.into_raw();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let style = (crate::plot::FONT, 14).into_font().color(&RGBColor(230, 230, 230));
+        for (i, t) in tiles.iter().enumerate() {
+            let (c, r) = ((i % cols) as u32, (i / cols) as u32);
+            let (x0, y0) = (pad + c * (cell + pad), pad + r * (cell_h + caption + pad));
+            root.draw_text(&t.label, &style, (x0 as i32, y0 as i32 + 2))
+                .map_err(|e| anyhow::anyhow!("drawing a caption: {e}"))?;
+        }
+        let fstyle = (crate::plot::FONT, 16).into_font().color(&RGBColor(240, 240, 240));
+        root.draw_text(footer, &fstyle, (pad as i32, (h - foot + 4) as i32))
+            .map_err(|e| anyhow::anyhow!("drawing the footer: {e}"))?;
+        if let Some(b) = border {
+            let color = RGBColor(b[0], b[1], b[2]);
+            for k in 0..4 {
+                root.draw(&Rectangle::new(
+                    [(k, k), (w as i32 - 1 - k, h as i32 - 1 - k)],
+                    color.stroke_width(1),
+                ))
+                .map_err(|e| anyhow::anyhow!("drawing the border: {e}"))?;
+            }
+        }
+        root.present()
+            .map_err(|e| anyhow::anyhow!("drawing the sheet: {e}"))?;
+    }
+    RgbImage::from_raw(w, h, buf).context("contact sheet buffer")
+}
+
+/// A tactile map as an RGB image, scaled up 3×.
+fn tactile_image(m: &fingereye_sim::tactile::TactileMap) -> RgbImage {
+    let g = m.to_image();
+    let g = image::imageops::resize(&g, g.width() * 3, g.height() * 3, image::imageops::FilterType::Nearest);
+    RgbImage::from_fn(g.width(), g.height(), |x, y| {
+        let v = g.get_pixel(x, y).0[0];
+        image::Rgb([v, (f32::from(v) * 0.6) as u8, 255 - v / 2])
+    })
+}
+
+/// What `render_step` leaves: every camera's image by slot name, tactile maps, plate readings.
+pub struct StepViews {
+    /// (slot name, image), in slot order.
+    pub images: Vec<(String, RgbImage)>,
+    /// Tactile maps (index, thumb).
+    pub tactile: Vec<fingereye_sim::tactile::TactileMap>,
+    /// Sensing pipeline readings per module, against the twin's truth.
+    pub readings: Vec<PlateReading>,
+    /// Task verdict at this step.
+    pub success: bool,
+    /// Control steps run.
+    pub step: usize,
+}
+
+/// Resets `task` from `seed`, tares the sensing pipeline on the reset render, runs the expert for
+/// `steps` control steps, and renders every camera there.
+pub fn render_step(
+    task: &dyn Task,
+    scene: &Scene,
+    rig: &CameraRigConfig,
+    seed: u64,
+    steps: usize,
+    randomize: bool,
+) -> Result<StepViews> {
+    let select = CameraSelection {
+        policy: true,
+        sensing: true,
+        third: true,
+    };
+    let rand = if randomize { Randomization::on() } else { Randomization::off() };
+    let mut cams = TwinCameras::new(scene, rig, select, 1, rand, seed)?;
+    let mut sensing = LoopSensing::new(&cams, &SensorConfig::default())?;
+    let tactile = TactileSensor::new(scene, &["index", "thumb"])?;
+    let mut state: State = scene.model.make_data();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut episode = task.reset(scene, &mut state, &mut rng, randomize)?;
+    episode.seed = seed;
+    cams.reset_env(0, seed);
+    cams.render(scene, &[&state])?;
+    sensing.tare(&mut cams, scene, &state, 0)?;
+    let mut expert = task.expert(&episode);
+    let n_sub = substeps(scene);
+    let mut success = false;
+    for step in 0..steps {
+        let a = expert.act(scene, &state, &episode, step);
+        task.apply(scene, &mut state, &episode, &a);
+        state.step(n_sub);
+        success |= task.evaluate(scene, &state, &episode).success;
+    }
+    cams.render(scene, &[&state])?;
+    let readings = sensing.read(&mut cams, scene, &state, 0)?;
+    let mut images = Vec::new();
+    for (i, s) in cams.slots().to_vec().iter().enumerate() {
+        images.push((s.name.clone(), cams.image(0, i)?));
+    }
+    let mut maps = Vec::new();
+    tactile.measure(scene, &state, &mut maps);
+    Ok(StepViews {
+        images,
+        tactile: maps,
+        readings,
+        success,
+        step: steps,
+    })
+}
+
+/// Writes every view of `v` as `<name>.png`, the tactile maps, and `views.png` (the contact sheet).
+pub fn write_views(v: &StepViews, out: &Path, title: &str) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut written = Vec::new();
+    for (name, img) in &v.images {
+        let p = out.join(format!("{name}.png"));
+        img.save(&p).with_context(|| format!("writing {}", p.display()))?;
+        written.push(p);
+    }
+    let tactile: Vec<RgbImage> = v.tactile.iter().map(tactile_image).collect();
+    for (m, img) in v.tactile.iter().zip(&tactile) {
+        let p = out.join(format!("{}_tactile.png", m.module));
+        img.save(&p).with_context(|| format!("writing {}", p.display()))?;
+        written.push(p);
+    }
+    let mut tiles: Vec<Tile<'_>> = v
+        .images
+        .iter()
+        .map(|(n, i)| Tile {
+            label: format!("{n} ({}×{})", i.width(), i.height()),
+            image: i,
+        })
+        .collect();
+    for (m, img) in v.tactile.iter().zip(&tactile) {
+        tiles.push(Tile {
+            label: format!("{} tactile (max {:.2} mm)", m.module, m.max() * 1e3),
+            image: img,
+        });
+    }
+    let sheet = contact_sheet(&tiles, 4, 320, title, None)?;
+    let p = out.join("views.png");
+    sheet.save(&p).with_context(|| format!("writing {}", p.display()))?;
+    written.push(p);
+    Ok(written)
+}
+
+/// Prints the sensing readings against the truth.
+pub fn print_readings(readings: &[PlateReading]) -> Result<()> {
+    for r in readings {
+        let e = r.delta_l_true;
+        match r.delta_l {
+            Some(d) => outln!(
+                "  {:>6}: {} tags; ΔL estimated [{:+.4} {:+.4} {:+.4}] mm [{:+.3} {:+.3} {:+.3}] mrad, true [{:+.4} {:+.4} {:+.4}] mm [{:+.3} {:+.3} {:+.3}] mrad",
+                r.module, r.tags_used,
+                d[0] * 1e3, d[1] * 1e3, d[2] * 1e3, d[3] * 1e3, d[4] * 1e3, d[5] * 1e3,
+                e[0] * 1e3, e[1] * 1e3, e[2] * 1e3, e[3] * 1e3, e[4] * 1e3, e[5] * 1e3
+            ),
+            None => outln!(
+                "  {:>6}: invalid ({}); true ΔL [{:+.4} {:+.4} {:+.4}] mm",
+                r.module,
+                r.invalid_reason.as_deref().unwrap_or("?"),
+                e[0] * 1e3,
+                e[1] * 1e3,
+                e[2] * 1e3
+            ),
+        }
+    }
+    Ok(())
+}
+
+/// Runs `fingereye sim render`.
+pub fn render(args: &SimRenderArgs) -> Result<ExitCode> {
+    let task = crate::cmd::sim::task(&args.task)?;
+    let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
+    let rig = rig(args.cameras.as_deref())?;
+    let t0 = Instant::now();
+    let v = render_step(task.as_ref(), &scene, &rig, args.seed, args.step as usize, args.randomize)?;
+    let title = format!(
+        "{} seed {} step {}{}",
+        task.name(),
+        args.seed,
+        v.step,
+        if args.randomize { " (randomised)" } else { "" }
+    );
+    let written = write_views(&v, &args.out, &title)?;
+    outln!(
+        "sim render: task {}, seed {}, control step {}, randomisation {}: {} files in {} ({:.1} s)",
+        task.name(),
+        args.seed,
+        v.step,
+        if args.randomize { "on" } else { "off" },
+        written.len(),
+        args.out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    outln!("sensing pipeline on the 640×480 tip renders (tared at reset):");
+    print_readings(&v.readings)?;
+    if args.json {
+        outln!(
+            "{}",
+            serde_json::json!({
+                "files": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+                "readings": v.readings,
+                "tactile_max_mm": v.tactile.iter().map(|m| f64::from(m.max()) * 1e3).collect::<Vec<_>>(),
+            })
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Records episodes `seeds` of `task`'s expert as tiled videos (all policy cameras, the third-person
+/// view and the tactile maps, framed green once the task has succeeded) in `out`: a PNG sequence per
+/// episode, and an MP4 when ffmpeg is installed. Returns the files written.
+pub fn record_video(
+    task: &dyn Task,
+    scene: &Scene,
+    rig: &CameraRigConfig,
+    seeds: &[u64],
+    randomize: bool,
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let select = CameraSelection {
+        policy: true,
+        sensing: false,
+        third: true,
+    };
+    let rand = if randomize { Randomization::on() } else { Randomization::off() };
+    let mut cams = TwinCameras::new(scene, rig, select, 1, rand, seeds.first().copied().unwrap_or(0))?;
+    let tactile = TactileSensor::new(scene, &["index", "thumb"])?;
+    let n_sub = substeps(scene);
+    let mut files = Vec::new();
+    let ffmpeg = which("ffmpeg");
+    for &seed in seeds {
+        let dir = out.join(format!("{}-seed{seed}", task.name()));
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut state = scene.model.make_data();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut episode = task.reset(scene, &mut state, &mut rng, randomize)?;
+        episode.seed = seed;
+        cams.reset_env(0, seed);
+        let mut expert = task.expert(&episode);
+        let mut success_at = None;
+        let mut maps = Vec::new();
+        for step in 0..=task.episode_steps() {
+            if step > 0 {
+                let a = expert.act(scene, &state, &episode, step - 1);
+                task.apply(scene, &mut state, &episode, &a);
+                state.step(n_sub);
+                if success_at.is_none() && task.evaluate(scene, &state, &episode).success {
+                    success_at = Some(step);
+                }
+            }
+            cams.render(scene, &[&state])?;
+            tactile.measure(scene, &state, &mut maps);
+            let mut imgs = Vec::new();
+            for (i, s) in cams.slots().to_vec().iter().enumerate() {
+                imgs.push((s.name.clone(), cams.image(0, i)?));
+            }
+            let tac: Vec<RgbImage> = maps.iter().map(tactile_image).collect();
+            let mut tiles: Vec<Tile<'_>> = imgs
+                .iter()
+                .map(|(n, i)| Tile {
+                    label: n.clone(),
+                    image: i,
+                })
+                .collect();
+            for (m, t) in maps.iter().zip(&tac) {
+                tiles.push(Tile {
+                    label: format!("{} tactile", m.module),
+                    image: t,
+                });
+            }
+            let status = match success_at {
+                Some(s) => format!("SUCCESS at step {s}"),
+                None => "in progress".to_owned(),
+            };
+            let footer = format!(
+                "{} seed {seed}  t = {:.1} s  {status}",
+                task.name(),
+                step as f64 * fingereye_sim::task::CONTROL_DT
+            );
+            let border = success_at.map(|_| [40, 200, 80]);
+            let sheet = contact_sheet(&tiles, 4, 256, &footer, border)?;
+            let p = dir.join(format!("frame{step:04}.png"));
+            sheet.save(&p).with_context(|| format!("writing {}", p.display()))?;
+            if success_at.is_some_and(|s| step >= s + 5) {
+                break;
+            }
+        }
+        files.push(dir.clone());
+        if ffmpeg {
+            let mp4 = out.join(format!("{}-seed{seed}.mp4", task.name()));
+            let status = std::process::Command::new("ffmpeg")
+                .args(["-y", "-loglevel", "error", "-framerate", "10", "-i"])
+                .arg(dir.join("frame%04d.png"))
+                .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
+                .arg(&mp4)
+                .status()
+                .context("running ffmpeg")?;
+            if status.success() {
+                files.push(mp4);
+            } else {
+                tracing::warn!("ffmpeg failed ({status}); the PNG sequence in {} stays", dir.display());
+            }
+        }
+    }
+    Ok(files)
+}
+
+/// Whether `cmd` is on PATH.
+pub fn which(cmd: &str) -> bool {
+    std::env::var_os("PATH").is_some_and(|paths| {
+        std::env::split_paths(&paths).any(|d| d.join(cmd).is_file())
+    })
+}
+
+/// Runs `fingereye bench render`: five-view sets (index and thumb tip + root, wrist; 256 × 192)
+/// per second for 1, 2, 4, 8 environments per submit, and MuJoCo's own renderer on the same scene
+/// and views in the same run as the anchor (when its Python bindings are installed).
+pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
+    let task = crate::cmd::sim::task("coin")?;
+    let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
+    let rig = CameraRigConfig::default();
+    let select = CameraSelection {
+        policy: true,
+        sensing: false,
+        third: false,
+    };
+    let mut rows = Vec::new();
+    let mut adapter = String::new();
+    for &envs in &args.envs {
+        if envs == 0 || envs > 64 {
+            bail!("--envs {envs}: must be 1 to 64");
+        }
+        let mut cams = TwinCameras::new(&scene, &rig, select, envs, Randomization::off(), 0)?;
+        adapter = cams.renderer().adapter_name().to_owned();
+        let mut states: Vec<State> = (0..envs).map(|_| scene.model.make_data()).collect();
+        for (i, s) in states.iter_mut().enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(i as u64);
+            task.reset(&scene, s, &mut rng, true)?;
+        }
+        let refs: Vec<&State> = states.iter().collect();
+        for _ in 0..3 {
+            cams.render(&scene, &refs)?;
+        }
+        let t = Instant::now();
+        for _ in 0..args.frames {
+            cams.render(&scene, &refs)?;
+        }
+        let dt = t.elapsed().as_secs_f64();
+        let sets = (envs as f64) * f64::from(args.frames) / dt;
+        outln!(
+            "{envs:>2} env(s) per submit: {:.2} ms per submit, {sets:.1} five-view sets/s ({:.0} views/s)",
+            dt / f64::from(args.frames) * 1e3,
+            sets * 5.0
+        );
+        rows.push((envs, sets));
+    }
+    let anchor = mujoco_anchor(&scene, &rig, &args.python, args.frames)?;
+    let base = rows.first().map_or(0.0, |r| r.1);
+    match anchor {
+        Some(a) => outln!(
+            "anchor: MuJoCo's renderer (Python bindings, EGL/llvmpipe, shadows off) on the same scene and five views: {a:.1} sets/s; ours/MuJoCo at 1 env: {:.2}×",
+            base / a
+        ),
+        None => outln!("anchor: MuJoCo's Python renderer not available (scripts/setup.sh --python); no ratio"),
+    }
+    outln!("adapter: {adapter}");
+    if args.json {
+        outln!(
+            "{}",
+            serde_json::json!({
+                "adapter": adapter,
+                "sets_per_s": rows.iter().map(|(e, s)| serde_json::json!({"envs": e, "sets_per_s": s})).collect::<Vec<_>>(),
+                "mujoco_sets_per_s": anchor,
+                "ratio_vs_mujoco": anchor.map(|a| base / a),
+            })
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Five 256 × 192 views per set through MuJoCo's renderer in Python (`bench/mujoco_render.py`), on
+/// the same MJCF: sets per second, or `None` when the bindings are missing.
+fn mujoco_anchor(scene: &Scene, rig: &CameraRigConfig, python: &str, frames: u32) -> Result<Option<f64>> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/mujoco_render.py");
+    let ok = std::process::Command::new(python)
+        .args(["-c", "import mujoco"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok || !script.is_file() {
+        return Ok(None);
+    }
+    let dir = std::env::temp_dir().join(format!("fingereye-bench-render-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let xml = dir.join("scene.xml");
+    std::fs::write(&xml, scene.config.mjcf())?;
+    let out = std::process::Command::new(python)
+        .arg(&script)
+        .arg(&xml)
+        .args(["--frames", &frames.to_string()])
+        .args(["--width", &rig.policy_size[0].to_string(), "--height", &rig.policy_size[1].to_string()])
+        .env("MUJOCO_GL", "egl")
+        .output()
+        .context("running bench/mujoco_render.py")?;
+    let _ = std::fs::remove_dir_all(&dir);
+    if !out.status.success() {
+        tracing::warn!(
+            "bench/mujoco_render.py failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        return Ok(None);
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = text
+        .lines()
+        .last()
+        .and_then(|l| serde_json::from_str(l).ok())
+        .context("bench/mujoco_render.py printed no JSON line")?;
+    Ok(v["sets_per_s"].as_f64())
+}
+
+/// Demo section 5: every camera of a coin-standing step (PNGs in `out/views/`), the sensing pipeline
+/// on rendered tip images through a pressing sequence against the twin's truth, and the tactile maps.
+pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
+    use fingereye_sense::wrench::WrenchModel;
+    use fingereye_sim::{HandConfig, PlateSpring, SceneConfig};
+    outln!("\n5. simulated cameras (wgpu; FingerEye tip + root per module, wrist, third-person; tactile maps)");
+    let task = crate::cmd::sim::task("coin")?;
+    let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
+    let rig = CameraRigConfig::default();
+    let t = Instant::now();
+    let v = render_step(task.as_ref(), &scene, &rig, seed, 12, false)?;
+    let dir = out.join("views");
+    let written = write_views(&v, &dir, &format!("coin standing, seed {seed}, control step 12, expert"))?;
+    outln!(
+        "coin standing at control step 12: {} views + 2 tactile maps rendered in {:.1} s (incl. setup and 12 steps) → {}/ ({} files; views.png is the contact sheet)",
+        v.images.len(),
+        t.elapsed().as_secs_f64(),
+        dir.display(),
+        written.len()
+    );
+    outln!("sensing pipeline on the 640×480 tip renders (tared at reset), against the twin:");
+    print_readings(&v.readings)?;
+    // A press on the index plate, read from rendered images.
+    let spring = PlateSpring::from_model(&WrenchModel::reference()).map_err(anyhow::Error::msg)?;
+    let scene = Scene::new(SceneConfig::new(HandConfig::new(spring)))?;
+    let select = CameraSelection {
+        policy: false,
+        sensing: true,
+        third: false,
+    };
+    let mut cams = TwinCameras::new(&scene, &rig, select, 1, Randomization::off(), seed)?;
+    let mut sensing = LoopSensing::new(&cams, &SensorConfig::default())?;
+    let mut state = scene.model.make_data();
+    state.step(50);
+    cams.render(&scene, &[&state])?;
+    sensing.tare(&mut cams, &scene, &state, 0)?;
+    let index = scene.plates.iter().position(|p| p.module == "index").context("index plate")?;
+    let (mut et, mut er, mut deepest) = (Vec::new(), Vec::new(), 0f64);
+    for k in 1..=8 {
+        let s = f64::from(k) / 8.0;
+        let w = [0.04 * s, -0.03 * s, -0.5 * s, 0.0008 * s, -0.0006 * s, 0.0];
+        scene.plates[index].hold_wrench(&mut state, &w, 150);
+        scene.plates[index].apply_wrench(&mut state, &w);
+        cams.render(&scene, &[&state])?;
+        for r in sensing.read(&mut cams, &scene, &state, 0)? {
+            if let (Some(d), e) = (r.delta_l, r.delta_l_true) {
+                et.push(((d[0] - e[0]).powi(2) + (d[1] - e[1]).powi(2) + (d[2] - e[2]).powi(2)).sqrt());
+                er.push(((d[3] - e[3]).powi(2) + (d[4] - e[4]).powi(2) + (d[5] - e[5]).powi(2)).sqrt());
+                if r.module == "index" {
+                    deepest = deepest.min(e[2]);
+                }
+            }
+        }
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let (mt, mr) = (med(&mut et), med(&mut er));
+    outln!(
+        "press on the index plate to {:.3} mm (8 steps, both modules read): ΔL error median {:.3} µm, {:.4} mrad over {} readings (bounds 2 µm, 0.2 mrad)",
+        -deepest * 1e3,
+        mt * 1e6,
+        mr * 1e3,
+        et.len()
+    );
+    let stats = cams.renderer().stats();
+    outln!(
+        "renderer: {}; {:.1} ms per two-view 640×480 sensing frame",
+        cams.renderer().adapter_name(),
+        stats.total_s / stats.frames.max(1) as f64 * 1e3
+    );
+    if !(mt < 2e-6 && mr < 0.2e-3) || et.len() < 16 {
+        bail!("the pipeline on rendered images is outside its bounds: {mt} m, {mr} rad over {} readings", et.len());
+    }
+    Ok(serde_json::json!({
+        "views": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "readings_step12": v.readings,
+        "press_delta_l_error_median": {"m": mt, "rad": mr, "readings": et.len(), "deepest_m": deepest},
+        "tactile_max_mm": v.tactile.iter().map(|m| f64::from(m.max()) * 1e3).collect::<Vec<_>>(),
+        "adapter": cams.renderer().adapter_name(),
+    }))
+}

@@ -1,0 +1,300 @@
+//! `fingereye train`: train the FingerEye policy on a dataset's cached summaries and vector observations,
+//! resumably, with a progress bar, checkpoints and a loss-curve PNG in the run folder.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use fingereye_data::{Dataset, EpisodeSplit, Normalizers, SplitConfig};
+use fingereye_policy::burn::tensor::Device;
+use fingereye_policy::config::{GroupKind, PolicyConfig};
+use fingereye_policy::data::{SampleSource, WindowSource};
+use fingereye_policy::summary::{check_backbones, dataset_backbones};
+use fingereye_policy::train::{CheckpointPlan, LossPoint, Trainer};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::prelude::*;
+
+/// Arguments of `fingereye train`.
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Policy configuration TOML (groups, model, train); or use --preset.
+    #[arg(long, value_name = "CONFIG.toml", conflicts_with = "preset")]
+    pub config: Option<PathBuf>,
+    /// A built-in configuration: `paper` or `quick`.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+    /// The dataset (zarr v3) with `obs/<camera>/summary` arrays from the summary cache.
+    #[arg(long, value_name = "DATASET")]
+    pub dataset: PathBuf,
+    /// Run folder: checkpoints, loss curve; an existing run resumes from its last checkpoint.
+    #[arg(long, value_name = "RUN")]
+    pub out: PathBuf,
+    /// Override the number of training steps.
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Print a JSON summary as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Vector keys (normalised min–max) of a configuration.
+fn vector_keys(c: &PolicyConfig) -> Vec<String> {
+    c.groups
+        .iter()
+        .filter(|g| g.kind == GroupKind::Vector)
+        .flat_map(|g| g.members.clone())
+        .collect()
+}
+
+/// Reads the windows of `episodes` normalised by `normalizers`.
+pub fn window_source<'a>(
+    ds: &Dataset,
+    episodes: &[usize],
+    config: &'a PolicyConfig,
+    normalizers: &'a Normalizers,
+) -> Result<WindowSource<'a>> {
+    WindowSource::new(ds, episodes, config, normalizers)
+        .with_context(|| format!("reading the windows of {} episodes", episodes.len()))
+}
+
+/// Checks that every key the configuration reads is in the dataset (recorded, or derived like the summaries).
+pub fn check_keys(ds: &Dataset, config: &PolicyConfig) -> Result<()> {
+    let have = ds.array_keys();
+    for k in config.obs_keys().iter().chain([&config.action_key]) {
+        let derived = ds.path().join("data").join(k).join("zarr.json").is_file();
+        if !have.contains(&k.as_str()) && !derived {
+            bail!(
+                "the dataset {} has no array {k:?} (recorded arrays: {:?}){}",
+                ds.path().display(),
+                have,
+                if k.ends_with("/summary") {
+                    "; run `fingereye cache` for its camera first"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Runs `fingereye train`.
+pub fn run(args: &TrainArgs) -> Result<ExitCode> {
+    let device = Device::flex();
+    let resume = args.out.join("last").exists();
+    let ds = Dataset::open_read_only(&args.dataset)
+        .with_context(|| format!("opening {}", args.dataset.display()))?;
+    let hashes_now = |c: &PolicyConfig| dataset_backbones(&args.dataset, c);
+    let (mut trainer, normalizers, backbones) = if resume {
+        let (tr, meta) = Trainer::load(&args.out, &device)
+            .with_context(|| format!("resuming {}", args.out.display()))?;
+        let now = hashes_now(&meta.config)?;
+        check_backbones(&now, &meta.backbone_sha256)?;
+        let norms = meta
+            .normalizers
+            .clone()
+            .context("the checkpoint has no normaliser statistics")?;
+        eprintln!(
+            "resuming {} at step {} of {}",
+            args.out.display(),
+            meta.step,
+            meta.config.train.steps
+        );
+        (tr, norms, meta.backbone_sha256)
+    } else {
+        let mut config = match (&args.config, &args.preset) {
+            (Some(p), _) => PolicyConfig::load(p)?,
+            (None, Some(name)) => PolicyConfig::preset(name)?,
+            (None, None) => bail!("give --config CONFIG.toml or --preset paper|quick"),
+        };
+        if let Some(s) = args.steps {
+            config.train.steps = s;
+        }
+        config.validate()?;
+        check_keys(&ds, &config)?;
+        let backbones = hashes_now(&config)?;
+        let split = EpisodeSplit::of(
+            &ds,
+            &SplitConfig {
+                val_fraction: config.train.val_fraction,
+                seed: config.train.seed,
+            },
+        )?;
+        let vk = vector_keys(&config);
+        let vk_refs: Vec<&str> = vk.iter().map(String::as_str).collect();
+        let norms = Normalizers::fit(&ds, &split, &vk_refs, &config.action_key)
+            .context("fitting the normalisers on the training episodes")?;
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        std::fs::write(args.out.join("config.toml"), config.to_toml()?)
+            .with_context(|| format!("writing {}", args.out.display()))?;
+        (Trainer::new(&config, &device)?, norms, backbones)
+    };
+    let config = trainer.config().clone();
+    let split = EpisodeSplit::of(
+        &ds,
+        &SplitConfig {
+            val_fraction: config.train.val_fraction,
+            seed: config.train.seed,
+        },
+    )?;
+    let train = window_source(&ds, &split.train, &config, &normalizers)?;
+    let val = if split.val.is_empty() {
+        None
+    } else {
+        Some(window_source(&ds, &split.val, &config, &normalizers)?)
+    };
+    eprintln!(
+        "{}: {} parameters; {} training windows ({} episodes), {} validation windows",
+        config.model.variant_name(),
+        config.param_count(),
+        train.len(),
+        split.train.len(),
+        val.as_ref().map(|v| v.len()).unwrap_or(0)
+    );
+    let plan = CheckpointPlan {
+        run_dir: args.out.clone(),
+        normalizers: Some(normalizers.clone()),
+        backbone_sha256: backbones,
+    };
+    let bar = ProgressBar::new(config.train.steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} steps, {elapsed} elapsed, ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.step() as u64);
+    let mut last_val = None;
+    trainer.run(
+        &train,
+        val.as_ref().map(|v| v as &dyn SampleSource),
+        Some(&plan),
+        &mut |p| {
+            if p.val_loss.is_some() {
+                last_val = p.val_loss;
+            }
+            bar.set_position(p.step as u64);
+            bar.set_message(format!(
+                "loss {:.4}{} lr {:.2e}",
+                p.loss,
+                last_val.map(|v| format!(" val {v:.4}")).unwrap_or_default(),
+                p.lr
+            ));
+        },
+    )?;
+    bar.finish();
+    let history = trainer.history().to_vec();
+    let png = args.out.join("loss.png");
+    loss_plot(&history, &png)?;
+    let final_train = history.last().map(|p| p.train);
+    let final_val = history.iter().rev().find_map(|p| p.val);
+    outln!(
+        "trained {} steps: train loss {}, validation loss {}; checkpoints in {}, loss curve {}",
+        trainer.step(),
+        final_train.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
+        final_val.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
+        args.out.join("checkpoints").display(),
+        png.display()
+    );
+    if args.json {
+        outln!(
+            "{}",
+            serde_json::json!({
+                "train_loss": final_train,
+                "val_loss": final_val,
+                "steps": trainer.step(),
+                "params": config.param_count(),
+                "variant": config.model.variant_name(),
+                "run": args.out,
+            })
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The loss curve (training and validation L1, log scale) as a PNG.
+pub fn loss_plot(history: &[LossPoint], path: &Path) -> Result<()> {
+    crate::plot::register_font()?;
+    let (w, h) = (900u32, 540u32);
+    let train: Vec<(f64, f64)> = history
+        .iter()
+        .filter(|p| p.train > 0.0 && p.train.is_finite())
+        .map(|p| (p.step as f64, p.train as f64))
+        .collect();
+    let val: Vec<(f64, f64)> = history
+        .iter()
+        .filter_map(|p| {
+            p.val
+                .filter(|v| *v > 0.0)
+                .map(|v| (p.step as f64, v as f64))
+        })
+        .collect();
+    let all = train.iter().chain(&val);
+    let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(_, y) in all {
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !y0.is_finite() {
+        (y0, y1) = (1e-3, 1.0);
+    }
+    let (y0, y1) = (y0 * 0.8, (y1 * 1.25).max(y0 * 1.01));
+    let x1 = history
+        .last()
+        .map(|p| p.step as f64)
+        .unwrap_or(1.0)
+        .max(1.0);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let e = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing the loss curve: {e}");
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "policy L1 loss (normalised actions)",
+                (crate::plot::FONT, 22),
+            )
+            .margin(14)
+            .x_label_area_size(46)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0f64..x1, (y0..y1).log_scale())
+            .map_err(|x| e(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("step")
+            .y_desc("L1")
+            .label_style((crate::plot::FONT, 14))
+            .y_label_formatter(&|y| format!("{y:.3}"))
+            .draw()
+            .map_err(|x| e(&x))?;
+        chart
+            .draw_series(LineSeries::new(train, BLUE.stroke_width(1)))
+            .map_err(|x| e(&x))?
+            .label("train")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+        if !val.is_empty() {
+            chart
+                .draw_series(LineSeries::new(val.clone(), RED.stroke_width(2)))
+                .map_err(|x| e(&x))?
+                .label("validation (EMA)")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+            chart
+                .draw_series(
+                    val.iter()
+                        .map(|&(x, y)| Circle::new((x, y), 3, RED.filled())),
+                )
+                .map_err(|x| e(&x))?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font((crate::plot::FONT, 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).context("building the loss-curve image")?;
+    crate::plot::save_png(&img, path)
+}
