@@ -198,18 +198,29 @@ mod tests {
 
     #[test]
     fn hsv_round_trip_is_exact_to_one_level() {
-        for p in [[0u8, 0, 0], [255, 255, 255], [200, 30, 90], [10, 250, 40], [77, 77, 200]] {
+        for p in [
+            [0u8, 0, 0],
+            [255, 255, 255],
+            [200, 30, 90],
+            [10, 250, 40],
+            [77, 77, 200],
+        ] {
             let (h, s, v) = rgb_to_hsv(p);
             let q = hsv_to_rgb(h, s, v);
             for c in 0..3 {
-                assert!((i32::from(p[c]) - i32::from(q[c])).abs() <= 1, "{p:?} -> {q:?}");
+                assert!(
+                    (i32::from(p[c]) - i32::from(q[c])).abs() <= 1,
+                    "{p:?} -> {q:?}"
+                );
             }
         }
     }
 
     #[test]
     fn identity_draw_changes_nothing_and_noise_has_its_sigma() {
-        let mut img = RgbImage::from_fn(64, 48, |x, y| image::Rgb([(x * 3) as u8, (y * 5) as u8, 128]));
+        let mut img = RgbImage::from_fn(64, 48, |x, y| {
+            image::Rgb([(x * 3) as u8, (y * 5) as u8, 128])
+        });
         let orig = img.clone();
         let none = NoiseSample {
             contrast: 1.0,
@@ -223,13 +234,19 @@ mod tests {
         let mut grey = RgbImage::from_pixel(200, 200, image::Rgb([128, 128, 128]));
         augment(&mut grey, &none, 10.0, 0, &mut rng);
         let n = grey.as_raw().len() as f64;
-        let var = grey.as_raw().iter().map(|&b| (f64::from(b) - 128.0).powi(2)).sum::<f64>() / n;
+        let var = grey
+            .as_raw()
+            .iter()
+            .map(|&b| (f64::from(b) - 128.0).powi(2))
+            .sum::<f64>()
+            / n;
         assert!((var.sqrt() - 10.0).abs() < 0.3, "σ = {}", var.sqrt());
     }
 
     #[test]
     fn box_blur_preserves_a_constant_and_averages_a_step() {
-        let mut img = RgbImage::from_fn(21, 5, |x, _| image::Rgb([if x < 10 { 0 } else { 210 }; 3]));
+        let mut img =
+            RgbImage::from_fn(21, 5, |x, _| image::Rgb([if x < 10 { 0 } else { 210 }; 3]));
         box_blur(&mut img, 7);
         assert_eq!(img.get_pixel(0, 2).0, [0; 3]);
         assert_eq!(img.get_pixel(20, 2).0, [210; 3]);

@@ -80,7 +80,11 @@ impl Mesh {
             let theta = PI * i as f32 / RINGS as f32;
             for j in 0..=SEGMENTS {
                 let phi = 2.0 * PI * j as f32 / SEGMENTS as f32;
-                let s = [theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()];
+                let s = [
+                    theta.sin() * phi.cos(),
+                    theta.sin() * phi.sin(),
+                    theta.cos(),
+                ];
                 let p = [r[0] * s[0], r[1] * s[1], r[2] * s[2]];
                 let n = normalize([s[0] / r[0], s[1] / r[1], s[2] / r[2]]);
                 m.push(p, n, [phi * r[0], theta * r[2]]);
@@ -141,7 +145,11 @@ impl Mesh {
                 let theta = PI * i as f32 / RINGS as f32;
                 for j in 0..=SEGMENTS {
                     let phi = 2.0 * PI * j as f32 / SEGMENTS as f32;
-                    let n = [theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()];
+                    let n = [
+                        theta.sin() * phi.cos(),
+                        theta.sin() * phi.sin(),
+                        theta.cos(),
+                    ];
                     m.push(
                         [r * n[0], r * n[1], r * n[2] + shift],
                         n,
@@ -244,7 +252,12 @@ mod tests {
         let v_cap = v_cyl + 4.0 / 3.0 * PI * 0.02f32.powi(3);
         assert!(rel(volume(&Mesh::capsule(0.02, 0.05)), v_cap) < 0.03);
         let soup = Mesh::from_triangles(
-            &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            &[
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ],
             &[[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
         );
         assert!(rel(volume(&soup), 1.0 / 6.0) < 1e-5);

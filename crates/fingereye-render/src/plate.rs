@@ -108,17 +108,25 @@ impl PlateArt {
                     let (mut rs, mut cs) = (0f32, 0f32);
                     for sj in 0..SUB {
                         for si in 0..SUB {
-                            let px = origin[0] + texel * (i as f64 + (si as f64 + 0.5) / SUB as f64);
-                            let py = origin[1] + texel * (j as f64 + (sj as f64 + 0.5) / SUB as f64);
+                            let px =
+                                origin[0] + texel * (i as f64 + (si as f64 + 0.5) / SUB as f64);
+                            let py =
+                                origin[1] + texel * (j as f64 + (sj as f64 + 0.5) / SUB as f64);
                             let (dx, dy) = (px - t.x, py - t.y);
                             // Plate → tag-local is R(−θ), as in the layout's corner convention.
                             let lx = cos * dx + sin * dy;
                             let ly = -sin * dx + cos * dy;
                             if lx.abs() < half && ly.abs() < half {
-                                let col = (((lx + half) * inv_cell) as usize).min(last) + border_start;
-                                let row = (((ly + half) * inv_cell) as usize).min(last) + border_start;
+                                let col =
+                                    (((lx + half) * inv_cell) as usize).min(last) + border_start;
+                                let row =
+                                    (((ly + half) * inv_cell) as usize).min(last) + border_start;
                                 debug_assert!(row < n && col < n);
-                                rs += if white_at(row, col) { style.white } else { style.black };
+                                rs += if white_at(row, col) {
+                                    style.white
+                                } else {
+                                    style.black
+                                };
                                 cs += 1.0;
                             } else if lx.abs() < outer && ly.abs() < outer {
                                 rs += style.white;

@@ -318,7 +318,8 @@ fn mat4_cols(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
 }
 
 fn finite_pose(p: &Isometry3<f64>) -> bool {
-    p.translation.vector.iter().all(|v| v.is_finite()) && p.rotation.coords.iter().all(|v| v.is_finite())
+    p.translation.vector.iter().all(|v| v.is_finite())
+        && p.rotation.coords.iter().all(|v| v.is_finite())
 }
 
 impl Renderer {
@@ -466,7 +467,16 @@ impl Renderer {
                 if level as u32 >= plate_mips {
                     break;
                 }
-                write_level(&queue, &plate_tex, layer as u32, level as u32, *w, *h, 2, texels);
+                write_level(
+                    &queue,
+                    &plate_tex,
+                    layer as u32,
+                    level as u32,
+                    *w,
+                    *h,
+                    2,
+                    texels,
+                );
             }
         }
         let plate_view = plate_tex.create_view(&wgpu::TextureViewDescriptor {
@@ -1074,11 +1084,12 @@ impl Renderer {
             let inst = &instances[i as usize];
             let r = inst.world_from_mesh.rotation.to_rotation_matrix();
             let s = inst.scale;
-            let rs = r.matrix() * Matrix3::from_diagonal(&nalgebra::Vector3::new(
-                f64::from(s[0]),
-                f64::from(s[1]),
-                f64::from(s[2]),
-            ));
+            let rs = r.matrix()
+                * Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                    f64::from(s[0]),
+                    f64::from(s[1]),
+                    f64::from(s[2]),
+                ));
             let t = inst.world_from_mesh.translation.vector;
             let nm = r.matrix()
                 * Matrix3::from_diagonal(&nalgebra::Vector3::new(
@@ -1151,7 +1162,12 @@ impl Renderer {
             let wu = WorldUniform {
                 view_proj: mat4_cols(&vp),
                 light_dir: [d[0] / norm, d[1] / norm, d[2] / norm, 0.0],
-                light_color: [light.color[0], light.color[1], light.color[2], light.ambient],
+                light_color: [
+                    light.color[0],
+                    light.color[1],
+                    light.color[2],
+                    light.ambient,
+                ],
                 params: [v.hidden_group, 0, 0, 0],
             };
             let s = i * UNIFORM_STRIDE as usize;
@@ -1383,7 +1399,11 @@ fn validate(desc: &RendererDesc) -> Result<(), RenderError> {
         }
     }
     if let Some(first) = desc.textures.first() {
-        if desc.textures.iter().any(|t| t.dimensions() != first.dimensions()) {
+        if desc
+            .textures
+            .iter()
+            .any(|t| t.dimensions() != first.dimensions())
+        {
             return Err(RenderError::Input(
                 "material textures must all have the same size".into(),
             ));

@@ -1,7 +1,9 @@
 //! The see-through plate as the tip camera renders it: against the CPU reference renderer, the
 //! analytic projection of the layout, and the sensing pipeline's pose.
 
-use fingereye_render::{Instance, Light, Mesh, PlateArt, PrintStyle, Renderer, RendererDesc, ViewPose, ViewSpec};
+use fingereye_render::{
+    Instance, Light, Mesh, PlateArt, PrintStyle, Renderer, RendererDesc, ViewPose, ViewSpec,
+};
 use fingereye_sense::{CameraModel, PlateSensor, SensorConfig};
 use fingereye_tags::render::{project_corners, render_plate, Background, RenderOptions};
 use fingereye_tags::{BoardLayout, TagFamily};
@@ -38,7 +40,9 @@ fn render_gray(r: &mut Renderer, camera_from_plate: Isometry3<f64>) -> GrayImage
     p.camera_from_plate = Some(camera_from_plate);
     r.render(&[], &[Light::default()], &[p]).expect("render");
     let rgb = r.view(0).expect("view");
-    GrayImage::from_fn(rgb.width(), rgb.height(), |x, y| image::Luma([rgb.get_pixel(x, y).0[1]]))
+    GrayImage::from_fn(rgb.width(), rgb.height(), |x, y| {
+        image::Luma([rgb.get_pixel(x, y).0[1]])
+    })
 }
 
 #[test]
@@ -68,7 +72,10 @@ fn tip_view_matches_the_cpu_reference_renderer() {
     println!("GPU vs CPU tip render: mean |Δ| {mean:.3} DN, {big} pixels over 24 DN");
     assert!(mean < 0.8, "mean |Δ| {mean} DN");
     // Only edge pixels may differ much (4×4 sub-rays on both sides, placed differently).
-    assert!((big as f64) < 0.002 * n, "{big} pixels differ by more than 24 DN");
+    assert!(
+        (big as f64) < 0.002 * n,
+        "{big} pixels differ by more than 24 DN"
+    );
 }
 
 #[test]
@@ -77,8 +84,13 @@ fn rendered_corners_and_pose_agree_with_the_analytic_projection() {
     let mut r = tip_renderer(&camera);
     let layout = BoardLayout::fingereye_default();
     let family = TagFamily::tag25h9();
-    let mut sensor =
-        PlateSensor::new(camera.clone(), layout.clone(), family, SensorConfig::default()).expect("sensor");
+    let mut sensor = PlateSensor::new(
+        camera.clone(),
+        layout.clone(),
+        family,
+        SensorConfig::default(),
+    )
+    .expect("sensor");
     let mut corner_errors = Vec::new();
     let mut t_errors = Vec::new();
     let mut r_errors = Vec::new();
@@ -96,7 +108,10 @@ fn rendered_corners_and_pose_agree_with_the_analytic_projection() {
         assert!(rep.valid, "frame {k}: {:?}", rep.invalid_reason);
         let truth = project_corners(&camera, &p, &layout);
         for t in &rep.tags {
-            let (_, c, _) = truth.iter().find(|(id, _, _)| *id == t.id).expect("tag in layout");
+            let (_, c, _) = truth
+                .iter()
+                .find(|(id, _, _)| *id == t.id)
+                .expect("tag in layout");
             for i in 0..4 {
                 corner_errors.push((t.corners[i] - c[i]).norm());
             }
@@ -170,7 +185,10 @@ fn a_box_in_front_of_a_pinhole_lands_where_it_projects() {
             wrong += usize::from(lit != inside);
         }
     }
-    assert_eq!(wrong, 0, "{wrong} pixels on the wrong side of the cube's silhouette");
+    assert_eq!(
+        wrong, 0,
+        "{wrong} pixels on the wrong side of the cube's silhouette"
+    );
 }
 
 #[test]

@@ -64,7 +64,9 @@ impl Mount {
     /// The mount as `parent_from_camera`.
     pub fn isometry(&self) -> Isometry3<f64> {
         let rotation = match self.look_at_m {
-            Some(target) => look_at_rotation(self.position_m, target, self.up.unwrap_or([0.0, 0.0, 1.0])),
+            Some(target) => {
+                look_at_rotation(self.position_m, target, self.up.unwrap_or([0.0, 0.0, 1.0]))
+            }
             None => UnitQuaternion::from_scaled_axis(Vector3::from(self.rotation_rad)),
         };
         Isometry3::from_parts(Translation3::from(Vector3::from(self.position_m)), rotation)
@@ -77,7 +79,9 @@ fn look_at_rotation(eye: [f64; 3], target: [f64; 3], up: [f64; 3]) -> UnitQuater
     let down = -Vector3::from(up);
     let x = down.cross(&z).normalize();
     let y = z.cross(&x);
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z])))
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
+        &[x, y, z],
+    )))
 }
 
 /// Intrinsics of one camera at one resolution (OpenCV: pixel centres at integers).
@@ -203,7 +207,11 @@ impl Default for CameraRigConfig {
                 distortion: [0.0; 5],
             },
             // Under the back of the palm (pad side), looking past the fingers at the workspace.
-            wrist: look_at([-0.125, -0.045, -0.045], [0.11, -0.03, -0.14], [0.0, 0.0, 1.0]),
+            wrist: look_at(
+                [-0.125, -0.045, -0.045],
+                [0.11, -0.03, -0.14],
+                [0.0, 0.0, 1.0],
+            ),
             third_lens: Intrinsics {
                 width: 640,
                 height: 480,
@@ -260,13 +268,20 @@ impl CameraRigConfig {
             ("third", &self.third),
         ] {
             let extra = m.look_at_m.iter().chain(m.up.iter()).flatten();
-            if !m.position_m.iter().chain(&m.rotation_rad).chain(extra).all(|v| v.is_finite()) {
+            if !m
+                .position_m
+                .iter()
+                .chain(&m.rotation_rad)
+                .chain(extra)
+                .all(|v| v.is_finite())
+            {
                 return bad("cameras", format!("{name}: mount must be finite"));
             }
             if let Some(t) = m.look_at_m {
                 let d = Vector3::from(t) - Vector3::from(m.position_m);
                 let up = Vector3::from(m.up.unwrap_or([0.0, 0.0, 1.0]));
-                if d.norm() < 1e-9 || d.cross(&up).norm() < 1e-9 * d.norm() * up.norm().max(1e-300) {
+                if d.norm() < 1e-9 || d.cross(&up).norm() < 1e-9 * d.norm() * up.norm().max(1e-300)
+                {
                     return bad(
                         "cameras",
                         format!("{name}: look_at_m must differ from the position and not lie along `up`"),
@@ -435,6 +450,10 @@ pub struct TwinCameras {
     lights: Vec<Light>,
 }
 
+/// Seed offsets of the camera-noise and appearance streams, so they never coincide with the reset's.
+const NOISE_STREAM: u64 = 0x006e_6f69_7365;
+const LIGHT_STREAM: u64 = 0x006c_6967_6874;
+
 /// Group id that hides a module's holder and plate from its own cameras.
 fn module_group(plate_index: usize) -> u32 {
     plate_index as u32 + 1
@@ -448,7 +467,11 @@ fn geom_mesh(g: &GeomInfo) -> Option<(String, Mesh, [f32; 3])> {
         GeomKind::Box => ("box".into(), Mesh::cuboid([1.0; 3]), s),
         GeomKind::Sphere => ("sphere".into(), Mesh::sphere(1.0), [s[0]; 3]),
         GeomKind::Ellipsoid => ("sphere".into(), Mesh::sphere(1.0), s),
-        GeomKind::Cylinder => ("cylinder".into(), Mesh::cylinder(1.0, 1.0), [s[0], s[0], s[1]]),
+        GeomKind::Cylinder => (
+            "cylinder".into(),
+            Mesh::cylinder(1.0, 1.0),
+            [s[0], s[0], s[1]],
+        ),
         GeomKind::Capsule => (
             format!("capsule {} {}", s[0], s[1]),
             Mesh::capsule(s[0], s[1]),
@@ -461,7 +484,11 @@ fn geom_mesh(g: &GeomInfo) -> Option<(String, Mesh, [f32; 3])> {
         }
         GeomKind::Mesh => {
             let (v, f) = g.mesh.as_ref()?;
-            (format!("mesh {}", g.id), Mesh::from_triangles(v, f), [1.0; 3])
+            (
+                format!("mesh {}", g.id),
+                Mesh::from_triangles(v, f),
+                [1.0; 3],
+            )
         }
         GeomKind::Other => return None,
     })
@@ -491,7 +518,9 @@ impl TwinCameras {
         let mut mesh_ids: std::collections::BTreeMap<String, u32> = Default::default();
         let mut drawables = Vec::new();
         for g in &geoms {
-            let Some((key, mesh, scale)) = geom_mesh(g) else { continue };
+            let Some((key, mesh, scale)) = geom_mesh(g) else {
+                continue;
+            };
             if g.rgba[3] <= 0.0 {
                 continue;
             }
@@ -523,11 +552,12 @@ impl TwinCameras {
         }
         let layout = BoardLayout::fingereye_default();
         let family = TagFamily::tag25h9();
-        let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6)
-            .map_err(|e| SimError::Config {
+        let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6).map_err(|e| {
+            SimError::Config {
                 field: "plate art",
                 message: e.to_string(),
-            })?;
+            }
+        })?;
         let holder_from_tag: Vec<Isometry3<f64>> = scene
             .plates
             .iter()
@@ -619,7 +649,7 @@ impl TwinCameras {
             palm_body,
             randomization,
             appearance: vec![Appearance::nominal(); envs],
-            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_65),
+            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ NOISE_STREAM),
             instances: Vec::new(),
             poses: Vec::new(),
             lights: Vec::new(),
@@ -641,7 +671,7 @@ impl TwinCameras {
     pub fn reset_env(&mut self, env: usize, seed: u64) {
         if let Some(a) = self.appearance.get_mut(env) {
             *a = if self.randomization.scene {
-                Appearance::draw(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x6c69_6768_74))
+                Appearance::draw(&mut ChaCha8Rng::seed_from_u64(seed ^ LIGHT_STREAM))
             } else {
                 Appearance::nominal()
             };
@@ -737,7 +767,11 @@ impl TwinCameras {
         ) {
             let s = noise.sample(&mut self.noise_rng);
             // The authors blur only the tip cameras.
-            let blur = if kind == CameraKind::Tip { noise.blur } else { 0 };
+            let blur = if kind == CameraKind::Tip {
+                noise.blur
+            } else {
+                0
+            };
             augment(&mut img, &s, noise.noise_sigma, blur, &mut self.noise_rng);
         }
         Ok(img)
@@ -777,12 +811,16 @@ mod tests {
         let z = iso.rotation * Vector3::z();
         let y = iso.rotation * Vector3::y();
         assert!((z - Vector3::y()).norm() < 1e-12, "{z}");
-        assert!((y + Vector3::z()).norm() < 1e-12, "image down is world down: {y}");
+        assert!(
+            (y + Vector3::z()).norm() < 1e-12,
+            "image down is world down: {y}"
+        );
     }
 
     #[test]
     fn bad_rigs_are_refused_with_the_field() {
-        let text = include_str!("../presets/cameras.toml").replace("plate_supersample = 4", "plate_supersample = 0");
+        let text = include_str!("../presets/cameras.toml")
+            .replace("plate_supersample = 4", "plate_supersample = 0");
         let e = CameraRigConfig::from_toml_str(&text).expect_err("supersample 0");
         assert!(e.to_string().contains("plate_supersample"), "{e}");
         let text = include_str!("../presets/cameras.toml").replace("policy_size", "policy_sise");

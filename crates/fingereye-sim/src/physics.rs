@@ -262,6 +262,9 @@ pub enum GeomKind {
     Other,
 }
 
+/// A mesh geom's vertices and counter-clockwise faces, in the geom frame.
+pub type MeshData = (Vec<[f32; 3]>, Vec<[u32; 3]>);
+
 /// A geom's static description.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GeomInfo {
@@ -284,5 +287,5 @@ pub struct GeomInfo {
     /// Whether it takes part in collisions.
     pub collides: bool,
     /// Vertices and faces of a mesh geom (in the geom frame).
-    pub mesh: Option<(Vec<[f32; 3]>, Vec<[u32; 3]>)>,
+    pub mesh: Option<MeshData>,
 }

@@ -77,12 +77,10 @@ impl LoopSensing {
                 continue;
             }
             let module = s.module.clone().unwrap_or_default();
-            let plate = cameras
-                .plate_of(slot)
-                .ok_or_else(|| SimError::Config {
-                    field: "cameras",
-                    message: format!("sensing camera {} has no plate", s.name),
-                })?;
+            let plate = cameras.plate_of(slot).ok_or_else(|| SimError::Config {
+                field: "cameras",
+                message: format!("sensing camera {} has no plate", s.name),
+            })?;
             let sensor = PlateSensor::new(
                 s.lens.camera(),
                 layout.clone(),
@@ -147,7 +145,9 @@ impl LoopSensing {
                 message: e.to_string(),
             })?;
             m.sensor.set_reference(reference);
-            m.true_ref = Some(true_camera_from_plate(cameras, scene, state, m.slot, m.plate));
+            m.true_ref = Some(true_camera_from_plate(
+                cameras, scene, state, m.slot, m.plate,
+            ));
         }
         Ok(())
     }

@@ -130,7 +130,13 @@ impl TactileSensor {
     }
 
     /// The world position of cell (row, col) of plate `plate` in `state`.
-    pub fn cell_point(scene: &Scene, state: &State, plate: usize, row: usize, col: usize) -> Point3<f64> {
+    pub fn cell_point(
+        scene: &Scene,
+        state: &State,
+        plate: usize,
+        row: usize,
+        col: usize,
+    ) -> Point3<f64> {
         let y = FACE_CENTRE.y + FACE_HALF[0] * (2.0 * (col as f64 + 0.5) / COLS as f64 - 1.0);
         let z = FACE_CENTRE.z + FACE_HALF[1] * (2.0 * (row as f64 + 0.5) / ROWS as f64 - 1.0);
         scene.plates[plate].pose(state) * Point3::new(FACE_CENTRE.x, y, z)
@@ -146,7 +152,10 @@ impl TactileSensor {
             map.module.clone_from(module);
             map.cells.clear();
             map.cells.resize(ROWS * COLS, 0.0);
-            let poses: Vec<_> = shapes.iter().map(|s| state.geom_pose(s.geom).inverse()).collect();
+            let poses: Vec<_> = shapes
+                .iter()
+                .map(|s| state.geom_pose(s.geom).inverse())
+                .collect();
             for row in 0..ROWS {
                 for col in 0..COLS {
                     let p = Self::cell_point(scene, state, *pi, row, col);

@@ -59,7 +59,11 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
         cams.render(&scene, &[&state]).expect("render");
         let readings = sensing.read(&mut cams, &scene, &state, 0).expect("read");
         for r in &readings {
-            assert!(r.valid, "module {} press {k}: {:?}", r.module, r.invalid_reason);
+            assert!(
+                r.valid,
+                "module {} press {k}: {:?}",
+                r.module, r.invalid_reason
+            );
             let (p, q) = (r.pose.expect("pose"), r.pose_true);
             pt.push(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
             pr.push(((p[3] - q[3]).powi(2) + (p[4] - q[4]).powi(2) + (p[5] - q[5]).powi(2)).sqrt());
@@ -71,7 +75,12 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
             }
         }
     }
-    let (mpt, mpr, mdt, mdr) = (median(&mut pt), median(&mut pr), median(&mut dt), median(&mut dr));
+    let (mpt, mpr, mdt, mdr) = (
+        median(&mut pt),
+        median(&mut pr),
+        median(&mut dt),
+        median(&mut dr),
+    );
     println!(
         "twin press to {:.3} mm: pose error median {:.3} µm, {:.4} mrad; ΔL error median {:.3} µm, {:.4} mrad",
         -deepest * 1e3,
@@ -99,8 +108,15 @@ fn third_view(world: &str, assets: &str) -> image::RgbImage {
         sensing: false,
         third: true,
     };
-    let mut cams = TwinCameras::new(&scene, &CameraRigConfig::default(), select, 1, Randomization::off(), 0)
-        .expect("cameras");
+    let mut cams = TwinCameras::new(
+        &scene,
+        &CameraRigConfig::default(),
+        select,
+        1,
+        Randomization::off(),
+        0,
+    )
+    .expect("cameras");
     cams.render(&scene, &[&state]).expect("render");
     cams.image(0, 0).expect("image")
 }
@@ -128,7 +144,10 @@ fn an_obj_mesh_renders_like_the_primitive_it_describes() {
     }
     std::fs::write(&obj, text).expect("obj");
     let placed = r#"pos="0.05 0.0 0.04" rgba="0.9 0.5 0.1 1""#;
-    let boxed = third_view(&format!(r#"<geom type="box" size="{h} {h} {h}" {placed}/>"#), "");
+    let boxed = third_view(
+        &format!(r#"<geom type="box" size="{h} {h} {h}" {placed}/>"#),
+        "",
+    );
     let meshed = third_view(
         &format!(r#"<geom type="mesh" mesh="cube" {placed}/>"#),
         &format!(r#"<mesh name="cube" file="{}"/>"#, obj.display()),
@@ -136,7 +155,10 @@ fn an_obj_mesh_renders_like_the_primitive_it_describes() {
     let _ = std::fs::remove_dir_all(&dir);
     let (mut differ, mut orange) = (0, 0);
     for (a, b) in boxed.pixels().zip(meshed.pixels()) {
-        let d = (0..3).map(|c| (i32::from(a.0[c]) - i32::from(b.0[c])).abs()).max().unwrap_or(0);
+        let d = (0..3)
+            .map(|c| (i32::from(a.0[c]) - i32::from(b.0[c])).abs())
+            .max()
+            .unwrap_or(0);
         differ += usize::from(d > 8);
         orange += usize::from(a.0[0] > 150 && a.0[2] < 90);
     }

@@ -8,11 +8,16 @@ use nalgebra::{UnitQuaternion, Vector3};
 /// A scene with a 16 × 16 mm box whose face sits `offset` outside the index plate's contact face
 /// (negative: pressed into it), at the reference configuration.
 fn scene_with_box(offset: f64) -> (Scene, fingereye_sim::State) {
-    let hand = || HandConfig::new(PlateSpring::from_model(&WrenchModel::reference()).expect("plate"));
+    let hand =
+        || HandConfig::new(PlateSpring::from_model(&WrenchModel::reference()).expect("plate"));
     let probe = Scene::new(SceneConfig::new(hand())).expect("scene");
     let mut st = probe.model.make_data();
     st.forward();
-    let plate = probe.plates.iter().find(|p| p.module == "index").expect("index");
+    let plate = probe
+        .plates
+        .iter()
+        .find(|p| p.module == "index")
+        .expect("index");
     let (c, n) = plate.face(&st);
     let h = 0.005;
     let centre = c + n * (offset + h);
@@ -79,6 +84,9 @@ fn a_flat_press_fills_a_patch_as_deep_as_the_penetration() {
         worst_outside * 1e3
     );
     assert!(inside > 500, "{inside} patch cells");
-    assert!(worst_inside < 0.05e-3, "patch depth off by {worst_inside} m");
+    assert!(
+        worst_inside < 0.05e-3,
+        "patch depth off by {worst_inside} m"
+    );
     assert_eq!(worst_outside, 0.0, "far cells must be silent");
 }

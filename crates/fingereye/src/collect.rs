@@ -5,9 +5,14 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use fingereye_data::{ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, FORMAT_VERSION};
+use fingereye_data::{
+    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics,
+    FORMAT_VERSION,
+};
 use fingereye_sense::SensorConfig;
-use fingereye_sim::cameras::{CameraKind, CameraRigConfig, CameraSelection, Randomization, TwinCameras};
+use fingereye_sim::cameras::{
+    CameraKind, CameraRigConfig, CameraSelection, Randomization, TwinCameras,
+};
 use fingereye_sim::sensing::LoopSensing;
 use fingereye_sim::tactile::{TactileSensor, COLS, ROWS};
 use fingereye_sim::task::{episode_seed, hand_action_names, substeps, CONTROL_DT};
@@ -47,7 +52,12 @@ pub struct CollectReport {
 }
 
 /// The dataset layout of a collection from `cameras` of `task`.
-pub fn dataset_spec(task: &dyn Task, cameras: &TwinCameras, modules: &[String], tactile: bool) -> DatasetSpec {
+pub fn dataset_spec(
+    task: &dyn Task,
+    cameras: &TwinCameras,
+    modules: &[String],
+    tactile: bool,
+) -> DatasetSpec {
     let mut cams = Vec::new();
     let mut arrays = Vec::new();
     for s in cameras.slots() {
@@ -80,13 +90,38 @@ pub fn dataset_spec(task: &dyn Task, cameras: &TwinCameras, modules: &[String], 
     }
     let joints = hand_action_names();
     let joint_refs: Vec<&str> = joints.iter().map(String::as_str).collect();
-    arrays.push(ArraySpec::vector("obs/joint_pos", Dtype::F32, &joint_refs, "rad"));
-    arrays.push(ArraySpec::vector("obs/wrist_pos", Dtype::F32, &["x", "y", "z"], "m"));
+    arrays.push(ArraySpec::vector(
+        "obs/joint_pos",
+        Dtype::F32,
+        &joint_refs,
+        "rad",
+    ));
+    arrays.push(ArraySpec::vector(
+        "obs/wrist_pos",
+        Dtype::F32,
+        &["x", "y", "z"],
+        "m",
+    ));
     let dl = ["dx", "dy", "dz", "dthx", "dthy", "dthz"];
     for m in modules {
-        arrays.push(ArraySpec::vector(format!("obs/{m}/delta_l"), Dtype::F32, &dl, "m|rad"));
-        arrays.push(ArraySpec::vector(format!("obs/{m}/delta_l_true"), Dtype::F32, &dl, "m|rad"));
-        arrays.push(ArraySpec::vector(format!("obs/{m}/delta_l_valid"), Dtype::U8, &["valid"], "1"));
+        arrays.push(ArraySpec::vector(
+            format!("obs/{m}/delta_l"),
+            Dtype::F32,
+            &dl,
+            "m|rad",
+        ));
+        arrays.push(ArraySpec::vector(
+            format!("obs/{m}/delta_l_true"),
+            Dtype::F32,
+            &dl,
+            "m|rad",
+        ));
+        arrays.push(ArraySpec::vector(
+            format!("obs/{m}/delta_l_valid"),
+            Dtype::U8,
+            &["valid"],
+            "1",
+        ));
     }
     if tactile {
         for m in ["index", "thumb"] {
@@ -137,7 +172,11 @@ pub fn collect(
         sensing: true,
         third: false,
     };
-    let rand = if cfg.randomize { Randomization::on() } else { Randomization::off() };
+    let rand = if cfg.randomize {
+        Randomization::on()
+    } else {
+        Randomization::off()
+    };
     let mut cams = TwinCameras::new(scene, rig, select, 1, rand, cfg.seed)?;
     let mut sensing = LoopSensing::new(&cams, &SensorConfig::default())?;
     let modules: Vec<String> = scene.plates.iter().map(|p| p.module.clone()).collect();
@@ -147,12 +186,18 @@ pub fn collect(
         None
     };
     let spec = dataset_spec(task, &cams, &modules, cfg.tactile);
-    let mut ds = Dataset::create(out, &spec).with_context(|| format!("creating the dataset {}", out.display()))?;
+    let mut ds = Dataset::create(out, &spec)
+        .with_context(|| format!("creating the dataset {}", out.display()))?;
     let policy_slots: Vec<(usize, String)> = cams
         .slots()
         .iter()
         .enumerate()
-        .filter(|(_, s)| matches!(s.kind, CameraKind::Tip | CameraKind::Root | CameraKind::Wrist))
+        .filter(|(_, s)| {
+            matches!(
+                s.kind,
+                CameraKind::Tip | CameraKind::Root | CameraKind::Wrist
+            )
+        })
         .map(|(i, s)| (i, s.name.clone()))
         .collect();
     let n_sub = substeps(scene);
@@ -194,7 +239,11 @@ pub fn collect(
                 .iter()
                 .map(|&j| state.qpos()[scene.hand_qpos[j]] as f32)
                 .collect();
-            let w: Vec<f32> = scene.wrist_qpos.iter().map(|&a| state.qpos()[a] as f32).collect();
+            let w: Vec<f32> = scene
+                .wrist_qpos
+                .iter()
+                .map(|&a| state.qpos()[a] as f32)
+                .collect();
             frame = frame.with("obs/joint_pos", q).with("obs/wrist_pos", w);
             for r in &readings {
                 let est: Vec<f32> = r
@@ -208,7 +257,10 @@ pub fn collect(
                         format!("obs/{}/delta_l_true", r.module),
                         r.delta_l_true.map(|v| v as f32).to_vec(),
                     )
-                    .with(format!("obs/{}/delta_l_valid", r.module), vec![u8::from(r.valid)]);
+                    .with(
+                        format!("obs/{}/delta_l_valid", r.module),
+                        vec![u8::from(r.valid)],
+                    );
             }
             if let Some(t) = &tactile {
                 t.measure(scene, &state, &mut maps);
@@ -216,7 +268,10 @@ pub fn collect(
                     frame = frame.with(format!("obs/{}/tactile", m.module), m.cells.clone());
                 }
             }
-            frame = frame.with("action", action.iter().map(|&a| a as f32).collect::<Vec<f32>>());
+            frame = frame.with(
+                "action",
+                action.iter().map(|&a| a as f32).collect::<Vec<f32>>(),
+            );
             writer.append(&frame)?;
             task.apply(scene, &mut state, &episode, &action);
             state.step(n_sub);

@@ -33,14 +33,23 @@ pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
     );
     let bar = ProgressBar::new(cfg.episodes as u64);
     bar.set_style(
-        ProgressStyle::with_template("kept {pos}/{len} episodes {bar:40} {msg} ({elapsed}, eta {eta})")
-            .context("progress bar style")?,
+        ProgressStyle::with_template(
+            "kept {pos}/{len} episodes {bar:40} {msg} ({elapsed}, eta {eta})",
+        )
+        .context("progress bar style")?,
     );
     let t = Instant::now();
-    let report = collect(task.as_ref(), &scene, &rig, &cfg, &args.out, &|tried, kept| {
-        bar.set_position(kept as u64);
-        bar.set_message(format!("{tried} tried"));
-    })?;
+    let report = collect(
+        task.as_ref(),
+        &scene,
+        &rig,
+        &cfg,
+        &args.out,
+        &|tried, kept| {
+            bar.set_position(kept as u64);
+            bar.set_message(format!("{tried} tried"));
+        },
+    )?;
     bar.finish_and_clear();
     let wall = t.elapsed().as_secs_f64();
     outln!(
@@ -56,7 +65,10 @@ pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
         .with_context(|| format!("reopening {}", args.out.display()))?;
     outln!("{}", ds.summary());
     if args.json {
-        outln!("{}", serde_json::to_string(&report).context("encoding the report")?);
+        outln!(
+            "{}",
+            serde_json::to_string(&report).context("encoding the report")?
+        );
     }
     Ok(if report.kept < cfg.episodes {
         ExitCode::from(1)

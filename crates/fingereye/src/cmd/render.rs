@@ -59,21 +59,29 @@ pub fn contact_sheet(
     for (i, t) in tiles.iter().enumerate() {
         let (c, r) = ((i % cols) as u32, (i / cols) as u32);
         let th = cell * t.image.height() / t.image.width().max(1);
-        let scaled = image::imageops::resize(t.image, cell, th, image::imageops::FilterType::Triangle);
-        let (x0, y0) = (pad + c * (cell + pad), pad + r * (cell_h + caption + pad) + caption);
+        let scaled =
+            image::imageops::resize(t.image, cell, th, image::imageops::FilterType::Triangle);
+        let (x0, y0) = (
+            pad + c * (cell + pad),
+            pad + r * (cell_h + caption + pad) + caption,
+        );
         image::imageops::overlay(&mut sheet, &scaled, i64::from(x0), i64::from(y0));
     }
     let mut buf = sheet.into_raw();
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        let style = (crate::plot::FONT, 14).into_font().color(&RGBColor(230, 230, 230));
+        let style = (crate::plot::FONT, 14)
+            .into_font()
+            .color(&RGBColor(230, 230, 230));
         for (i, t) in tiles.iter().enumerate() {
             let (c, r) = ((i % cols) as u32, (i / cols) as u32);
             let (x0, y0) = (pad + c * (cell + pad), pad + r * (cell_h + caption + pad));
             root.draw_text(&t.label, &style, (x0 as i32, y0 as i32 + 2))
                 .map_err(|e| anyhow::anyhow!("drawing a caption: {e}"))?;
         }
-        let fstyle = (crate::plot::FONT, 16).into_font().color(&RGBColor(240, 240, 240));
+        let fstyle = (crate::plot::FONT, 16)
+            .into_font()
+            .color(&RGBColor(240, 240, 240));
         root.draw_text(footer, &fstyle, (pad as i32, (h - foot + 4) as i32))
             .map_err(|e| anyhow::anyhow!("drawing the footer: {e}"))?;
         if let Some(b) = border {
@@ -95,7 +103,12 @@ pub fn contact_sheet(
 /// A tactile map as an RGB image, scaled up 3×.
 fn tactile_image(m: &fingereye_sim::tactile::TactileMap) -> RgbImage {
     let g = m.to_image();
-    let g = image::imageops::resize(&g, g.width() * 3, g.height() * 3, image::imageops::FilterType::Nearest);
+    let g = image::imageops::resize(
+        &g,
+        g.width() * 3,
+        g.height() * 3,
+        image::imageops::FilterType::Nearest,
+    );
     RgbImage::from_fn(g.width(), g.height(), |x, y| {
         let v = g.get_pixel(x, y).0[0];
         image::Rgb([v, (f32::from(v) * 0.6) as u8, 255 - v / 2])
@@ -131,7 +144,11 @@ pub fn render_step(
         sensing: true,
         third: true,
     };
-    let rand = if randomize { Randomization::on() } else { Randomization::off() };
+    let rand = if randomize {
+        Randomization::on()
+    } else {
+        Randomization::off()
+    };
     let mut cams = TwinCameras::new(scene, rig, select, 1, rand, seed)?;
     let mut sensing = LoopSensing::new(&cams, &SensorConfig::default())?;
     let tactile = TactileSensor::new(scene, &["index", "thumb"])?;
@@ -174,13 +191,15 @@ pub fn write_views(v: &StepViews, out: &Path, title: &str) -> Result<Vec<PathBuf
     let mut written = Vec::new();
     for (name, img) in &v.images {
         let p = out.join(format!("{name}.png"));
-        img.save(&p).with_context(|| format!("writing {}", p.display()))?;
+        img.save(&p)
+            .with_context(|| format!("writing {}", p.display()))?;
         written.push(p);
     }
     let tactile: Vec<RgbImage> = v.tactile.iter().map(tactile_image).collect();
     for (m, img) in v.tactile.iter().zip(&tactile) {
         let p = out.join(format!("{}_tactile.png", m.module));
-        img.save(&p).with_context(|| format!("writing {}", p.display()))?;
+        img.save(&p)
+            .with_context(|| format!("writing {}", p.display()))?;
         written.push(p);
     }
     let mut tiles: Vec<Tile<'_>> = v
@@ -199,7 +218,9 @@ pub fn write_views(v: &StepViews, out: &Path, title: &str) -> Result<Vec<PathBuf
     }
     let sheet = contact_sheet(&tiles, 4, 320, title, None)?;
     let p = out.join("views.png");
-    sheet.save(&p).with_context(|| format!("writing {}", p.display()))?;
+    sheet
+        .save(&p)
+        .with_context(|| format!("writing {}", p.display()))?;
     written.push(p);
     Ok(written)
 }
@@ -234,7 +255,14 @@ pub fn render(args: &SimRenderArgs) -> Result<ExitCode> {
     let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
     let rig = rig(args.cameras.as_deref())?;
     let t0 = Instant::now();
-    let v = render_step(task.as_ref(), &scene, &rig, args.seed, args.step as usize, args.randomize)?;
+    let v = render_step(
+        task.as_ref(),
+        &scene,
+        &rig,
+        args.seed,
+        args.step as usize,
+        args.randomize,
+    )?;
     let title = format!(
         "{} seed {} step {}{}",
         task.name(),
@@ -284,8 +312,19 @@ pub fn record_video(
         sensing: false,
         third: true,
     };
-    let rand = if randomize { Randomization::on() } else { Randomization::off() };
-    let mut cams = TwinCameras::new(scene, rig, select, 1, rand, seeds.first().copied().unwrap_or(0))?;
+    let rand = if randomize {
+        Randomization::on()
+    } else {
+        Randomization::off()
+    };
+    let mut cams = TwinCameras::new(
+        scene,
+        rig,
+        select,
+        1,
+        rand,
+        seeds.first().copied().unwrap_or(0),
+    )?;
     let tactile = TactileSensor::new(scene, &["index", "thumb"])?;
     let n_sub = substeps(scene);
     let mut files = Vec::new();
@@ -342,7 +381,9 @@ pub fn record_video(
             let border = success_at.map(|_| [40, 200, 80]);
             let sheet = contact_sheet(&tiles, 4, 256, &footer, border)?;
             let p = dir.join(format!("frame{step:04}.png"));
-            sheet.save(&p).with_context(|| format!("writing {}", p.display()))?;
+            sheet
+                .save(&p)
+                .with_context(|| format!("writing {}", p.display()))?;
             if success_at.is_some_and(|s| step >= s + 5) {
                 break;
             }
@@ -353,14 +394,22 @@ pub fn record_video(
             let status = std::process::Command::new("ffmpeg")
                 .args(["-y", "-loglevel", "error", "-framerate", "10", "-i"])
                 .arg(dir.join("frame%04d.png"))
-                .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
+                .args([
+                    "-vf",
+                    "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                    "-pix_fmt",
+                    "yuv420p",
+                ])
                 .arg(&mp4)
                 .status()
                 .context("running ffmpeg")?;
             if status.success() {
                 files.push(mp4);
             } else {
-                tracing::warn!("ffmpeg failed ({status}); the PNG sequence in {} stays", dir.display());
+                tracing::warn!(
+                    "ffmpeg failed ({status}); the PNG sequence in {} stays",
+                    dir.display()
+                );
             }
         }
     }
@@ -369,9 +418,8 @@ pub fn record_video(
 
 /// Whether `cmd` is on PATH.
 pub fn which(cmd: &str) -> bool {
-    std::env::var_os("PATH").is_some_and(|paths| {
-        std::env::split_paths(&paths).any(|d| d.join(cmd).is_file())
-    })
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join(cmd).is_file()))
 }
 
 /// Runs `fingereye bench render`: five-view sets (index and thumb tip + root, wrist; 256 × 192)
@@ -442,7 +490,12 @@ pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
 
 /// Five 256 × 192 views per set through MuJoCo's renderer in Python (`bench/mujoco_render.py`), on
 /// the same MJCF: sets per second, or `None` when the bindings are missing.
-fn mujoco_anchor(scene: &Scene, rig: &CameraRigConfig, python: &str, frames: u32) -> Result<Option<f64>> {
+fn mujoco_anchor(
+    scene: &Scene,
+    rig: &CameraRigConfig,
+    python: &str,
+    frames: u32,
+) -> Result<Option<f64>> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/mujoco_render.py");
     let ok = std::process::Command::new(python)
         .args(["-c", "import mujoco"])
@@ -459,7 +512,12 @@ fn mujoco_anchor(scene: &Scene, rig: &CameraRigConfig, python: &str, frames: u32
         .arg(&script)
         .arg(&xml)
         .args(["--frames", &frames.to_string()])
-        .args(["--width", &rig.policy_size[0].to_string(), "--height", &rig.policy_size[1].to_string()])
+        .args([
+            "--width",
+            &rig.policy_size[0].to_string(),
+            "--height",
+            &rig.policy_size[1].to_string(),
+        ])
         .env("MUJOCO_GL", "egl")
         .output()
         .context("running bench/mujoco_render.py")?;
@@ -492,7 +550,11 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     let t = Instant::now();
     let v = render_step(task.as_ref(), &scene, &rig, seed, 12, false)?;
     let dir = out.join("views");
-    let written = write_views(&v, &dir, &format!("coin standing, seed {seed}, control step 12, expert"))?;
+    let written = write_views(
+        &v,
+        &dir,
+        &format!("coin standing, seed {seed}, control step 12, expert"),
+    )?;
     outln!(
         "coin standing at control step 12: {} views + 2 tactile maps rendered in {:.1} s (incl. setup and 12 steps) → {}/ ({} files; views.png is the contact sheet)",
         v.images.len(),
@@ -516,7 +578,11 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     state.step(50);
     cams.render(&scene, &[&state])?;
     sensing.tare(&mut cams, &scene, &state, 0)?;
-    let index = scene.plates.iter().position(|p| p.module == "index").context("index plate")?;
+    let index = scene
+        .plates
+        .iter()
+        .position(|p| p.module == "index")
+        .context("index plate")?;
     let (mut et, mut er, mut deepest) = (Vec::new(), Vec::new(), 0f64);
     for k in 1..=8 {
         let s = f64::from(k) / 8.0;
@@ -526,8 +592,12 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         cams.render(&scene, &[&state])?;
         for r in sensing.read(&mut cams, &scene, &state, 0)? {
             if let (Some(d), e) = (r.delta_l, r.delta_l_true) {
-                et.push(((d[0] - e[0]).powi(2) + (d[1] - e[1]).powi(2) + (d[2] - e[2]).powi(2)).sqrt());
-                er.push(((d[3] - e[3]).powi(2) + (d[4] - e[4]).powi(2) + (d[5] - e[5]).powi(2)).sqrt());
+                et.push(
+                    ((d[0] - e[0]).powi(2) + (d[1] - e[1]).powi(2) + (d[2] - e[2]).powi(2)).sqrt(),
+                );
+                er.push(
+                    ((d[3] - e[3]).powi(2) + (d[4] - e[4]).powi(2) + (d[5] - e[5]).powi(2)).sqrt(),
+                );
                 if r.module == "index" {
                     deepest = deepest.min(e[2]);
                 }
