@@ -109,5 +109,5 @@ pub fn demo_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
     if !validation.is_ok() || report.kept == 0 {
         anyhow::bail!("the demonstration dataset is not valid:\n{validation}");
     }
-    Ok(serde_json::to_value(&report).context("encoding the report")?)
+    serde_json::to_value(&report).context("encoding the report")
 }
