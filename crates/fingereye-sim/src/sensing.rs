@@ -34,6 +34,27 @@ pub struct PlateReading {
     pub tags_used: usize,
 }
 
+/// Euclidean norms of the translation (m) and rotation-vector (rad) parts of `a − b`.
+fn norms(a: &[f64; 6], b: &[f64; 6]) -> (f64, f64) {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    (
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
+        (d[3] * d[3] + d[4] * d[4] + d[5] * d[5]).sqrt(),
+    )
+}
+
+impl PlateReading {
+    /// Pose error against the truth: (translation m, rotation rad), when the reading is valid.
+    pub fn pose_error(&self) -> Option<(f64, f64)> {
+        self.pose.map(|p| norms(&p, &self.pose_true))
+    }
+
+    /// ΔL error against the truth: (translation m, rotation rad), when the reading is valid.
+    pub fn delta_l_error(&self) -> Option<(f64, f64)> {
+        self.delta_l.map(|d| norms(&d, &self.delta_l_true))
+    }
+}
+
 struct ModuleSensor {
     module: String,
     plate: usize,

@@ -64,14 +64,14 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
                 "module {} press {k}: {:?}",
                 r.module, r.invalid_reason
             );
-            let (p, q) = (r.pose.expect("pose"), r.pose_true);
-            pt.push(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
-            pr.push(((p[3] - q[3]).powi(2) + (p[4] - q[4]).powi(2) + (p[5] - q[5]).powi(2)).sqrt());
-            let (d, e) = (r.delta_l.expect("ΔL"), r.delta_l_true);
-            dt.push(((d[0] - e[0]).powi(2) + (d[1] - e[1]).powi(2) + (d[2] - e[2]).powi(2)).sqrt());
-            dr.push(((d[3] - e[3]).powi(2) + (d[4] - e[4]).powi(2) + (d[5] - e[5]).powi(2)).sqrt());
+            let (t, q) = r.pose_error().expect("pose");
+            pt.push(t);
+            pr.push(q);
+            let (t, q) = r.delta_l_error().expect("ΔL");
+            dt.push(t);
+            dr.push(q);
             if r.module == "index" {
-                deepest = deepest.min(e[2]);
+                deepest = deepest.min(r.delta_l_true[2]);
             }
         }
     }

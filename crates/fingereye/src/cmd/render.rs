@@ -591,15 +591,11 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         scene.plates[index].apply_wrench(&mut state, &w);
         cams.render(&scene, &[&state])?;
         for r in sensing.read(&mut cams, &scene, &state, 0)? {
-            if let (Some(d), e) = (r.delta_l, r.delta_l_true) {
-                et.push(
-                    ((d[0] - e[0]).powi(2) + (d[1] - e[1]).powi(2) + (d[2] - e[2]).powi(2)).sqrt(),
-                );
-                er.push(
-                    ((d[3] - e[3]).powi(2) + (d[4] - e[4]).powi(2) + (d[5] - e[5]).powi(2)).sqrt(),
-                );
+            if let Some((t, q)) = r.delta_l_error() {
+                et.push(t);
+                er.push(q);
                 if r.module == "index" {
-                    deepest = deepest.min(e[2]);
+                    deepest = deepest.min(r.delta_l_true[2]);
                 }
             }
         }
