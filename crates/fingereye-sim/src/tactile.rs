@@ -52,6 +52,8 @@ impl TactileMap {
 /// Computes the maps of the chosen modules (index and thumb by default).
 pub struct TactileSensor {
     modules: Vec<(String, usize, Vec<Shape>)>,
+    /// Per-shape `geom_from_world` of the state being measured, reused across calls.
+    inverses: Vec<nalgebra::Isometry3<f64>>,
 }
 
 /// Signed distance from `q` (geom frame) to a primitive; meshes use their bounding box.
@@ -126,7 +128,10 @@ impl TactileSensor {
                 .collect();
             out.push(((*m).to_owned(), pi, shapes));
         }
-        Ok(Self { modules: out })
+        Ok(Self {
+            modules: out,
+            inverses: Vec::new(),
+        })
     }
 
     /// The world position of cell (row, col) of plate `plate` in `state`.
@@ -137,13 +142,11 @@ impl TactileSensor {
         row: usize,
         col: usize,
     ) -> Point3<f64> {
-        let y = FACE_CENTRE.y + FACE_HALF[0] * (2.0 * (col as f64 + 0.5) / COLS as f64 - 1.0);
-        let z = FACE_CENTRE.z + FACE_HALF[1] * (2.0 * (row as f64 + 0.5) / ROWS as f64 - 1.0);
-        scene.plates[plate].pose(state) * Point3::new(FACE_CENTRE.x, y, z)
+        scene.plates[plate].pose(state) * cell_local(row, col)
     }
 
     /// The maps of every module in `state`, written into `out` (resized as needed).
-    pub fn measure(&self, scene: &Scene, state: &State, out: &mut Vec<TactileMap>) {
+    pub fn measure(&mut self, scene: &Scene, state: &State, out: &mut Vec<TactileMap>) {
         out.resize_with(self.modules.len(), || TactileMap {
             module: String::new(),
             cells: Vec::new(),
@@ -152,15 +155,16 @@ impl TactileSensor {
             map.module.clone_from(module);
             map.cells.clear();
             map.cells.resize(ROWS * COLS, 0.0);
-            let poses: Vec<_> = shapes
-                .iter()
-                .map(|s| state.geom_pose(s.geom).inverse())
-                .collect();
+            // Poses once per call, not per cell: the plate's, and every shape's inverse.
+            let plate = scene.plates[*pi].pose(state);
+            self.inverses.clear();
+            self.inverses
+                .extend(shapes.iter().map(|s| state.geom_pose(s.geom).inverse()));
             for row in 0..ROWS {
                 for col in 0..COLS {
-                    let p = Self::cell_point(scene, state, *pi, row, col);
+                    let p = plate * cell_local(row, col);
                     let mut d = f64::INFINITY;
-                    for (s, inv) in shapes.iter().zip(&poses) {
+                    for (s, inv) in shapes.iter().zip(&self.inverses) {
                         let q = (inv * p).coords;
                         d = d.min(sdf(s.kind, &s.size, &q));
                     }
@@ -169,6 +173,13 @@ impl TactileSensor {
             }
         }
     }
+}
+
+/// Cell (row, col)'s centre on the contact face, in the plate link frame.
+fn cell_local(row: usize, col: usize) -> Point3<f64> {
+    let y = FACE_CENTRE.y + FACE_HALF[0] * (2.0 * (col as f64 + 0.5) / COLS as f64 - 1.0);
+    let z = FACE_CENTRE.z + FACE_HALF[1] * (2.0 * (row as f64 + 0.5) / ROWS as f64 - 1.0);
+    Point3::new(FACE_CENTRE.x, y, z)
 }
 
 #[cfg(test)]

@@ -34,7 +34,7 @@ fn scene_with_box(offset: f64) -> (Scene, fingereye_sim::State) {
 }
 
 fn maps(scene: &Scene, state: &fingereye_sim::State) -> Vec<TactileMap> {
-    let sensor = TactileSensor::new(scene, &["index", "thumb"]).expect("tactile");
+    let mut sensor = TactileSensor::new(scene, &["index", "thumb"]).expect("tactile");
     let mut out = Vec::new();
     sensor.measure(scene, state, &mut out);
     out

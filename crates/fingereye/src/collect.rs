@@ -180,7 +180,7 @@ pub fn collect(
     let mut cams = TwinCameras::new(scene, rig, select, 1, rand, cfg.seed)?;
     let mut sensing = LoopSensing::new(&cams, &SensorConfig::default())?;
     let modules: Vec<String> = scene.plates.iter().map(|p| p.module.clone()).collect();
-    let tactile = if cfg.tactile {
+    let mut tactile = if cfg.tactile {
         Some(TactileSensor::new(scene, &["index", "thumb"])?)
     } else {
         None
@@ -262,7 +262,7 @@ pub fn collect(
                         vec![u8::from(r.valid)],
                     );
             }
-            if let Some(t) = &tactile {
+            if let Some(t) = &mut tactile {
                 t.measure(scene, &state, &mut maps);
                 for m in &maps {
                     frame = frame.with(format!("obs/{}/tactile", m.module), m.cells.clone());

@@ -151,7 +151,7 @@ pub fn render_step(
     };
     let mut cams = TwinCameras::new(scene, rig, select, 1, rand, seed)?;
     let mut sensing = LoopSensing::new(&cams, &SensorConfig::default())?;
-    let tactile = TactileSensor::new(scene, &["index", "thumb"])?;
+    let mut tactile = TactileSensor::new(scene, &["index", "thumb"])?;
     let mut state: State = scene.model.make_data();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut episode = task.reset(scene, &mut state, &mut rng, randomize)?;
@@ -325,7 +325,7 @@ pub fn record_video(
         rand,
         seeds.first().copied().unwrap_or(0),
     )?;
-    let tactile = TactileSensor::new(scene, &["index", "thumb"])?;
+    let mut tactile = TactileSensor::new(scene, &["index", "thumb"])?;
     let n_sub = substeps(scene);
     let mut files = Vec::new();
     let ffmpeg = which("ffmpeg");
