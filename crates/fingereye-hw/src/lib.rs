@@ -13,4 +13,5 @@
 //! millimetres and the servos' ticks are converted at the protocol edge.
 
 pub mod dxl;
+pub mod time;
 pub mod xarm;
