@@ -16,7 +16,9 @@ set -euo pipefail
 
 # mesa-vulkan-drivers + libvulkan1: the simulated cameras render through wgpu on Vulkan (lavapipe on a CPU
 # machine; a GPU's own driver replaces it where there is one).
-want=(pkg-config mesa-vulkan-drivers libvulkan1)
+# libzmq3-dev: teleoperation speaks the authors' ZeroMQ request/reply protocol through libzmq (the `zmq` crate).
+# libclang-dev: the `v4l` crate (UVC cameras) generates its V4L2 bindings with bindgen at build time.
+want=(pkg-config mesa-vulkan-drivers libvulkan1 libzmq3-dev libclang-dev)
 command -v cc >/dev/null 2>&1 || want+=(gcc libc6-dev)
 python_bindings=0
 for arg in "$@"; do

@@ -12,6 +12,12 @@
 //! [`fingereye_control::Arm`] for the xArm. SI units inside (rad, m, m/s, A); the xArm's wire
 //! millimetres and the servos' ticks are converted at the protocol edge.
 
+pub mod camera;
 pub mod dxl;
+pub mod fake_rig;
+pub mod record;
+pub mod resize;
+pub mod service;
+pub mod teleop;
 pub mod time;
 pub mod xarm;

@@ -336,6 +336,11 @@ impl PlateSensor {
         self.reference = Some(reference);
     }
 
+    /// Drops the tare reference (ΔL is not reported until a new one is set).
+    pub fn clear_reference(&mut self) {
+        self.reference = None;
+    }
+
     /// The current tare reference, if any.
     pub fn reference(&self) -> Option<&TareReference> {
         self.reference.as_ref()

@@ -1,6 +1,13 @@
-//! An emulated Dynamixel chain: [`FakeBus`] parses Protocol 2.0 instruction packets written to it
-//! and answers with status packets from emulated X-series servos (a 256-byte control table each),
-//! with injectable faults: silent servos, dropped or CRC-corrupted answers, hardware errors.
+//! An emulated Dynamixel chain, in two layers:
+//!
+//! - the servo model, [`FakeServos`] (shared [`FakeState`]): X-series servos (a 256-byte control
+//!   table each) that parse Protocol 2.0 instruction packets fed to them byte by byte
+//!   ([`FakeState::feed`], resynchronising on garbage) and queue their status packets
+//!   ([`FakeState::take_output`]), with injectable faults: silent servos, dropped or
+//!   CRC-corrupted answers, line noise before an answer, hardware errors;
+//! - its transports: [`FakeBus`], an in-process [`Bus`], and [`super::pty::PtyFakeBus`], which
+//!   answers on a pseudo-terminal that any serial client (our [`super::SerialBus`], `dynamixel2`)
+//!   opens like a real port.
 //!
 //! Emulated behaviour: ping, read, write, sync read, sync write, broadcast write; writing the
 //! operating mode (11) with torque on answers an access error as a real servo does; with torque on,
@@ -62,7 +69,8 @@ impl FakeServo {
     }
 }
 
-/// The shared state of a [`FakeBus`] (tests inspect and mutate it through [`FakeBus::state`]).
+/// The servo model's state (tests inspect and mutate it through [`FakeServos::state`] or
+/// [`FakeBus::state`]).
 #[derive(Debug, Default)]
 pub struct FakeState {
     /// The servos, in id order.
@@ -73,11 +81,15 @@ pub struct FakeState {
     pub drop_next: usize,
     /// How many of the next status packets to send with a corrupted CRC.
     pub corrupt_next: usize,
+    /// Line noise sent just before the next status packet (then cleared).
+    pub noise_next: Vec<u8>,
     /// Instruction packets received, by instruction byte, in order.
     pub received: Vec<u8>,
-    /// Bytes written that did not decode (bad CRC etc.).
+    /// Instruction packets that did not decode (bad CRC, impossible length) and were skipped.
     pub rejected: usize,
+    /// Status packets waiting to be sent, in order.
     rx: VecDeque<u8>,
+    /// Instruction bytes received and not yet decoded.
     inbuf: Vec<u8>,
 }
 
@@ -102,11 +114,65 @@ impl FakeState {
                 .copy_from_slice(&ticks.to_le_bytes());
         }
     }
+    /// Feeds instruction bytes as they arrive (any split, any garbage): every complete packet is
+    /// executed and its answers queued for [`take_output`](Self::take_output).
+    ///
+    /// Resynchronisation, as a servo's receiver does it: bytes before a header are skipped; a
+    /// complete packet with a bad CRC or an impossible length is counted in
+    /// [`rejected`](Self::rejected) and its header skipped; an incomplete packet whose length field
+    /// is waiting on more bytes than will come (a corrupt length) is abandoned as soon as a later
+    /// header starts a complete, valid packet.
+    pub fn feed(&mut self, data: &[u8]) {
+        self.inbuf.extend_from_slice(data);
+        loop {
+            let buf = std::mem::take(&mut self.inbuf);
+            match packet::decode(&buf) {
+                Ok(Some((raw, used))) => {
+                    self.inbuf = buf.get(used..).unwrap_or(&[]).to_vec();
+                    self.handle(raw.id, raw.instruction, &raw.params);
+                }
+                Ok(None) => {
+                    match header_at(&buf) {
+                        None => {
+                            // No header: keep only a tail that may be the start of one.
+                            let keep = buf.len().min(packet::HEADER.len() - 1);
+                            self.inbuf = buf[buf.len() - keep..].to_vec();
+                            break;
+                        }
+                        Some(start) => match later_valid_packet(&buf, start) {
+                            Some(next) => {
+                                self.rejected += 1;
+                                self.inbuf = buf[next..].to_vec();
+                            }
+                            None => {
+                                self.inbuf = buf[start..].to_vec();
+                                break;
+                            }
+                        },
+                    }
+                }
+                Err(_) => {
+                    // A real servo ignores a packet with a bad CRC; drop its header and go on.
+                    self.rejected += 1;
+                    let skip = header_at(&buf).map_or(buf.len(), |s| s + packet::HEADER.len());
+                    self.inbuf = buf.get(skip..).unwrap_or(&[]).to_vec();
+                }
+            }
+        }
+    }
+
+    /// Takes every queued status byte (what the servos have sent since the last call).
+    pub fn take_output(&mut self) -> Vec<u8> {
+        self.rx.drain(..).collect()
+    }
+
     fn respond(&mut self, id: u8, error: u8, params: &[u8]) {
         if self.drop_next > 0 {
             self.drop_next -= 1;
             return;
         }
+        let noise = std::mem::take(&mut self.noise_next);
+        self.rx.extend(noise);
         let mut pkt = packet::encode_status(id, error, params);
         if self.corrupt_next > 0 {
             self.corrupt_next -= 1;
@@ -240,14 +306,34 @@ impl FakeState {
     }
 }
 
-/// An emulated Dynamixel bus; clones share the servos (keep one in the test to inject faults).
+/// Where the first packet header starts in `buf`.
+fn header_at(buf: &[u8]) -> Option<usize> {
+    buf.windows(packet::HEADER.len())
+        .position(|w| w == packet::HEADER)
+}
+
+/// The start of the first header after `start` that begins a complete, valid packet.
+fn later_valid_packet(buf: &[u8], start: usize) -> Option<usize> {
+    let mut from = start + 1;
+    while let Some(off) = buf.get(from..).and_then(header_at) {
+        let at = from + off;
+        if let Ok(Some(_)) = packet::decode(&buf[at..]) {
+            return Some(at);
+        }
+        from = at + 1;
+    }
+    None
+}
+
+/// A handle on an emulated chain of servos (the model, without a transport); clones share the
+/// servos. Give it to [`FakeBus::from_servos`] or [`super::pty::PtyFakeBus::start`].
 #[derive(Clone, Debug)]
-pub struct FakeBus {
+pub struct FakeServos {
     state: Arc<Mutex<FakeState>>,
 }
 
-impl FakeBus {
-    /// A bus with servos `ids`, each at present position 2048 (motor 180°, joint zero), torque off.
+impl FakeServos {
+    /// Servos `ids`, each at present position 2048 (motor 180°, joint zero), torque off.
     pub fn new(ids: &[u8]) -> Self {
         let servos = ids
             .iter()
@@ -283,6 +369,40 @@ impl FakeBus {
     }
 }
 
+/// An emulated Dynamixel bus in process: a [`Bus`] over [`FakeServos`]; clones share the servos
+/// (keep one in the test to inject faults).
+#[derive(Clone, Debug)]
+pub struct FakeBus {
+    servos: FakeServos,
+}
+
+impl FakeBus {
+    /// A bus with servos `ids`, each at present position 2048 (motor 180°, joint zero), torque off.
+    pub fn new(ids: &[u8]) -> Self {
+        Self::from_servos(FakeServos::new(ids))
+    }
+
+    /// The 16 servos of a LEAP Hand (ids 0–15).
+    pub fn leap() -> Self {
+        Self::from_servos(FakeServos::leap())
+    }
+
+    /// An in-process bus on an existing servo model.
+    pub fn from_servos(servos: FakeServos) -> Self {
+        Self { servos }
+    }
+
+    /// The servo model.
+    pub fn servos(&self) -> &FakeServos {
+        &self.servos
+    }
+
+    /// Locks the shared state (a poisoned lock is recovered: the state is plain data).
+    pub fn state(&self) -> MutexGuard<'_, FakeState> {
+        self.servos.state()
+    }
+}
+
 impl Bus for FakeBus {
     fn clear_input(&mut self) -> std::io::Result<()> {
         self.state().rx.clear();
@@ -290,26 +410,7 @@ impl Bus for FakeBus {
     }
 
     fn write_all(&mut self, data: &[u8]) -> std::io::Result<()> {
-        let mut st = self.state();
-        st.inbuf.extend_from_slice(data);
-        loop {
-            let buf = std::mem::take(&mut st.inbuf);
-            match packet::decode(&buf) {
-                Ok(Some((raw, used))) => {
-                    st.inbuf = buf[used..].to_vec();
-                    st.handle(raw.id, raw.instruction, &raw.params);
-                }
-                Ok(None) => {
-                    st.inbuf = buf;
-                    break;
-                }
-                Err(_) => {
-                    // A real servo ignores a packet with a bad CRC; drop its header and go on.
-                    st.rejected += 1;
-                    st.inbuf = buf.get(4..).unwrap_or(&[]).to_vec();
-                }
-            }
-        }
+        self.state().feed(data);
         Ok(())
     }
 

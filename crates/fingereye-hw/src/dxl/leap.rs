@@ -11,6 +11,10 @@
 //! the hand holds (sends nothing more) or goes limp (broadcast torque off) as configured. A status
 //! packet with the hardware-alert bit makes the driver read the servo's Hardware Error Status (70)
 //! and report it.
+//!
+//! The driver talks to a [`ServoLink`]: on the real rig the `dynamixel2` crate's client
+//! ([`LeapHand::open`]); in tests our [`super::Dxl`] over [`super::fake::FakeBus`], or either client
+//! on the pseudo-terminal of [`super::pty::PtyFakeBus`].
 
 use std::f64::consts::{PI, TAU};
 use std::time::Duration;
@@ -18,7 +22,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::packet::{describe_hardware_error, BROADCAST_ID};
-use super::{Bus, Dxl, DxlError};
+use super::{DxlError, Dynamixel2Client, IntoServoLink, ServoLink};
 
 /// Control-table addresses (X series, XL330/XC330 table) used by the driver.
 pub mod reg {
@@ -87,7 +91,8 @@ pub enum FailurePolicy {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LeapConfig {
-    /// Serial device (for the real transport; unused by the fake).
+    /// Serial device: the rig's USB adapter, or the slave path of a
+    /// [`super::pty::PtyFakeBus`]; unused by the in-process fake.
     pub port: String,
     /// Baud rate.
     pub baud_rate: u32,
@@ -283,6 +288,16 @@ pub enum LeapError {
         /// What the hand did then.
         action: FailureAction,
     },
+    /// A servo's answer was shorter than the driver asked for.
+    #[error("servo {id}: answer of {got} bytes, expected {expected}")]
+    ShortReply {
+        /// The servo.
+        id: u8,
+        /// Bytes requested.
+        expected: usize,
+        /// Bytes received.
+        got: usize,
+    },
     /// Servos report hardware errors (their torque is off until rebooted).
     #[error("servo hardware error: {}", describe(.0))]
     Hardware(Vec<(u8, u8)>),
@@ -307,10 +322,12 @@ pub struct HandState {
     pub currents: Vec<f64>,
 }
 
-/// The LEAP Hand over a [`Bus`].
+/// The LEAP Hand over a Protocol 2.0 client: `T` is a byte [`super::Bus`] (driven by our
+/// [`super::Dxl`]: [`super::fake::FakeBus`], [`super::SerialBus`]) or a ready [`ServoLink`]
+/// ([`Dynamixel2Client`], the real rig's, see [`LeapHand::open`]).
 #[derive(Debug)]
-pub struct LeapHand<B: Bus> {
-    dxl: Dxl<B>,
+pub struct LeapHand<T: IntoServoLink> {
+    link: T::Link,
     cfg: LeapConfig,
     /// Retries used since creation (a health figure).
     retries_used: u64,
@@ -325,12 +342,13 @@ fn retryable(e: &DxlError) -> bool {
     }
 }
 
-impl<B: Bus> LeapHand<B> {
-    /// A driver on `bus`; validates `cfg`. Sends nothing (see [`initialize`](Self::initialize)).
-    pub fn new(bus: B, cfg: LeapConfig) -> Result<Self, LeapError> {
+impl<T: IntoServoLink> LeapHand<T> {
+    /// A driver on `transport`; validates `cfg`. Sends nothing (see
+    /// [`initialize`](Self::initialize)).
+    pub fn new(transport: T, cfg: LeapConfig) -> Result<Self, LeapError> {
         cfg.validate()?;
         Ok(Self {
-            dxl: Dxl::new(bus, Duration::from_millis(cfg.timeout_ms)),
+            link: transport.into_link(Duration::from_millis(cfg.timeout_ms)),
             cfg,
             retries_used: 0,
             last_clamped: 0,
@@ -353,19 +371,19 @@ impl<B: Bus> LeapHand<B> {
     }
 
     /// The protocol client (for diagnostics).
-    pub fn dxl_mut(&mut self) -> &mut Dxl<B> {
-        &mut self.dxl
+    pub fn dxl_mut(&mut self) -> &mut T::Link {
+        &mut self.link
     }
 
-    fn with_retries<T>(
+    fn with_retries<R>(
         &mut self,
         operation: &'static str,
-        mut f: impl FnMut(&mut Dxl<B>) -> Result<T, DxlError>,
-    ) -> Result<T, LeapError> {
+        mut f: impl FnMut(&mut T::Link) -> Result<R, DxlError>,
+    ) -> Result<R, LeapError> {
         let attempts = self.cfg.retries + 1;
         let mut last = None;
         for attempt in 0..attempts {
-            match f(&mut self.dxl) {
+            match f(&mut self.link) {
                 Ok(v) => return Ok(v),
                 Err(e) if retryable(&e) => {
                     tracing::warn!(operation, attempt, error = %e, "LEAP Hand transaction failed");
@@ -382,7 +400,7 @@ impl<B: Bus> LeapHand<B> {
         }
         let action = match self.cfg.on_comm_failure {
             FailurePolicy::Hold => FailureAction::Held,
-            FailurePolicy::Limp => match self.dxl.write(BROADCAST_ID, reg::TORQUE_ENABLE, &[0]) {
+            FailurePolicy::Limp => match self.link.write(BROADCAST_ID, reg::TORQUE_ENABLE, &[0]) {
                 Ok(_) => FailureAction::WentLimp,
                 Err(_) => FailureAction::LimpFailed,
             },
@@ -496,6 +514,13 @@ impl<B: Bus> LeapHand<B> {
         let mut alerts = false;
         for r in &replies {
             let d = &r.data;
+            if d.len() < usize::from(reg::STATE_LEN) {
+                return Err(LeapError::ShortReply {
+                    id: r.id,
+                    expected: usize::from(reg::STATE_LEN),
+                    got: d.len(),
+                });
+            }
             alerts |= r.hardware_alert;
             let cur = i16::from_le_bytes([d[0], d[1]]);
             let vel = i32::from_le_bytes([d[2], d[3], d[4], d[5]]);
@@ -518,8 +543,10 @@ impl<B: Bus> LeapHand<B> {
         })?;
         Ok(replies
             .iter()
-            .filter(|r| r.data[0] != 0)
-            .map(|r| (r.id, r.data[0]))
+            .filter_map(|r| match r.data.first() {
+                Some(&bits) if bits != 0 => Some((r.id, bits)),
+                _ => None,
+            })
             .collect())
     }
 
@@ -534,9 +561,26 @@ impl<B: Bus> LeapHand<B> {
     }
 }
 
-impl LeapHand<super::SerialBus> {
-    /// Opens the configured serial port at the configured baud rate and initializes the hand.
+impl LeapHand<Dynamixel2Client> {
+    /// The real rig: opens the configured port at the configured baud rate (4 Mbaud) with the
+    /// `dynamixel2` client and initializes the hand.
     pub fn open(cfg: LeapConfig) -> Result<Self, LeapError> {
+        cfg.validate()?;
+        let client =
+            Dynamixel2Client::open(&cfg.port, cfg.baud_rate).map_err(|e| LeapError::Open {
+                port: cfg.port.clone(),
+                source: e,
+            })?;
+        let mut hand = Self::new(client, cfg)?;
+        hand.initialize()?;
+        Ok(hand)
+    }
+}
+
+impl LeapHand<super::SerialBus> {
+    /// Opens the configured port with our own client ([`super::Dxl`] over
+    /// [`super::SerialBus`]) and initializes the hand (an alternative to [`LeapHand::open`]).
+    pub fn open_serial(cfg: LeapConfig) -> Result<Self, LeapError> {
         cfg.validate()?;
         let bus =
             super::SerialBus::open(&cfg.port, cfg.baud_rate).map_err(|e| LeapError::Open {
@@ -549,7 +593,7 @@ impl LeapHand<super::SerialBus> {
     }
 }
 
-impl<B: Bus> fingereye_control::Hand for LeapHand<B> {
+impl<T: IntoServoLink> fingereye_control::Hand for LeapHand<T> {
     fn joint_count(&self) -> usize {
         self.cfg.ids.len()
     }

@@ -1,12 +1,17 @@
-//! Dynamixel Protocol 2.0: the packet layer ([`packet`]), the transport trait ([`Bus`]), a
-//! request/response client with typed errors ([`Dxl`]), the LEAP Hand driver ([`leap`]) and an
-//! emulated bus of servos for tests ([`fake`]).
+//! Dynamixel Protocol 2.0: the packet layer ([`packet`]), the transport trait ([`Bus`]), our
+//! request/response client with typed errors ([`Dxl`]), the `dynamixel2` crate's client
+//! ([`Dynamixel2Client`], what the real rig uses), the [`ServoLink`] trait the LEAP Hand driver
+//! ([`leap`]) talks to (implemented by both clients), and the emulated servos for tests ([`fake`],
+//! in process; [`pty`], on a pseudo-terminal).
 
+mod d2;
 pub mod fake;
 pub mod leap;
 pub mod packet;
+pub mod pty;
 mod serial;
 
+pub use d2::{Dynamixel2Client, DYNAMIXEL2_TIMEOUT_MS};
 pub use serial::SerialBus;
 
 use std::time::Duration;
@@ -64,6 +69,15 @@ pub enum DxlError {
         /// 6 data limit, 7 access).
         code: u8,
     },
+    /// The client refused or failed a transaction for another reason (buffer too small, bad
+    /// header, inconsistent sync-write blocks).
+    #[error("servo {id}: {message}")]
+    Protocol {
+        /// The servo (254 for a broadcast).
+        id: u8,
+        /// What went wrong.
+        message: String,
+    },
     /// A status packet carried fewer data bytes than requested.
     #[error("servo {id}: expected {expected} data bytes, got {got}")]
     ShortData {
@@ -85,6 +99,75 @@ pub struct ReadReply {
     pub data: Vec<u8>,
     /// Bit 7 of the error field: the servo has a hardware error (read register 70 for which).
     pub hardware_alert: bool,
+}
+
+/// The Protocol 2.0 transactions the LEAP Hand driver needs: implemented by our [`Dxl`] client
+/// over any [`Bus`] and by [`Dynamixel2Client`] (the `dynamixel2` crate).
+///
+/// Data are the control table's little-endian bytes. Errors name the servo.
+pub trait ServoLink {
+    /// Pings one servo; returns its model number and firmware version.
+    fn ping(&mut self, id: u8) -> Result<(u16, u8), DxlError>;
+    /// Reads `len` bytes at `address` of one servo.
+    fn read(&mut self, id: u8, address: u16, len: u16) -> Result<ReadReply, DxlError>;
+    /// Writes `data` at `address` of one servo (or all with [`BROADCAST_ID`], which gets no
+    /// answer); returns whether the servo's hardware-alert bit was set.
+    fn write(&mut self, id: u8, address: u16, data: &[u8]) -> Result<bool, DxlError>;
+    /// Sync read: `len` bytes at `address` of every servo in `ids`, in that order; the first
+    /// servo that fails to answer is the error.
+    fn sync_read(&mut self, ids: &[u8], address: u16, len: u16)
+        -> Result<Vec<ReadReply>, DxlError>;
+    /// Sync write: one block per servo at the same `address` (all blocks the same length); no
+    /// answers.
+    fn sync_write(&mut self, address: u16, blocks: &[(u8, Vec<u8>)]) -> Result<(), DxlError>;
+
+    /// Writes a 1-byte register; returns the hardware-alert bit.
+    fn write_u8(&mut self, id: u8, address: u16, value: u8) -> Result<bool, DxlError> {
+        self.write(id, address, &[value])
+    }
+    /// Writes a 2-byte register; returns the hardware-alert bit.
+    fn write_u16(&mut self, id: u8, address: u16, value: u16) -> Result<bool, DxlError> {
+        self.write(id, address, &value.to_le_bytes())
+    }
+}
+
+/// Something the LEAP Hand driver can be built on: a byte [`Bus`] (wrapped in our [`Dxl`]
+/// client) or a ready [`ServoLink`] such as [`Dynamixel2Client`].
+pub trait IntoServoLink {
+    /// The client the driver then talks to.
+    type Link: ServoLink + std::fmt::Debug;
+    /// Builds the client, with `timeout` per expected status packet where the client takes one.
+    fn into_link(self, timeout: Duration) -> Self::Link;
+}
+
+impl<B: Bus + std::fmt::Debug> IntoServoLink for B {
+    type Link = Dxl<B>;
+    fn into_link(self, timeout: Duration) -> Dxl<B> {
+        Dxl::new(self, timeout)
+    }
+}
+
+impl<B: Bus> ServoLink for Dxl<B> {
+    fn ping(&mut self, id: u8) -> Result<(u16, u8), DxlError> {
+        Dxl::ping(self, id)
+    }
+    fn read(&mut self, id: u8, address: u16, len: u16) -> Result<ReadReply, DxlError> {
+        Dxl::read(self, id, address, len)
+    }
+    fn write(&mut self, id: u8, address: u16, data: &[u8]) -> Result<bool, DxlError> {
+        Dxl::write(self, id, address, data)
+    }
+    fn sync_read(
+        &mut self,
+        ids: &[u8],
+        address: u16,
+        len: u16,
+    ) -> Result<Vec<ReadReply>, DxlError> {
+        Dxl::sync_read(self, ids, address, len)
+    }
+    fn sync_write(&mut self, address: u16, blocks: &[(u8, Vec<u8>)]) -> Result<(), DxlError> {
+        Dxl::sync_write(self, address, blocks)
+    }
 }
 
 /// A Protocol 2.0 client over a [`Bus`]: one request, its status packet(s), typed errors.

@@ -1,0 +1,409 @@
+//! End to end on fakes only: a leader hand (and arm) served over ZeroMQ, follower hand and arm, three
+//! fake cameras (two FingerEye modules and a wrist camera) through the live sensing service, a 10 Hz
+//! recording of two episodes that passes dataset validation; and the documented fault behaviour of a
+//! camera unplug, a servo that stops answering and an xArm error code.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{channel, Sender};
+use std::time::{Duration, Instant};
+
+use fingereye_data::{Dataset, Values};
+use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
+use fingereye_hw::record::{
+    dataset_spec, ControlLoop, LoopCommand, LoopConfig, LoopDevices, LoopSummary,
+};
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "fingereye-record-{tag}-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0)
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Waits until every module has a tared, valid reading.
+fn wait_for_tare(rig: &FakeRig) {
+    let sensing = rig.sensing().expect("sensing");
+    let t0 = Instant::now();
+    loop {
+        let ready = (0..sensing.module_names().len())
+            .all(|i| sensing.reading(i).is_some_and(|r| r.tared && r.valid));
+        if ready {
+            return;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the sensing service never tared: {:?}",
+            (0..2).map(|i| sensing.last_error(i)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Sends the commands of a script: (delay before, command).
+fn script(
+    tx: Sender<LoopCommand>,
+    steps: Vec<(Duration, LoopCommand)>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        for (delay, cmd) in steps {
+            std::thread::sleep(delay);
+            if tx.send(cmd).is_err() {
+                return;
+            }
+        }
+    })
+}
+
+fn f32s(v: Values) -> Vec<f32> {
+    match v {
+        Values::F32(v) => v,
+        other => panic!("f32 expected, got {other:?}"),
+    }
+}
+
+fn i64s(v: Values) -> Vec<i64> {
+    match v {
+        Values::I64(v) => v,
+        other => panic!("i64 expected, got {other:?}"),
+    }
+}
+
+fn leader_pose(t: f64) -> [f64; 16] {
+    let mut q = [0.0; 16];
+    q[1] = 0.4 + 0.2 * (t * 3.0).sin();
+    q[2] = 0.1;
+    q[12] = 0.9;
+    q[13] = 0.2 * (t * 2.0).cos();
+    q
+}
+
+fn print_summary(what: &str, s: &LoopSummary) {
+    println!(
+        "{what}: ticks {} recorded {} rejected (stale {}, skew {}, no action {}) overruns {} | \
+         jitter median {:.2} ms p99 {:.2} ms max {:.2} ms | skew median {:.1} ms p99 {:.1} ms | ended_by {:?}",
+        s.ticks,
+        s.recorded,
+        s.rejected_stale_camera,
+        s.rejected_skew,
+        s.rejected_no_action,
+        s.overruns,
+        s.jitter.median_s * 1e3,
+        s.jitter.p99_s * 1e3,
+        s.jitter.max_s * 1e3,
+        s.skew.median_s * 1e3,
+        s.skew.p99_s * 1e3,
+        s.ended_by
+    );
+}
+
+#[test]
+fn two_teleoperated_episodes_at_10_hz_pass_validation() {
+    let rig = FakeRig::start(&FakeRigOptions {
+        with_arm: true,
+        ..FakeRigOptions::default()
+    })
+    .expect("fake rig");
+    wait_for_tare(&rig);
+    let feeds = rig.feeds();
+    let modules = rig.sensing().expect("sensing").module_names().to_vec();
+    let cfg = LoopConfig::default();
+    let spec = dataset_spec("coin_standing", &cfg, &feeds, &modules, true).expect("spec");
+    let dir = temp_dir("e2e");
+    let mut ds = Dataset::create(&dir, &spec).expect("dataset");
+
+    let mut hand = rig.follower_hand().expect("follower hand");
+    let mut arm = rig
+        .follower_arm()
+        .expect("arm")
+        .expect("the rig has an arm");
+    let mut actions = rig.teleop_actions().expect("teleop");
+    let (tx, rx) = channel();
+    let s = Duration::from_millis(1500);
+    let cmds = script(
+        tx,
+        vec![
+            (Duration::from_millis(300), LoopCommand::Start),
+            (s, LoopCommand::Save),
+            (Duration::from_millis(300), LoopCommand::Start),
+            (Duration::from_millis(500), LoopCommand::Discard),
+            (Duration::from_millis(200), LoopCommand::Start),
+            (s, LoopCommand::Save),
+            (Duration::from_millis(200), LoopCommand::Stop),
+        ],
+    );
+    // The operator moves the leader hand while the loop runs.
+    let leader_bus = rig.leader_bus.clone();
+    let mover = std::thread::spawn(move || {
+        let cfg = fingereye_hw::dxl::leap::LeapConfig::default();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(6) {
+            let q = leader_pose(t0.elapsed().as_secs_f64());
+            let mut st = leader_bus.state();
+            for (id, &qi) in q.iter().enumerate() {
+                st.set_present_ticks(id as u8, cfg.to_ticks(qi));
+            }
+            drop(st);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    });
+    let summary = {
+        let mut lp = ControlLoop::new(
+            cfg.clone(),
+            LoopDevices {
+                feeds,
+                sensing: rig.sensing(),
+                hand: &mut hand,
+                arm: Some(&mut arm),
+            },
+        )
+        .expect("loop");
+        lp.run(Some(&mut ds), &mut actions, &rx, Some(200))
+            .expect("loop runs")
+    };
+    cmds.join().expect("script");
+    mover.join().expect("mover");
+    print_summary("recording", &summary);
+    assert_eq!(summary.ended_by, None);
+    assert_eq!(summary.episodes.len(), 2, "two saved episodes");
+    assert_eq!(summary.discarded, 1);
+    // 1.5 s at 10 Hz is 15 ticks per episode; a loaded machine may reject a few.
+    for ep in &summary.episodes {
+        let n = ep.end - ep.start;
+        assert!((4..=17).contains(&n), "episode {} has {n} frames", ep.index);
+    }
+    assert!(summary.jitter.n > 0 && summary.skew.n > 0);
+    drop(ds);
+
+    let report = fingereye_data::validate(&dir);
+    assert!(report.problems.is_empty(), "{:?}", report.problems);
+    assert_eq!(report.episodes, 2);
+    let ds = Dataset::open_read_only(&dir).expect("reopen");
+    // What was recorded is what the streams said: tip images are the rendered plate (grey), the
+    // follower's joints follow the leader's commands one tick later, ΔL is valid and stamped.
+    let valid = ds
+        .read_episode("obs/index/delta_l_valid", 0)
+        .expect("valid");
+    let valid = match valid.values {
+        Values::U8(v) => v,
+        other => panic!("u8 expected, got {other:?}"),
+    };
+    assert!(
+        valid.iter().filter(|&&v| v == 1).count() * 10 >= valid.len() * 8,
+        "{valid:?}"
+    );
+    let action = ds.read_episode("action", 0).expect("action");
+    let action = f32s(action.values);
+    let q = ds.read_episode("obs/joint_pos", 0).expect("q");
+    let q = f32s(q.values);
+    let n = q.len() / 23;
+    let tick = 2.0 * std::f32::consts::PI / 4096.0;
+    let mut followed = 0;
+    for k in 1..n {
+        // Leap joint 1 (index MCP) is element 7 + 1.
+        if (q[k * 23 + 8] - action[(k - 1) * 23 + 8]).abs() <= 1.5 * tick {
+            followed += 1;
+        }
+    }
+    assert!(
+        followed * 10 >= (n - 1) * 7,
+        "the follower tracked the leader on {followed} of {} steps",
+        n - 1
+    );
+    let caps = ds
+        .read_episode("obs/index_tip/capture_ns", 0)
+        .expect("capture");
+    let caps = i64s(caps.values);
+    let ts = ds.read_episode("timestamp_ns", 0).expect("ts");
+    let ts = i64s(ts.values);
+    for (c, t) in caps.iter().zip(&ts) {
+        assert!(
+            *c > 0 && c <= t && t - c < 100_000_000,
+            "capture {c} vs tick {t}"
+        );
+    }
+    let (leader, sensing) = rig.shutdown();
+    println!("leader {leader:?}");
+    for m in &sensing {
+        println!(
+            "sensing {}: {} frames, {} valid, latency median {:.1} ms p99 {:.1} ms",
+            m.name,
+            m.frames,
+            m.valid,
+            m.latency_median_s * 1e3,
+            m.latency_p99_s * 1e3
+        );
+        assert!(m.frames > 50, "{m:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
+    let rig = FakeRig::start(&FakeRigOptions {
+        with_arm: true,
+        ..FakeRigOptions::default()
+    })
+    .expect("fake rig");
+    wait_for_tare(&rig);
+    let modules = rig.sensing().expect("sensing").module_names().to_vec();
+    let cfg = LoopConfig::default();
+    let dir = temp_dir("faults");
+    let spec = dataset_spec("coin_standing", &cfg, &rig.feeds(), &modules, true).expect("spec");
+    let mut ds = Dataset::create(&dir, &spec).expect("dataset");
+
+    // 1. A camera unplugs mid-episode: its steps are rejected (not filled in), it rejoins, the
+    //    episode goes on and is saved.
+    {
+        let mut hand = rig.follower_hand().expect("hand");
+        let mut arm = rig.follower_arm().expect("arm").expect("arm");
+        let mut actions = rig.teleop_actions().expect("teleop");
+        let (tx, rx) = channel();
+        let cmds = script(
+            tx,
+            vec![
+                (Duration::from_millis(200), LoopCommand::Start),
+                (Duration::from_millis(2500), LoopCommand::Save),
+                (Duration::from_millis(100), LoopCommand::Stop),
+            ],
+        );
+        let cam = rig.cameras[0].clone();
+        let unplug = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(800));
+            cam.unplug_now(Duration::from_millis(600));
+        });
+        let mut lp = ControlLoop::new(
+            cfg.clone(),
+            LoopDevices {
+                feeds: rig.feeds(),
+                sensing: rig.sensing(),
+                hand: &mut hand,
+                arm: Some(&mut arm),
+            },
+        )
+        .expect("loop");
+        let summary = lp
+            .run(Some(&mut ds), &mut actions, &rx, Some(100))
+            .expect("runs");
+        cmds.join().expect("script");
+        unplug.join().expect("unplug");
+        print_summary("camera unplug", &summary);
+        assert_eq!(summary.ended_by, None);
+        assert_eq!(summary.episodes.len(), 1);
+        assert!(summary.rejected_stale_camera >= 3, "{summary:?}");
+        let ep = &summary.episodes[0];
+        assert!(
+            ep.end - ep.start >= 10,
+            "frames after the rejoin were recorded: {ep:?}"
+        );
+        assert!(
+            ep.drop_events >= 1,
+            "the gap shows in the episode's timing: {ep:?}"
+        );
+        let rejected = ep
+            .attrs
+            .get("rejected_steps")
+            .and_then(|v| v.as_array())
+            .map_or(0, Vec::len);
+        assert!(rejected >= 3);
+        let status = rig.streams[0].status();
+        assert!(
+            status.reconnects >= 1 && !status.gaps.is_empty(),
+            "{status:?}"
+        );
+    }
+
+    // 2. A servo stops answering: the hand holds (its configured policy), the loop stops with a
+    //    message naming the servo, and the frames recorded so far are committed.
+    {
+        let mut hand = rig.follower_hand().expect("hand");
+        let mut arm = rig.follower_arm().expect("arm").expect("arm");
+        let mut actions = rig.teleop_actions().expect("teleop");
+        let (tx, rx) = channel();
+        let cmds = script(tx, vec![(Duration::from_millis(100), LoopCommand::Start)]);
+        let bus = rig.follower_bus.clone();
+        let fault = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(1200));
+            bus.state().silent.insert(3);
+        });
+        let mut lp = ControlLoop::new(
+            cfg.clone(),
+            LoopDevices {
+                feeds: rig.feeds(),
+                sensing: rig.sensing(),
+                hand: &mut hand,
+                arm: Some(&mut arm),
+            },
+        )
+        .expect("loop");
+        let summary = lp
+            .run(Some(&mut ds), &mut actions, &rx, Some(100))
+            .expect("runs");
+        cmds.join().expect("script");
+        fault.join().expect("fault");
+        print_summary("silent servo", &summary);
+        let why = summary.ended_by.clone().expect("the loop stopped");
+        assert!(why.contains("follower hand") && why.contains('3'), "{why}");
+        assert_eq!(summary.episodes.len(), 1);
+        let ep = &summary.episodes[0];
+        assert!(ep.end - ep.start >= 5, "{ep:?}");
+        assert!(ep.attrs.contains_key("ended_by"));
+        rig.follower_bus.state().silent.clear();
+    }
+
+    // 3. The xArm reports an error code: the client refuses to go on, the loop stops the arm and
+    //    ends, the episode is committed.
+    {
+        let mut hand = rig.follower_hand().expect("hand");
+        let mut arm = rig.follower_arm().expect("arm").expect("arm");
+        let mut actions = rig.teleop_actions().expect("teleop");
+        let (tx, rx) = channel();
+        let cmds = script(tx, vec![(Duration::from_millis(100), LoopCommand::Start)]);
+        let fake = rig.arm_fake.as_ref().expect("fake arm");
+        let mut lp = ControlLoop::new(
+            cfg.clone(),
+            LoopDevices {
+                feeds: rig.feeds(),
+                sensing: rig.sensing(),
+                hand: &mut hand,
+                arm: Some(&mut arm),
+            },
+        )
+        .expect("loop");
+        // Inject the error code after a second of recording.
+        let start = Instant::now();
+        let (tx2, rx2) = channel::<()>();
+        let t = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(1000));
+            let _ = tx2.send(());
+        });
+        // The loop runs on this thread; the fake is injected from a scoped thread that waits.
+        let summary = std::thread::scope(|sc| {
+            sc.spawn(move || {
+                if rx2.recv().is_ok() {
+                    fake.inject_codes(22, 0);
+                }
+            });
+            lp.run(Some(&mut ds), &mut actions, &rx, Some(100))
+                .expect("runs")
+        });
+        t.join().expect("timer");
+        cmds.join().expect("script");
+        print_summary("xArm error", &summary);
+        let why = summary.ended_by.clone().expect("the loop stopped");
+        assert!(why.contains("follower arm"), "{why}");
+        assert!(start.elapsed() < Duration::from_secs(8));
+        assert_eq!(summary.episodes.len(), 1);
+        assert!(summary.episodes[0].end - summary.episodes[0].start >= 5);
+    }
+    drop(ds);
+    let report = fingereye_data::validate(&dir);
+    assert!(report.problems.is_empty(), "{:?}", report.problems);
+    assert_eq!(report.episodes, 3);
+    let _ = std::fs::remove_dir_all(&dir);
+}
