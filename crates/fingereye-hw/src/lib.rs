@@ -17,6 +17,7 @@ pub mod dxl;
 pub mod fake_rig;
 pub mod record;
 pub mod resize;
+pub mod rig;
 pub mod service;
 pub mod teleop;
 pub mod time;

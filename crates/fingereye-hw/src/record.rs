@@ -118,6 +118,7 @@ pub enum RecordError {
 }
 
 /// One camera stream as the loop records it.
+#[derive(Clone)]
 pub struct CameraFeed {
     /// The stream.
     pub stream: Arc<CameraStream>,
@@ -128,6 +129,7 @@ pub struct CameraFeed {
 }
 
 /// How a feed's frames become recorded images.
+#[derive(Clone)]
 pub enum FeedKind {
     /// A FingerEye module: recorded as `<module>_tip` and `<module>_root`.
     Stereo {
@@ -172,10 +174,50 @@ pub struct Observation<'a> {
     pub cameras: &'a [CameraSample],
     /// The newest reading of every module, in service order.
     pub modules: &'a [Option<ModuleReading>],
+    /// The modules' names, same order.
+    pub module_names: &'a [String],
     /// Follower hand joints, rad.
     pub hand: &'a [f64],
     /// Follower arm joints, rad, when there is an arm.
     pub arm: Option<&'a [f64; ARM_JOINTS]>,
+}
+
+impl Observation<'_> {
+    /// The recorded image of camera `name`.
+    pub fn camera(&self, name: &str) -> Option<&CameraSample> {
+        self.cameras.iter().find(|c| c.name == name)
+    }
+
+    /// A vector observation by its dataset key, as the recorder stores it (`obs/joint_pos`,
+    /// `obs/<module>/delta_l`, `obs/<module>/delta_l_valid`, `obs/<module>/wrench`); `None` for an
+    /// unknown key. Invalid ΔL and wrench are NaN, as recorded.
+    pub fn vector(&self, key: &str) -> Option<Vec<f32>> {
+        if key == "obs/joint_pos" {
+            let mut q: Vec<f32> = Vec::with_capacity(ARM_JOINTS + LEAP_JOINTS);
+            if let Some(a) = self.arm {
+                q.extend(a.iter().map(|&x| x as f32));
+            }
+            q.extend(self.hand.iter().map(|&x| x as f32));
+            return Some(q);
+        }
+        let rest = key.strip_prefix("obs/")?;
+        let (module, field) = rest.split_once('/')?;
+        let i = self.module_names.iter().position(|m| m == module)?;
+        let r = self.modules.get(i).copied().flatten();
+        let six = |v: Option<[f64; 6]>| {
+            v.map_or(vec![f32::NAN; 6], |d| d.iter().map(|&x| x as f32).collect())
+        };
+        match field {
+            "delta_l" => Some(six(r.and_then(|r| r.delta_l))),
+            "wrench" => Some(six(r.and_then(|r| r.wrench))),
+            "delta_l_valid" => Some(vec![if r.and_then(|r| r.delta_l).is_some() {
+                1.0
+            } else {
+                0.0
+            }]),
+            _ => None,
+        }
+    }
 }
 
 /// A joint-space action for the follower.
@@ -788,6 +830,7 @@ impl<'a> ControlLoop<'a> {
             tick_ns: tick,
             cameras: &self.samples,
             modules: &self.modules,
+            module_names: &self.module_names,
             hand: &self.hand_q,
             arm: arm_q.as_ref(),
         };

@@ -381,6 +381,13 @@ fn stereo_split_order_and_rotation_are_pixel_exact() {
         pixels(&root),
         vec![[3, 0], [4, 0], [5, 0], [3, 1], [4, 1], [5, 1]]
     );
+    // One eye alone.
+    let mut only_tip = RgbImage::new(0, 0);
+    index.eye_into(&frame, Eye::Tip, &mut only_tip).unwrap();
+    assert_eq!(
+        pixels(&only_tip),
+        vec![[5, 1], [4, 1], [3, 1], [5, 0], [4, 0], [3, 0]]
+    );
     // One eye rotated only.
     let mixed = StereoSplit::new(&StereoConfig {
         left: Eye::Tip,
@@ -486,6 +493,40 @@ fn fake_sysfs(root: &Path, nodes: &[(&str, &str, u32, Option<&str>)]) {
     }
     // A virtual node without a device link is ignored.
     std::fs::create_dir_all(class.join("video99")).expect("building the fake sysfs");
+}
+
+/// On a rig: `FINGEREYE_CAMERA_PORT=3-8 cargo test --release -p fingereye-hw --test camera -- --ignored`.
+#[test]
+#[ignore = "needs a UVC camera (set FINGEREYE_CAMERA_PORT to its USB port path)"]
+fn real_camera_streams_with_driver_stamps() {
+    let port = std::env::var("FINGEREYE_CAMERA_PORT").unwrap_or_else(|_| "3-8".to_owned());
+    let config = CameraConfig {
+        name: "real".into(),
+        usb_port: Some(port),
+        ..CameraConfig::default()
+    };
+    let opener = fingereye_hw::camera::uvc::UvcOpener::new(config.clone()).unwrap();
+    let (stream, rx) = CameraStream::spawn_with_subscriber(
+        "real",
+        Box::new(opener),
+        StreamConfig::from_camera(&config),
+        256,
+    );
+    let frames = collect(&rx, Duration::from_secs(10), |f| f.len() >= 50);
+    let status = stream.status();
+    assert_eq!(frames.len(), 50, "{status:?}");
+    for pair in frames.windows(2) {
+        assert!(pair[1].seq > pair[0].seq && pair[1].timestamp_ns > pair[0].timestamp_ns);
+    }
+    let now = fingereye_hw::time::monotonic_ns();
+    let age_s = (now - frames[49].timestamp_ns) as f64 * 1e-9;
+    assert!(
+        age_s < 1.0,
+        "driver stamps are on CLOCK_MONOTONIC: newest frame is {age_s} s old"
+    );
+    assert_eq!(frames[0].image.dimensions(), (config.width, config.height));
+    eprintln!("{status:?}");
+    stream.stop();
 }
 
 #[test]

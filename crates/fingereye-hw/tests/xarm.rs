@@ -67,8 +67,12 @@ fn every_command_round_trips() {
     let (v, dur) = f.state().last_cart_velocity.expect("velocity received");
     // Wire units: mm/s, with the configured duration.
     assert_eq!((v[0], v[2], dur), (20.0, -10.0, 0.15));
+    // The velocity is held for its duration (then the controller stops): after waiting past it the
+    // TCP has moved by velocity × duration, and no further.
+    std::thread::sleep(std::time::Duration::from_millis(250));
     let (p1, _) = arm.tcp_pose().expect("pose");
-    assert!((p1[0] - (p0[0] + 0.02 * 0.15)).abs() < 1e-6);
+    assert!((p1[0] - (p0[0] + 0.02 * 0.15)).abs() < 1e-6, "{p1:?}");
+    assert!((p1[2] - (p0[2] - 0.01 * 0.15)).abs() < 1e-6, "{p1:?}");
     Arm::stop(&mut arm).expect("zero velocity");
     assert_eq!(f.state().last_cart_velocity.map(|v| v.0), Some([0.0; 6]));
     arm.stop_arm().expect("stop");

@@ -179,6 +179,11 @@ pub struct TrainConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyConfig {
+    /// Size matching: a variant name (e.g. `"GEnc+GDec"`) whose parameter count, with these same groups and
+    /// sizes, this model should have within [`MATCH_TOLERANCE`]; resolved by
+    /// [`PolicyConfig::resolve_match_params`], which adjusts the FFN widths and clears this field.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub match_params: Option<String>,
     /// Observation groups, in token order.
     pub groups: Vec<GroupConfig>,
     /// Dataset key of the actions.
@@ -261,6 +266,42 @@ impl ModelConfig {
     }
 }
 
+/// Relative tolerance of size matching (`match_params`): 2 %.
+pub const MATCH_TOLERANCE: f64 = 0.02;
+
+/// The six fusion variants, in the paper's order.
+pub const VARIANTS: [(EncoderKind, DecoderKind); 6] = [
+    (EncoderKind::NoEnc, DecoderKind::FlatDec),
+    (EncoderKind::NoEnc, DecoderKind::GroupDec),
+    (EncoderKind::FlatEnc, DecoderKind::FlatDec),
+    (EncoderKind::FlatEnc, DecoderKind::GroupDec),
+    (EncoderKind::GroupEnc, DecoderKind::FlatDec),
+    (EncoderKind::GroupEnc, DecoderKind::GroupDec),
+];
+
+/// Parses a variant name such as `GEnc+GDec` (as [`ModelConfig::variant_name`] writes it; case-insensitive,
+/// `FlatEnc`/`GroupEnc`/`FlatDec`/`GroupDec` accepted too).
+pub fn parse_variant(name: &str) -> Result<(EncoderKind, DecoderKind)> {
+    let bad = || {
+        PolicyError::Config(format!(
+            "unknown variant {name:?} (expected ENC+DEC with ENC one of NoEnc, FEnc, GEnc and DEC one of FDec, GDec)"
+        ))
+    };
+    let (e, d) = name.split_once('+').ok_or_else(bad)?;
+    let enc = match e.trim().to_ascii_lowercase().as_str() {
+        "noenc" => EncoderKind::NoEnc,
+        "fenc" | "flatenc" => EncoderKind::FlatEnc,
+        "genc" | "groupenc" => EncoderKind::GroupEnc,
+        _ => return Err(bad()),
+    };
+    let dec = match d.trim().to_ascii_lowercase().as_str() {
+        "fdec" | "flatdec" => DecoderKind::FlatDec,
+        "gdec" | "groupdec" => DecoderKind::GroupDec,
+        _ => return Err(bad()),
+    };
+    Ok((enc, dec))
+}
+
 impl TrainConfig {
     /// The paper's training settings (the step count is task-specific: epochs × steps per epoch).
     pub fn paper(steps: usize) -> Self {
@@ -328,6 +369,7 @@ impl PolicyConfig {
     /// Preset `paper` (the coin setting: 4 FE + wrist + 8-D proprio, T_p/T_a 16/8, d_a 8, D 1280).
     pub fn paper() -> Self {
         Self {
+            match_params: None,
             groups: paper_groups(),
             action_key: "action".into(),
             model: ModelConfig::paper(1280, 16, 8, 8),
@@ -338,6 +380,7 @@ impl PolicyConfig {
     /// Preset `quick`: the same groups with the small model and short training.
     pub fn quick() -> Self {
         Self {
+            match_params: None,
             groups: paper_groups(),
             action_key: "action".into(),
             model: ModelConfig::quick(1280, 16, 8, 8),
@@ -469,6 +512,9 @@ impl PolicyConfig {
         }
         if self.action_key.is_empty() {
             return err("action_key is empty".into());
+        }
+        if let Some(v) = &self.match_params {
+            parse_variant(v).map_err(|e| PolicyError::Config(format!("match_params: {e}")))?;
         }
         let positive = [
             ("model.summary_dim", m.summary_dim),
@@ -636,5 +682,33 @@ impl PolicyConfig {
             )));
         }
         Ok(c)
+    }
+
+    /// The reference of `match_params`: this configuration (groups, sizes, FFN widths as written) with the named
+    /// variant's encoder and decoder; None when no matching is asked for.
+    pub fn match_reference(&self) -> Result<Option<PolicyConfig>> {
+        let Some(name) = &self.match_params else {
+            return Ok(None);
+        };
+        let (encoder, decoder) = parse_variant(name)?;
+        let mut r = self.clone();
+        r.match_params = None;
+        r.model.encoder = encoder;
+        r.model.decoder = decoder;
+        Ok(Some(r))
+    }
+
+    /// The configuration to build: with `match_params` set, the FFN widths adjusted to within
+    /// [`MATCH_TOLERANCE`] of the reference's parameter count (see [`PolicyConfig::match_reference`]) and the
+    /// field cleared; otherwise this configuration unchanged.
+    pub fn resolve_match_params(&self) -> Result<PolicyConfig> {
+        match self.match_reference()? {
+            None => Ok(self.clone()),
+            Some(reference) => {
+                let mut plain = self.clone();
+                plain.match_params = None;
+                plain.match_params(&reference, MATCH_TOLERANCE)
+            }
+        }
     }
 }

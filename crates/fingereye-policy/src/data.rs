@@ -311,3 +311,27 @@ pub fn synthetic_samples(
         })
         .collect()
 }
+
+/// The raw (not normalised) observation of frame `t` of `episode`, by key (every key of
+/// [`PolicyConfig::obs_keys`]), as [`crate::runtime::PolicyRuntime::predict`] takes it.
+pub fn observation_at(
+    ds: &Dataset,
+    config: &PolicyConfig,
+    episode: usize,
+    t: usize,
+) -> Result<BTreeMap<String, Vec<f32>>> {
+    let mut obs = BTreeMap::new();
+    for key in config.obs_keys() {
+        let a = ds.read_episode(&key, episode)?;
+        let dim = a.shape.iter().skip(1).product::<u64>() as usize;
+        let v = values_f32(a.values);
+        let row = v.get(t * dim..(t + 1) * dim).ok_or_else(|| {
+            PolicyError::Input(format!(
+                "{key:?}: episode {episode} has no frame {t} ({} rows)",
+                v.len() / dim.max(1)
+            ))
+        })?;
+        obs.insert(key, row.to_vec());
+    }
+    Ok(obs)
+}

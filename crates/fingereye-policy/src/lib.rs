@@ -8,6 +8,7 @@
 pub mod bench;
 pub mod config;
 pub mod data;
+pub mod device;
 pub mod diagnostics;
 pub mod error;
 pub mod model;

@@ -550,7 +550,12 @@ impl Policy {
         let u = self.tokenize(tokens);
         let z = self.encode(u);
         let h = self.decode(z, trace);
-        Ok(self.head2.forward(gelu(self.head1.forward(h))))
+        Ok(self.head(h))
+    }
+
+    /// The action head: normalised actions `[B, T_p, d_a]` from the decoded features `[B, T_p, d]`.
+    pub fn head(&self, h: Tensor<3>) -> Tensor<3> {
+        self.head2.forward(gelu(self.head1.forward(h)))
     }
 }
 

@@ -655,3 +655,20 @@ pub fn load_module<M: Module>(m: &mut M, path: &Path) -> Result<()> {
     }
     Ok(())
 }
+
+/// The masked L1 of predicting zero for every normalised action (for z-scored actions: the training split's
+/// mean), over the in-episode steps of `data`: the loss a policy that ignores its observations reaches.
+pub fn zero_prediction_loss(config: &PolicyConfig, data: &dyn SampleSource) -> Result<f32> {
+    let da = config.model.action_dim;
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for i in 0..data.len() {
+        let s = data.sample(i)?;
+        for (row, &valid) in s.actions.chunks(da).zip(&s.mask) {
+            if valid {
+                sum += row.iter().map(|a| f64::from(a.abs())).sum::<f64>();
+                count += da;
+            }
+        }
+    }
+    Ok((sum / count.max(1) as f64) as f32)
+}

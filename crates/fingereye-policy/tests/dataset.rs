@@ -89,3 +89,55 @@ fn dataset_windows_become_normalised_samples() {
     assert!(tr.history().iter().any(|p| p.val.is_some()));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn presets_take_their_groups_from_the_dataset_spec() {
+    use fingereye_data::{CameraRole, CameraSpec, Intrinsics};
+    use fingereye_policy::config::GroupKind;
+    use fingereye_policy::summary::dataset_groups;
+    let cam = |name: &str, role| CameraSpec {
+        name: name.into(),
+        role,
+        module: None,
+        width: 256,
+        height: 192,
+        intrinsics: Intrinsics {
+            fx: 76.0,
+            fy: 76.0,
+            cx: 127.5,
+            cy: 95.5,
+            distortion: [0.0; 5],
+        },
+    };
+    let spec = DatasetSpec {
+        format_version: FORMAT_VERSION,
+        task: "test".into(),
+        robot: "test".into(),
+        record_rate_hz: 10.0,
+        control_rate_hz: 10.0,
+        software_version: "fingereye-policy test".into(),
+        cameras: vec![
+            cam("index_tip", CameraRole::FingertipTip),
+            cam("wrist", CameraRole::Wrist),
+            cam("index_root", CameraRole::FingertipRoot),
+            cam("scene", CameraRole::Other),
+        ],
+        arrays: vec![
+            ArraySpec::rgb("obs/index_tip/rgb", 192, 256),
+            vector("obs/joint_pos", 8),
+            vector("obs/index/delta_l", 6),
+            vector("obs/wrist_pos", 3),
+            ArraySpec::vector("obs/flag", Dtype::U8, &["f"], "1"),
+            vector("action", 8),
+        ],
+    };
+    let g = dataset_groups(&spec);
+    let names: Vec<&str> = g.iter().map(|g| g.name.as_str()).collect();
+    assert_eq!(names, ["fe", "wrist", "proprio"]);
+    assert_eq!(g[0].members, ["index_tip", "index_root"]);
+    assert_eq!(g[0].kind, GroupKind::Camera);
+    assert_eq!(g[1].members, ["wrist"]);
+    // Per-module arrays (plate ΔL) and non-float arrays are not proprioception.
+    assert_eq!(g[2].members, ["obs/joint_pos", "obs/wrist_pos"]);
+    assert_eq!(g[2].dims, [8, 3]);
+}

@@ -150,23 +150,55 @@ fn paper_size_parameter_counts() {
 
 #[test]
 fn match_params_reaches_two_percent_of_the_reference() {
-    let reference = PolicyConfig::paper();
-    for (enc, dec) in common::variants() {
-        let mut c = PolicyConfig::paper();
-        c.model.encoder = enc;
-        c.model.decoder = dec;
-        let m = c.match_params(&reference, 0.02).expect("matchable");
-        let rel = (m.param_count() as f64 - reference.param_count() as f64).abs()
-            / reference.param_count() as f64;
-        println!(
-            "{:<10} FFN {:>5}: {} parameters ({:+.3} %)",
-            m.model.variant_name(),
-            m.model.dec_ffn_dim,
-            m.param_count(),
-            100.0 * rel
-        );
-        assert!(rel <= 0.02);
+    // Every variant, matched to GEnc+GDec at paper size, for both backbones' summary widths, through the
+    // configuration's `match_params` field as `fingereye train --match-params` sets it.
+    for d in [1280usize, 2304] {
+        let mut reference = PolicyConfig::paper();
+        reference.model.summary_dim = d;
+        let target = reference.param_count() as f64;
+        for (enc, dec) in common::variants() {
+            let mut c = reference.clone();
+            c.model.encoder = enc;
+            c.model.decoder = dec;
+            let unmatched = c.param_count() as f64;
+            c.match_params = Some("GEnc+GDec".into());
+            c.validate().expect("valid");
+            let m = c.resolve_match_params().expect("matchable");
+            assert_eq!(m.match_params, None);
+            assert_eq!((m.model.encoder, m.model.decoder), (enc, dec));
+            assert_eq!(m.model.enc_ffn_dim, m.model.dec_ffn_dim);
+            let rel = (m.param_count() as f64 - target).abs() / target;
+            println!(
+                "D={d} {:<10} {:>11} parameters unmatched ({:+6.1} %), FFN {:>5}: {:>11} ({:+.3} %)",
+                m.model.variant_name(),
+                unmatched,
+                100.0 * (unmatched - target) / target,
+                m.model.dec_ffn_dim,
+                m.param_count(),
+                100.0 * rel
+            );
+            assert!(rel <= fingereye_policy::config::MATCH_TOLERANCE, "{rel}");
+            if (enc, dec) == (EncoderKind::GroupEnc, DecoderKind::GroupDec) {
+                // Matching the reference to itself keeps its widths.
+                assert_eq!(m.model.dec_ffn_dim, 2048);
+            }
+        }
     }
+    // The smallest variant grows its FFN to match; the TOML field parses and a wrong name is refused.
+    let mut c = PolicyConfig::paper();
+    c.model.encoder = EncoderKind::NoEnc;
+    c.model.decoder = DecoderKind::FlatDec;
+    c.match_params = Some("GEnc+GDec".into());
+    let back = PolicyConfig::from_toml(&c.to_toml().expect("toml")).expect("parse");
+    assert_eq!(back.match_params.as_deref(), Some("GEnc+GDec"));
+    let m = back.resolve_match_params().expect("match");
+    assert!(m.model.dec_ffn_dim > 2048);
+    // The analytic count is the built model's.
+    let model = Policy::new(&m, 0, &Device::flex()).expect("matched model");
+    assert_eq!(model.num_params(), m.param_count());
+    c.match_params = Some("GEnc+XDec".into());
+    let e = c.validate().expect_err("bad name").to_string();
+    assert!(e.contains("match_params") && e.contains("GEnc+XDec"), "{e}");
 }
 
 #[test]

@@ -38,6 +38,12 @@ pub enum Command {
     Train(crate::cmd::train::TrainArgs),
     /// Decoder attention diagnostics of a trained policy on a dataset.
     Diagnose(crate::cmd::diagnose::DiagnoseArgs),
+    /// Record teleoperated episodes on a rig (or its fakes) at 10 Hz into a dataset.
+    Record(crate::cmd::hw::RecordArgs),
+    /// Run a trained policy on a rig (or its fakes) with the receding horizon.
+    Deploy(crate::cmd::hw::DeployArgs),
+    /// Leader–follower teleoperation over the authors' ZeroMQ protocol.
+    Teleop(crate::cmd::hw::TeleopArgs),
 }
 
 /// Arguments of `fingereye layout`.
@@ -55,13 +61,21 @@ pub struct LayoutArgs {
 /// Arguments of `fingereye sense`.
 #[derive(Debug, Args)]
 pub struct SenseArgs {
+    /// Live: run the sensing service on the rig's FingerEye cameras (`--config RIG.toml`) and print a
+    /// status line per module.
+    #[arg(long)]
+    pub live: bool,
+    /// With `--live`: stop after this many seconds.
+    #[arg(long, requires = "live")]
+    pub seconds: Option<f64>,
     /// Camera model TOML (width, height, fx, fy, cx, cy, distortion = [k1, k2, p1, p2, k3]).
-    #[arg(long, value_name = "CAMERA.toml")]
-    pub camera: PathBuf,
+    #[arg(long, value_name = "CAMERA.toml", required_unless_present = "live")]
+    pub camera: Option<PathBuf>,
     /// Board layout TOML (family, tag_size_mm, [[tags]] id, x_mm, y_mm, theta_rad).
-    #[arg(long, value_name = "LAYOUT.toml")]
-    pub layout: PathBuf,
-    /// Sensor configuration TOML (detector, tracker, pnp, quality); defaults when absent.
+    #[arg(long, value_name = "LAYOUT.toml", required_unless_present = "live")]
+    pub layout: Option<PathBuf>,
+    /// Sensor configuration TOML (detector, tracker, pnp, quality); defaults when absent. With
+    /// `--live`: the rig configuration (RIG.toml).
     #[arg(long, value_name = "SENSOR.toml")]
     pub config: Option<PathBuf>,
     /// No-contact images to average into the tare reference; then deformation is reported.
@@ -71,7 +85,7 @@ pub struct SenseArgs {
     #[arg(long)]
     pub json: bool,
     /// Images, processed in the order given as frames of one video.
-    #[arg(value_name = "IMAGE", required = true)]
+    #[arg(value_name = "IMAGE", required_unless_present = "live")]
     pub images: Vec<PathBuf>,
 }
 
@@ -96,6 +110,8 @@ pub enum BenchTarget {
     Render(BenchRenderArgs),
     /// Backbone summary throughput (images/s), against onnxruntime's Python package on the same model.
     Cache(crate::cmd::cache::BenchCacheArgs),
+    /// Live sensing service latency per module frame (median, p99) with fake modules at 25 fps.
+    SenseLive(crate::cmd::hw::BenchSenseLiveArgs),
 }
 
 /// Arguments of `fingereye bench sense`.

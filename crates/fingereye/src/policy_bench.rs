@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
 use anyhow::{bail, Context, Result};
-use fingereye_policy::bench::time_policy;
+use fingereye_policy::bench::{profile_phases, time_policy};
 use fingereye_policy::burn::tensor::Device;
 use fingereye_policy::config::PolicyConfig;
 
@@ -33,6 +33,10 @@ pub struct BenchPolicyArgs {
     /// Skip PyTorch (our numbers only, no ratios).
     #[arg(long)]
     pub no_torch: bool,
+    /// Also profile our step and inference per phase (tokenizers, encoder, decoder, head + loss, backward,
+    /// AdamW, EMA), each phase synchronised by a read-back.
+    #[arg(long)]
+    pub profile: bool,
     /// Print a JSON summary as the last line.
     #[arg(long)]
     pub json: bool,
@@ -122,6 +126,19 @@ pub fn run(args: &BenchPolicyArgs) -> Result<ExitCode> {
             b.ema_s
         );
     }
+    let profile = if args.profile {
+        let p = profile_phases(
+            &config,
+            args.batch,
+            args.train_steps,
+            args.infer_runs,
+            &Device::flex(),
+        )?;
+        out!("{}", p.table());
+        Some(p)
+    } else {
+        None
+    };
     let mut torch: Option<serde_json::Value> = None;
     if !args.no_torch {
         let py = match &args.python {
@@ -174,6 +191,7 @@ pub fn run(args: &BenchPolicyArgs) -> Result<ExitCode> {
                 "train_step_ratio": train_ratio,
                 "infer_ratio": infer_ratio,
                 "ours": ours,
+                "profile": profile,
                 "torch": torch,
                 "threads": args.threads,
             })

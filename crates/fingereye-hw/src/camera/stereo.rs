@@ -39,6 +39,18 @@ impl StereoSplit {
         tip: &mut RgbImage,
         root: &mut RgbImage,
     ) -> Result<(), CameraError> {
+        self.eye_into(frame, Eye::Tip, tip)?;
+        self.eye_into(frame, Eye::Root, root)
+    }
+
+    /// Cuts one eye out of `frame` into `out` (resized to (width/2)×height only if needed), e.g.
+    /// only the tip eye for the sensing pipeline.
+    pub fn eye_into(
+        &self,
+        frame: &RgbImage,
+        eye: Eye,
+        out: &mut RgbImage,
+    ) -> Result<(), CameraError> {
         let (w, h) = frame.dimensions();
         if w == 0 || h == 0 || w % 2 != 0 {
             return Err(CameraError::Stereo(format!(
@@ -46,37 +58,28 @@ impl StereoSplit {
             )));
         }
         let half = w / 2;
-        if tip.dimensions() != (half, h) {
-            *tip = RgbImage::new(half, h);
+        if out.dimensions() != (half, h) {
+            *out = RgbImage::new(half, h);
         }
-        if root.dimensions() != (half, h) {
-            *root = RgbImage::new(half, h);
-        }
-        let (left, right) = match self.left {
-            Eye::Tip => (&mut *tip, &mut *root),
-            Eye::Root => (&mut *root, &mut *tip),
-        };
-        let rotate_left = self.rotates(self.left);
-        let rotate_right = self.rotates(self.left.other());
         let row_bytes = half as usize * 3;
+        let offset = if eye == self.left { 0 } else { row_bytes };
+        let rotate = self.rotates(eye);
         let src = frame.as_raw();
-        for (dst, offset, rotate) in [(left, 0, rotate_left), (right, row_bytes, rotate_right)] {
-            let dst: &mut [u8] = dst;
-            let h = h as usize;
-            for y in 0..h {
-                let src_row = &src[y * 2 * row_bytes + offset..][..row_bytes];
-                if rotate {
-                    // 180°: row y becomes row h-1-y, with its pixels in reverse order.
-                    let dst_row = &mut dst[(h - 1 - y) * row_bytes..][..row_bytes];
-                    for (d, s) in dst_row
-                        .chunks_exact_mut(3)
-                        .zip(src_row.chunks_exact(3).rev())
-                    {
-                        d.copy_from_slice(s);
-                    }
-                } else {
-                    dst[y * row_bytes..][..row_bytes].copy_from_slice(src_row);
+        let dst: &mut [u8] = out;
+        let h = h as usize;
+        for y in 0..h {
+            let src_row = &src[y * 2 * row_bytes + offset..][..row_bytes];
+            if rotate {
+                // 180°: row y becomes row h-1-y, with its pixels in reverse order.
+                let dst_row = &mut dst[(h - 1 - y) * row_bytes..][..row_bytes];
+                for (d, s) in dst_row
+                    .chunks_exact_mut(3)
+                    .zip(src_row.chunks_exact(3).rev())
+                {
+                    d.copy_from_slice(s);
                 }
+            } else {
+                dst[y * row_bytes..][..row_bytes].copy_from_slice(src_row);
             }
         }
         Ok(())

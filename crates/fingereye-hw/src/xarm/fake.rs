@@ -48,6 +48,10 @@ pub struct FakeArmState {
     pub last_cart_velocity: Option<([f32; 6], f32)>,
     /// Stop commands (SET_STATE 4) received.
     pub stops: usize,
+    /// The Cartesian velocity being executed: since when, m/s, and how long it has left, s. A real
+    /// controller holds a velocity for its duration or until the next command replaces it, so the
+    /// TCP moves by velocity × time actually elapsed, not by velocity × duration per command.
+    pub motion: Option<(std::time::Instant, [f64; 3], f64)>,
 }
 
 impl FakeArmState {
@@ -64,8 +68,20 @@ impl FakeArmState {
     fn can_move(&self, mode: u8) -> bool {
         self.enabled && self.state == 0 && self.mode == mode && self.error_code == 0
     }
+    /// Applies the executing velocity up to now.
+    fn settle(&mut self) {
+        if let Some((since, v, left)) = self.motion {
+            let now = std::time::Instant::now();
+            let dt = now.duration_since(since).as_secs_f64().min(left);
+            for k in 0..3 {
+                self.tcp_m[k] += v[k] * dt;
+            }
+            self.motion = (left - dt > 0.0).then_some((now, v, left - dt));
+        }
+    }
     /// Handles one request; returns (state byte, data).
     fn handle(&mut self, register: u8, p: &[u8]) -> (u8, Vec<u8>) {
+        self.settle();
         self.log.push((register, p.to_vec()));
         let f32s = |n: usize| protocol::get_f32s(p, n);
         let mut data = Vec::new();
@@ -81,6 +97,7 @@ impl FakeArmState {
                     if *s == 4 {
                         self.stops += 1;
                         self.last_cart_velocity = None;
+                        self.motion = None;
                     }
                 }
                 _ => invalid = true,
@@ -110,9 +127,8 @@ impl FakeArmState {
                         .get(25..29)
                         .map_or(0.0, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
                     if self.can_move(5) {
-                        for k in 0..3 {
-                            self.tcp_m[k] += f64::from(v[k]) * 1e-3 * f64::from(dur);
-                        }
+                        let vel = [0, 1, 2].map(|k| f64::from(v[k]) * 1e-3);
+                        self.motion = Some((std::time::Instant::now(), vel, f64::from(dur)));
                         let mut a = [0f32; 6];
                         a.copy_from_slice(&v);
                         self.last_cart_velocity = Some((a, dur));

@@ -54,6 +54,7 @@ pub fn groups(n_groups: usize, views: usize) -> Vec<GroupConfig> {
 /// A tiny model over `groups`.
 pub fn tiny(groups: Vec<GroupConfig>, enc: EncoderKind, dec: DecoderKind) -> PolicyConfig {
     PolicyConfig {
+        match_params: None,
         groups,
         action_key: "action".into(),
         model: ModelConfig {

@@ -113,6 +113,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["demonstrations"] = crate::cmd::collect::demo_section(&out, args.seed)?;
     write_summary(&out, &json)?;
+    json["policy"] = policy_section(&out)?;
+    write_summary(&out, &json)?;
     outln!("\nwrote {}", out.join("summary.json").display());
     Ok(ExitCode::SUCCESS)
 }
@@ -223,6 +225,153 @@ fn twin_section(seed: u64) -> Result<serde_json::Value> {
         "grasps": grasps,
         "coin_episode": coin,
     }))
+}
+
+/// Training steps of the demo's policy (the `quick` preset's schedule over this many updates).
+const POLICY_STEPS: usize = 600;
+
+/// Timed batch-1 inferences of the demo's policy (after 5 warm-ups).
+const POLICY_INFER_RUNS: usize = 50;
+
+/// Section 7: the FingerEye policy on section 6's demonstrations: backbone summaries of every camera
+/// (EfficientNet-Lite0), the `quick` preset (GEnc+GDec) for [`POLICY_STEPS`] updates, the decoder
+/// diagnostics on the validation episode, and batch-1 inference through the control runtime. Returns the
+/// section's summary; fails when the training loss does not fall to half its start or a number is not finite.
+fn policy_section(out: &Path) -> Result<serde_json::Value> {
+    use fingereye_backbone::cache::{cache_summaries, CacheOptions};
+    use fingereye_backbone::{Backbone, OnnxBackbone};
+    use fingereye_policy::burn::tensor::Device;
+    use fingereye_policy::data::observation_at;
+    use fingereye_policy::runtime::{LatencyStats, PolicyRuntime};
+
+    outln!("\n7. policy (the `quick` preset of the FingerEye policy on the section-6 demonstrations, burn-flex CPU)");
+    let ds_path = out.join("demos-coin.zarr");
+    let backbone = OnnxBackbone::default_model().context("loading the default backbone")?;
+    let t = std::time::Instant::now();
+    let reports = {
+        let ds = fingereye_data::Dataset::open(&ds_path)
+            .with_context(|| format!("opening {}", ds_path.display()))?;
+        cache_summaries(&ds, &backbone, &CacheOptions::default(), &mut |_| {})
+            .with_context(|| format!("caching summaries in {}", ds_path.display()))?
+    };
+    let cache_s = t.elapsed().as_secs_f64();
+    let images: u64 = reports.iter().map(|r| r.rows_computed).sum();
+    outln!(
+        "summaries: {} cameras, {images} images through {} ({}-d) in {:.1} s",
+        reports.len(),
+        backbone
+            .model_path()
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        backbone.summary_dim(),
+        cache_s
+    );
+
+    let run_dir = out.join("policy");
+    let trained = crate::cmd::train::train(&crate::cmd::train::TrainArgs {
+        config: None,
+        preset: Some("quick".into()),
+        dataset: ds_path.clone(),
+        out: run_dir.clone(),
+        steps: Some(POLICY_STEPS),
+        variant: None,
+        match_params: None,
+        json: false,
+    })?;
+    std::fs::copy(&trained.loss_png, out.join("loss.png"))
+        .with_context(|| format!("copying the loss curve into {}", out.display()))?;
+    let diag = crate::cmd::diagnose::diagnostics(&crate::cmd::diagnose::DiagnoseArgs {
+        checkpoint: run_dir.clone(),
+        dataset: ds_path.clone(),
+        max_samples: 1024,
+        json: false,
+    })?;
+
+    let device = Device::flex();
+    let mut rt = PolicyRuntime::load(&run_dir, &device)
+        .with_context(|| format!("loading {} for inference", run_dir.display()))?;
+    let ds = fingereye_data::Dataset::open_read_only(&ds_path)
+        .with_context(|| format!("opening {}", ds_path.display()))?;
+    let obs = observation_at(&ds, rt.config(), 0, 0)?;
+    let mut lat = Vec::with_capacity(POLICY_INFER_RUNS);
+    let mut chunk = Vec::new();
+    for i in 0..POLICY_INFER_RUNS + 5 {
+        let t = std::time::Instant::now();
+        chunk = rt.predict(&obs)?;
+        if i >= 5 {
+            lat.push(t.elapsed().as_secs_f64());
+        }
+    }
+    let lat = LatencyStats::of(&lat);
+    let first_action = chunk.first().cloned().unwrap_or_default();
+    outln!(
+        "batch-1 inference (normalise, forward, de-normalise; T_p {} actions of {}, T_a {} executed): median {:.2} ms, p90 {:.2} ms over {} runs",
+        rt.config().model.horizon,
+        rt.config().model.action_dim,
+        rt.config().model.n_action_steps,
+        lat.median_s * 1e3,
+        lat.p90_s * 1e3,
+        lat.count
+    );
+    if let (Some(v), Some(b)) = (trained.final_val, trained.val_baseline) {
+        if v >= b {
+            outln!(
+                "note: validation loss {v:.4} ≥ {b:.4} of predicting the mean: {} training episode(s) are memorised, not \
+                 generalised from (the demo shows the pipeline; `sim collect --episodes 50` makes a dataset to learn from)",
+                trained.train_episodes
+            );
+        }
+    }
+    outln!("wrote {}/{{loss.png, policy/}}", out.display());
+
+    let window = (trained.history.len() / 10).max(1);
+    let mean = |h: &[fingereye_policy::train::LossPoint]| {
+        h.iter().map(|p| f64::from(p.train)).sum::<f64>() / h.len().max(1) as f64
+    };
+    let start = mean(&trained.history[..window.min(trained.history.len())]);
+    let end = mean(&trained.history[trained.history.len().saturating_sub(window)..]);
+    let finite_diag = diag
+        .group
+        .as_ref()
+        .map(|g| g.share.iter().all(|v| v.is_finite()))
+        .into_iter()
+        .chain(
+            diag.flat
+                .as_ref()
+                .map(|f| f.mass.iter().all(|v| v.is_finite())),
+        )
+        .all(|ok| ok);
+    let finite_chunk =
+        chunk.len() == rt.config().model.horizon && chunk.iter().flatten().all(|v| v.is_finite());
+    let json = serde_json::json!({
+        "variant": trained.config.model.variant_name(),
+        "params": trained.config.param_count(),
+        "cache": { "images": images, "seconds": cache_s, "backbone_sha256": backbone.id() },
+        "steps": trained.steps,
+        "train_seconds": trained.train_s,
+        "train_loss_start": start,
+        "train_loss_end": end,
+        "final_train_loss": trained.final_train,
+        "final_val_loss": trained.final_val,
+        "val_baseline_loss": trained.val_baseline,
+        "diagnostics": diag,
+        "inference": lat,
+        "first_action_rad": first_action,
+    });
+    if !(end.is_finite() && end < 0.5 * start)
+        || trained.final_val.is_some_and(|v| !v.is_finite())
+        || !finite_diag
+        || !finite_chunk
+    {
+        bail!(
+            "the policy demo is outside its bounds (train loss {start:.4} -> {end:.4} over the first/last tenth, \
+             validation {:?}, finite diagnostics {finite_diag}, finite action chunk {finite_chunk}): training or \
+             inference is broken",
+            trained.final_val
+        );
+    }
+    Ok(json)
 }
 
 /// Writes `summary.json` into the run folder.

@@ -7,7 +7,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use fingereye_data::{Dataset, EpisodeSplit, SplitConfig};
 use fingereye_policy::burn::tensor::Device;
-use fingereye_policy::diagnostics::diagnose;
+use fingereye_policy::data::SampleSource;
+use fingereye_policy::diagnostics::{diagnose, AttentionDiagnostics};
 use fingereye_policy::summary::{check_backbones, dataset_backbones};
 use fingereye_policy::train::load_eval_model;
 
@@ -32,6 +33,15 @@ pub struct DiagnoseArgs {
 
 /// Runs `fingereye diagnose`.
 pub fn run(args: &DiagnoseArgs) -> Result<ExitCode> {
+    let d = diagnostics(args)?;
+    if args.json {
+        outln!("{}", serde_json::to_string(&d)?);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Computes and prints the diagnostics table as `fingereye diagnose` does, and returns it.
+pub fn diagnostics(args: &DiagnoseArgs) -> Result<AttentionDiagnostics> {
     let device = Device::flex();
     let (model, meta) = load_eval_model(&args.checkpoint, &device)
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
@@ -39,10 +49,7 @@ pub fn run(args: &DiagnoseArgs) -> Result<ExitCode> {
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     let config = meta.config.clone();
     check_keys(&ds, &config)?;
-    check_backbones(
-        &dataset_backbones(&args.dataset, &config)?,
-        &meta.backbone_sha256,
-    )?;
+    check_backbones(&dataset_backbones(&ds, &config)?, &meta.backbone_sha256)?;
     let normalizers = meta
         .normalizers
         .clone()
@@ -60,13 +67,18 @@ pub fn run(args: &DiagnoseArgs) -> Result<ExitCode> {
         split.val.clone()
     };
     let source = window_source(&ds, &episodes, &config, &normalizers)?;
+    outln!(
+        "{}: {} parameters, checkpoint at step {}; {} windows of {} episode(s)",
+        config.model.variant_name(),
+        config.param_count(),
+        meta.step,
+        source.len(),
+        episodes.len()
+    );
     let d = diagnose(&model, &config, &source, args.max_samples, &device)?;
     out!("{}", d.table());
     if let Some(w) = d.proprio_win_rate {
         outln!("proprio win rate: {:.1} %", 100.0 * w);
     }
-    if args.json {
-        outln!("{}", serde_json::to_string(&d)?);
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(d)
 }

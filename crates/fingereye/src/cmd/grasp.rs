@@ -76,6 +76,10 @@ pub struct GraspArgs {
     /// Also print the whole result as one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
+    /// Run on a rig (RIG.toml: its LEAP Hand, xArm and FingerEye modules; `[fake]` for the fakes)
+    /// instead of the simulation.
+    #[arg(long, value_name = "RIG.toml")]
+    pub config: Option<PathBuf>,
     /// Print the preset table and exit.
     #[arg(long)]
     pub list: bool,
@@ -102,6 +106,46 @@ pub fn run(args: &GraspArgs) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let preset = presets.get(&args.object)?;
+    if let Some(config) = &args.config {
+        let report = crate::cmd::hw::grasp_on_rig(config, preset, args.policy.into())?;
+        outln!(
+            "{}: {:?} ({} closing ticks, lifted {:.1} mm)",
+            preset.name,
+            report.outcome,
+            report.closing_ticks,
+            report.lift_distance_m * 1e3
+        );
+        for f in &report.fingers {
+            outln!(
+                "  {}: {}; press at detection {}, max {}",
+                f.name,
+                f.stop_frame
+                    .map_or("no onset".to_string(), |k| format!("stopped at frame {k}")),
+                f.press_depth_at_detection_m
+                    .map_or("—".into(), |d| format!("{:.3} mm", d * 1e3)),
+                f.max_press_depth_m
+                    .map_or("—".into(), |d| format!("{:.3} mm", d * 1e3)),
+            );
+        }
+        if args.json {
+            outln!(
+                "{}",
+                serde_json::json!({
+                    "object": preset.name,
+                    "outcome": format!("{:?}", report.outcome),
+                    "fingers": report.fingers.iter().map(|f| serde_json::json!({
+                        "name": f.name, "stop_frame": f.stop_frame,
+                        "press_depth_at_detection_m": f.press_depth_at_detection_m,
+                    })).collect::<Vec<_>>(),
+                })
+            );
+        }
+        return Ok(if report.outcome == GraspOutcome::Lifted {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(1)
+        });
+    }
     let scene = GraspScene {
         policy: args.policy.into(),
         noise_um: args.noise_um,

@@ -36,6 +36,7 @@ pub mod dataset;
 pub mod demo;
 pub mod diagnose;
 pub mod grasp;
+pub mod hw;
 pub mod interop;
 pub mod layout;
 #[path = "../policy_bench.rs"]
@@ -50,13 +51,23 @@ pub mod train;
 pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Layout(args) => layout::run(&args),
+        Command::Sense(args) if args.live => {
+            let config = args.config.as_deref().ok_or_else(|| {
+                anyhow::anyhow!("sense --live needs --config RIG.toml (the rig configuration)")
+            })?;
+            hw::sense_live(config, args.seconds)
+        }
         Command::Sense(args) => sense::run(&args),
+        Command::Record(args) => hw::record(&args),
+        Command::Deploy(args) => hw::deploy(&args),
+        Command::Teleop(args) => hw::teleop(&args),
         Command::Bench(args) => match args.target {
             BenchTarget::Sense(args) => bench::run(&args),
             BenchTarget::Sim(args) => sim::bench(&args),
             BenchTarget::Policy(args) => policy_bench::run(&args),
             BenchTarget::Render(args) => render::bench(&args),
             BenchTarget::Cache(args) => cache::bench(&args),
+            BenchTarget::SenseLive(args) => hw::bench_sense_live(&args),
         },
         Command::Calibrate(args) => match args.action {
             CalibrateAction::Fit(args) => calibrate::fit(&args),

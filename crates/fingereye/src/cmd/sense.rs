@@ -15,8 +15,11 @@ use crate::sensing::Session;
 
 /// Runs `fingereye sense`. Exit code 1 when some image could not be read or processed.
 pub fn run(args: &SenseArgs) -> Result<ExitCode> {
-    let camera = load::load_camera(&args.camera)?;
-    let board = load::load_board(&args.layout)?;
+    let (Some(camera), Some(layout)) = (&args.camera, &args.layout) else {
+        anyhow::bail!("--camera and --layout are required (or --live --config RIG.toml)");
+    };
+    let camera = load::load_camera(camera)?;
+    let board = load::load_board(layout)?;
     let config = load::load_sensor_config(args.config.as_deref())?;
     let mut session = Session::new(camera, &board, config)?;
 

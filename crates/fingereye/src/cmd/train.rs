@@ -7,10 +7,10 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use fingereye_data::{Dataset, EpisodeSplit, Normalizers, SplitConfig};
 use fingereye_policy::burn::tensor::Device;
-use fingereye_policy::config::{GroupKind, PolicyConfig};
+use fingereye_policy::config::{parse_variant, GroupKind, PolicyConfig};
 use fingereye_policy::data::{SampleSource, WindowSource};
-use fingereye_policy::summary::{check_backbones, dataset_backbones};
-use fingereye_policy::train::{CheckpointPlan, LossPoint, Trainer};
+use fingereye_policy::summary::{adapt_to_dataset, check_backbones, dataset_backbones};
+use fingereye_policy::train::{zero_prediction_loss, CheckpointPlan, LossPoint, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 
@@ -20,10 +20,12 @@ pub struct TrainArgs {
     /// Policy configuration TOML (groups, model, train); or use --preset.
     #[arg(long, value_name = "CONFIG.toml", conflicts_with = "preset")]
     pub config: Option<PathBuf>,
-    /// A built-in configuration: `paper` or `quick`.
+    /// A built-in configuration, `paper` or `quick`, over the dataset's own groups (FingerEye cameras, wrist
+    /// cameras, the vector arrays directly below `obs/` as proprioception) and action width.
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
-    /// The dataset (zarr v3) with `obs/<camera>/summary` arrays from the summary cache.
+    /// The dataset (zarr v3) with the `obs/<camera>/summary` arrays (folders `data/obs/<camera>/summary`)
+    /// that `fingereye cache` writes.
     #[arg(long, value_name = "DATASET")]
     pub dataset: PathBuf,
     /// Run folder: checkpoints, loss curve; an existing run resumes from its last checkpoint.
@@ -32,6 +34,13 @@ pub struct TrainArgs {
     /// Override the number of training steps.
     #[arg(long)]
     pub steps: Option<usize>,
+    /// Override the fusion variant, e.g. `NoEnc+FDec` (encoders NoEnc, FEnc, GEnc; decoders FDec, GDec).
+    #[arg(long, value_name = "VARIANT")]
+    pub variant: Option<String>,
+    /// Size matching: adjust the FFN widths so that the parameter count is within 2 % of this variant's
+    /// (same groups and sizes), e.g. `GEnc+GDec`; overrides the configuration's `match_params`.
+    #[arg(long, value_name = "VARIANT")]
+    pub match_params: Option<String>,
     /// Print a JSON summary as the last line.
     #[arg(long)]
     pub json: bool,
@@ -78,13 +87,56 @@ pub fn check_keys(ds: &Dataset, config: &PolicyConfig) -> Result<()> {
     Ok(())
 }
 
+/// What a training run ended with.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    /// The configuration trained (size-matched when asked).
+    pub config: PolicyConfig,
+    /// Updates done.
+    pub steps: usize,
+    /// Training loss of the last update.
+    pub final_train: Option<f32>,
+    /// The last validation loss (EMA weights), when a validation split exists.
+    pub final_val: Option<f32>,
+    /// The validation loss of predicting the training mean (zero in normalised units), for scale.
+    pub val_baseline: Option<f32>,
+    /// Every update's training loss (and validation losses where computed).
+    pub history: Vec<LossPoint>,
+    /// The loss-curve PNG.
+    pub loss_png: PathBuf,
+    /// Wall time of the training loop (s).
+    pub train_s: f64,
+    /// Episodes of the training split.
+    pub train_episodes: usize,
+}
+
 /// Runs `fingereye train`.
 pub fn run(args: &TrainArgs) -> Result<ExitCode> {
+    let o = train(args)?;
+    if args.json {
+        outln!(
+            "{}",
+            serde_json::json!({
+                "train_loss": o.final_train,
+                "val_loss": o.final_val,
+                "val_baseline_loss": o.val_baseline,
+                "steps": o.steps,
+                "params": o.config.param_count(),
+                "variant": o.config.model.variant_name(),
+                "run": args.out,
+            })
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Trains (or resumes) as `fingereye train` does, printing its progress, and returns how it ended.
+pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
     let device = Device::flex();
     let resume = args.out.join("last").exists();
     let ds = Dataset::open_read_only(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
-    let hashes_now = |c: &PolicyConfig| dataset_backbones(&args.dataset, c);
+    let hashes_now = |c: &PolicyConfig| dataset_backbones(&ds, c);
     let (mut trainer, normalizers, backbones) = if resume {
         let (tr, meta) = Trainer::load(&args.out, &device)
             .with_context(|| format!("resuming {}", args.out.display()))?;
@@ -94,6 +146,11 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             .normalizers
             .clone()
             .context("the checkpoint has no normaliser statistics")?;
+        if args.variant.is_some() || args.match_params.is_some() || args.steps.is_some() {
+            eprintln!(
+                "note: --variant, --match-params and --steps are ignored when resuming (the checkpoint's configuration holds)"
+            );
+        }
         eprintln!(
             "resuming {} at step {} of {}",
             args.out.display(),
@@ -104,13 +161,51 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
     } else {
         let mut config = match (&args.config, &args.preset) {
             (Some(p), _) => PolicyConfig::load(p)?,
-            (None, Some(name)) => PolicyConfig::preset(name)?,
+            (None, Some(name)) => {
+                let mut c = PolicyConfig::preset(name)?;
+                adapt_to_dataset(&mut c, &ds)?;
+                eprintln!(
+                    "preset {name:?} on {}: groups {}; D = {}, d_a = {}",
+                    args.dataset.display(),
+                    c.groups
+                        .iter()
+                        .map(|g| format!("{} {:?}", g.name, g.members))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    c.model.summary_dim,
+                    c.model.action_dim
+                );
+                c
+            }
             (None, None) => bail!("give --config CONFIG.toml or --preset paper|quick"),
         };
         if let Some(s) = args.steps {
             config.train.steps = s;
         }
+        if let Some(v) = &args.variant {
+            (config.model.encoder, config.model.decoder) = parse_variant(v)?;
+        }
+        if let Some(v) = &args.match_params {
+            config.match_params = Some(v.clone());
+        }
         config.validate()?;
+        let config = match config.match_reference()? {
+            None => config,
+            Some(reference) => {
+                let matched = config.resolve_match_params()?;
+                eprintln!(
+                    "size matching: {} FFN {}/{} (enc/dec) -> {} gives {} parameters; {} has {}",
+                    config.model.variant_name(),
+                    config.model.enc_ffn_dim,
+                    config.model.dec_ffn_dim,
+                    matched.model.dec_ffn_dim,
+                    matched.param_count(),
+                    reference.model.variant_name(),
+                    reference.param_count()
+                );
+                matched
+            }
+        };
         check_keys(&ds, &config)?;
         let backbones = hashes_now(&config)?;
         let split = EpisodeSplit::of(
@@ -144,8 +239,8 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
     } else {
         Some(window_source(&ds, &split.val, &config, &normalizers)?)
     };
-    eprintln!(
-        "{}: {} parameters; {} training windows ({} episodes), {} validation windows",
+    outln!(
+        "{}: {} parameters; {} training windows ({} episode(s)), {} validation windows",
         config.model.variant_name(),
         config.param_count(),
         train.len(),
@@ -165,7 +260,12 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(trainer.step() as u64);
+    let val_baseline = match &val {
+        Some(v) => Some(zero_prediction_loss(&config, v)?),
+        None => None,
+    };
     let mut last_val = None;
+    let t0 = std::time::Instant::now();
     trainer.run(
         &train,
         val.as_ref().map(|v| v as &dyn SampleSource),
@@ -184,37 +284,40 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         },
     )?;
     bar.finish();
+    let train_s = t0.elapsed().as_secs_f64();
     let history = trainer.history().to_vec();
     let png = args.out.join("loss.png");
-    loss_plot(&history, &png)?;
+    loss_plot(&history, val_baseline, &png)?;
     let final_train = history.last().map(|p| p.train);
     let final_val = history.iter().rev().find_map(|p| p.val);
     outln!(
-        "trained {} steps: train loss {}, validation loss {}; checkpoints in {}, loss curve {}",
+        "trained {} steps in {:.1} s: train loss {}, validation loss {}{}; checkpoints in {}, loss curve {}",
         trainer.step(),
+        train_s,
         final_train.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
         final_val.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
+        val_baseline
+            .map(|v| format!(" (predicting the mean: {v:.4})"))
+            .unwrap_or_default(),
         args.out.join("checkpoints").display(),
         png.display()
     );
-    if args.json {
-        outln!(
-            "{}",
-            serde_json::json!({
-                "train_loss": final_train,
-                "val_loss": final_val,
-                "steps": trainer.step(),
-                "params": config.param_count(),
-                "variant": config.model.variant_name(),
-                "run": args.out,
-            })
-        );
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(TrainOutcome {
+        config,
+        steps: trainer.step(),
+        final_train,
+        final_val,
+        val_baseline,
+        history,
+        loss_png: png,
+        train_s,
+        train_episodes: split.train.len(),
+    })
 }
 
-/// The loss curve (training and validation L1, log scale) as a PNG.
-pub fn loss_plot(history: &[LossPoint], path: &Path) -> Result<()> {
+/// The loss curve (training and validation L1, log scale; the validation loss of predicting the mean as a
+/// grey line when given) as a PNG.
+pub fn loss_plot(history: &[LossPoint], val_baseline: Option<f32>, path: &Path) -> Result<()> {
     crate::plot::register_font()?;
     let (w, h) = (900u32, 540u32);
     let train: Vec<(f64, f64)> = history
@@ -230,7 +333,11 @@ pub fn loss_plot(history: &[LossPoint], path: &Path) -> Result<()> {
                 .map(|v| (p.step as f64, v as f64))
         })
         .collect();
-    let all = train.iter().chain(&val);
+    let baseline = val_baseline
+        .map(f64::from)
+        .filter(|v| *v > 0.0 && v.is_finite());
+    let base_pts: Vec<(f64, f64)> = baseline.map(|b| (0.0, b)).into_iter().collect();
+    let all = train.iter().chain(&val).chain(&base_pts);
     let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
     for &(_, y) in all {
         y0 = y0.min(y);
@@ -265,6 +372,7 @@ pub fn loss_plot(history: &[LossPoint], path: &Path) -> Result<()> {
             .x_desc("step")
             .y_desc("L1")
             .label_style((crate::plot::FONT, 14))
+            .x_label_formatter(&|x| format!("{x:.0}"))
             .y_label_formatter(&|y| format!("{y:.3}"))
             .draw()
             .map_err(|x| e(&x))?;
@@ -285,6 +393,19 @@ pub fn loss_plot(history: &[LossPoint], path: &Path) -> Result<()> {
                         .map(|&(x, y)| Circle::new((x, y), 3, RED.filled())),
                 )
                 .map_err(|x| e(&x))?;
+        }
+        if let Some(b) = baseline {
+            let grey = RGBColor(120, 120, 120);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(0.0, b), (x1, b)],
+                    8,
+                    5,
+                    grey.stroke_width(2),
+                ))
+                .map_err(|x| e(&x))?
+                .label("validation, predicting the mean")
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey));
         }
         chart
             .configure_series_labels()

@@ -1,0 +1,847 @@
+//! The real-rig commands (also runnable on the built-in fakes with `[fake]` in the rig file):
+//! `record`, `deploy`, `teleop leader`, `sense --live`, `grasp --config` and `bench sense-live`.
+
+use std::collections::BTreeMap;
+use std::io::BufRead as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{channel, Sender};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use fingereye_control::{DeviceError, Hand};
+use fingereye_data::Dataset;
+use fingereye_hw::dxl::fake::FakeBus;
+use fingereye_hw::dxl::leap::{LeapConfig, LeapHand};
+use fingereye_hw::fake_rig::FakeRigOptions;
+use fingereye_hw::record::{
+    dataset_spec, Action, ActionSource, ControlLoop, FollowerArm, LoopCommand, LoopDevices,
+    LoopSummary, Observation, TeleopActions,
+};
+use fingereye_hw::rig::{RigConfig, RigStreams};
+use fingereye_hw::service::{ModuleStats, SensingService};
+use fingereye_hw::teleop::{LeaderClient, LeaderDevices, LeaderServer, TeleopConfig};
+use fingereye_hw::xarm::client::Mode;
+use fingereye_hw::xarm::XArm;
+
+/// Arguments of `fingereye record`.
+#[derive(Debug, clap::Args)]
+pub struct RecordArgs {
+    /// Rig configuration TOML (cameras, modules, hand, arm, teleop link, loop); `[fake]` runs on fakes.
+    #[arg(long, value_name = "RIG.toml")]
+    pub config: PathBuf,
+    /// Task name stored in the dataset (e.g. `coin`).
+    #[arg(long)]
+    pub task: String,
+    /// The dataset folder (created, or appended to when it exists).
+    #[arg(long, value_name = "DATASET")]
+    pub out: PathBuf,
+    /// Record this many episodes automatically (each `--episode-s` long) instead of reading keys.
+    #[arg(long)]
+    pub episodes: Option<u32>,
+    /// Length of each automatic episode, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub episode_s: f64,
+    /// Print the loop summary as JSON on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fingereye deploy`.
+#[derive(Debug, clap::Args)]
+pub struct DeployArgs {
+    /// The trained policy (a run folder or one of its checkpoints).
+    #[arg(long, value_name = "RUN")]
+    pub checkpoint: PathBuf,
+    /// Rig configuration TOML.
+    #[arg(long, value_name = "RIG.toml")]
+    pub config: PathBuf,
+    /// Run for this long, s (otherwise until `q` + Enter).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// Also record the rollout into this dataset.
+    #[arg(long, value_name = "DATASET")]
+    pub record: Option<PathBuf>,
+    /// The backbone the policy's summaries came from (default: the built-in EfficientNet-Lite0).
+    #[arg(long, value_name = "MODEL.onnx")]
+    pub backbone: Option<PathBuf>,
+}
+
+/// Arguments of `fingereye teleop`.
+#[derive(Debug, clap::Args)]
+pub struct TeleopArgs {
+    /// Which side.
+    #[command(subcommand)]
+    pub role: TeleopRole,
+}
+
+/// The teleoperation roles.
+#[derive(Debug, clap::Subcommand)]
+pub enum TeleopRole {
+    /// Serve the leader hand (and arm) over the authors' ZeroMQ protocol.
+    Leader(TeleopLeaderArgs),
+}
+
+/// Arguments of `fingereye teleop leader`.
+#[derive(Debug, clap::Args)]
+pub struct TeleopLeaderArgs {
+    /// Rig configuration TOML (its `[leader]` and `[teleop]`).
+    #[arg(long, value_name = "RIG.toml")]
+    pub config: PathBuf,
+    /// Endpoint to bind (default: the config's, which is loopback unless set; `tcp://*:5557` serves
+    /// the network like the authors' leader).
+    #[arg(long)]
+    pub bind: Option<String>,
+    /// Serve for this long, s (otherwise until killed).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+}
+
+/// Arguments of `fingereye bench sense-live`.
+#[derive(Debug, clap::Args)]
+pub struct BenchSenseLiveArgs {
+    /// FingerEye modules (fake stereo cameras replaying rendered plates).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=4))]
+    pub modules: u32,
+    /// Camera rate, Hz.
+    #[arg(long, default_value_t = 25.0)]
+    pub fps: f64,
+    /// Measured time, s (after the tare).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Print the figures as JSON on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn load_rig(path: &Path) -> Result<RigConfig> {
+    RigConfig::load(path).map_err(anyhow::Error::from)
+}
+
+/// Waits until every module of `sensing` reports a tared, valid pose (or `timeout` passes).
+fn wait_for_tare(sensing: &SensingService, timeout: Duration) -> Result<()> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        let n = sensing.module_names().len();
+        if (0..n).all(|i| sensing.reading(i).is_some_and(|r| r.tared)) {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let missing: Vec<String> = sensing
+        .module_names()
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !sensing.reading(*i).is_some_and(|r| r.tared))
+        .map(|(i, m)| {
+            format!(
+                "{m} ({})",
+                sensing
+                    .last_error(i)
+                    .unwrap_or_else(|| "no valid pose yet".into())
+            )
+        })
+        .collect();
+    bail!(
+        "no tare within {:.0} s for module(s): {}; keep the plates free of contact and check the cameras",
+        timeout.as_secs_f64(),
+        missing.join(", ")
+    )
+}
+
+/// The follower devices of a rig: the fake's or the configured real ones.
+struct Follower {
+    hand: Box<dyn Hand + Send>,
+    arm: Option<XArm>,
+}
+
+fn follower(cfg: &RigConfig, streams: &RigStreams) -> Result<Follower> {
+    if let Some(f) = &streams.fake {
+        return Ok(Follower {
+            hand: Box::new(f.follower_hand()?),
+            arm: f.follower_arm()?,
+        });
+    }
+    let mut hand = LeapHand::open(cfg.leap.clone()).context("opening the follower LEAP Hand")?;
+    hand.initialize()
+        .context("initialising the follower LEAP Hand")?;
+    let arm = match &cfg.xarm {
+        Some(x) => {
+            let mut arm = XArm::connect(x.clone()).context("connecting to the follower xArm")?;
+            arm.prepare(Mode::Servo)
+                .context("putting the follower xArm in joint servo mode")?;
+            Some(arm)
+        }
+        None => None,
+    };
+    Ok(Follower {
+        hand: Box::new(hand),
+        arm,
+    })
+}
+
+/// Moves a fake leader hand in a slow cycle, as an operator would (fake rigs only).
+fn fake_operator(bus: FakeBus, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let cfg = LeapConfig::default();
+        let t0 = Instant::now();
+        while !stop.load(Ordering::Relaxed) {
+            let t = t0.elapsed().as_secs_f64();
+            let mut q = [0.0; 16];
+            q[1] = 0.5 + 0.3 * (0.8 * t).sin();
+            q[2] = 0.2 + 0.1 * (0.8 * t).cos();
+            q[12] = 1.0 + 0.2 * (0.5 * t).sin();
+            q[13] = 0.1;
+            {
+                let mut st = bus.state();
+                for (id, &qi) in q.iter().enumerate() {
+                    st.set_present_ticks(id as u8, cfg.to_ticks(qi));
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    })
+}
+
+/// Reads episode keys from stdin: `s` start, `w` save, `d` discard, `q` quit.
+fn key_commands(tx: Sender<LoopCommand>) {
+    std::thread::spawn(move || {
+        let stdin = std::io::stdin();
+        for line in stdin.lock().lines() {
+            let Ok(line) = line else { break };
+            let cmd = match line.trim() {
+                "s" | "start" => LoopCommand::Start,
+                "w" | "save" => LoopCommand::Save,
+                "d" | "discard" => LoopCommand::Discard,
+                "q" | "quit" => LoopCommand::Stop,
+                "" => continue,
+                other => {
+                    eprintln!("unknown key {other:?}: s start, w save, d discard, q quit");
+                    continue;
+                }
+            };
+            if tx.send(cmd).is_err() {
+                return;
+            }
+        }
+        // End of input: stop, so a piped session ends cleanly.
+        let _ = tx.send(LoopCommand::Stop);
+    });
+}
+
+/// Sends `n` automatic episodes of `episode_s` each, then Stop.
+fn auto_commands(tx: Sender<LoopCommand>, n: u32, episode_s: f64) {
+    std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(300));
+        for _ in 0..n {
+            if tx.send(LoopCommand::Start).is_err() {
+                return;
+            }
+            std::thread::sleep(Duration::from_secs_f64(episode_s));
+            if tx.send(LoopCommand::Save).is_err() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        let _ = tx.send(LoopCommand::Stop);
+    });
+}
+
+fn print_loop_summary(s: &LoopSummary) -> Result<()> {
+    outln!(
+        "loop: {} ticks, {} steps recorded, rejected: {} stale camera, {} skew, {} no action; {} overruns",
+        s.ticks,
+        s.recorded,
+        s.rejected_stale_camera,
+        s.rejected_skew,
+        s.rejected_no_action,
+        s.overruns
+    );
+    outln!(
+        "jitter (tick lateness): median {:.2} ms, p99 {:.2} ms, max {:.2} ms; skew (oldest stream at the tick): median {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        s.jitter.median_s * 1e3,
+        s.jitter.p99_s * 1e3,
+        s.jitter.max_s * 1e3,
+        s.skew.median_s * 1e3,
+        s.skew.p99_s * 1e3,
+        s.skew.max_s * 1e3
+    );
+    for e in &s.episodes {
+        outln!(
+            "episode {}: {} frames, {} drop events ({} frames), max interval {:.0} ms",
+            e.index,
+            e.end - e.start,
+            e.drop_events,
+            e.dropped_frames,
+            e.max_interval_ns as f64 * 1e-6
+        );
+    }
+    if s.discarded > 0 {
+        outln!("{} episode(s) discarded", s.discarded);
+    }
+    Ok(())
+}
+
+fn print_sensing_stats(stats: &[ModuleStats]) -> Result<()> {
+    for m in stats {
+        outln!(
+            "module {}: {} frames ({} valid, {} dropped by the camera); capture-to-reading latency median {:.1} ms, p99 {:.1} ms; pipeline median {:.1} ms, p99 {:.1} ms",
+            m.name,
+            m.frames,
+            m.valid,
+            m.camera_dropped,
+            m.latency_median_s * 1e3,
+            m.latency_p99_s * 1e3,
+            m.processing_median_s * 1e3,
+            m.processing_p99_s * 1e3
+        );
+    }
+    Ok(())
+}
+
+/// Opens `path` for appending when it exists, or creates it with `spec`.
+fn open_or_create(path: &Path, spec: &fingereye_data::DatasetSpec) -> Result<Dataset> {
+    if path.exists() {
+        let ds = Dataset::open(path).with_context(|| format!("opening {}", path.display()))?;
+        if ds.spec().arrays != spec.arrays || ds.spec().cameras != spec.cameras {
+            bail!(
+                "{} was recorded with another rig layout (cameras or arrays differ); record into a new folder",
+                path.display()
+            );
+        }
+        Ok(ds)
+    } else {
+        Dataset::create(path, spec).with_context(|| format!("creating {}", path.display()))
+    }
+}
+
+/// Runs the shared loop on a rig with `actions`; records into `out` when given.
+fn run_loop(
+    cfg: &RigConfig,
+    streams: &RigStreams,
+    task: &str,
+    out: Option<&Path>,
+    actions: &mut dyn ActionSource,
+    commands: std::sync::mpsc::Receiver<LoopCommand>,
+    max_ticks: Option<u64>,
+) -> Result<LoopSummary> {
+    let sensing = streams.sensing();
+    if let Some(s) = sensing {
+        outln!(
+            "waiting for the tare of {} module(s)…",
+            s.module_names().len()
+        );
+        wait_for_tare(s, Duration::from_secs(30))?;
+    }
+    let Follower { mut hand, mut arm } = follower(cfg, streams)?;
+    let modules = streams.module_names();
+    let with_arm = arm.is_some();
+    let mut ds = match out {
+        Some(p) => {
+            let spec = dataset_spec(task, &cfg.record, &streams.feeds, &modules, with_arm)?;
+            Some(open_or_create(p, &spec)?)
+        }
+        None => None,
+    };
+    let feeds = streams.feeds.clone();
+    let mut lp = ControlLoop::new(
+        cfg.record.clone(),
+        LoopDevices {
+            feeds,
+            sensing,
+            hand: hand.as_mut(),
+            arm: arm.as_mut().map(|a| a as &mut dyn FollowerArm),
+        },
+    )?;
+    let summary = lp.run(ds.as_mut(), actions, &commands, max_ticks)?;
+    Ok(summary)
+}
+
+/// `fingereye record`.
+pub fn record(args: &RecordArgs) -> Result<ExitCode> {
+    let cfg = load_rig(&args.config)?;
+    anyhow::ensure!(
+        args.episode_s > 0.0 && args.episode_s.is_finite(),
+        "--episode-s must be positive"
+    );
+    let streams = RigStreams::start(&cfg)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let operator = streams
+        .fake
+        .as_ref()
+        .map(|f| fake_operator(f.leader_bus.clone(), stop.clone()));
+    let mut actions = match &streams.fake {
+        Some(f) => f.teleop_actions()?,
+        None => TeleopActions {
+            client: LeaderClient::connect(&zmq::Context::new(), cfg.teleop.clone())?,
+            with_arm: cfg.xarm.is_some() && cfg.leader.xarm.is_some(),
+        },
+    };
+    let (tx, rx) = channel();
+    match args.episodes {
+        Some(n) => auto_commands(tx, n, args.episode_s),
+        None => {
+            outln!("keys (then Enter): s start an episode, w save it, d discard it, q quit");
+            key_commands(tx);
+        }
+    }
+    let summary = run_loop(
+        &cfg,
+        &streams,
+        &args.task,
+        Some(&args.out),
+        &mut actions,
+        rx,
+        None,
+    );
+    stop.store(true, Ordering::Relaxed);
+    if let Some(t) = operator {
+        let _ = t.join();
+    }
+    let summary = summary?;
+    print_loop_summary(&summary)?;
+    if let Some(s) = streams.sensing() {
+        print_sensing_stats(&s.stats())?;
+    }
+    outln!("dataset: {}", args.out.display());
+    if args.json {
+        outln!("{}", serde_json::to_string(&summary)?);
+    }
+    if let Some(why) = &summary.ended_by {
+        eprintln!("error: recording stopped: {why} (the open episode was saved)");
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A trained policy as the loop's action source: backbone summaries of the recorded images and the
+/// vector observations by the keys it was trained on.
+struct PolicyActions {
+    runtime: fingereye_policy::runtime::PolicyRuntime,
+    backbone: fingereye_backbone::OnnxBackbone,
+    keys: Vec<String>,
+    /// Actions still queued in the runtime (the receding horizon): while some are, the observation
+    /// is not needed and its backbone summaries are not computed.
+    queued: usize,
+    last: BTreeMap<String, Vec<f32>>,
+}
+
+impl ActionSource for PolicyActions {
+    fn act(&mut self, obs: &Observation<'_>) -> std::result::Result<Action, DeviceError> {
+        if self.queued > 0 {
+            self.queued -= 1;
+            let a = self.runtime.act(&self.last)?;
+            return split_action(&a);
+        }
+        let mut map = BTreeMap::new();
+        for key in &self.keys {
+            let value = if let Some(cam) = key
+                .strip_prefix("obs/")
+                .and_then(|k| k.strip_suffix("/summary"))
+            {
+                let sample = obs.camera(cam).ok_or_else(|| {
+                    format!("the policy needs camera {cam:?}, which this rig does not record")
+                })?;
+                let img = fingereye_backbone::RgbImage::new(
+                    sample.image.width(),
+                    sample.image.height(),
+                    sample.image.as_raw(),
+                );
+                let input = self.backbone.preprocess(0, &img)?;
+                self.backbone.run_preprocessed(&input)?
+            } else {
+                obs.vector(key).ok_or_else(|| {
+                    format!("the policy needs {key:?}, which this rig does not provide")
+                })?
+            };
+            map.insert(key.clone(), value);
+        }
+        let a = self.runtime.act(&map)?;
+        self.queued = self.runtime.config().model.n_action_steps.saturating_sub(1);
+        self.last = map;
+        split_action(&a)
+    }
+
+    fn reset(&mut self) {
+        self.runtime.reset();
+        self.queued = 0;
+    }
+}
+
+/// A policy's action vector as hand (16) or arm + hand (7 + 16) targets.
+fn split_action(a: &[f32]) -> std::result::Result<Action, DeviceError> {
+    {
+        let to64 = |s: &[f32]| s.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+        let mut hand = [0.0; 16];
+        match a.len() {
+            16 => {
+                hand.copy_from_slice(&to64(a));
+                Ok(Action { hand, arm: None })
+            }
+            23 => {
+                let mut arm = [0.0; 7];
+                arm.copy_from_slice(&to64(&a[..7]));
+                hand.copy_from_slice(&to64(&a[7..]));
+                Ok(Action {
+                    hand,
+                    arm: Some(arm),
+                })
+            }
+            n => Err(format!(
+                "the policy outputs {n} action values; a rig takes 16 (hand) or 23 (arm + hand)"
+            )
+            .into()),
+        }
+    }
+}
+
+/// `fingereye deploy`.
+pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
+    use fingereye_policy::burn::tensor::Device;
+    let cfg = load_rig(&args.config)?;
+    let device = Device::flex();
+    let (model, meta) = fingereye_policy::train::load_eval_model(&args.checkpoint, &device)
+        .with_context(|| format!("loading the policy {}", args.checkpoint.display()))?;
+    let backbone = match &args.backbone {
+        Some(p) => fingereye_backbone::OnnxBackbone::open(p)?,
+        None => fingereye_backbone::OnnxBackbone::default_model()?,
+    };
+    let sha = fingereye_backbone::file_sha256(backbone.model_path())?;
+    for (key, want) in &meta.backbone_sha256 {
+        if *want != sha {
+            bail!(
+                "the policy's {key} summaries came from a backbone with sha256 {want}, not {} ({sha}); pass --backbone",
+                backbone.model_path().display()
+            );
+        }
+    }
+    let keys = meta.config.obs_keys();
+    let runtime = fingereye_policy::runtime::PolicyRuntime::new(
+        model,
+        meta.config,
+        meta.normalizers,
+        &device,
+    );
+    let mut actions = PolicyActions {
+        runtime,
+        backbone,
+        keys,
+        queued: 0,
+        last: BTreeMap::new(),
+    };
+    let streams = RigStreams::start(&cfg)?;
+    let (tx, rx) = channel();
+    let max_ticks = args.seconds.map(|s| (s * cfg.record.rate_hz).ceil() as u64);
+    if args.record.is_some() {
+        let _ = tx.send(LoopCommand::Start);
+    }
+    if args.seconds.is_none() {
+        outln!("q + Enter stops the policy");
+        key_commands(tx);
+    } else {
+        // No keys: the loop runs to its tick limit (a closed command channel is not a stop).
+        drop(tx);
+    }
+    let summary = run_loop(
+        &cfg,
+        &streams,
+        "deploy",
+        args.record.as_deref(),
+        &mut actions,
+        rx,
+        max_ticks,
+    )?;
+    print_loop_summary(&summary)?;
+    let lat = actions.runtime.latency();
+    outln!(
+        "policy: {} predictions, median {:.1} ms, p90 {:.1} ms",
+        lat.count,
+        lat.median_s * 1e3,
+        lat.p90_s * 1e3
+    );
+    if let Some(why) = &summary.ended_by {
+        eprintln!("error: deployment stopped: {why}");
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `fingereye teleop leader`.
+pub fn teleop(args: &TeleopArgs) -> Result<ExitCode> {
+    let TeleopRole::Leader(args) = &args.role;
+    let cfg = load_rig(&args.config)?;
+    let mut tcfg: TeleopConfig = cfg.teleop.clone();
+    tcfg.endpoint = args
+        .bind
+        .clone()
+        .unwrap_or_else(|| "tcp://127.0.0.1:5557".into());
+    let stop = Arc::new(AtomicBool::new(false));
+    let (devices, operator) = if cfg.fake.is_some() {
+        let bus = FakeBus::leap();
+        let mut hand = LeapHand::new(
+            bus.clone(),
+            LeapConfig {
+                timeout_ms: 5,
+                ..LeapConfig::default()
+            },
+        )?;
+        hand.set_torque(false)?;
+        let op = fake_operator(bus, stop.clone());
+        (
+            LeaderDevices {
+                hand: Box::new(hand),
+                arm: None,
+                on_init: None,
+            },
+            Some(op),
+        )
+    } else {
+        let mut hand =
+            LeapHand::open(cfg.leader.leap.clone()).context("opening the leader LEAP Hand")?;
+        // A passive leader: torque off so the operator moves it freely.
+        hand.set_torque(false)
+            .context("turning the leader hand's torque off")?;
+        let arm: Option<Box<dyn fingereye_hw::teleop::JointSource>> = match &cfg.leader.xarm {
+            Some(x) => {
+                let mut arm = XArm::connect(x.clone()).context("connecting to the leader xArm")?;
+                arm.prepare(Mode::Position)
+                    .context("preparing the leader xArm")?;
+                Some(Box::new(arm))
+            }
+            None => None,
+        };
+        (
+            LeaderDevices {
+                hand: Box::new(hand),
+                arm,
+                on_init: None,
+            },
+            None,
+        )
+    };
+    let ctx = zmq::Context::new();
+    let mut server = LeaderServer::bind(&ctx, tcfg, devices)?;
+    outln!("leader serving on {}", server.endpoint());
+    let t0 = Instant::now();
+    while args.seconds.is_none_or(|s| t0.elapsed().as_secs_f64() < s) {
+        server.serve_once()?;
+    }
+    stop.store(true, Ordering::Relaxed);
+    if let Some(t) = operator {
+        let _ = t.join();
+    }
+    let s = server.stats();
+    outln!(
+        "answered {} request(s), refused {} invalid, {} device error(s)",
+        s.answered,
+        s.refused,
+        s.device_errors
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `fingereye sense --live`: a status line per module twice a second.
+pub fn sense_live(config: &Path, seconds: Option<f64>) -> Result<ExitCode> {
+    let cfg = load_rig(config)?;
+    let streams = RigStreams::start(&cfg)?;
+    let sensing = streams
+        .sensing()
+        .context("the rig has no FingerEye modules")?;
+    let t0 = Instant::now();
+    while seconds.is_none_or(|s| t0.elapsed().as_secs_f64() < s) {
+        std::thread::sleep(Duration::from_millis(500));
+        for (i, name) in sensing.module_names().iter().enumerate() {
+            match sensing.reading(i) {
+                Some(r) => {
+                    let dl = r.delta_l.map_or("ΔL —".to_string(), |d| {
+                        format!(
+                            "ΔL [{:+.1} {:+.1} {:+.1}] µm [{:+.2} {:+.2} {:+.2}] mrad",
+                            d[0] * 1e6,
+                            d[1] * 1e6,
+                            d[2] * 1e6,
+                            d[3] * 1e3,
+                            d[4] * 1e3,
+                            d[5] * 1e3
+                        )
+                    });
+                    let w = r.wrench.map_or(String::new(), |w| {
+                        format!(
+                            " F [{:+.0} {:+.0} {:+.0}] mN",
+                            w[0] * 1e3,
+                            w[1] * 1e3,
+                            w[2] * 1e3
+                        )
+                    });
+                    outln!(
+                        "{name}: frame {} {} {} tags {} {dl}{w} latency {:.1} ms",
+                        r.seq,
+                        if r.valid { "valid" } else { "INVALID" },
+                        if r.tared { "" } else { "(taring)" },
+                        r.tags_used,
+                        r.latency_ns() as f64 * 1e-6
+                    );
+                }
+                None => outln!(
+                    "{name}: no frame yet{}",
+                    sensing
+                        .last_error(i)
+                        .map(|e| format!(" ({e})"))
+                        .unwrap_or_default()
+                ),
+            }
+        }
+    }
+    print_sensing_stats(&sensing.stats())?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `fingereye bench sense-live`: per-module latency of the live sensing service with fake modules.
+pub fn bench_sense_live(args: &BenchSenseLiveArgs) -> Result<ExitCode> {
+    anyhow::ensure!(
+        args.fps > 0.0 && args.fps <= 120.0 && args.seconds > 0.0,
+        "--fps must be in (0, 120] and --seconds positive"
+    );
+    let mut opts = FakeRigOptions {
+        fps: args.fps,
+        ..FakeRigOptions::default()
+    };
+    let extra = ["middle", "ring"];
+    while opts.modules.len() < args.modules as usize {
+        let name = extra[opts.modules.len() - 2];
+        opts.modules.push((name.into(), opts.modules[1].1.clone()));
+    }
+    opts.modules.truncate(args.modules as usize);
+    outln!(
+        "{} fake FingerEye module(s) at {} fps (rendered 640×480 tip eyes, MJPEG), one sensing thread each, on {} core(s)",
+        opts.modules.len(),
+        args.fps,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    let rig = fingereye_hw::fake_rig::FakeRig::start(&opts)?;
+    let sensing = rig.sensing().context("sensing")?;
+    wait_for_tare(sensing, Duration::from_secs(60))?;
+    // Latency quantiles cover every frame since start (tare included); the frame rate is counted
+    // over the measured window only.
+    let before = sensing.stats();
+    std::thread::sleep(Duration::from_secs_f64(args.seconds));
+    let (_, stats) = rig.shutdown();
+    print_sensing_stats(&stats)?;
+    for (m, b) in stats.iter().zip(&before) {
+        let got = m.frames - b.frames;
+        outln!(
+            "module {}: {got} frames in {:.0} s ({:.1} fps of {:.0})",
+            m.name,
+            args.seconds,
+            got as f64 / args.seconds,
+            args.fps
+        );
+    }
+    if args.json {
+        let v = serde_json::json!({
+            "modules": stats.iter().map(|m| serde_json::json!({
+                "name": m.name, "frames": m.frames, "valid": m.valid,
+                "latency_median_s": m.latency_median_s, "latency_p99_s": m.latency_p99_s,
+                "processing_median_s": m.processing_median_s, "processing_p99_s": m.processing_p99_s,
+            })).collect::<Vec<_>>(),
+            "fps": args.fps,
+        });
+        outln!("{v}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `fingereye grasp --config RIG.toml`: the delicate-grasp controller on the rig's hand, arm and
+/// FingerEye modules.
+pub fn grasp_on_rig(
+    config: &Path,
+    preset: &fingereye_sense::ObjectPreset,
+    policy: fingereye_control::StopPolicy,
+) -> Result<fingereye_control::GraspReport> {
+    use fingereye_control::{DelicateGrasp, DelicateGraspConfig, MonotonicClock};
+    let cfg = load_rig(config)?;
+    let streams = RigStreams::start(&cfg)?;
+    let sensing = streams
+        .sensing()
+        .context("the rig has no FingerEye modules")?;
+    wait_for_tare(sensing, Duration::from_secs(30))?;
+    let Follower { mut hand, arm } = follower(&cfg, &streams)?;
+    let mut arm = arm.context("the delicate grasp lifts with the arm: the rig needs an [xarm]")?;
+    arm.prepare(Mode::CartesianVelocity)
+        .context("putting the xArm in Cartesian velocity mode")?;
+    let names = sensing.module_names().to_vec();
+    let mut fingers = fingereye_control::leap_fingers();
+    for f in &mut fingers {
+        f.module = names.iter().position(|n| *n == f.name);
+    }
+    anyhow::ensure!(
+        fingers.iter().any(|f| f.module.is_some()),
+        "none of the rig's modules ({}) is on a LEAP finger (thumb, index, middle, ring)",
+        names.join(", ")
+    );
+    let grasp_cfg = DelicateGraspConfig::new(
+        fingereye_sim::grasp::AUTHORS_INITIAL.to_vec(),
+        fingereye_sim::grasp::AUTHORS_TARGET.to_vec(),
+        fingers,
+        policy,
+        preset,
+    );
+    let controller = DelicateGrasp::new(grasp_cfg).context("setting up the grasp")?;
+    move_hand_to(hand.as_mut(), &fingereye_sim::grasp::AUTHORS_INITIAL, 2.0)
+        .context("moving the hand to the grasp's initial pose")?;
+    let mut stream = SensingStream(sensing);
+    let mut clock = MonotonicClock::new();
+    controller
+        .run(hand.as_mut(), &mut arm, &mut stream, &mut clock)
+        .context("running the delicate grasp on the rig")
+}
+
+/// Moves the hand to `target` along a straight joint-space line over `duration_s` (50 Hz commands),
+/// so a real hand never jumps.
+fn move_hand_to(hand: &mut dyn Hand, target: &[f64], duration_s: f64) -> Result<()> {
+    let mut q0 = vec![0.0; hand.joint_count()];
+    hand.read_positions(&mut q0)
+        .map_err(|e| anyhow::anyhow!("reading the hand: {e}"))?;
+    anyhow::ensure!(
+        q0.len() == target.len(),
+        "the hand has {} joints, the pose {}",
+        q0.len(),
+        target.len()
+    );
+    let steps = (duration_s * 50.0).ceil().max(1.0) as usize;
+    let mut q = q0.clone();
+    for k in 1..=steps {
+        let s = k as f64 / steps as f64;
+        for ((qi, a), b) in q.iter_mut().zip(&q0).zip(target) {
+            *qi = a + s * (b - a);
+        }
+        hand.command_positions(&q)
+            .map_err(|e| anyhow::anyhow!("commanding the hand: {e}"))?;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(())
+}
+
+/// The sensing service as the controller's plate stream (by reference).
+struct SensingStream<'a>(&'a SensingService);
+
+impl fingereye_control::PlateStream for SensingStream<'_> {
+    fn module_count(&self) -> usize {
+        self.0.module_names().len()
+    }
+
+    fn latest(
+        &mut self,
+        module: usize,
+    ) -> std::result::Result<Option<fingereye_control::PlateReading>, DeviceError> {
+        Ok(self
+            .0
+            .reading(module)
+            .map(|r| fingereye_control::PlateReading {
+                seq: r.seq,
+                timestamp_ns: r.capture_ns,
+                press_depth_m: r.delta_l.map(|d| -d[2]),
+            }))
+    }
+}

@@ -1,0 +1,157 @@
+//! The real-rig commands through the binary on the built-in fake rig (`[fake]` in the rig file):
+//! `record` two episodes → `dataset validate` → `cache` → `train --preset quick` → `deploy` with the
+//! recorded rollout validated; `teleop leader` answering the authors' request; `sense --live`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+fn fake_rig() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fingereye-hw/presets/rig-fake.toml")
+}
+
+fn run(args: &[&str]) -> Output {
+    let o = Command::new(env!("CARGO_BIN_EXE_fingereye"))
+        .args(args)
+        .output()
+        .expect("the fingereye binary runs");
+    assert!(
+        o.status.success(),
+        "fingereye {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fingereye-hwcli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+#[test]
+fn record_train_and_deploy_on_the_fake_rig() {
+    let dir = temp_dir("pipeline");
+    let rig = fake_rig();
+    let rig = rig.to_str().expect("utf-8 path");
+    let ds = dir.join("rec.zarr");
+    let ds_s = ds.to_str().expect("utf-8");
+    let o = run(&[
+        "record",
+        "--config",
+        rig,
+        "--task",
+        "coin",
+        "--out",
+        ds_s,
+        "--episodes",
+        "2",
+        "--episode-s",
+        "2",
+        "--json",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    let summary: serde_json::Value =
+        serde_json::from_str(text.lines().last().unwrap_or_default()).expect("JSON summary");
+    assert_eq!(
+        summary["episodes"].as_array().map(Vec::len),
+        Some(2),
+        "{text}"
+    );
+    assert!(summary["jitter"]["n"].as_u64().unwrap_or(0) > 0);
+    assert!(summary["ended_by"].is_null());
+    let report = fingereye_data::validate(&ds);
+    assert!(report.problems.is_empty(), "{:?}", report.problems);
+    assert_eq!(report.episodes, 2);
+    assert!(report.frames >= 20, "{} frames", report.frames);
+    let v = run(&["dataset", "validate", ds_s]);
+    assert!(String::from_utf8_lossy(&v.stdout).contains("valid"));
+
+    run(&["cache", "--dataset", ds_s]);
+    let runp = dir.join("run");
+    let run_s = runp.to_str().expect("utf-8");
+    run(&[
+        "train",
+        "--preset",
+        "quick",
+        "--dataset",
+        ds_s,
+        "--out",
+        run_s,
+        "--steps",
+        "10",
+    ]);
+    let rollout = dir.join("rollout.zarr");
+    let o = run(&[
+        "deploy",
+        "--checkpoint",
+        run_s,
+        "--config",
+        rig,
+        "--seconds",
+        "2",
+        "--record",
+        rollout.to_str().expect("utf-8"),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("predictions"), "{text}");
+    let report = fingereye_data::validate(&rollout);
+    assert!(report.problems.is_empty(), "{:?}", report.problems);
+    assert_eq!(report.episodes, 1);
+    assert!(report.frames >= 5, "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn teleop_leader_answers_the_authors_request_and_live_sensing_reports() {
+    // A free port: bind, read it, release.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("free port");
+    let endpoint = format!("tcp://127.0.0.1:{port}");
+    let rig = fake_rig();
+    let mut leader = Command::new(env!("CARGO_BIN_EXE_fingereye"))
+        .args([
+            "teleop",
+            "leader",
+            "--config",
+            rig.to_str().expect("utf-8"),
+            "--bind",
+            &endpoint,
+            "--seconds",
+            "6",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("leader starts");
+    let ctx = zmq::Context::new();
+    let req = ctx.socket(zmq::REQ).expect("socket");
+    req.set_rcvtimeo(5000).expect("timeout");
+    req.connect(&endpoint).expect("connect");
+    std::thread::sleep(Duration::from_millis(300));
+    req.send(r#"{"command": "get_leap_joint_values"}"#, 0)
+        .expect("send");
+    let reply = req.recv_string(0).expect("reply").expect("utf-8");
+    let v: serde_json::Value = serde_json::from_str(&reply).expect("JSON");
+    assert_eq!(v["angles"].as_array().map(Vec::len), Some(16), "{reply}");
+    let status = leader.wait().expect("leader exits");
+    assert!(status.success());
+
+    let o = run(&[
+        "sense",
+        "--live",
+        "--config",
+        rig.to_str().expect("utf-8"),
+        "--seconds",
+        "2",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("index: frame") && text.contains("thumb: frame"),
+        "{text}"
+    );
+    assert!(text.contains("latency median"), "{text}");
+}
