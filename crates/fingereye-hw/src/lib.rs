@@ -1,16 +1,27 @@
-//! Real-hardware drivers for fingereye, each with a faithful fake used by the tests:
+//! Real-hardware drivers and the rig-level loops for fingereye, each with a faithful fake used by
+//! the tests:
 //!
+//! - [`camera`]: UVC capture through V4L2 (MJPEG decoded with zune-jpeg), devices found by USB port
+//!   path or serial, a supervised capture thread per device that reports, retries and rejoins an
+//!   unplugged camera and lists the frames it never delivered; FingerEye stereo splitting; a fake
+//!   camera replaying MJPEG with injectable drops and unplugs.
 //! - [`xarm`]: a UFACTORY xArm7 client written over `std::net::TcpStream` (the private Modbus-TCP
 //!   framing on port 502 and the real-time report streams), with a safety layer (joint/Cartesian
 //!   speed limits, joint limits, a workspace box; any controller error or warning stops the arm) and
 //!   [`xarm::fake::FakeXArm`], a loopback controller speaking the same framing.
-//! - [`dxl`]: Dynamixel Protocol 2.0 (packets, CRC, byte stuffing, ping/read/write/sync read/sync
-//!   write) over a small [`dxl::Bus`] trait, the LEAP Hand driver [`dxl::leap::LeapHand`] on top of
-//!   it, and [`dxl::fake::FakeBus`], 16 emulated servos with injectable faults.
+//! - [`dxl`]: Dynamixel Protocol 2.0: our packet layer (the fakes' side and the parser fuzz tests),
+//!   the `dynamixel2` client for the real rig ([`dxl::Dynamixel2Client`]), the LEAP Hand driver
+//!   [`dxl::leap::LeapHand`] over either, and emulated servos in process ([`dxl::fake::FakeBus`]) or
+//!   on a pseudo-terminal ([`dxl::pty::PtyFakeBus`]) with injectable faults.
+//! - [`teleop`]: the authors' ZeroMQ leader–follower protocol, both ends, validated.
+//! - [`service`]: the live sensing service (one pipeline thread per module).
+//! - [`record`]: the deadline-scheduled 10 Hz loop shared by recording and deployment.
+//! - [`rig`]: the rig file (`RIG.toml`) and [`fake_rig`], the whole rig made of fakes.
 //!
-//! Both implement the control crate's traits: [`fingereye_control::Hand`] for the LEAP Hand and
-//! [`fingereye_control::Arm`] for the xArm. SI units inside (rad, m, m/s, A); the xArm's wire
-//! millimetres and the servos' ticks are converted at the protocol edge.
+//! The drivers implement the control crate's traits: [`fingereye_control::Hand`] for the LEAP Hand
+//! and [`fingereye_control::Arm`] for the xArm. SI units inside (rad, m, m/s, A); the xArm's wire
+//! millimetres and the servos' ticks are converted at the protocol edge. Every stream is stamped on
+//! `CLOCK_MONOTONIC` ([`time`]).
 
 pub mod camera;
 pub mod dxl;

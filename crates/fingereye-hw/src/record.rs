@@ -20,7 +20,7 @@ use std::time::Duration;
 use fingereye_control::{DeviceError, Hand};
 use fingereye_data::{
     ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, EpisodeMeta,
-    Frame as DataFrame, Intrinsics,
+    Frame as DataFrame, Intrinsics, Values,
 };
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
@@ -574,6 +574,51 @@ pub struct ControlLoop<'a> {
     jitter: Vec<i64>,
     skew: Vec<i64>,
     action_failures: u32,
+    frame: DataFrame,
+    keys: FrameKeys,
+}
+
+/// The dataset keys of a step, made once: per camera (rgb, capture_ns, seq), per module (delta_l,
+/// delta_l_valid, wrench, sense_capture_ns).
+struct FrameKeys {
+    cameras: Vec<[String; 3]>,
+    modules: Vec<[String; 4]>,
+}
+
+fn put_u8(f: &mut DataFrame, key: &str, src: &[u8]) {
+    match f.values.get_mut(key) {
+        Some(Values::U8(v)) => {
+            v.clear();
+            v.extend_from_slice(src);
+        }
+        _ => {
+            f.values.insert(key.to_string(), Values::U8(src.to_vec()));
+        }
+    }
+}
+
+fn put_i64(f: &mut DataFrame, key: &str, x: i64) {
+    match f.values.get_mut(key) {
+        Some(Values::I64(v)) => {
+            v.clear();
+            v.push(x);
+        }
+        _ => {
+            f.values.insert(key.to_string(), Values::I64(vec![x]));
+        }
+    }
+}
+
+fn put_f32(f: &mut DataFrame, key: &str, src: impl Iterator<Item = f32>) {
+    match f.values.get_mut(key) {
+        Some(Values::F32(v)) => {
+            v.clear();
+            v.extend(src);
+        }
+        _ => {
+            f.values.insert(key.to_string(), Values::F32(src.collect()));
+        }
+    }
 }
 
 fn sleep_until(deadline_ns: u64, spin_ns: u64) {
@@ -636,6 +681,30 @@ impl<'a> ControlLoop<'a> {
             .map(|s| s.module_names().to_vec())
             .unwrap_or_default();
         let hand_q = vec![0.0; devices.hand.joint_count()];
+        let keys = FrameKeys {
+            cameras: samples
+                .iter()
+                .map(|c| {
+                    let n = &c.name;
+                    [
+                        format!("obs/{n}/rgb"),
+                        format!("obs/{n}/capture_ns"),
+                        format!("obs/{n}/seq"),
+                    ]
+                })
+                .collect(),
+            modules: module_names
+                .iter()
+                .map(|m| {
+                    [
+                        format!("obs/{m}/delta_l"),
+                        format!("obs/{m}/delta_l_valid"),
+                        format!("obs/{m}/wrench"),
+                        format!("obs/{m}/sense_capture_ns"),
+                    ]
+                })
+                .collect(),
+        };
         Ok(Self {
             modules: vec![None; module_names.len()],
             module_names,
@@ -647,6 +716,8 @@ impl<'a> ControlLoop<'a> {
             jitter: Vec::with_capacity(1 << 16),
             skew: Vec::with_capacity(1 << 16),
             action_failures: 0,
+            frame: DataFrame::new(0),
+            keys,
         })
     }
 
@@ -729,62 +800,46 @@ impl<'a> ControlLoop<'a> {
         Ok((oldest, all_fresh))
     }
 
-    fn build_frame(
-        &self,
+    /// Writes this tick's step into the reused dataset frame (buffers and keys are reused, so the
+    /// hot path does not allocate once the first step has sized them).
+    fn fill_frame(
+        &mut self,
         tick_ns: u64,
         read_ns: u64,
         arm_q: Option<&[f64; 7]>,
         action: &Action,
-    ) -> DataFrame {
-        let ts = i64::try_from(tick_ns).unwrap_or(i64::MAX);
-        let mut frame = DataFrame::new(ts);
-        for s in &self.samples {
-            frame.insert(format!("obs/{}/rgb", s.name), s.image.as_raw().clone());
-            frame.insert(
-                format!("obs/{}/capture_ns", s.name),
-                vec![i64::try_from(s.capture_ns).unwrap_or(i64::MAX)],
-            );
-            frame.insert(
-                format!("obs/{}/seq", s.name),
-                vec![i64::try_from(s.seq).unwrap_or(i64::MAX)],
-            );
+    ) {
+        let f = &mut self.frame;
+        f.timestamp_ns = i64::try_from(tick_ns).unwrap_or(i64::MAX);
+        let ns = |x: u64| i64::try_from(x).unwrap_or(i64::MAX);
+        for (s, k) in self.samples.iter().zip(&self.keys.cameras) {
+            put_u8(f, &k[0], s.image.as_raw());
+            put_i64(f, &k[1], ns(s.capture_ns));
+            put_i64(f, &k[2], ns(s.seq));
         }
-        let mut q: Vec<f32> = Vec::with_capacity(ARM_JOINTS + LEAP_JOINTS);
-        let mut a: Vec<f32> = Vec::with_capacity(ARM_JOINTS + LEAP_JOINTS);
-        if let Some(arm) = arm_q {
-            q.extend(arm.iter().map(|&x| x as f32));
-            let target = action.arm.unwrap_or(*arm);
-            a.extend(target.iter().map(|&x| x as f32));
-        }
-        q.extend(self.hand_q.iter().map(|&x| x as f32));
-        a.extend(action.hand.iter().map(|&x| x as f32));
-        frame.insert("obs/joint_pos", q);
-        frame.insert(
-            "obs/joint_read_ns",
-            vec![i64::try_from(read_ns).unwrap_or(i64::MAX)],
-        );
-        for (name, r) in self.module_names.iter().zip(&self.modules) {
+        let arm = arm_q.into_iter().flatten().copied();
+        let hand = self.hand_q.iter().copied();
+        put_f32(f, "obs/joint_pos", arm.chain(hand).map(|x| x as f32));
+        put_i64(f, "obs/joint_read_ns", ns(read_ns));
+        for (r, k) in self.modules.iter().zip(&self.keys.modules) {
             let dl = r.and_then(|r| r.delta_l);
             let wrench = r.and_then(|r| r.wrench);
-            frame.insert(
-                format!("obs/{name}/delta_l"),
-                dl.map_or(vec![f32::NAN; 6], |d| d.iter().map(|&x| x as f32).collect()),
+            put_f32(
+                f,
+                &k[0],
+                (0..6).map(|i| dl.map_or(f32::NAN, |d| d[i] as f32)),
             );
-            frame.insert(
-                format!("obs/{name}/delta_l_valid"),
-                vec![u8::from(dl.is_some())],
+            put_u8(f, &k[1], &[u8::from(dl.is_some())]);
+            put_f32(
+                f,
+                &k[2],
+                (0..6).map(|i| wrench.map_or(f32::NAN, |w| w[i] as f32)),
             );
-            frame.insert(
-                format!("obs/{name}/wrench"),
-                wrench.map_or(vec![f32::NAN; 6], |w| w.iter().map(|&x| x as f32).collect()),
-            );
-            frame.insert(
-                format!("obs/{name}/sense_capture_ns"),
-                vec![r.map_or(0, |r| i64::try_from(r.capture_ns).unwrap_or(i64::MAX))],
-            );
+            put_i64(f, &k[3], r.map_or(0, |r| ns(r.capture_ns)));
         }
-        frame.insert("action", a);
-        frame
+        let arm_target = arm_q.map(|q| action.arm.unwrap_or(*q));
+        let a = arm_target.into_iter().flatten().chain(action.hand);
+        put_f32(f, "action", a.map(|x| x as f32));
     }
 
     /// One tick: waits for its deadline, samples everything, asks for and sends the action. `Err`
@@ -946,13 +1001,8 @@ impl<'a> ControlLoop<'a> {
                         match self.step(&mut ticker, &mut summary, actions)? {
                             Ok(st) => match (st.reject, st.action) {
                                 (None, Some(a)) => {
-                                    let frame = self.build_frame(
-                                        st.tick,
-                                        st.read_ns,
-                                        st.arm_q.as_ref(),
-                                        &a,
-                                    );
-                                    ep.append(&frame)?;
+                                    self.fill_frame(st.tick, st.read_ns, st.arm_q.as_ref(), &a);
+                                    ep.append(&self.frame)?;
                                     summary.recorded += 1;
                                 }
                                 (Some(r), _) => {

@@ -19,7 +19,7 @@ use fingereye_sense::{PlateSensor, TareReference};
 use image::{GrayImage, RgbImage};
 use nalgebra::Isometry3;
 
-use crate::camera::{CameraStream, StereoSplit};
+use crate::camera::{CameraStream, Eye, StereoSplit};
 use crate::time::monotonic_ns;
 
 /// One FingerEye module as the service runs it.
@@ -148,6 +148,8 @@ fn quantile_s(values: &[u64], q: f64) -> f64 {
 
 struct Shared {
     latest: Mutex<Option<ModuleReading>>,
+    /// The frame of the newest reading and its accepted tag corners (tip-eye pixels), for viewers.
+    snapshot: Mutex<(Option<Arc<crate::camera::Frame>>, Vec<[f32; 2]>)>,
     ring: Mutex<LatencyRing>,
     retare: AtomicBool,
     last_error: Mutex<Option<String>>,
@@ -160,6 +162,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// The running service.
 pub struct SensingService {
     names: Vec<String>,
+    splits: Vec<StereoSplit>,
     shared: Vec<Arc<Shared>>,
     threads: Vec<JoinHandle<()>>,
     stop: Arc<AtomicBool>,
@@ -172,16 +175,19 @@ impl SensingService {
         let stop = Arc::new(AtomicBool::new(false));
         let published = Arc::new(AtomicU64::new(0));
         let mut names = Vec::new();
+        let mut splits = Vec::new();
         let mut shared = Vec::new();
         let mut threads = Vec::new();
         for m in modules {
             let s = Arc::new(Shared {
                 latest: Mutex::new(None),
+                snapshot: Mutex::new((None, Vec::with_capacity(4 * 64))),
                 ring: Mutex::new(LatencyRing::new()),
                 retare: AtomicBool::new(false),
                 last_error: Mutex::new(None),
             });
             names.push(m.name.clone());
+            splits.push(m.split);
             shared.push(s.clone());
             let stop = stop.clone();
             let published = published.clone();
@@ -196,6 +202,7 @@ impl SensingService {
         }
         Self {
             names,
+            splits,
             shared,
             threads,
             stop,
@@ -208,9 +215,22 @@ impl SensingService {
         &self.names
     }
 
+    /// How module `i`'s stereo frame splits into its eyes.
+    pub fn split(&self, i: usize) -> Option<StereoSplit> {
+        self.splits.get(i).copied()
+    }
+
     /// The newest reading of module `i`.
     pub fn reading(&self, i: usize) -> Option<ModuleReading> {
         self.shared.get(i).and_then(|s| *lock(&s.latest))
+    }
+
+    /// The camera frame behind module `i`'s newest reading (the whole stereo frame) and the tag
+    /// corners accepted on its tip eye, in tip-eye pixels (for live viewers).
+    pub fn snapshot(&self, i: usize) -> Option<(Arc<crate::camera::Frame>, Vec<[f32; 2]>)> {
+        let s = self.shared.get(i)?;
+        let snap = lock(&s.snapshot);
+        snap.0.clone().map(|f| (f, snap.1.clone()))
     }
 
     /// Readings published so far, all modules together.
@@ -300,7 +320,6 @@ pub fn rgb_to_gray_into(rgb: &RgbImage, gray: &mut GrayImage) {
 fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &AtomicU64) {
     let (w, h) = m.eye_size;
     let mut tip = RgbImage::new(w, h);
-    let mut root = RgbImage::new(w, h);
     let mut gray = GrayImage::new(w, h);
     let mut tare_poses: Vec<Isometry3<f64>> = Vec::with_capacity(m.tare_frames.max(1));
     let mut last_seq = None;
@@ -313,7 +332,7 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
             tare_poses.clear();
             m.sensor.clear_reference();
         }
-        if let Err(e) = m.split.split_into(&frame.image, &mut tip, &mut root) {
+        if let Err(e) = m.split.eye_into(&frame.image, Eye::Tip, &mut tip) {
             *lock(&s.last_error) = Some(format!("module {:?}: {e}", m.name));
             continue;
         }
@@ -325,6 +344,15 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
                 continue;
             }
         };
+        {
+            let mut snap = lock(&s.snapshot);
+            snap.1.clear();
+            for t in &report.tags {
+                snap.1
+                    .extend(t.corners.iter().map(|c| [c.x as f32, c.y as f32]));
+            }
+            snap.0 = Some(frame.clone());
+        }
         let pose = report.pose.as_ref().map(|p| p.camera_from_plate);
         let tags_used = report.pose.as_ref().map_or(0, |p| p.tags_used);
         let valid = report.valid;

@@ -68,6 +68,10 @@ pub struct SenseArgs {
     /// With `--live`: stop after this many seconds.
     #[arg(long, requires = "live")]
     pub seconds: Option<f64>,
+    /// With `--live`: stream images, corners, plate pose, ΔL and wrench to rerun: `viewer` (a running
+    /// `rerun` viewer) or a `.rrd` file path. Needs a build with `--features viz`.
+    #[arg(long, requires = "live", value_name = "viewer|FILE.rrd")]
+    pub viz: Option<String>,
     /// Camera model TOML (width, height, fx, fy, cx, cy, distortion = [k1, k2, p1, p2, k3]).
     #[arg(long, value_name = "CAMERA.toml", required_unless_present = "live")]
     pub camera: Option<PathBuf>,

@@ -19,3 +19,5 @@ pub mod load;
 pub mod plot;
 pub mod report;
 pub mod sensing;
+#[cfg(feature = "viz")]
+pub mod viz;

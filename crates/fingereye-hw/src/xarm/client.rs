@@ -25,6 +25,8 @@ pub enum Mode {
     Position = 0,
     /// 1: joint servo streaming.
     Servo = 1,
+    /// 2: manual (teach) mode: the arm is moved by hand and only read, as a teleoperation leader.
+    Manual = 2,
     /// 4: joint velocity.
     JointVelocity = 4,
     /// 5: Cartesian velocity.

@@ -606,8 +606,9 @@ pub fn teleop(args: &TeleopArgs) -> Result<ExitCode> {
         let arm: Option<Box<dyn fingereye_hw::teleop::JointSource>> = match &cfg.leader.xarm {
             Some(x) => {
                 let mut arm = XArm::connect(x.clone()).context("connecting to the leader xArm")?;
-                arm.prepare(Mode::Position)
-                    .context("preparing the leader xArm")?;
+                // Manual (teach) mode, as the authors' leader: the operator moves it, we only read.
+                arm.prepare(Mode::Manual)
+                    .context("putting the leader xArm in manual mode")?;
                 Some(Box::new(arm))
             }
             None => None,
@@ -643,15 +644,36 @@ pub fn teleop(args: &TeleopArgs) -> Result<ExitCode> {
 }
 
 /// `fingereye sense --live`: a status line per module twice a second.
-pub fn sense_live(config: &Path, seconds: Option<f64>) -> Result<ExitCode> {
+pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Result<ExitCode> {
     let cfg = load_rig(config)?;
+    #[cfg(feature = "viz")]
+    let mut live_viz = match viz {
+        Some("viewer") => Some(crate::viz::LiveViz::open(crate::viz::VizTarget::Viewer)?),
+        Some(path) => Some(crate::viz::LiveViz::open(crate::viz::VizTarget::File(
+            Path::new(path),
+        ))?),
+        None => None,
+    };
+    #[cfg(not(feature = "viz"))]
+    if viz.is_some() {
+        bail!("--viz needs a build with the rerun viewer: cargo build --release -p fingereye --features viz");
+    }
     let streams = RigStreams::start(&cfg)?;
     let sensing = streams
         .sensing()
         .context("the rig has no FingerEye modules")?;
     let t0 = Instant::now();
+    let mut ticks = 0u64;
     while seconds.is_none_or(|s| t0.elapsed().as_secs_f64() < s) {
-        std::thread::sleep(Duration::from_millis(500));
+        std::thread::sleep(Duration::from_millis(100));
+        ticks += 1;
+        #[cfg(feature = "viz")]
+        if let Some(v) = live_viz.as_mut() {
+            v.log_sensing(sensing)?;
+        }
+        if ticks % 5 != 0 {
+            continue;
+        }
         for (i, name) in sensing.module_names().iter().enumerate() {
             match sensing.reading(i) {
                 Some(r) => {
@@ -694,6 +716,13 @@ pub fn sense_live(config: &Path, seconds: Option<f64>) -> Result<ExitCode> {
         }
     }
     print_sensing_stats(&sensing.stats())?;
+    #[cfg(feature = "viz")]
+    if let Some(v) = &live_viz {
+        v.flush()?;
+        if let Some(p) = viz.filter(|t| *t != "viewer") {
+            outln!("rerun recording: {p} (open it with `rerun {p}`)");
+        }
+    }
     Ok(ExitCode::SUCCESS)
 }
 

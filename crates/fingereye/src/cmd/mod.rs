@@ -55,7 +55,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             let config = args.config.as_deref().ok_or_else(|| {
                 anyhow::anyhow!("sense --live needs --config RIG.toml (the rig configuration)")
             })?;
-            hw::sense_live(config, args.seconds)
+            hw::sense_live(config, args.seconds, args.viz.as_deref())
         }
         Command::Sense(args) => sense::run(&args),
         Command::Record(args) => hw::record(&args),
