@@ -243,6 +243,42 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Runs one episode on the fake rig (Start at 100–200 ms, then `script`), calling `fault` from
+/// another thread after `fault_after`; returns the loop's summary.
+fn episode_with_fault(
+    rig: &FakeRig,
+    ds: &mut Dataset,
+    script_steps: Vec<(Duration, LoopCommand)>,
+    fault_after: Duration,
+    fault: impl FnOnce() + Send,
+) -> LoopSummary {
+    let mut hand = rig.follower_hand().expect("hand");
+    let mut arm = rig.follower_arm().expect("arm").expect("arm");
+    let mut actions = rig.teleop_actions().expect("teleop");
+    let (tx, rx) = channel();
+    let cmds = script(tx, script_steps);
+    let mut lp = ControlLoop::new(
+        LoopConfig::default(),
+        LoopDevices {
+            feeds: rig.feeds(),
+            sensing: rig.sensing(),
+            hand: &mut hand,
+            arm: Some(&mut arm),
+        },
+    )
+    .expect("loop");
+    let summary = std::thread::scope(|sc| {
+        sc.spawn(move || {
+            std::thread::sleep(fault_after);
+            fault();
+        });
+        lp.run(Some(ds), &mut actions, &rx, Some(100))
+            .expect("runs")
+    });
+    cmds.join().expect("script");
+    summary
+}
+
 #[test]
 fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
     let rig = FakeRig::start(&FakeRigOptions {
@@ -252,155 +288,99 @@ fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
     .expect("fake rig");
     wait_for_tare(&rig);
     let modules = rig.sensing().expect("sensing").module_names().to_vec();
-    let cfg = LoopConfig::default();
     let dir = temp_dir("faults");
-    let spec = dataset_spec("coin_standing", &cfg, &rig.feeds(), &modules, true).expect("spec");
+    let spec = dataset_spec(
+        "coin_standing",
+        &LoopConfig::default(),
+        &rig.feeds(),
+        &modules,
+        true,
+    )
+    .expect("spec");
     let mut ds = Dataset::create(&dir, &spec).expect("dataset");
 
     // 1. A camera unplugs mid-episode: its steps are rejected (not filled in), it rejoins, the
     //    episode goes on and is saved.
-    {
-        let mut hand = rig.follower_hand().expect("hand");
-        let mut arm = rig.follower_arm().expect("arm").expect("arm");
-        let mut actions = rig.teleop_actions().expect("teleop");
-        let (tx, rx) = channel();
-        let cmds = script(
-            tx,
-            vec![
-                (Duration::from_millis(200), LoopCommand::Start),
-                (Duration::from_millis(2500), LoopCommand::Save),
-                (Duration::from_millis(100), LoopCommand::Stop),
-            ],
-        );
-        let cam = rig.cameras[0].clone();
-        let unplug = std::thread::spawn(move || {
-            std::thread::sleep(Duration::from_millis(800));
-            cam.unplug_now(Duration::from_millis(600));
-        });
-        let mut lp = ControlLoop::new(
-            cfg.clone(),
-            LoopDevices {
-                feeds: rig.feeds(),
-                sensing: rig.sensing(),
-                hand: &mut hand,
-                arm: Some(&mut arm),
-            },
-        )
-        .expect("loop");
-        let summary = lp
-            .run(Some(&mut ds), &mut actions, &rx, Some(100))
-            .expect("runs");
-        cmds.join().expect("script");
-        unplug.join().expect("unplug");
-        print_summary("camera unplug", &summary);
-        assert_eq!(summary.ended_by, None);
-        assert_eq!(summary.episodes.len(), 1);
-        assert!(summary.rejected_stale_camera >= 3, "{summary:?}");
-        let ep = &summary.episodes[0];
-        assert!(
-            ep.end - ep.start >= 10,
-            "frames after the rejoin were recorded: {ep:?}"
-        );
-        assert!(
-            ep.drop_events >= 1,
-            "the gap shows in the episode's timing: {ep:?}"
-        );
-        let rejected = ep
-            .attrs
-            .get("rejected_steps")
-            .and_then(|v| v.as_array())
-            .map_or(0, Vec::len);
-        assert!(rejected >= 3);
-        let status = rig.streams[0].status();
-        assert!(
-            status.reconnects >= 1 && !status.gaps.is_empty(),
-            "{status:?}"
-        );
-    }
+    let cam = rig.cameras[0].clone();
+    let summary = episode_with_fault(
+        &rig,
+        &mut ds,
+        vec![
+            (Duration::from_millis(200), LoopCommand::Start),
+            (Duration::from_millis(2500), LoopCommand::Save),
+            (Duration::from_millis(100), LoopCommand::Stop),
+        ],
+        Duration::from_millis(800),
+        move || cam.unplug_now(Duration::from_millis(600)),
+    );
+    print_summary("camera unplug", &summary);
+    assert_eq!(summary.ended_by, None);
+    assert_eq!(summary.episodes.len(), 1);
+    assert!(summary.rejected_stale_camera >= 3, "{summary:?}");
+    let ep = &summary.episodes[0];
+    assert!(
+        ep.end - ep.start >= 10,
+        "frames after the rejoin were recorded: {ep:?}"
+    );
+    assert!(
+        ep.drop_events >= 1,
+        "the gap shows in the episode's timing: {ep:?}"
+    );
+    let rejected = ep
+        .attrs
+        .get("rejected_steps")
+        .and_then(|v| v.as_array())
+        .map_or(0, Vec::len);
+    assert!(rejected >= 3);
+    let status = rig.streams[0].status();
+    assert!(
+        status.reconnects >= 1 && !status.gaps.is_empty(),
+        "{status:?}"
+    );
 
     // 2. A servo stops answering: the hand holds (its configured policy), the loop stops with a
     //    message naming the servo, and the frames recorded so far are committed.
-    {
-        let mut hand = rig.follower_hand().expect("hand");
-        let mut arm = rig.follower_arm().expect("arm").expect("arm");
-        let mut actions = rig.teleop_actions().expect("teleop");
-        let (tx, rx) = channel();
-        let cmds = script(tx, vec![(Duration::from_millis(100), LoopCommand::Start)]);
-        let bus = rig.follower_bus.clone();
-        let fault = std::thread::spawn(move || {
-            std::thread::sleep(Duration::from_millis(1200));
+    let bus = rig.follower_bus.clone();
+    let summary = episode_with_fault(
+        &rig,
+        &mut ds,
+        vec![(Duration::from_millis(100), LoopCommand::Start)],
+        Duration::from_millis(1200),
+        move || {
             bus.state().silent.insert(3);
-        });
-        let mut lp = ControlLoop::new(
-            cfg.clone(),
-            LoopDevices {
-                feeds: rig.feeds(),
-                sensing: rig.sensing(),
-                hand: &mut hand,
-                arm: Some(&mut arm),
-            },
-        )
-        .expect("loop");
-        let summary = lp
-            .run(Some(&mut ds), &mut actions, &rx, Some(100))
-            .expect("runs");
-        cmds.join().expect("script");
-        fault.join().expect("fault");
-        print_summary("silent servo", &summary);
-        let why = summary.ended_by.clone().expect("the loop stopped");
-        assert!(why.contains("follower hand") && why.contains('3'), "{why}");
-        assert_eq!(summary.episodes.len(), 1);
-        let ep = &summary.episodes[0];
-        assert!(ep.end - ep.start >= 5, "{ep:?}");
-        assert!(ep.attrs.contains_key("ended_by"));
-        rig.follower_bus.state().silent.clear();
-    }
+        },
+    );
+    print_summary("silent servo", &summary);
+    let why = summary.ended_by.clone().expect("the loop stopped");
+    assert!(
+        why.contains("follower hand") && why.contains("servo 3"),
+        "{why}"
+    );
+    assert!(why.contains("Held"), "the hand holds, as configured: {why}");
+    assert_eq!(summary.episodes.len(), 1);
+    let ep = &summary.episodes[0];
+    assert!(ep.end - ep.start >= 5, "{ep:?}");
+    assert!(ep.attrs.contains_key("ended_by"));
+    rig.follower_bus.state().silent.clear();
 
     // 3. The xArm reports an error code: the client refuses to go on, the loop stops the arm and
     //    ends, the episode is committed.
-    {
-        let mut hand = rig.follower_hand().expect("hand");
-        let mut arm = rig.follower_arm().expect("arm").expect("arm");
-        let mut actions = rig.teleop_actions().expect("teleop");
-        let (tx, rx) = channel();
-        let cmds = script(tx, vec![(Duration::from_millis(100), LoopCommand::Start)]);
-        let fake = rig.arm_fake.as_ref().expect("fake arm");
-        let mut lp = ControlLoop::new(
-            cfg.clone(),
-            LoopDevices {
-                feeds: rig.feeds(),
-                sensing: rig.sensing(),
-                hand: &mut hand,
-                arm: Some(&mut arm),
-            },
-        )
-        .expect("loop");
-        // Inject the error code after a second of recording.
-        let start = Instant::now();
-        let (tx2, rx2) = channel::<()>();
-        let t = std::thread::spawn(move || {
-            std::thread::sleep(Duration::from_millis(1000));
-            let _ = tx2.send(());
-        });
-        // The loop runs on this thread; the fake is injected from a scoped thread that waits.
-        let summary = std::thread::scope(|sc| {
-            sc.spawn(move || {
-                if rx2.recv().is_ok() {
-                    fake.inject_codes(22, 0);
-                }
-            });
-            lp.run(Some(&mut ds), &mut actions, &rx, Some(100))
-                .expect("runs")
-        });
-        t.join().expect("timer");
-        cmds.join().expect("script");
-        print_summary("xArm error", &summary);
-        let why = summary.ended_by.clone().expect("the loop stopped");
-        assert!(why.contains("follower arm"), "{why}");
-        assert!(start.elapsed() < Duration::from_secs(8));
-        assert_eq!(summary.episodes.len(), 1);
-        assert!(summary.episodes[0].end - summary.episodes[0].start >= 5);
-    }
+    let fake = rig.arm_fake.as_ref().expect("fake arm");
+    let stops_before = fake.state().stops;
+    let summary = episode_with_fault(
+        &rig,
+        &mut ds,
+        vec![(Duration::from_millis(100), LoopCommand::Start)],
+        Duration::from_millis(1000),
+        || fake.inject_codes(22, 0),
+    );
+    print_summary("xArm error", &summary);
+    let why = summary.ended_by.clone().expect("the loop stopped");
+    assert!(why.contains("follower arm") && why.contains("22"), "{why}");
+    assert!(fake.state().stops > stops_before, "the arm was sent a stop");
+    assert_eq!(summary.episodes.len(), 1);
+    assert!(summary.episodes[0].end - summary.episodes[0].start >= 5);
+
     drop(ds);
     let report = fingereye_data::validate(&dir);
     assert!(report.problems.is_empty(), "{:?}", report.problems);

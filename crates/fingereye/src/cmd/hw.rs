@@ -662,6 +662,21 @@ pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Res
     let sensing = streams
         .sensing()
         .context("the rig has no FingerEye modules")?;
+    // The viewer also shows the hand's joints: read only (no initialisation, torque left as it is).
+    #[cfg(feature = "viz")]
+    let mut viz_hand: Option<Box<dyn Hand>> = match (&live_viz, &streams.fake) {
+        (None, _) => None,
+        (Some(_), Some(f)) => Some(Box::new(f.follower_hand()?)),
+        (Some(_), None) => match LeapHand::open(cfg.leap.clone()) {
+            Ok(h) => Some(Box::new(h)),
+            Err(e) => {
+                tracing::warn!("no joint states in the viewer: {e}");
+                None
+            }
+        },
+    };
+    #[cfg(feature = "viz")]
+    let mut viz_q = vec![0.0; viz_hand.as_ref().map_or(0, |h| h.joint_count())];
     let t0 = Instant::now();
     let mut ticks = 0u64;
     while seconds.is_none_or(|s| t0.elapsed().as_secs_f64() < s) {
@@ -670,6 +685,11 @@ pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Res
         #[cfg(feature = "viz")]
         if let Some(v) = live_viz.as_mut() {
             v.log_sensing(sensing)?;
+            if let Some(h) = viz_hand.as_mut() {
+                if h.read_positions(&mut viz_q).is_ok() {
+                    v.log_joints(fingereye_hw::time::monotonic_ns(), &viz_q)?;
+                }
+            }
         }
         if ticks % 5 != 0 {
             continue;
