@@ -151,6 +151,21 @@ fn wait_for_tare(sensing: &SensingService, timeout: Duration) -> Result<()> {
     )
 }
 
+/// Why cameras are not streaming, one clause per disconnected camera (empty when all stream).
+fn camera_problems(streams: &RigStreams) -> String {
+    streams
+        .feeds
+        .iter()
+        .map(|f| f.stream.status())
+        .filter(|st| !st.connected)
+        .map(|st| {
+            st.last_error
+                .unwrap_or_else(|| format!("camera {:?} is not streaming", st.name))
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// The follower devices of a rig: the fake's or the configured real ones.
 struct Follower {
     hand: Box<dyn Hand + Send>,
@@ -333,7 +348,14 @@ fn run_loop(
             "waiting for the tare of {} module(s)…",
             s.module_names().len()
         );
-        wait_for_tare(s, Duration::from_secs(30))?;
+        wait_for_tare(s, Duration::from_secs(30)).map_err(|e| {
+            let cams = camera_problems(streams);
+            if cams.is_empty() {
+                e
+            } else {
+                e.context(format!("cameras: {cams}"))
+            }
+        })?;
     }
     let Follower { mut hand, mut arm } = follower(cfg, streams)?;
     let modules = streams.module_names();
@@ -725,13 +747,21 @@ pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Res
                         r.latency_ns() as f64 * 1e-6
                     );
                 }
-                None => outln!(
-                    "{name}: no frame yet{}",
-                    sensing
+                None => {
+                    let why = sensing
                         .last_error(i)
-                        .map(|e| format!(" ({e})"))
-                        .unwrap_or_default()
-                ),
+                        .or_else(|| {
+                            // Feeds list the modules' cameras first, in module order.
+                            let st = streams.feeds.get(i)?.stream.status();
+                            (!st.connected).then(|| st.last_error.unwrap_or_default())
+                        })
+                        .unwrap_or_default();
+                    if why.is_empty() {
+                        outln!("{name}: no frame yet");
+                    } else {
+                        outln!("{name}: no frame yet ({why})");
+                    }
+                }
             }
         }
     }
