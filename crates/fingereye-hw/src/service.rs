@@ -146,10 +146,15 @@ fn quantile_s(values: &[u64], q: f64) -> f64 {
     v[rank - 1] as f64 * 1e-9
 }
 
+/// The frame of the newest reading and its accepted tag corners (tip-eye pixels), for viewers.
+struct Snapshot {
+    frame: Option<Arc<crate::camera::Frame>>,
+    corners: Vec<[f32; 2]>,
+}
+
 struct Shared {
     latest: Mutex<Option<ModuleReading>>,
-    /// The frame of the newest reading and its accepted tag corners (tip-eye pixels), for viewers.
-    snapshot: Mutex<(Option<Arc<crate::camera::Frame>>, Vec<[f32; 2]>)>,
+    snapshot: Mutex<Snapshot>,
     ring: Mutex<LatencyRing>,
     retare: AtomicBool,
     last_error: Mutex<Option<String>>,
@@ -181,7 +186,10 @@ impl SensingService {
         for m in modules {
             let s = Arc::new(Shared {
                 latest: Mutex::new(None),
-                snapshot: Mutex::new((None, Vec::with_capacity(4 * 64))),
+                snapshot: Mutex::new(Snapshot {
+                    frame: None,
+                    corners: Vec::with_capacity(4 * 64),
+                }),
                 ring: Mutex::new(LatencyRing::new()),
                 retare: AtomicBool::new(false),
                 last_error: Mutex::new(None),
@@ -230,7 +238,7 @@ impl SensingService {
     pub fn snapshot(&self, i: usize) -> Option<(Arc<crate::camera::Frame>, Vec<[f32; 2]>)> {
         let s = self.shared.get(i)?;
         let snap = lock(&s.snapshot);
-        snap.0.clone().map(|f| (f, snap.1.clone()))
+        snap.frame.clone().map(|f| (f, snap.corners.clone()))
     }
 
     /// Readings published so far, all modules together.
@@ -346,12 +354,12 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
         };
         {
             let mut snap = lock(&s.snapshot);
-            snap.1.clear();
+            snap.corners.clear();
             for t in &report.tags {
-                snap.1
+                snap.corners
                     .extend(t.corners.iter().map(|c| [c.x as f32, c.y as f32]));
             }
-            snap.0 = Some(frame.clone());
+            snap.frame = Some(frame.clone());
         }
         let pose = report.pose.as_ref().map(|p| p.camera_from_plate);
         let tags_used = report.pose.as_ref().map_or(0, |p| p.tags_used);

@@ -278,6 +278,7 @@ fn policy_section(out: &Path) -> Result<serde_json::Value> {
         variant: None,
         match_params: None,
         json: false,
+        device: "flex".into(),
     })?;
     std::fs::copy(&trained.loss_png, out.join("loss.png"))
         .with_context(|| format!("copying the loss curve into {}", out.display()))?;
@@ -286,6 +287,7 @@ fn policy_section(out: &Path) -> Result<serde_json::Value> {
         dataset: ds_path.clone(),
         max_samples: 1024,
         json: false,
+        device: "flex".into(),
     })?;
 
     let device = Device::flex();
@@ -359,11 +361,12 @@ fn policy_section(out: &Path) -> Result<serde_json::Value> {
         "inference": lat,
         "first_action_rad": first_action,
     });
-    if !(end.is_finite() && end < 0.5 * start)
-        || trained.final_val.is_some_and(|v| !v.is_finite())
-        || !finite_diag
-        || !finite_chunk
-    {
+    let ok = end.is_finite()
+        && end < 0.5 * start
+        && trained.final_val.is_none_or(|v| v.is_finite())
+        && finite_diag
+        && finite_chunk;
+    if !ok {
         bail!(
             "the policy demo is outside its bounds (train loss {start:.4} -> {end:.4} over the first/last tenth, \
              validation {:?}, finite diagnostics {finite_diag}, finite action chunk {finite_chunk}): training or \

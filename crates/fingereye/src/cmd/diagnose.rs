@@ -6,7 +6,6 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use fingereye_data::{Dataset, EpisodeSplit, SplitConfig};
-use fingereye_policy::burn::tensor::Device;
 use fingereye_policy::data::SampleSource;
 use fingereye_policy::diagnostics::{diagnose, AttentionDiagnostics};
 use fingereye_policy::summary::{check_backbones, dataset_backbones};
@@ -29,6 +28,10 @@ pub struct DiagnoseArgs {
     /// Print the table as JSON (the last line).
     #[arg(long)]
     pub json: bool,
+    /// Compute device: `flex` (CPU, default); `wgpu`, `cuda[:N]`, `tch`, `tch-cuda[:N]` in builds with the
+    /// matching `policy-*` feature.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
 }
 
 /// Runs `fingereye diagnose`.
@@ -42,7 +45,7 @@ pub fn run(args: &DiagnoseArgs) -> Result<ExitCode> {
 
 /// Computes and prints the diagnostics table as `fingereye diagnose` does, and returns it.
 pub fn diagnostics(args: &DiagnoseArgs) -> Result<AttentionDiagnostics> {
-    let device = Device::flex();
+    let device = fingereye_policy::device::by_name(&args.device)?;
     let (model, meta) = load_eval_model(&args.checkpoint, &device)
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
     let ds = Dataset::open_read_only(&args.dataset)

@@ -67,6 +67,10 @@ pub struct DeployArgs {
     /// The backbone the policy's summaries came from (default: the built-in EfficientNet-Lite0).
     #[arg(long, value_name = "MODEL.onnx")]
     pub backbone: Option<PathBuf>,
+    /// Compute device: `flex` (CPU, default); `wgpu`, `cuda[:N]`, `tch`, `tch-cuda[:N]` in builds with the
+    /// matching `policy-*` feature.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
 }
 
 /// Arguments of `fingereye teleop`.
@@ -521,9 +525,8 @@ fn split_action(a: &[f32]) -> std::result::Result<Action, DeviceError> {
 
 /// `fingereye deploy`.
 pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
-    use fingereye_policy::burn::tensor::Device;
     let cfg = load_rig(&args.config)?;
-    let device = Device::flex();
+    let device = fingereye_policy::device::by_name(&args.device)?;
     let (model, meta) = fingereye_policy::train::load_eval_model(&args.checkpoint, &device)
         .with_context(|| format!("loading the policy {}", args.checkpoint.display()))?;
     let backbone = match &args.backbone {

@@ -6,7 +6,6 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use fingereye_data::{Dataset, EpisodeSplit, Normalizers, SplitConfig};
-use fingereye_policy::burn::tensor::Device;
 use fingereye_policy::config::{parse_variant, GroupKind, PolicyConfig};
 use fingereye_policy::data::{SampleSource, WindowSource};
 use fingereye_policy::summary::{adapt_to_dataset, check_backbones, dataset_backbones};
@@ -44,6 +43,10 @@ pub struct TrainArgs {
     /// Print a JSON summary as the last line.
     #[arg(long)]
     pub json: bool,
+    /// Compute device: `flex` (CPU, default); `wgpu`, `cuda[:N]`, `tch`, `tch-cuda[:N]` in builds with the
+    /// matching `policy-*` feature.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
 }
 
 /// Vector keys (normalised min–max) of a configuration.
@@ -132,7 +135,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
 
 /// Trains (or resumes) as `fingereye train` does, printing its progress, and returns how it ended.
 pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
-    let device = Device::flex();
+    let device = fingereye_policy::device::by_name(&args.device)?;
     let resume = args.out.join("last").exists();
     let ds = Dataset::open_read_only(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
