@@ -236,11 +236,10 @@ impl SourceOpener for FakeCamera {
             .iter()
             .find(|u| u.start_ns <= rel && rel < u.end_ns)
         {
-            return Err(CameraError::NotFound {
+            return Err(CameraError::Disconnected {
                 camera: device.name.clone(),
-                selector: "fake".to_owned(),
-                found: format!(
-                    "the fake is unplugged for another {:.3} s",
+                reason: format!(
+                    "unplugged (the fake comes back in {:.3} s)",
                     (unplug.end_ns - rel) as f64 * 1e-9
                 ),
             });

@@ -115,6 +115,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["policy"] = policy_section(&out)?;
     write_summary(&out, &json)?;
+    json["rig"] = crate::cmd::hw::demo_section(&out)?;
+    write_summary(&out, &json)?;
     outln!("\nwrote {}", out.join("summary.json").display());
     Ok(ExitCode::SUCCESS)
 }
