@@ -20,7 +20,9 @@ pub use augment::{augment, box_blur, CameraNoise, NoiseSample};
 pub use lens::LensTable;
 pub use mesh::{Mesh, Vertex};
 pub use plate::{PlateArt, PrintStyle};
-pub use renderer::{Instance, Light, RenderStats, Renderer, RendererDesc, ViewPose, ViewSpec};
+pub use renderer::{
+    Instance, Light, RenderStats, Renderer, RendererDesc, StageTimes, ViewPose, ViewSpec,
+};
 
 /// What can go wrong while rendering.
 #[derive(Debug, thiserror::Error)]

@@ -29,7 +29,10 @@ pub struct ViewSpec {
     pub hidden_group: u32,
     /// Plate art (index into the renderer's plates) printed on the plate this view looks through.
     pub plate: Option<u32>,
-    /// Sub-rays per pixel axis where the plate is sampled (1 to 8).
+    /// Sub-rays per pixel axis where the plate is sampled (1 to 8). With 1 the print is instead
+    /// drawn in the world pass as a mip-mapped quad and warped through the lens with the world
+    /// (much cheaper on a CPU rasteriser; softer edges, corners within about 0.3 px); 2 and up
+    /// intersect each sub-ray with the plate in the compose pass (corners within 0.1 px).
     pub supersample: u32,
     /// World pass focal length over the camera's (1: the same sampling density at the centre).
     pub world_scale: f64,
@@ -167,6 +170,12 @@ struct WorldUniform {
     light_dir: [f32; 4],
     light_color: [f32; 4],
     params: [u32; 4],
+    /// Plate tag frame to clip space (views whose print is drawn in the world pass).
+    plate_clip: [[f32; 4]; 4],
+    /// xy: plate-plane position of the texture's (0, 0) corner (m); zw: texture extent (m).
+    plate_rect: [f32; 4],
+    /// rgb: illumination of the print over the plate tint (the compose pass tints it back); a: layer.
+    plate_light: [f32; 4],
 }
 
 #[repr(C)]
@@ -190,6 +199,8 @@ const ATLAS_MAX_WIDTH: u32 = 4096;
 /// A mesh's place in the shared vertex and index buffers.
 #[derive(Clone, Copy, Debug)]
 struct MeshRange {
+    /// Radius of the mesh's bounding sphere about its origin (m, before the instance scale).
+    radius: f32,
     base_vertex: i32,
     first_index: u32,
     index_count: u32,
@@ -223,6 +234,25 @@ pub struct RenderStats {
     pub max_s: f64,
 }
 
+/// Wall time of each stage of one frame, from [`Renderer::profile`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Checks, instance sorting and uniform uploads on the CPU (s).
+    pub prepare_s: f64,
+    /// World pass, submitted alone and waited for (s).
+    pub world_s: f64,
+    /// Compose pass, submitted alone and waited for (s).
+    pub compose_s: f64,
+    /// Copy to the readback buffer, map, and copy out to host memory (s).
+    pub readback_s: f64,
+    /// Triangles the world pass submits (all views).
+    pub triangles: u64,
+    /// World-atlas pixels of all views' regions.
+    pub world_pixels: u64,
+    /// Output pixels of all views.
+    pub output_pixels: u64,
+}
+
 /// The batched renderer.
 pub struct Renderer {
     device: wgpu::Device,
@@ -243,6 +273,8 @@ pub struct Renderer {
     opaque_pipeline: wgpu::RenderPipeline,
     blend_pipeline: wgpu::RenderPipeline,
     compose_pipeline: wgpu::RenderPipeline,
+    compose_plain_pipeline: wgpu::RenderPipeline,
+    plate_pipeline: wgpu::RenderPipeline,
     world_view: wgpu::TextureView,
     depth_view: wgpu::TextureView,
     out_tex: wgpu::Texture,
@@ -255,11 +287,18 @@ pub struct Renderer {
     // Reused every frame (no per-frame allocation once warm).
     sorted: Vec<GpuInstance>,
     order: Vec<(u32, bool, u32, u32)>,
-    env_draws: Vec<(u32, bool, Draw)>,
+    /// Per sorted instance: its GPU record and its world bounding sphere (centre, radius).
+    candidates: Vec<(GpuInstance, [f64; 4])>,
+    /// (view, blended, draw), sorted by view: the instances each view keeps after culling.
+    view_draws: Vec<(u32, bool, Draw)>,
     atlas: Vec<u8>,
     world_bytes: Vec<u8>,
     compose_bytes: Vec<u8>,
     stats: RenderStats,
+    frame_triangles: u64,
+    /// Per view: the print is drawn in the world pass (one sample per pixel) rather than by
+    /// sub-rays in the compose pass.
+    world_plate: Vec<bool>,
 }
 
 /// Packs rectangles into shelves no wider than [`ATLAS_MAX_WIDTH`]: origins and the atlas size.
@@ -315,6 +354,26 @@ fn mat4_cols(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
         }
     }
     out
+}
+
+/// Inward unit normals of the four side planes (through the camera centre) of a world-pass pinhole
+/// `k` over `size` px, widened by one pixel: a point is inside when every dot product is >= 0.
+fn frustum_planes(k: [f64; 4], size: [u32; 2]) -> [[f64; 3]; 4] {
+    let lo = [(-1.5 - k[2]) / k[0], (-1.5 - k[3]) / k[1]];
+    let hi = [
+        (f64::from(size[0]) + 0.5 - k[2]) / k[0],
+        (f64::from(size[1]) + 0.5 - k[3]) / k[1],
+    ];
+    let unit = |n: [f64; 3]| {
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        [n[0] / l, n[1] / l, n[2] / l]
+    };
+    [
+        unit([1.0, 0.0, -lo[0]]),
+        unit([-1.0, 0.0, hi[0]]),
+        unit([0.0, 1.0, -lo[1]]),
+        unit([0.0, -1.0, hi[1]]),
+    ]
 }
 
 fn finite_pose(p: &Isometry3<f64>) -> bool {
@@ -378,6 +437,11 @@ impl Renderer {
         let mut meshes = Vec::with_capacity(desc.meshes.len());
         for m in &desc.meshes {
             meshes.push(MeshRange {
+                radius: m
+                    .vertices
+                    .iter()
+                    .map(|v| v.position.iter().map(|c| c * c).sum::<f32>().sqrt())
+                    .fold(0.0, f32::max),
                 base_vertex: vertices.len() as i32,
                 first_index: indices.len() as u32,
                 index_count: m.indices.len() as u32,
@@ -632,6 +696,8 @@ impl Renderer {
                 uniform_entry(std::mem::size_of::<WorldUniform>() as u64),
                 tex_entry(1, wgpu::TextureViewDimension::D2Array, true),
                 sampler_entry(2),
+                tex_entry(3, wgpu::TextureViewDimension::D2Array, true),
+                sampler_entry(4),
             ],
         });
         let compose_bind_layout =
@@ -660,6 +726,14 @@ impl Renderer {
                 wgpu::BindGroupEntry {
                     binding: 2,
                     resource: wgpu::BindingResource::Sampler(&linear),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: wgpu::BindingResource::TextureView(&plate_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: wgpu::BindingResource::Sampler(&clamp),
                 },
             ],
         });
@@ -772,6 +846,72 @@ impl Renderer {
             Some(wgpu::BlendState::ALPHA_BLENDING),
             false,
         );
+        // The print as a textured quad in the world pass (views with one sample per pixel).
+        let plate_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("world plate"),
+            layout: Some(&world_pl),
+            vertex: wgpu::VertexState {
+                module: &world_shader,
+                entry_point: Some("vs_plate"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleStrip,
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(false),
+                depth_compare: Some(wgpu::CompareFunction::Always),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &world_shader,
+                entry_point: Some("fs_plate"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: wgpu::TextureFormat::Rgba8Unorm,
+                    blend: Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+                    write_mask: wgpu::ColorWrites::COLOR,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let compose_for = |label, entry| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&compose_pl),
+                vertex: wgpu::VertexState {
+                    module: &compose_shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: Default::default(),
+                depth_stencil: None,
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &compose_shader,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: wgpu::TextureFormat::Rgba8Unorm,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        // Views without sub-rays through a plate skip the plate code entirely (llvmpipe runs both
+        // sides of a branch, so one shader for both would make every pixel pay for the plate).
+        let compose_plain_pipeline = compose_for("compose plain", "fs_plain");
         let compose_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("compose"),
             layout: Some(&compose_pl),
@@ -798,6 +938,11 @@ impl Renderer {
             cache: None,
         });
 
+        let world_plate = desc
+            .views
+            .iter()
+            .map(|v| v.plate.is_some() && v.supersample == 1)
+            .collect();
         Ok(Self {
             device,
             queue,
@@ -817,6 +962,8 @@ impl Renderer {
             opaque_pipeline,
             blend_pipeline,
             compose_pipeline,
+            compose_plain_pipeline,
+            plate_pipeline,
             world_view,
             depth_view,
             out_tex,
@@ -828,11 +975,14 @@ impl Renderer {
             background: desc.background,
             sorted: Vec::new(),
             order: Vec::new(),
-            env_draws: Vec::new(),
+            candidates: Vec::new(),
+            view_draws: Vec::new(),
             atlas: vec![0; (out_size[0] * out_size[1] * 4) as usize],
             world_bytes: Vec::new(),
             compose_bytes: Vec::new(),
             stats: RenderStats::default(),
+            frame_triangles: 0,
+            world_plate,
         })
     }
 
@@ -860,6 +1010,84 @@ impl Renderer {
         poses: &[ViewPose],
     ) -> Result<(), RenderError> {
         let start = std::time::Instant::now();
+        self.prepare(instances, lights, poses)?;
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("frame"),
+            });
+        self.encode_world(&mut encoder);
+        self.encode_compose(&mut encoder);
+        self.encode_copy(&mut encoder);
+        self.queue.submit([encoder.finish()]);
+        self.read_back()?;
+        let dt = start.elapsed().as_secs_f64();
+        self.stats.frames += 1;
+        self.stats.total_s += dt;
+        self.stats.max_s = self.stats.max_s.max(dt);
+        Ok(())
+    }
+
+    /// Renders one frame like [`Renderer::render`] but as one submit per stage, waiting for each, and
+    /// reports the wall time of every stage (for benchmarks; the split adds a little sync cost).
+    pub fn profile(
+        &mut self,
+        instances: &[Instance],
+        lights: &[Light],
+        poses: &[ViewPose],
+    ) -> Result<StageTimes, RenderError> {
+        let mut t = StageTimes::default();
+        let start = std::time::Instant::now();
+        self.prepare(instances, lights, poses)?;
+        t.prepare_s = start.elapsed().as_secs_f64();
+        for stage in 0..3 {
+            let s = std::time::Instant::now();
+            let mut encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("profiled stage"),
+                });
+            match stage {
+                0 => self.encode_world(&mut encoder),
+                1 => self.encode_compose(&mut encoder),
+                _ => self.encode_copy(&mut encoder),
+            }
+            self.queue.submit([encoder.finish()]);
+            if stage < 2 {
+                self.device
+                    .poll(wgpu::PollType::wait_indefinitely())
+                    .map_err(|e| RenderError::Gpu(format!("waiting for a stage: {e}")))?;
+            } else {
+                self.read_back()?;
+            }
+            let dt = s.elapsed().as_secs_f64();
+            match stage {
+                0 => t.world_s = dt,
+                1 => t.compose_s = dt,
+                _ => t.readback_s = dt,
+            }
+        }
+        t.triangles = self.frame_triangles;
+        t.world_pixels = self
+            .layout
+            .iter()
+            .map(|l| u64::from(l.world_size[0]) * u64::from(l.world_size[1]))
+            .sum();
+        t.output_pixels = self
+            .views
+            .iter()
+            .map(|v| u64::from(v.camera.width) * u64::from(v.camera.height))
+            .sum();
+        Ok(t)
+    }
+
+    /// Checks a frame's inputs and uploads its instances and uniforms.
+    fn prepare(
+        &mut self,
+        instances: &[Instance],
+        lights: &[Light],
+        poses: &[ViewPose],
+    ) -> Result<(), RenderError> {
         if poses.len() != self.views.len() {
             return Err(RenderError::Input(format!(
                 "{} view poses for {} views",
@@ -891,14 +1119,20 @@ impl Renderer {
                 )));
             }
         }
-        self.upload_instances(instances)?;
+        self.upload_instances(instances, poses)?;
         self.write_uniforms(lights, poses);
+        self.frame_triangles = self
+            .view_draws
+            .iter()
+            .map(|(_, _, d)| {
+                u64::from(self.meshes[d.mesh as usize].index_count / 3) * u64::from(d.count)
+            })
+            .sum();
+        Ok(())
+    }
 
-        let mut encoder = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("frame"),
-            });
+    /// The world pass: every view's instances into its region of the world atlas.
+    fn encode_world(&self, encoder: &mut wgpu::CommandEncoder) {
         {
             let bg = self.background;
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -932,7 +1166,7 @@ impl Renderer {
             pass.set_vertex_buffer(0, self.vertex_buf.slice(..));
             pass.set_vertex_buffer(1, self.instance_buf.slice(..));
             pass.set_index_buffer(self.index_buf.slice(..), wgpu::IndexFormat::Uint32);
-            for (vi, (v, l)) in self.views.iter().zip(&self.layout).enumerate() {
+            for (vi, l) in self.layout.iter().enumerate() {
                 pass.set_viewport(
                     l.world_origin[0] as f32,
                     l.world_origin[1] as f32,
@@ -949,26 +1183,36 @@ impl Renderer {
                 );
                 let offset = (vi as u64 * UNIFORM_STRIDE) as u32;
                 pass.set_bind_group(0, &self.world_bind, &[offset]);
-                for blended in [false, true] {
-                    pass.set_pipeline(if blended {
-                        &self.blend_pipeline
-                    } else {
-                        &self.opaque_pipeline
-                    });
-                    for (env, b, d) in &self.env_draws {
-                        if *env != v.env || *b != blended {
-                            continue;
-                        }
-                        let m = self.meshes[d.mesh as usize];
-                        pass.draw_indexed(
-                            m.first_index..m.first_index + m.index_count,
-                            m.base_vertex,
-                            d.first..d.first + d.count,
-                        );
+                let mut bound = None;
+                for (view, blended, d) in &self.view_draws {
+                    if *view != vi as u32 {
+                        continue;
                     }
+                    if bound != Some(*blended) {
+                        pass.set_pipeline(if *blended {
+                            &self.blend_pipeline
+                        } else {
+                            &self.opaque_pipeline
+                        });
+                        bound = Some(*blended);
+                    }
+                    let m = self.meshes[d.mesh as usize];
+                    pass.draw_indexed(
+                        m.first_index..m.first_index + m.index_count,
+                        m.base_vertex,
+                        d.first..d.first + d.count,
+                    );
+                }
+                if self.world_plate[vi] {
+                    pass.set_pipeline(&self.plate_pipeline);
+                    pass.draw(0..4, 0..1);
                 }
             }
         }
+    }
+
+    /// The compose pass: lens tables and plates onto the output atlas.
+    fn encode_compose(&self, encoder: &mut wgpu::CommandEncoder) {
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("compose"),
@@ -986,8 +1230,17 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.compose_pipeline);
+            let mut bound = None;
             for (vi, (v, l)) in self.views.iter().zip(&self.layout).enumerate() {
+                let sub_rays = v.plate.is_some() && !self.world_plate[vi];
+                if bound != Some(sub_rays) {
+                    pass.set_pipeline(if sub_rays {
+                        &self.compose_pipeline
+                    } else {
+                        &self.compose_plain_pipeline
+                    });
+                    bound = Some(sub_rays);
+                }
                 let (w, h) = (v.camera.width, v.camera.height);
                 pass.set_viewport(
                     l.out_origin[0] as f32,
@@ -1003,6 +1256,10 @@ impl Renderer {
                 pass.draw(0..3, 0..1);
             }
         }
+    }
+
+    /// The copy of the output atlas into the readback buffer.
+    fn encode_copy(&self, encoder: &mut wgpu::CommandEncoder) {
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
                 texture: &self.out_tex,
@@ -1024,8 +1281,10 @@ impl Renderer {
                 depth_or_array_layers: 1,
             },
         );
-        self.queue.submit([encoder.finish()]);
+    }
 
+    /// Maps the readback buffer once the GPU is done and copies the atlas out.
+    fn read_back(&mut self) -> Result<(), RenderError> {
         let slice = self.readback.slice(..);
         let (tx, rx) = mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -1048,16 +1307,17 @@ impl Renderer {
             }
         }
         self.readback.unmap();
-        let dt = start.elapsed().as_secs_f64();
-        self.stats.frames += 1;
-        self.stats.total_s += dt;
-        self.stats.max_s = self.stats.max_s.max(dt);
         Ok(())
     }
 
-    /// Sorts this frame's instances by (environment, blended, mesh) into the instance buffer and
-    /// records one instanced draw per run.
-    fn upload_instances(&mut self, instances: &[Instance]) -> Result<(), RenderError> {
+    /// Sorts this frame's instances by (environment, blended, mesh), culls each view's against its
+    /// world-pass frustum (bounding spheres) and hidden group, and records one instanced draw per run
+    /// of a view's survivors.
+    fn upload_instances(
+        &mut self,
+        instances: &[Instance],
+        poses: &[ViewPose],
+    ) -> Result<(), RenderError> {
         self.order.clear();
         for (i, inst) in instances.iter().enumerate() {
             if inst.mesh as usize >= self.meshes.len() {
@@ -1078,9 +1338,8 @@ impl Renderer {
                 .push((inst.env, inst.color[3] < 0.999, inst.mesh, i as u32));
         }
         self.order.sort_unstable();
-        self.sorted.clear();
-        self.env_draws.clear();
-        for (k, &(env, blended, mesh, i)) in self.order.iter().enumerate() {
+        self.candidates.clear();
+        for &(_, _, mesh, i) in &self.order {
             let inst = &instances[i as usize];
             let r = inst.world_from_mesh.rotation.to_rotation_matrix();
             let s = inst.scale;
@@ -1107,23 +1366,62 @@ impl Renderer {
                 m[row][3] = t[row] as f32;
             }
             let layer = inst.texture.map_or(0, |t| t + 1);
-            self.sorted.push(GpuInstance {
-                m,
-                n,
-                color: inst.color,
-                info: [inst.group, layer, inst.uv_scale.to_bits(), 0],
-            });
-            match self.env_draws.last_mut() {
-                Some((e, b, d)) if *e == env && *b == blended && d.mesh == mesh => d.count += 1,
-                _ => self.env_draws.push((
-                    env,
-                    blended,
-                    Draw {
-                        mesh,
-                        first: k as u32,
-                        count: 1,
-                    },
-                )),
+            let smax = s.iter().fold(0f32, |a, b| a.max(b.abs()));
+            let radius = f64::from(self.meshes[mesh as usize].radius * smax) * 1.001 + 1e-6;
+            self.candidates.push((
+                GpuInstance {
+                    m,
+                    n,
+                    color: inst.color,
+                    info: [inst.group, layer, inst.uv_scale.to_bits(), 0],
+                },
+                [t.x, t.y, t.z, radius],
+            ));
+        }
+        self.sorted.clear();
+        self.view_draws.clear();
+        for (vi, ((v, l), p)) in self.views.iter().zip(&self.layout).zip(poses).enumerate() {
+            let camera_from_world = p.world_from_camera.inverse();
+            let planes = frustum_planes(l.world_k, l.world_size);
+            for (k, &(env, blended, mesh, _)) in self.order.iter().enumerate() {
+                if env != v.env {
+                    continue;
+                }
+                let (gpu, sphere) = &self.candidates[k];
+                if v.hidden_group != 0 && gpu.info[0] == v.hidden_group {
+                    continue;
+                }
+                let c = camera_from_world * nalgebra::Point3::new(sphere[0], sphere[1], sphere[2]);
+                let r = sphere[3];
+                if c.z + r < f64::from(v.clip[0])
+                    || c.z - r > f64::from(v.clip[1])
+                    || planes
+                        .iter()
+                        .any(|n| n[0] * c.x + n[1] * c.y + n[2] * c.z < -r)
+                {
+                    continue;
+                }
+                let first = self.sorted.len() as u32;
+                self.sorted.push(*gpu);
+                match self.view_draws.last_mut() {
+                    Some((w, b, d))
+                        if *w == vi as u32
+                            && *b == blended
+                            && d.mesh == mesh
+                            && d.first + d.count == first =>
+                    {
+                        d.count += 1
+                    }
+                    _ => self.view_draws.push((
+                        vi as u32,
+                        blended,
+                        Draw {
+                            mesh,
+                            first,
+                            count: 1,
+                        },
+                    )),
+                }
             }
         }
         if self.sorted.len() > self.instance_cap {
@@ -1169,7 +1467,33 @@ impl Renderer {
                     light.ambient,
                 ],
                 params: [v.hidden_group, 0, 0, 0],
+                plate_clip: [[0.0; 4]; 4],
+                plate_rect: [0.0; 4],
+                plate_light: [0.0; 4],
             };
+            let mut wu = wu;
+            if let (true, Some(art), Some(c)) = (
+                self.world_plate[i],
+                v.plate.and_then(|k| self.plates.get(k as usize)),
+                p.camera_from_plate,
+            ) {
+                let pc = projection(l.world_k, l.world_size, v.clip) * c.to_homogeneous();
+                wu.plate_clip = mat4_cols(&pc);
+                wu.plate_rect = [
+                    art.origin[0] as f32,
+                    art.origin[1] as f32,
+                    (f64::from(self.plate_layer[0]) * art.texel) as f32,
+                    (f64::from(self.plate_layer[1]) * art.texel) as f32,
+                ];
+                // The compose pass tints the whole world region, print included.
+                let t = p.plate_tint.map(|x| x.max(1e-3));
+                wu.plate_light = [
+                    p.plate_light[0] / t[0],
+                    p.plate_light[1] / t[1],
+                    p.plate_light[2] / t[2],
+                    v.plate.unwrap_or(0) as f32,
+                ];
+            }
             let s = i * UNIFORM_STRIDE as usize;
             world[s..s + std::mem::size_of::<WorldUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&wu));
@@ -1196,9 +1520,14 @@ impl Renderer {
                     p.plate_light[2],
                     v.supersample as f32,
                 ],
-                plate_tint: [p.plate_tint[0], p.plate_tint[1], p.plate_tint[2], 0.0],
+                plate_tint: if v.plate.is_some() {
+                    [p.plate_tint[0], p.plate_tint[1], p.plate_tint[2], 0.0]
+                } else {
+                    [1.0, 1.0, 1.0, 0.0]
+                },
             };
-            if let (Some(art), Some(c)) = (
+            if let (false, Some(art), Some(c)) = (
+                self.world_plate[i],
                 v.plate.and_then(|k| self.plates.get(k as usize)),
                 p.camera_from_plate,
             ) {

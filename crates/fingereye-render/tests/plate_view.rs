@@ -13,11 +13,17 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 const BACKGROUND: f32 = 0.35;
 
 fn tip_renderer(camera: &CameraModel) -> Renderer {
+    tip_renderer_sampled(camera, 4)
+}
+
+/// The tip view with `supersample` sub-rays per pixel axis (1: the print is drawn in the world pass).
+fn tip_renderer_sampled(camera: &CameraModel, supersample: u32) -> Renderer {
     let layout = BoardLayout::fingereye_default();
     let family = TagFamily::tag25h9();
     let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6).expect("plate art");
     let mut view = ViewSpec::new("tip", camera.clone());
     view.plate = Some(0);
+    view.supersample = supersample;
     Renderer::new(RendererDesc {
         meshes: vec![Mesh::cuboid([0.01, 0.01, 0.01])],
         textures: Vec::new(),
@@ -140,6 +146,58 @@ fn rendered_corners_and_pose_agree_with_the_analytic_projection() {
 }
 
 #[test]
+fn the_one_sample_print_of_the_world_pass_matches_the_sub_ray_print() {
+    // With one sample per pixel the print is a mip-mapped quad in the world pass, warped through the
+    // lens with the world (the policy images' path): it must look like the 4 × 4 sub-ray print and
+    // keep its corners within a few tenths of a pixel (resampled twice, so softer edges than the
+    // sub-ray path, which keeps the 0.1 px bound the sensing images need).
+    let camera = CameraModel::simulated_tip();
+    let mut quad = tip_renderer_sampled(&camera, 1);
+    let mut rays = tip_renderer_sampled(&camera, 4);
+    let layout = BoardLayout::fingereye_default();
+    let family = TagFamily::tag25h9();
+    let mut sensor = PlateSensor::new(
+        camera.clone(),
+        layout.clone(),
+        family,
+        SensorConfig::default(),
+    )
+    .expect("sensor");
+    let p = pose(0.03, -0.02, 0.01, [0.2e-3, -0.15e-3, 10.3e-3]);
+    let a = render_gray(&mut quad, p);
+    let b = render_gray(&mut rays, p);
+    let n = f64::from(a.width() * a.height());
+    let mean = a
+        .as_raw()
+        .iter()
+        .zip(b.as_raw())
+        .map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs())
+        .sum::<f64>()
+        / n;
+    let rep = sensor.process(&a).expect("process");
+    assert!(rep.valid, "{:?}", rep.invalid_reason);
+    let truth = project_corners(&camera, &p, &layout);
+    let mut errors = Vec::new();
+    for t in &rep.tags {
+        let (_, c, _) = truth
+            .iter()
+            .find(|(id, _, _)| *id == t.id)
+            .expect("tag in layout");
+        for i in 0..4 {
+            errors.push((t.corners[i] - c[i]).norm());
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let mc = errors[errors.len() / 2];
+    println!(
+        "world-pass print vs sub-rays: mean |Δ| {mean:.3} DN; corners median {mc:.4} px over {}",
+        errors.len()
+    );
+    assert!(mean < 2.0, "mean |Δ| {mean} DN");
+    assert!(mc < 0.3, "median corner error {mc} px");
+}
+
+#[test]
 fn a_box_in_front_of_a_pinhole_lands_where_it_projects() {
     // 64×48 pinhole camera looking down +z at a 2 cm cube 0.5 m away: its silhouette must cover
     // exactly the pixels whose centres project inside it.
@@ -245,4 +303,45 @@ fn a_textured_plane_shows_its_texture_the_right_way_round() {
     assert!(red(20, 44), "bottom-left");
     assert!(!red(20, 20), "top-left");
     assert!(!red(44, 44), "bottom-right");
+}
+
+#[test]
+fn instances_outside_a_view_are_culled_and_ones_at_its_edge_are_kept() {
+    // A 64×48 pinhole: one cube in front, one behind the camera, one far off to the side, and one
+    // whose centre is outside the view but whose corner pokes into it.
+    let camera = CameraModel {
+        width: 64,
+        height: 48,
+        fx: 60.0,
+        fy: 60.0,
+        cx: 31.5,
+        cy: 23.5,
+        distortion: [0.0; 5],
+    };
+    let mut r = Renderer::new(RendererDesc {
+        meshes: vec![Mesh::cuboid([0.05, 0.05, 0.05])],
+        textures: Vec::new(),
+        plates: Vec::new(),
+        views: vec![ViewSpec::new("pinhole", camera)],
+        background: [0.0; 3],
+    })
+    .expect("renderer");
+    let white = [1.0, 1.0, 1.0, 1.0];
+    // The view's right edge at z = 0.5 is at x = 32.5 / 60 * 0.5 ≈ 0.271 (plus the world margin).
+    let cubes = [
+        Isometry3::translation(0.0, 0.0, 0.5),
+        Isometry3::translation(0.0, 0.0, -0.5),
+        Isometry3::translation(2.0, 0.0, 0.5),
+        Isometry3::translation(0.33, 0.0, 0.5),
+    ];
+    let instances: Vec<Instance> = cubes.iter().map(|p| Instance::new(0, *p, white)).collect();
+    let light = Light::default();
+    let pose = ViewPose::new(Isometry3::identity());
+    let t = r.profile(&instances, &[light], &[pose]).expect("profile");
+    assert_eq!(t.triangles, 24, "two cubes of 12 triangles survive");
+    r.render(&instances, &[light], &[pose]).expect("render");
+    let img = r.view(0).expect("view");
+    // The edge cube's corner shows in the rightmost column.
+    let lit = (0..48).filter(|&v| img.get_pixel(63, v).0[0] > 0).count();
+    assert!(lit > 0, "the cube at the edge was culled");
 }

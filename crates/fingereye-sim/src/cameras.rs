@@ -9,6 +9,7 @@
 
 use std::path::Path;
 
+pub use fingereye_render::StageTimes;
 use fingereye_render::{
     augment, CameraNoise, Instance, Light, Mesh, PlateArt, PrintStyle, Renderer, RendererDesc,
     ViewPose, ViewSpec,
@@ -165,7 +166,8 @@ pub struct CameraRigConfig {
     /// Sub-rays per pixel axis where the 640 × 480 sensing views sample the plate.
     pub plate_supersample: u32,
     /// Sub-rays per pixel axis where the policy-size FingerEye views sample the plate (the print is
-    /// mip-mapped, so one ray per pixel is already area-filtered).
+    /// mip-mapped, so one ray per pixel is already area-filtered; 1 draws it in the renderer's world
+    /// pass, its fast path, see `fingereye_render::ViewSpec::supersample`).
     pub policy_supersample: u32,
 }
 
@@ -696,6 +698,22 @@ impl TwinCameras {
 
     /// Renders every camera of every environment (`states[env]`) in one batch.
     pub fn render(&mut self, scene: &Scene, states: &[&State]) -> Result<(), SimError> {
+        self.frame_inputs(scene, states)?;
+        self.renderer
+            .render(&self.instances, &self.lights, &self.poses)
+            .map_err(|e| SimError::Render(e.to_string()))
+    }
+
+    /// Renders like [`TwinCameras::render`], one submit per stage, and reports each stage's time.
+    pub fn profile(&mut self, scene: &Scene, states: &[&State]) -> Result<StageTimes, SimError> {
+        self.frame_inputs(scene, states)?;
+        self.renderer
+            .profile(&self.instances, &self.lights, &self.poses)
+            .map_err(|e| SimError::Render(e.to_string()))
+    }
+
+    /// This frame's instances, lights and view poses from the environments' states.
+    fn frame_inputs(&mut self, scene: &Scene, states: &[&State]) -> Result<(), SimError> {
         if states.len() != self.envs {
             return Err(SimError::Config {
                 field: "states",
@@ -746,9 +764,7 @@ impl TwinCameras {
                 self.poses.push(p);
             }
         }
-        self.renderer
-            .render(&self.instances, &self.lights, &self.poses)
-            .map_err(|e| SimError::Render(e.to_string()))
+        Ok(())
     }
 
     /// Camera `slot` of environment `env` from the last render, with camera noise applied to policy

@@ -66,6 +66,17 @@ fn print_at(t: vec3<f32>, lod: f32) -> vec2<f32> {
     return textureSampleLevel(plate_tex, linear_sampler, t.xy, i32(u.plate_t.w), lod).rg;
 }
 
+// Views without sub-rays through a plate: the world (print included when the world pass drew it),
+// tinted by the plate (1 for views without one).
+@fragment
+fn fs_plain(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let here = textureLoad(lens_lut, vec2<i32>(floor(frag.xy)), 0);
+    if (here.b < 0.5) {
+        return vec4<f32>(0.0, 0.0, 0.0, 1.0);
+    }
+    return vec4<f32>(world_at(here.rg) * u.plate_tint.rgb, 1.0);
+}
+
 @fragment
 fn fs_main(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let p = vec2<i32>(floor(frag.xy));

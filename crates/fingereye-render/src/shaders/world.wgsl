@@ -10,11 +10,19 @@ struct ViewUniform {
     light_color: vec4<f32>,
     // x: group hidden from this view (0: none).
     params: vec4<u32>,
+    // Plate tag frame -> clip, column-major (views whose print is drawn here).
+    plate_clip: mat4x4<f32>,
+    // xy: plate-plane position of the print texture's (0, 0) corner (m); zw: its extent (m).
+    plate_rect: vec4<f32>,
+    // rgb: illumination of the print over the plate tint; a: plate texture layer.
+    plate_light: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> view: ViewUniform;
 @group(0) @binding(1) var material_tex: texture_2d_array<f32>;
 @group(0) @binding(2) var material_sampler: sampler;
+@group(0) @binding(3) var plate_tex: texture_2d_array<f32>;
+@group(0) @binding(4) var plate_sampler: sampler;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -72,4 +80,27 @@ fn fs_main(f: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec
     let ambient = view.light_color.a;
     let rgb = base.rgb * view.light_color.rgb * (ambient + (1.0 - ambient) * diffuse);
     return vec4<f32>(clamp(rgb, vec3<f32>(0.0), vec3<f32>(1.0)), base.a);
+}
+
+// The printed tag array as a quad in the plate plane (z = 0 of the tag frame), over everything the
+// view sees (the plate is the nearest surface); premultiplied (reflectance x coverage, coverage).
+struct PlateOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) uv: vec2<f32>,
+};
+
+@vertex
+fn vs_plate(@builtin(vertex_index) i: u32) -> PlateOut {
+    let corner = vec2<f32>(f32(i & 1u), f32(i >> 1u));
+    let p = view.plate_rect.xy + corner * view.plate_rect.zw;
+    var out: PlateOut;
+    out.clip = view.plate_clip * vec4<f32>(p, 0.0, 1.0);
+    out.uv = corner;
+    return out;
+}
+
+@fragment
+fn fs_plate(f: PlateOut) -> @location(0) vec4<f32> {
+    let s = textureSample(plate_tex, plate_sampler, f.uv, i32(view.plate_light.a)).rg;
+    return vec4<f32>(vec3<f32>(s.x) * view.plate_light.rgb, s.y);
 }

@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use fingereye_sense::SensorConfig;
-use fingereye_sim::cameras::{CameraRigConfig, CameraSelection, Randomization, TwinCameras};
+use fingereye_sim::cameras::{
+    CameraRigConfig, CameraSelection, Randomization, StageTimes, TwinCameras,
+};
 use fingereye_sim::sensing::{LoopSensing, PlateReading};
 use fingereye_sim::tactile::TactileSensor;
 use fingereye_sim::task::substeps;
@@ -423,8 +425,10 @@ pub fn which(cmd: &str) -> bool {
 }
 
 /// Runs `fingereye bench render`: five-view sets (index and thumb tip + root, wrist; 256 × 192)
-/// per second for 1, 2, 4, 8 environments per submit, and MuJoCo's own renderer on the same scene
-/// and views in the same run as the anchor (when its Python bindings are installed).
+/// per second for 1, 2, 4, 8 environments per submit, where the time goes (the same frame split into
+/// one submit per stage: CPU prepare, world pass, compose pass, copy + map), and MuJoCo's own
+/// renderer on the same scene and views in the same run as the anchor (when its Python bindings are
+/// installed).
 pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
     let task = crate::cmd::sim::task("coin")?;
     let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
@@ -463,13 +467,38 @@ pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
             sets * 5.0
         );
         rows.push((envs, sets));
+        // Where the time goes: the same frame as one submit per stage (medians of a few frames).
+        let mut prof = Vec::new();
+        for _ in 0..args.frames.clamp(3, 15) {
+            prof.push(cams.profile(&scene, &refs)?);
+        }
+        let med = |f: &dyn Fn(&StageTimes) -> f64| {
+            let mut v: Vec<f64> = prof.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2] * 1e3
+        };
+        let p0 = prof[0];
+        outln!(
+            "    stages (one submit each, median ms): prepare {:.2}, world pass {:.2} ({} triangles, {:.2} Mpx), compose {:.2} ({:.2} Mpx), copy + map {:.2}",
+            med(&|t| t.prepare_s),
+            med(&|t| t.world_s),
+            p0.triangles,
+            p0.world_pixels as f64 * 1e-6,
+            med(&|t| t.compose_s),
+            p0.output_pixels as f64 * 1e-6,
+            med(&|t| t.readback_s)
+        );
     }
     let anchor = mujoco_anchor(&scene, &rig, &args.python, args.frames)?;
     let base = rows.first().map_or(0.0, |r| r.1);
     match anchor {
         Some(a) => outln!(
-            "anchor: MuJoCo's renderer (Python bindings, EGL/llvmpipe, shadows off) on the same scene and five views: {a:.1} sets/s; ours/MuJoCo at 1 env: {:.2}×",
-            base / a
+            "anchor: MuJoCo's renderer (Python bindings, EGL/llvmpipe, shadows off) on the same scene and five views: {a:.1} sets/s; ours/MuJoCo at 1 env: {:.2}× (by envs per submit: {})",
+            base / a,
+            rows.iter()
+                .map(|(e, s)| format!("{e}: {:.2}×", s / a))
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
         None => outln!("anchor: MuJoCo's Python renderer not available (scripts/setup.sh --python); no ratio"),
     }
