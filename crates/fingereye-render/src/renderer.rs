@@ -912,31 +912,7 @@ impl Renderer {
         // Views without sub-rays through a plate skip the plate code entirely (llvmpipe runs both
         // sides of a branch, so one shader for both would make every pixel pay for the plate).
         let compose_plain_pipeline = compose_for("compose plain", "fs_plain");
-        let compose_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("compose"),
-            layout: Some(&compose_pl),
-            vertex: wgpu::VertexState {
-                module: &compose_shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: Default::default(),
-            depth_stencil: None,
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &compose_shader,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: wgpu::TextureFormat::Rgba8Unorm,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let compose_pipeline = compose_for("compose", "fs_main");
 
         let world_plate = desc
             .views
