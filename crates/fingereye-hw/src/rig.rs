@@ -27,7 +27,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use fingereye_data::{CameraRole, Intrinsics};
+use fingereye_data::CameraRole;
 use fingereye_sense::wrench::WrenchModel;
 use fingereye_sense::{CameraModel, PlateSensor, SensorConfig};
 use fingereye_tags::{BoardLayout, TagFamily};
@@ -409,11 +409,6 @@ impl RigStreams {
             .map(|s| s.module_names().to_vec())
             .unwrap_or_default()
     }
-}
-
-/// Intrinsics of a model in the dataset's form.
-pub fn dataset_intrinsics(c: &CameraModel) -> Intrinsics {
-    intrinsics_of(c)
 }
 
 #[cfg(test)]

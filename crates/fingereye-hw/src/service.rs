@@ -241,6 +241,15 @@ impl SensingService {
         snap.frame.clone().map(|f| (f, snap.corners.clone()))
     }
 
+    /// Module `i`'s newest reading as the control loops take it (press depth −δz).
+    pub fn plate_reading(&self, i: usize) -> Option<PlateReading> {
+        self.reading(i).map(|r| PlateReading {
+            seq: r.seq,
+            timestamp_ns: r.capture_ns,
+            press_depth_m: r.delta_l.map(|d| -d[2]),
+        })
+    }
+
     /// Readings published so far, all modules together.
     pub fn published(&self) -> u64 {
         self.published.load(Ordering::Relaxed)
@@ -306,11 +315,7 @@ impl PlateStream for SensingService {
     }
 
     fn latest(&mut self, module: usize) -> Result<Option<PlateReading>, DeviceError> {
-        Ok(self.reading(module).map(|r| PlateReading {
-            seq: r.seq,
-            timestamp_ns: r.capture_ns,
-            press_depth_m: r.delta_l.map(|d| -d[2]),
-        }))
+        Ok(self.plate_reading(module))
     }
 }
 

@@ -917,14 +917,7 @@ impl fingereye_control::PlateStream for SensingStream<'_> {
         &mut self,
         module: usize,
     ) -> std::result::Result<Option<fingereye_control::PlateReading>, DeviceError> {
-        Ok(self
-            .0
-            .reading(module)
-            .map(|r| fingereye_control::PlateReading {
-                seq: r.seq,
-                timestamp_ns: r.capture_ns,
-                press_depth_m: r.delta_l.map(|d| -d[2]),
-            }))
+        Ok(self.0.plate_reading(module))
     }
 }
 
