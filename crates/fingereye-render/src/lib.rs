@@ -8,9 +8,12 @@
 //! [`fingereye_sense::CameraModel`] the sensing pipeline uses. FingerEye views look through their
 //! transparent plate: the compose pass intersects sub-pixel rays with the plate plane and blends the
 //! printed tag array ([`PlateArt`]) over the world seen through it, so tag corners land exactly where
-//! the analytic projection of the layout puts them.
+//! the analytic projection of the layout puts them. On a CPU adapter the views that need no sub-rays
+//! (policy-size views, whose print the world pass draws, and plain cameras) are composed on the host
+//! from a readback of the world atlas instead, which is several times cheaper than rasterising it.
 
 pub mod augment;
+mod cpu_compose;
 pub mod lens;
 pub mod mesh;
 pub mod plate;

@@ -1,6 +1,7 @@
 //! Triangle meshes: the primitives a physics scene is made of (box, sphere, cylinder, capsule, plane,
 //! ellipsoid) and arbitrary triangle soups (mesh geoms), with outward normals and texture coordinates.
 
+use std::collections::HashMap;
 use std::f32::consts::PI;
 
 /// One vertex: position (m, mesh frame), outward unit normal, texture coordinates.
@@ -33,6 +34,57 @@ impl Mesh {
     /// Number of triangles.
     pub fn triangles(&self) -> usize {
         self.indices.len() / 3
+    }
+
+    /// Whether the mesh is a closed surface wound outward everywhere: every edge of its
+    /// non-degenerate triangles is shared by exactly two of them in opposite directions (vertices
+    /// matched by position, so per-face copies count as one) and the enclosed volume is positive.
+    /// Such a mesh's back faces are never visible from outside and can be culled.
+    pub fn is_closed(&self) -> bool {
+        if self.indices.is_empty() || self.indices.len() % 3 != 0 {
+            return false;
+        }
+        // −0.0 + 0.0 = +0.0, so both zeros give one key.
+        let key = |i: u32| {
+            self.vertices
+                .get(i as usize)
+                .map(|v| v.position.map(|c| (c + 0.0).to_bits()))
+        };
+        let mut ids: HashMap<[u32; 3], u32> = HashMap::new();
+        let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
+        let mut volume = 0.0f64;
+        for t in self.indices.chunks_exact(3) {
+            let mut tri = [0u32; 3];
+            for k in 0..3 {
+                let Some(kk) = key(t[k]) else {
+                    return false;
+                };
+                let next = ids.len() as u32;
+                tri[k] = *ids.entry(kk).or_insert(next);
+            }
+            if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
+                continue;
+            }
+            for k in 0..3 {
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                // +1 for a → b, −1 for b → a: a closed, consistently wound surface sums to 0 with
+                // each direction used once.
+                let (lo, hi, d) = if a < b { (a, b, 1) } else { (b, a, -1) };
+                let e = edges.entry((lo, hi)).or_insert(0);
+                if (*e > 0 && d > 0) || (*e < 0 && d < 0) {
+                    return false;
+                }
+                *e += d;
+            }
+            let [a, b, c] = [0, 1, 2].map(|k| self.vertices[t[k] as usize].position.map(f64::from));
+            let cr = [
+                b[1] * c[2] - b[2] * c[1],
+                b[2] * c[0] - b[0] * c[2],
+                b[0] * c[1] - b[1] * c[0],
+            ];
+            volume += a[0] * cr[0] + a[1] * cr[1] + a[2] * cr[2];
+        }
+        !edges.is_empty() && edges.values().all(|&e| e == 0) && volume > 0.0
     }
 
     fn push(&mut self, p: [f32; 3], n: [f32; 3], uv: [f32; 2]) -> u32 {
@@ -78,13 +130,11 @@ impl Mesh {
         let mut m = Mesh::default();
         for i in 0..=RINGS {
             let theta = PI * i as f32 / RINGS as f32;
+            let (st, ct) = polar(i, RINGS);
             for j in 0..=SEGMENTS {
                 let phi = 2.0 * PI * j as f32 / SEGMENTS as f32;
-                let s = [
-                    theta.sin() * phi.cos(),
-                    theta.sin() * phi.sin(),
-                    theta.cos(),
-                ];
+                let (sp, cp) = around(j);
+                let s = [st * cp, st * sp, ct];
                 let p = [r[0] * s[0], r[1] * s[1], r[2] * s[2]];
                 let n = normalize([s[0] / r[0], s[1] / r[1], s[2] / r[2]]);
                 m.push(p, n, [phi * r[0], theta * r[2]]);
@@ -108,7 +158,7 @@ impl Mesh {
             let z = if k == 0 { h } else { -h };
             for j in 0..=SEGMENTS {
                 let phi = 2.0 * PI * j as f32 / SEGMENTS as f32;
-                let (s, c) = phi.sin_cos();
+                let (s, c) = around(j);
                 m.push([r * c, r * s, z], [c, s, 0.0], [phi * r, z]);
             }
         }
@@ -117,8 +167,7 @@ impl Mesh {
             let centre = m.push([0.0, 0.0, z], [0.0, 0.0, nz], [0.0, 0.0]);
             let first = m.vertices.len() as u32;
             for j in 0..SEGMENTS {
-                let phi = 2.0 * PI * j as f32 / SEGMENTS as f32;
-                let (s, c) = phi.sin_cos();
+                let (s, c) = around(j);
                 m.push([r * c, r * s, z], [0.0, 0.0, nz], [r * c, r * s]);
             }
             for j in 0..SEGMENTS {
@@ -143,13 +192,11 @@ impl Mesh {
         for (shift, range) in [(h, 0..=half_rings), (-h, half_rings..=RINGS)] {
             for i in range {
                 let theta = PI * i as f32 / RINGS as f32;
+                let (st, ct) = polar(i, RINGS);
                 for j in 0..=SEGMENTS {
                     let phi = 2.0 * PI * j as f32 / SEGMENTS as f32;
-                    let n = [
-                        theta.sin() * phi.cos(),
-                        theta.sin() * phi.sin(),
-                        theta.cos(),
-                    ];
+                    let (sp, cp) = around(j);
+                    let n = [st * cp, st * sp, ct];
                     m.push(
                         [r * n[0], r * n[1], r * n[2] + shift],
                         n,
@@ -188,6 +235,22 @@ impl Mesh {
             }
         }
         m
+    }
+}
+
+/// (sin, cos) of the j-th of `SEGMENTS` steps around a circle, the last equal to the first to the bit
+/// so that seams close exactly.
+fn around(j: u32) -> (f32, f32) {
+    let phi = 2.0 * PI * (j % SEGMENTS) as f32 / SEGMENTS as f32;
+    phi.sin_cos()
+}
+
+/// (sin, cos) of the polar angle of ring `i` of `rings`, exact at the poles (so pole vertices coincide).
+fn polar(i: u32, rings: u32) -> (f32, f32) {
+    match i {
+        0 => (0.0, 1.0),
+        _ if i == rings => (0.0, -1.0),
+        _ => (PI * i as f32 / rings as f32).sin_cos(),
     }
 }
 
@@ -261,6 +324,37 @@ mod tests {
             &[[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
         );
         assert!(rel(volume(&soup), 1.0 / 6.0) < 1e-5);
+    }
+
+    #[test]
+    fn primitives_and_closed_soups_are_closed_open_or_inward_ones_are_not() {
+        for m in [
+            Mesh::cuboid([0.1, 0.2, 0.3]),
+            Mesh::sphere(0.05),
+            Mesh::ellipsoid([0.05, 0.02, 0.03]),
+            Mesh::cylinder(0.02, 0.05),
+            Mesh::capsule(0.02, 0.05),
+        ] {
+            assert!(m.is_closed(), "{} triangles", m.triangles());
+        }
+        let tetra = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+        ];
+        let faces = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
+        assert!(Mesh::from_triangles(&tetra, &faces).is_closed());
+        // Wound inward: closed but negative volume.
+        let inward = faces.map(|[a, b, c]| [a, c, b]);
+        assert!(!Mesh::from_triangles(&tetra, &inward).is_closed());
+        // One face flipped: an edge used twice in the same direction.
+        let mixed = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 3, 2]];
+        assert!(!Mesh::from_triangles(&tetra, &mixed).is_closed());
+        // One face missing: a boundary.
+        assert!(!Mesh::from_triangles(&tetra, &faces[..3]).is_closed());
+        assert!(!Mesh::plane(0.1, 0.1).is_closed());
+        assert!(!Mesh::default().is_closed());
     }
 
     #[test]

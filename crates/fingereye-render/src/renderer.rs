@@ -1,7 +1,8 @@
 //! The batched renderer: every view of every environment in one submit. A world pass rasterises each
 //! view's scene with a pinhole into its region of a world atlas; a compose pass maps each output pixel
 //! through its lens table onto the world pass and blends the see-through tag plate over it; one copy
-//! and one map bring the whole output atlas back.
+//! and one map bring the whole output atlas back. On a CPU adapter, views without sub-rays are
+//! composed on the host from a readback of the world atlas instead (`cpu_compose`).
 
 use std::sync::mpsc;
 
@@ -11,6 +12,7 @@ use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Matrix4};
 use wgpu::util::DeviceExt;
 
+use crate::cpu_compose::{ComposedView, CpuCompose};
 use crate::lens::LensTable;
 use crate::mesh::{Mesh, Vertex};
 use crate::plate::PlateArt;
@@ -176,6 +178,8 @@ struct WorldUniform {
     plate_rect: [f32; 4],
     /// rgb: illumination of the print over the plate tint (the compose pass tints it back); a: layer.
     plate_light: [f32; 4],
+    /// xyz: the camera centre (world, m), for two-sided lighting.
+    eye: [f32; 4],
 }
 
 #[repr(C)]
@@ -201,6 +205,8 @@ const ATLAS_MAX_WIDTH: u32 = 4096;
 struct MeshRange {
     /// Radius of the mesh's bounding sphere about its origin (m, before the instance scale).
     radius: f32,
+    /// Closed and wound outward ([`Mesh::is_closed`]): its back faces may be culled.
+    closed: bool,
     base_vertex: i32,
     first_index: u32,
     index_count: u32,
@@ -213,6 +219,17 @@ struct ViewLayout {
     world_origin: [u32; 2],
     world_k: [f64; 4],
     world_size: [u32; 2],
+}
+
+/// Which world pipeline an instance is drawn with; opaque before blended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum WorldPipe {
+    /// Opaque closed mesh, not mirrored: back faces culled (never visible from outside).
+    Culled,
+    /// Opaque open or mirrored mesh: both sides drawn, lit on the side facing the camera.
+    TwoSided,
+    /// Translucent: both sides, blended over what is behind, no depth writes.
+    Blended,
 }
 
 /// One instanced draw: a mesh, a range of the sorted instance buffer.
@@ -243,8 +260,10 @@ pub struct StageTimes {
     pub world_s: f64,
     /// Compose pass, submitted alone and waited for (s).
     pub compose_s: f64,
-    /// Copy to the readback buffer, map, and copy out to host memory (s).
+    /// Copy to the readback buffer(s), map, copy out to host memory and compose on the host (s).
     pub readback_s: f64,
+    /// Of `readback_s`: composing views on the host ([`Renderer::host_compose`]) (s).
+    pub host_compose_s: f64,
     /// Triangles the world pass submits (all views).
     pub triangles: u64,
     /// World-atlas pixels of all views' regions.
@@ -270,11 +289,13 @@ pub struct Renderer {
     compose_uniforms: wgpu::Buffer,
     world_bind: wgpu::BindGroup,
     compose_bind: wgpu::BindGroup,
+    culled_pipeline: wgpu::RenderPipeline,
     opaque_pipeline: wgpu::RenderPipeline,
     blend_pipeline: wgpu::RenderPipeline,
     compose_pipeline: wgpu::RenderPipeline,
     compose_plain_pipeline: wgpu::RenderPipeline,
     plate_pipeline: wgpu::RenderPipeline,
+    world_tex: wgpu::Texture,
     world_view: wgpu::TextureView,
     depth_view: wgpu::TextureView,
     out_tex: wgpu::Texture,
@@ -286,11 +307,11 @@ pub struct Renderer {
     background: [f32; 3],
     // Reused every frame (no per-frame allocation once warm).
     sorted: Vec<GpuInstance>,
-    order: Vec<(u32, bool, u32, u32)>,
+    order: Vec<(u32, WorldPipe, u32, u32)>,
     /// Per sorted instance: its GPU record and its world bounding sphere (centre, radius).
     candidates: Vec<(GpuInstance, [f64; 4])>,
-    /// (view, blended, draw), sorted by view: the instances each view keeps after culling.
-    view_draws: Vec<(u32, bool, Draw)>,
+    /// (view, pipeline, draw), sorted by view: the instances each view keeps after culling.
+    view_draws: Vec<(u32, WorldPipe, Draw)>,
     atlas: Vec<u8>,
     world_bytes: Vec<u8>,
     compose_bytes: Vec<u8>,
@@ -299,6 +320,52 @@ pub struct Renderer {
     /// Per view: the print is drawn in the world pass (one sample per pixel) rather than by
     /// sub-rays in the compose pass.
     world_plate: Vec<bool>,
+    /// Per view: an undistorted pinhole whose world pass is its output pixel for pixel (at an
+    /// integer offset), copied into the output atlas instead of composed.
+    pinhole_copy: Vec<Option<[u32; 2]>>,
+    lens_tables: Vec<LensTable>,
+    world_size: [u32; 2],
+    /// Views without sub-rays composed on the host from a readback of the world atlas.
+    host: Option<HostCompose>,
+    /// Per view: this frame's tint of the world (the plate's, or 1).
+    tints: Vec<[f32; 3]>,
+    last_host_compose_s: f64,
+}
+
+/// What composing on the host needs: the taps, which views they cover, the world readback.
+struct HostCompose {
+    taps: CpuCompose,
+    views: Vec<bool>,
+    world_readback: wgpu::Buffer,
+    world_pitch: u32,
+}
+
+/// The offset of an undistorted pinhole view's output inside its world pass when the two share
+/// focal lengths and pixel centres at an integer offset (so the world pass is the output, pixel
+/// for pixel); `None` for views that need the compose pass.
+fn pinhole_offset(v: &ViewSpec, t: &LensTable) -> Option<[u32; 2]> {
+    let c = &v.camera;
+    let exact = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(1.0);
+    if v.plate.is_some()
+        || c.distortion.iter().any(|d| *d != 0.0)
+        || !exact(t.world_k[0], c.fx)
+        || !exact(t.world_k[1], c.fy)
+        || t.rays.chunks_exact(4).any(|r| r[2] < 0.5)
+    {
+        return None;
+    }
+    let mut off = [0u32; 2];
+    for (k, (cw, co)) in [(t.world_k[2], c.cx), (t.world_k[3], c.cy)]
+        .into_iter()
+        .enumerate()
+    {
+        let d = cw - co;
+        if !(d >= 0.0) || !exact(d, d.round()) {
+            return None;
+        }
+        off[k] = d.round() as u32;
+    }
+    (off[0] + c.width <= t.world_size[0] && off[1] + c.height <= t.world_size[1]).then_some(off)
 }
 
 /// Packs rectangles into shelves no wider than [`ATLAS_MAX_WIDTH`]: origins and the atlas size.
@@ -437,6 +504,7 @@ impl Renderer {
         let mut meshes = Vec::with_capacity(desc.meshes.len());
         for m in &desc.meshes {
             meshes.push(MeshRange {
+                closed: m.is_closed(),
                 radius: m
                     .vertices
                     .iter()
@@ -611,7 +679,9 @@ impl Renderer {
             "world atlas",
             world_size,
             wgpu::TextureFormat::Rgba8Unorm,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::COPY_SRC,
         );
         let depth_tex = target(
             "world depth",
@@ -623,7 +693,9 @@ impl Renderer {
             "output atlas",
             out_size,
             wgpu::TextureFormat::Rgba8Unorm,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::COPY_DST,
         );
         let world_view = world_tex.create_view(&Default::default());
         let depth_view = depth_tex.create_view(&Default::default());
@@ -803,7 +875,7 @@ impl Renderer {
                 attributes: &instance_attrs,
             }),
         ];
-        let world_pipeline = |label, blend: Option<wgpu::BlendState>, depth_write| {
+        let world_pipeline = |label, blend: Option<wgpu::BlendState>, depth_write, cull_mode| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&world_pl),
@@ -815,7 +887,7 @@ impl Renderer {
                 },
                 primitive: wgpu::PrimitiveState {
                     topology: wgpu::PrimitiveTopology::TriangleList,
-                    cull_mode: None,
+                    cull_mode,
                     ..Default::default()
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
@@ -840,11 +912,14 @@ impl Renderer {
                 cache: None,
             })
         };
-        let opaque_pipeline = world_pipeline("world opaque", None, true);
+        // Meshes are counter-clockwise seen from outside, which the projection keeps on screen.
+        let culled_pipeline = world_pipeline("world culled", None, true, Some(wgpu::Face::Back));
+        let opaque_pipeline = world_pipeline("world opaque", None, true, None);
         let blend_pipeline = world_pipeline(
             "world blended",
             Some(wgpu::BlendState::ALPHA_BLENDING),
             false,
+            None,
         );
         // The print as a textured quad in the world pass (views with one sample per pixel).
         let plate_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -919,7 +994,14 @@ impl Renderer {
             .iter()
             .map(|v| v.plate.is_some() && v.supersample == 1)
             .collect();
-        Ok(Self {
+        let pinhole_copy = desc
+            .views
+            .iter()
+            .zip(&tables)
+            .map(|(v, t)| pinhole_offset(v, t))
+            .collect();
+        let nviews = desc.views.len();
+        let mut renderer = Self {
             device,
             queue,
             adapter_name,
@@ -935,11 +1017,13 @@ impl Renderer {
             compose_uniforms,
             world_bind,
             compose_bind,
+            culled_pipeline,
             opaque_pipeline,
             blend_pipeline,
             compose_pipeline,
             compose_plain_pipeline,
             plate_pipeline,
+            world_tex,
             world_view,
             depth_view,
             out_tex,
@@ -959,7 +1043,84 @@ impl Renderer {
             stats: RenderStats::default(),
             frame_triangles: 0,
             world_plate,
-        })
+            pinhole_copy,
+            lens_tables: tables,
+            world_size,
+            host: None,
+            tints: vec![[1.0; 3]; nviews],
+            last_host_compose_s: 0.0,
+        };
+        // On a CPU adapter the host composes faster than the rasteriser; FINGEREYE_COMPOSE=gpu|host
+        // overrides the choice.
+        let host = match std::env::var("FINGEREYE_COMPOSE").as_deref() {
+            Ok("gpu") => false,
+            Ok("host") => true,
+            _ => info.device_type == wgpu::DeviceType::Cpu,
+        };
+        renderer.set_host_compose(host);
+        Ok(renderer)
+    }
+
+    /// Whether views without sub-rays are composed on the host (from a readback of the world atlas)
+    /// rather than by the compose pass.
+    pub fn host_compose(&self) -> bool {
+        self.host.is_some()
+    }
+
+    /// Composes views without sub-rays on the host (`true`) or in the compose pass (`false`). The
+    /// default is the host on a CPU adapter (lavapipe), the compose pass on a GPU. Both give the same
+    /// images to within a digital number of rounding.
+    pub fn set_host_compose(&mut self, on: bool) {
+        if !on {
+            self.host = None;
+            return;
+        }
+        let views: Vec<bool> = self
+            .views
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v.plate.is_none() || self.world_plate[i])
+            .collect();
+        let composed: Vec<ComposedView<'_>> = views
+            .iter()
+            .enumerate()
+            .filter(|(_, on)| **on)
+            .map(|(i, _)| ComposedView {
+                view: i as u32,
+                table: &self.lens_tables[i],
+                out_origin: self.layout[i].out_origin,
+                world_origin: self.layout[i].world_origin,
+                copy_offset: self.pinhole_copy[i],
+            })
+            .collect();
+        let world_pitch = (self.world_size[0] * 4).div_ceil(256) * 256;
+        let taps = CpuCompose::new(&composed, self.world_size, world_pitch, self.out_size[1]);
+        if taps.is_empty() {
+            self.host = None;
+            return;
+        }
+        let world_readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("world readback"),
+            size: u64::from(world_pitch) * u64::from(self.world_size[1]),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        self.host = Some(HostCompose {
+            taps,
+            views,
+            world_readback,
+            world_pitch,
+        });
+    }
+
+    /// Whether view `i` is composed on the host this frame.
+    fn on_host(&self, i: usize) -> bool {
+        self.host.as_ref().is_some_and(|h| h.views[i])
+    }
+
+    /// Whether any view's pixels come from the output atlas (composed or copied on the GPU).
+    fn needs_output_readback(&self) -> bool {
+        (0..self.views.len()).any(|i| !self.on_host(i))
     }
 
     /// The adapter in use (e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)").
@@ -1035,6 +1196,7 @@ impl Renderer {
                     .map_err(|e| RenderError::Gpu(format!("waiting for a stage: {e}")))?;
             } else {
                 self.read_back()?;
+                t.host_compose_s = self.last_host_compose_s;
             }
             let dt = s.elapsed().as_secs_f64();
             match stage {
@@ -1160,17 +1322,17 @@ impl Renderer {
                 let offset = (vi as u64 * UNIFORM_STRIDE) as u32;
                 pass.set_bind_group(0, &self.world_bind, &[offset]);
                 let mut bound = None;
-                for (view, blended, d) in &self.view_draws {
+                for (view, pipe, d) in &self.view_draws {
                     if *view != vi as u32 {
                         continue;
                     }
-                    if bound != Some(*blended) {
-                        pass.set_pipeline(if *blended {
-                            &self.blend_pipeline
-                        } else {
-                            &self.opaque_pipeline
+                    if bound != Some(*pipe) {
+                        pass.set_pipeline(match pipe {
+                            WorldPipe::Culled => &self.culled_pipeline,
+                            WorldPipe::TwoSided => &self.opaque_pipeline,
+                            WorldPipe::Blended => &self.blend_pipeline,
                         });
-                        bound = Some(*blended);
+                        bound = Some(*pipe);
                     }
                     let m = self.meshes[d.mesh as usize];
                     pass.draw_indexed(
@@ -1187,8 +1349,11 @@ impl Renderer {
         }
     }
 
-    /// The compose pass: lens tables and plates onto the output atlas.
+    /// The compose pass: lens tables and plates onto the output atlas (views not composed on the host).
     fn encode_compose(&self, encoder: &mut wgpu::CommandEncoder) {
+        if !self.needs_output_readback() {
+            return;
+        }
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("compose"),
@@ -1208,6 +1373,9 @@ impl Renderer {
             });
             let mut bound = None;
             for (vi, (v, l)) in self.views.iter().zip(&self.layout).enumerate() {
+                if self.pinhole_copy[vi].is_some() || self.on_host(vi) {
+                    continue;
+                }
                 let sub_rays = v.plate.is_some() && !self.world_plate[vi];
                 if bound != Some(sub_rays) {
                     pass.set_pipeline(if sub_rays {
@@ -1232,57 +1400,146 @@ impl Renderer {
                 pass.draw(0..3, 0..1);
             }
         }
-    }
-
-    /// The copy of the output atlas into the readback buffer.
-    fn encode_copy(&self, encoder: &mut wgpu::CommandEncoder) {
-        encoder.copy_texture_to_buffer(
-            wgpu::TexelCopyTextureInfo {
-                texture: &self.out_tex,
-                mip_level: 0,
-                origin: wgpu::Origin3d::ZERO,
-                aspect: wgpu::TextureAspect::All,
-            },
-            wgpu::TexelCopyBufferInfo {
-                buffer: &self.readback,
-                layout: wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(self.padded_row),
-                    rows_per_image: Some(self.out_size[1]),
+        for (vi, (v, l)) in self.views.iter().zip(&self.layout).enumerate() {
+            let Some(off) = self.pinhole_copy[vi].filter(|_| !self.on_host(vi)) else {
+                continue;
+            };
+            encoder.copy_texture_to_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.world_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d {
+                        x: l.world_origin[0] + off[0],
+                        y: l.world_origin[1] + off[1],
+                        z: 0,
+                    },
+                    aspect: wgpu::TextureAspect::All,
                 },
-            },
-            wgpu::Extent3d {
-                width: self.out_size[0],
-                height: self.out_size[1],
-                depth_or_array_layers: 1,
-            },
-        );
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.out_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d {
+                        x: l.out_origin[0],
+                        y: l.out_origin[1],
+                        z: 0,
+                    },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::Extent3d {
+                    width: v.camera.width,
+                    height: v.camera.height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
     }
 
-    /// Maps the readback buffer once the GPU is done and copies the atlas out.
+    /// The copies into the readback buffers: the output atlas where any view is composed or copied on
+    /// the GPU, the world atlas where any is composed on the host.
+    fn encode_copy(&self, encoder: &mut wgpu::CommandEncoder) {
+        if self.needs_output_readback() {
+            encoder.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.out_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &self.readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(self.padded_row),
+                        rows_per_image: Some(self.out_size[1]),
+                    },
+                },
+                wgpu::Extent3d {
+                    width: self.out_size[0],
+                    height: self.out_size[1],
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+        if let Some(h) = &self.host {
+            encoder.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.world_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &h.world_readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(h.world_pitch),
+                        rows_per_image: Some(self.world_size[1]),
+                    },
+                },
+                wgpu::Extent3d {
+                    width: self.world_size[0],
+                    height: self.world_size[1],
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+    }
+
+    /// Maps the readback buffers once the GPU is done, copies the output atlas out and composes the
+    /// host's views from the world atlas.
     fn read_back(&mut self) -> Result<(), RenderError> {
-        let slice = self.readback.slice(..);
-        let (tx, rx) = mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
+        let out_needed = self.needs_output_readback();
+        let mut pending = Vec::new();
+        let mut buffers: Vec<&wgpu::Buffer> = Vec::new();
+        if out_needed {
+            buffers.push(&self.readback);
+        }
+        if let Some(h) = &self.host {
+            buffers.push(&h.world_readback);
+        }
+        for b in &buffers {
+            let (tx, rx) = mpsc::channel();
+            b.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            pending.push(rx);
+        }
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
-        rx.recv()
-            .map_err(|e| RenderError::Gpu(format!("readback callback lost: {e}")))?
-            .map_err(|e| RenderError::Gpu(format!("mapping the readback buffer: {e}")))?;
-        {
-            let data = slice
+        for rx in pending {
+            rx.recv()
+                .map_err(|e| RenderError::Gpu(format!("readback callback lost: {e}")))?
+                .map_err(|e| RenderError::Gpu(format!("mapping a readback buffer: {e}")))?;
+        }
+        let row = (self.out_size[0] * 4) as usize;
+        if out_needed {
+            let data = self
+                .readback
+                .slice(..)
                 .get_mapped_range()
                 .map_err(|e| RenderError::Gpu(format!("reading the readback buffer: {e}")))?;
-            let row = (self.out_size[0] * 4) as usize;
             for (y, out) in self.atlas.chunks_exact_mut(row).enumerate() {
                 let s = y * self.padded_row as usize;
                 out.copy_from_slice(&data[s..s + row]);
             }
         }
-        self.readback.unmap();
+        if let Some(h) = &self.host {
+            let t = std::time::Instant::now();
+            let data = h
+                .world_readback
+                .slice(..)
+                .get_mapped_range()
+                .map_err(|e| RenderError::Gpu(format!("reading the world readback: {e}")))?;
+            h.taps.run(&data, &self.tints, &mut self.atlas, row);
+            self.last_host_compose_s = t.elapsed().as_secs_f64();
+        }
+        if out_needed {
+            self.readback.unmap();
+        }
+        if let Some(h) = &self.host {
+            h.world_readback.unmap();
+        }
         Ok(())
     }
 
@@ -1310,12 +1567,19 @@ impl Renderer {
                     "instance {i} has a non-finite pose or a zero scale"
                 )));
             }
-            self.order
-                .push((inst.env, inst.color[3] < 0.999, inst.mesh, i as u32));
+            let mirrored = inst.scale.iter().filter(|s| **s < 0.0).count() % 2 == 1;
+            let pipe = if inst.color[3] < 0.999 {
+                WorldPipe::Blended
+            } else if self.meshes[inst.mesh as usize].closed && !mirrored {
+                WorldPipe::Culled
+            } else {
+                WorldPipe::TwoSided
+            };
+            self.order.push((inst.env, pipe, inst.mesh, i as u32));
         }
         self.order.sort_unstable();
         self.candidates.clear();
-        for &(_, _, mesh, i) in &self.order {
+        for &(_, pipe, mesh, i) in &self.order {
             let inst = &instances[i as usize];
             let r = inst.world_from_mesh.rotation.to_rotation_matrix();
             let s = inst.scale;
@@ -1349,7 +1613,12 @@ impl Renderer {
                     m,
                     n,
                     color: inst.color,
-                    info: [inst.group, layer, inst.uv_scale.to_bits(), 0],
+                    info: [
+                        inst.group,
+                        layer,
+                        inst.uv_scale.to_bits(),
+                        u32::from(pipe != WorldPipe::Culled),
+                    ],
                 },
                 [t.x, t.y, t.z, radius],
             ));
@@ -1359,7 +1628,7 @@ impl Renderer {
         for (vi, ((v, l), p)) in self.views.iter().zip(&self.layout).zip(poses).enumerate() {
             let camera_from_world = p.world_from_camera.inverse();
             let planes = frustum_planes(l.world_k, l.world_size);
-            for (k, &(env, blended, mesh, _)) in self.order.iter().enumerate() {
+            for (k, &(env, pipe, mesh, _)) in self.order.iter().enumerate() {
                 if env != v.env {
                     continue;
                 }
@@ -1382,7 +1651,7 @@ impl Renderer {
                 match self.view_draws.last_mut() {
                     Some((w, b, d))
                         if *w == vi as u32
-                            && *b == blended
+                            && *b == pipe
                             && d.mesh == mesh
                             && d.first + d.count == first =>
                     {
@@ -1390,7 +1659,7 @@ impl Renderer {
                     }
                     _ => self.view_draws.push((
                         vi as u32,
-                        blended,
+                        pipe,
                         Draw {
                             mesh,
                             first,
@@ -1446,6 +1715,10 @@ impl Renderer {
                 plate_clip: [[0.0; 4]; 4],
                 plate_rect: [0.0; 4],
                 plate_light: [0.0; 4],
+                eye: {
+                    let e = p.world_from_camera.translation.vector;
+                    [e.x as f32, e.y as f32, e.z as f32, 1.0]
+                },
             };
             let mut wu = wu;
             if let (true, Some(art), Some(c)) = (
@@ -1502,6 +1775,7 @@ impl Renderer {
                     [1.0, 1.0, 1.0, 0.0]
                 },
             };
+            self.tints[i] = [cu.plate_tint[0], cu.plate_tint[1], cu.plate_tint[2]];
             if let (false, Some(art), Some(c)) = (
                 self.world_plate[i],
                 v.plate.and_then(|k| self.plates.get(k as usize)),

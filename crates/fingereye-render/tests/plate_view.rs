@@ -345,3 +345,178 @@ fn instances_outside_a_view_are_culled_and_ones_at_its_edge_are_kept() {
     let lit = (0..48).filter(|&v| img.get_pixel(63, v).0[0] > 0).count();
     assert!(lit > 0, "the cube at the edge was culled");
 }
+
+/// A 64×48 pinhole looking down +z, light travelling along +z (from the camera), no ambient.
+fn headlight_pinhole(meshes: Vec<Mesh>, camera: CameraModel) -> Renderer {
+    Renderer::new(RendererDesc {
+        meshes,
+        textures: Vec::new(),
+        plates: Vec::new(),
+        views: vec![ViewSpec::new("pinhole", camera)],
+        background: [0.0; 3],
+    })
+    .expect("renderer")
+}
+
+fn small_pinhole(cx: f64) -> CameraModel {
+    CameraModel {
+        width: 64,
+        height: 48,
+        fx: 60.0,
+        fy: 60.0,
+        cx,
+        cy: 23.5,
+        distortion: [0.0; 5],
+    }
+}
+
+const HEADLIGHT: Light = Light {
+    direction: [0.0, 0.0, 1.0],
+    color: [1.0; 3],
+    ambient: 0.0,
+};
+
+fn centre_gray(r: &mut Renderer, inst: Instance) -> u8 {
+    r.render(
+        &[inst],
+        &[HEADLIGHT],
+        &[ViewPose::new(Isometry3::identity())],
+    )
+    .expect("render");
+    r.view(0).expect("view").get_pixel(32, 24).0[0]
+}
+
+#[test]
+fn closed_meshes_show_their_lit_front_faces_mirrored_or_not() {
+    // The cube's face toward the camera has its normal against the light's travel: fully lit. Had
+    // culling removed the wrong side, the far face (normal along the light) would show, black.
+    let mut r = headlight_pinhole(
+        vec![Mesh::cuboid([0.05, 0.05, 0.05]), Mesh::sphere(0.05)],
+        small_pinhole(31.5),
+    );
+    let at = Isometry3::translation(0.0, 0.0, 0.5);
+    let white = [1.0, 1.0, 1.0, 1.0];
+    assert!(centre_gray(&mut r, Instance::new(0, at, white)) > 250);
+    // A mirrored instance flips the winding: drawn two-sided, still lit on the camera's side.
+    let mut mirrored = Instance::new(0, at, white);
+    mirrored.scale = [-1.0, 1.0, 1.0];
+    assert!(centre_gray(&mut r, mirrored) > 250);
+    // The sphere's nearest point faces the camera: lit (Lambert, per vertex, within a few DN).
+    assert!(centre_gray(&mut r, Instance::new(1, at, white)) > 245);
+}
+
+#[test]
+fn an_open_surface_seen_from_behind_is_lit_on_the_side_facing_the_camera() {
+    // The plane faces +z, away from the camera: two-sided lighting turns its normal toward the
+    // camera (against the light), so it is lit, as the same plane facing the camera is.
+    let mut r = headlight_pinhole(vec![Mesh::plane(0.1, 0.1)], small_pinhole(31.5));
+    let white = [1.0, 1.0, 1.0, 1.0];
+    let away = Isometry3::translation(0.0, 0.0, 0.5);
+    assert!(centre_gray(&mut r, Instance::new(0, away, white)) > 250);
+    let toward = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, 0.5),
+        UnitQuaternion::from_scaled_axis(Vector3::new(std::f64::consts::PI, 0.0, 0.0)),
+    );
+    assert!(centre_gray(&mut r, Instance::new(0, toward, white)) > 250);
+}
+
+#[test]
+fn a_copied_pinhole_view_matches_the_same_camera_composed() {
+    // cx = 31.5 puts the pinhole's pixel centres on world-pass texels (copied); cx = 31.5 with a
+    // world pass at twice the focal length goes through the compose pass and its bilinear lookup.
+    // Both must show the cube in the same place.
+    let cube = Isometry3::from_parts(
+        Translation3::new(0.013, -0.007, 0.5),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.5, 0.1)),
+    );
+    let light = Light::default();
+    let render = |world_scale: f64| {
+        let mut view = ViewSpec::new("pinhole", small_pinhole(31.5));
+        view.world_scale = world_scale;
+        let mut r = Renderer::new(RendererDesc {
+            meshes: vec![Mesh::cuboid([0.05, 0.05, 0.05])],
+            textures: Vec::new(),
+            plates: Vec::new(),
+            views: vec![view],
+            background: [0.1, 0.2, 0.3],
+        })
+        .expect("renderer");
+        r.render(
+            &[Instance::new(0, cube, [0.9, 0.6, 0.3, 1.0])],
+            &[light],
+            &[ViewPose::new(Isometry3::identity())],
+        )
+        .expect("render");
+        r.view(0).expect("view")
+    };
+    let copied = render(1.0);
+    let composed = render(2.0);
+    let (mut sum, mut big) = (0.0, 0usize);
+    for (a, b) in copied.as_raw().iter().zip(composed.as_raw()) {
+        let d = (f64::from(*a) - f64::from(*b)).abs();
+        sum += d;
+        big += usize::from(d > 40.0);
+    }
+    let mean = sum / copied.as_raw().len() as f64;
+    // Only silhouette pixels differ (the supersampled world pass blurs them a little).
+    assert!(mean < 2.0, "mean |Δ| {mean} DN");
+    assert!(big < 40, "{big} channel values differ by more than 40 DN");
+}
+
+#[test]
+fn host_and_gpu_compose_give_the_same_views() {
+    // A distorted tip view with its print in the world pass, an undistorted pinhole and a sub-ray tip
+    // view (always composed on the GPU), rendered once with the host composing and once without.
+    let layout = BoardLayout::fingereye_default();
+    let family = TagFamily::tag25h9();
+    let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6).expect("plate art");
+    let tip = CameraModel::simulated_tip();
+    let mut one = ViewSpec::new("tip one sample", tip.clone());
+    one.plate = Some(0);
+    one.supersample = 1;
+    let mut sub = ViewSpec::new("tip sub-rays", tip);
+    sub.plate = Some(0);
+    sub.supersample = 4;
+    let pinhole = ViewSpec::new("pinhole", small_pinhole(31.5));
+    let mut r = Renderer::new(RendererDesc {
+        meshes: vec![Mesh::cuboid([0.05, 0.05, 0.05])],
+        textures: Vec::new(),
+        plates: vec![art],
+        views: vec![one, pinhole, sub],
+        background: [0.3, 0.4, 0.5],
+    })
+    .expect("renderer");
+    let cube = Isometry3::from_parts(
+        Translation3::new(0.01, -0.005, 0.5),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.5, 0.1)),
+    );
+    let plate = pose(0.03, -0.02, 0.01, [0.2e-3, -0.15e-3, 10.3e-3]);
+    let mut tip_pose = ViewPose::new(Isometry3::translation(0.0, 0.0, 0.49));
+    tip_pose.camera_from_plate = Some(plate);
+    tip_pose.plate_tint = [0.9, 0.85, 0.8];
+    let poses = [tip_pose, ViewPose::new(Isometry3::identity()), tip_pose];
+    let inst = [Instance::new(0, cube, [0.9, 0.6, 0.3, 1.0])];
+    let mut frame = |host: bool| {
+        r.set_host_compose(host);
+        assert_eq!(r.host_compose(), host);
+        r.render(&inst, &[Light::default()], &poses)
+            .expect("render");
+        (0..3).map(|i| r.view(i).expect("view")).collect::<Vec<_>>()
+    };
+    let host = frame(true);
+    let gpu = frame(false);
+    for (i, (a, b)) in host.iter().zip(&gpu).enumerate() {
+        let d: Vec<f64> = a
+            .as_raw()
+            .iter()
+            .zip(b.as_raw())
+            .map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs())
+            .collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let max = d.iter().copied().fold(0.0, f64::max);
+        println!("view {i}: host vs GPU compose mean |Δ| {mean:.3} DN, max {max}");
+        // The host's bilinear weights are 8-bit (1/256 texel: ≤ 0.5 DN across a full-contrast edge)
+        // and each of its three lerps and the tint round once: 2 DN at most, well under 1 on average.
+        assert!(max <= 2.0 && mean < 0.5, "view {i}: mean {mean}, max {max}");
+    }
+}

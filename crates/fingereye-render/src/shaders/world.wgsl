@@ -1,5 +1,5 @@
 // World pass: every instance of a view's environment, rasterised with a pinhole projection into the
-// view's region of the world atlas; Lambert diffuse from one directional light plus ambient.
+// view's region of the world atlas; Lambert diffuse (per vertex) from one directional light plus ambient.
 
 struct ViewUniform {
     // world -> clip, column-major.
@@ -16,6 +16,8 @@ struct ViewUniform {
     plate_rect: vec4<f32>,
     // rgb: illumination of the print over the plate tint; a: plate texture layer.
     plate_light: vec4<f32>,
+    // xyz: camera centre (world), for two-sided lighting.
+    eye: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> view: ViewUniform;
@@ -37,16 +39,17 @@ struct VertexIn {
     @location(7) n1: vec3<f32>,
     @location(8) n2: vec3<f32>,
     @location(9) color: vec4<f32>,
-    // x: group, y: material texture layer + 1 (0: untextured); z: uv scale (f32 bits).
+    // x: group, y: material texture layer + 1 (0: untextured); z: uv scale (f32 bits);
+    // w: 1 when both sides are drawn (light the side facing the camera).
     @location(10) info: vec4<u32>,
 };
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
-    @location(0) normal: vec3<f32>,
+    // Lit colour (rgb) and alpha.
+    @location(0) lit: vec4<f32>,
     @location(1) uv: vec2<f32>,
-    @location(2) color: vec4<f32>,
-    @location(3) @interpolate(flat) layer: u32,
+    @location(2) @interpolate(flat) layer: u32,
 };
 
 @vertex
@@ -59,27 +62,28 @@ fn vs_main(v: VertexIn) -> VertexOut {
         // Hidden from this view (e.g. the module the camera sits in): a degenerate, clipped vertex.
         out.clip = vec4<f32>(0.0, 0.0, -1.0, 1.0);
     }
-    out.normal = vec3<f32>(dot(v.n0, v.normal), dot(v.n1, v.normal), dot(v.n2, v.normal));
+    // Lambert per vertex: diffuse only, so it is exact on flat faces, and a CPU rasteriser shades
+    // three interpolants per pixel instead of a normal, a colour and the lighting.
+    var n = normalize(vec3<f32>(dot(v.n0, v.normal), dot(v.n1, v.normal), dot(v.n2, v.normal)));
+    if (v.info.w != 0u && dot(n, view.eye.xyz - world.xyz) < 0.0) {
+        n = -n;
+    }
+    let diffuse = max(dot(n, -view.light_dir.xyz), 0.0);
+    let ambient = view.light_color.a;
+    let rgb = v.color.rgb * view.light_color.rgb * (ambient + (1.0 - ambient) * diffuse);
+    out.lit = vec4<f32>(rgb, v.color.a);
     out.uv = v.uv * bitcast<f32>(v.info.z);
-    out.color = v.color;
     out.layer = v.info.y;
     return out;
 }
 
 @fragment
-fn fs_main(f: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    var base = f.color;
+fn fs_main(f: VertexOut) -> @location(0) vec4<f32> {
+    var c = f.lit;
     if (f.layer > 0u) {
-        base = base * textureSampleLevel(material_tex, material_sampler, f.uv, i32(f.layer - 1u), 0.0);
+        c = c * textureSampleLevel(material_tex, material_sampler, f.uv, i32(f.layer - 1u), 0.0);
     }
-    var n = normalize(f.normal);
-    if (!front) {
-        n = -n;
-    }
-    let diffuse = max(dot(n, -view.light_dir.xyz), 0.0);
-    let ambient = view.light_color.a;
-    let rgb = base.rgb * view.light_color.rgb * (ambient + (1.0 - ambient) * diffuse);
-    return vec4<f32>(clamp(rgb, vec3<f32>(0.0), vec3<f32>(1.0)), base.a);
+    return vec4<f32>(clamp(c.rgb, vec3<f32>(0.0), vec3<f32>(1.0)), c.a);
 }
 
 // The printed tag array as a quad in the plate plane (z = 0 of the tag frame), over everything the

@@ -445,7 +445,15 @@ pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
             bail!("--envs {envs}: must be 1 to 64");
         }
         let mut cams = TwinCameras::new(&scene, &rig, select, envs, Randomization::off(), 0)?;
-        adapter = cams.renderer().adapter_name().to_owned();
+        adapter = format!(
+            "{}; views without sub-rays composed {}",
+            cams.renderer().adapter_name(),
+            if cams.renderer().host_compose() {
+                "on the host"
+            } else {
+                "in the compose pass"
+            }
+        );
         let mut states: Vec<State> = (0..envs).map(|_| scene.model.make_data()).collect();
         for (i, s) in states.iter_mut().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(i as u64);
@@ -479,14 +487,15 @@ pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
         };
         let p0 = prof[0];
         outln!(
-            "    stages (one submit each, median ms): prepare {:.2}, world pass {:.2} ({} triangles, {:.2} Mpx), compose {:.2} ({:.2} Mpx), copy + map {:.2}",
+            "    stages (one submit each, median ms): prepare {:.2}, world pass {:.2} ({} triangles, {:.2} Mpx), compose pass {:.2} ({:.2} Mpx out), copy + map {:.2} (of which {:.2} composing on the host)",
             med(&|t| t.prepare_s),
             med(&|t| t.world_s),
             p0.triangles,
             p0.world_pixels as f64 * 1e-6,
             med(&|t| t.compose_s),
             p0.output_pixels as f64 * 1e-6,
-            med(&|t| t.readback_s)
+            med(&|t| t.readback_s),
+            med(&|t| t.host_compose_s)
         );
     }
     let anchor = mujoco_anchor(&scene, &rig, &args.python, args.frames)?;
