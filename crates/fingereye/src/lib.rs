@@ -16,6 +16,7 @@ pub mod cputime;
 pub mod demo;
 pub mod groundtruth;
 pub mod load;
+pub mod memory;
 pub mod plot;
 pub mod report;
 pub mod sensing;
