@@ -41,7 +41,7 @@ impl Mesh {
     /// matched by position, so per-face copies count as one) and the enclosed volume is positive.
     /// Such a mesh's back faces are never visible from outside and can be culled.
     pub fn is_closed(&self) -> bool {
-        if self.indices.is_empty() || self.indices.len() % 3 != 0 {
+        if self.indices.is_empty() || !self.indices.len().is_multiple_of(3) {
             return false;
         }
         // −0.0 + 0.0 = +0.0, so both zeros give one key.
