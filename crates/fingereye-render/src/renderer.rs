@@ -1069,7 +1069,7 @@ impl Renderer {
 
     /// Composes views without sub-rays on the host (`true`) or in the compose pass (`false`). The
     /// default is the host on a CPU adapter (lavapipe), the compose pass on a GPU. Both give the same
-    /// images to within a digital number of rounding.
+    /// images within 2 DN (the host's bilinear weights are 8-bit).
     pub fn set_host_compose(&mut self, on: bool) {
         if !on {
             self.host = None;
@@ -1460,28 +1460,32 @@ impl Renderer {
                 },
             );
         }
+        // Only the world regions of the host's views, each where it sits in the atlas.
         if let Some(h) = &self.host {
-            encoder.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &self.world_tex,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &h.world_readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(h.world_pitch),
-                        rows_per_image: Some(self.world_size[1]),
+            for (l, _) in self.layout.iter().zip(&h.views).filter(|(_, on)| **on) {
+                let [x, y] = l.world_origin;
+                encoder.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &self.world_tex,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d { x, y, z: 0 },
+                        aspect: wgpu::TextureAspect::All,
                     },
-                },
-                wgpu::Extent3d {
-                    width: self.world_size[0],
-                    height: self.world_size[1],
-                    depth_or_array_layers: 1,
-                },
-            );
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: &h.world_readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: u64::from(y) * u64::from(h.world_pitch) + u64::from(x) * 4,
+                            bytes_per_row: Some(h.world_pitch),
+                            rows_per_image: Some(l.world_size[1]),
+                        },
+                    },
+                    wgpu::Extent3d {
+                        width: l.world_size[0],
+                        height: l.world_size[1],
+                        depth_or_array_layers: 1,
+                    },
+                );
+            }
         }
     }
 
