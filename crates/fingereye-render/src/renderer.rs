@@ -368,6 +368,49 @@ fn pinhole_offset(v: &ViewSpec, t: &LensTable) -> Option<[u32; 2]> {
     (off[0] + c.width <= t.world_size[0] && off[1] + c.height <= t.world_size[1]).then_some(off)
 }
 
+/// The texel at `origin` of `texture`'s first mip level, as a copy's end.
+fn texel_at(texture: &wgpu::Texture, origin: [u32; 2]) -> wgpu::TexelCopyTextureInfo<'_> {
+    wgpu::TexelCopyTextureInfo {
+        texture,
+        mip_level: 0,
+        origin: wgpu::Origin3d {
+            x: origin[0],
+            y: origin[1],
+            z: 0,
+        },
+        aspect: wgpu::TextureAspect::All,
+    }
+}
+
+/// Copies the `size` texels of `texture` at `origin` into `buffer`, where rows are `pitch` bytes apart
+/// and the region sits at the same place as in the texture.
+fn copy_region(
+    encoder: &mut wgpu::CommandEncoder,
+    texture: &wgpu::Texture,
+    origin: [u32; 2],
+    size: [u32; 2],
+    buffer: &wgpu::Buffer,
+    pitch: u32,
+) {
+    let [x, y] = origin;
+    encoder.copy_texture_to_buffer(
+        texel_at(texture, origin),
+        wgpu::TexelCopyBufferInfo {
+            buffer,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: u64::from(y) * u64::from(pitch) + u64::from(x) * 4,
+                bytes_per_row: Some(pitch),
+                rows_per_image: Some(size[1]),
+            },
+        },
+        wgpu::Extent3d {
+            width: size[0],
+            height: size[1],
+            depth_or_array_layers: 1,
+        },
+    );
+}
+
 /// Packs rectangles into shelves no wider than [`ATLAS_MAX_WIDTH`]: origins and the atlas size.
 fn shelf_pack(sizes: &[[u32; 2]]) -> ([u32; 2], Vec<[u32; 2]>) {
     let (mut x, mut y, mut shelf_h, mut w) = (0u32, 0u32, 0u32, 1u32);
@@ -633,16 +676,7 @@ impl Renderer {
         });
         for (t, l) in tables.iter().zip(&layout) {
             queue.write_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &lut_tex,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d {
-                        x: l.out_origin[0],
-                        y: l.out_origin[1],
-                        z: 0,
-                    },
-                    aspect: wgpu::TextureAspect::All,
-                },
+                texel_at(&lut_tex, l.out_origin),
                 bytemuck::cast_slice(&t.rays),
                 wgpu::TexelCopyBufferLayout {
                     offset: 0,
@@ -1405,26 +1439,11 @@ impl Renderer {
                 continue;
             };
             encoder.copy_texture_to_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &self.world_tex,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d {
-                        x: l.world_origin[0] + off[0],
-                        y: l.world_origin[1] + off[1],
-                        z: 0,
-                    },
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyTextureInfo {
-                    texture: &self.out_tex,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d {
-                        x: l.out_origin[0],
-                        y: l.out_origin[1],
-                        z: 0,
-                    },
-                    aspect: wgpu::TextureAspect::All,
-                },
+                texel_at(
+                    &self.world_tex,
+                    [l.world_origin[0] + off[0], l.world_origin[1] + off[1]],
+                ),
+                texel_at(&self.out_tex, l.out_origin),
                 wgpu::Extent3d {
                     width: v.camera.width,
                     height: v.camera.height,
@@ -1438,52 +1457,25 @@ impl Renderer {
     /// the GPU, the world atlas where any is composed on the host.
     fn encode_copy(&self, encoder: &mut wgpu::CommandEncoder) {
         if self.needs_output_readback() {
-            encoder.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &self.out_tex,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &self.readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(self.padded_row),
-                        rows_per_image: Some(self.out_size[1]),
-                    },
-                },
-                wgpu::Extent3d {
-                    width: self.out_size[0],
-                    height: self.out_size[1],
-                    depth_or_array_layers: 1,
-                },
+            copy_region(
+                encoder,
+                &self.out_tex,
+                [0, 0],
+                self.out_size,
+                &self.readback,
+                self.padded_row,
             );
         }
         // Only the world regions of the host's views, each where it sits in the atlas.
         if let Some(h) = &self.host {
             for (l, _) in self.layout.iter().zip(&h.views).filter(|(_, on)| **on) {
-                let [x, y] = l.world_origin;
-                encoder.copy_texture_to_buffer(
-                    wgpu::TexelCopyTextureInfo {
-                        texture: &self.world_tex,
-                        mip_level: 0,
-                        origin: wgpu::Origin3d { x, y, z: 0 },
-                        aspect: wgpu::TextureAspect::All,
-                    },
-                    wgpu::TexelCopyBufferInfo {
-                        buffer: &h.world_readback,
-                        layout: wgpu::TexelCopyBufferLayout {
-                            offset: u64::from(y) * u64::from(h.world_pitch) + u64::from(x) * 4,
-                            bytes_per_row: Some(h.world_pitch),
-                            rows_per_image: Some(l.world_size[1]),
-                        },
-                    },
-                    wgpu::Extent3d {
-                        width: l.world_size[0],
-                        height: l.world_size[1],
-                        depth_or_array_layers: 1,
-                    },
+                copy_region(
+                    encoder,
+                    &self.world_tex,
+                    l.world_origin,
+                    l.world_size,
+                    &h.world_readback,
+                    h.world_pitch,
                 );
             }
         }
