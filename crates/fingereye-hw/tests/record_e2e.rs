@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 use std::sync::mpsc::{channel, Sender};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use fingereye_data::{Dataset, Values};
@@ -12,6 +13,10 @@ use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
 use fingereye_hw::record::{
     dataset_spec, ControlLoop, LoopCommand, LoopConfig, LoopDevices, LoopSummary,
 };
+
+/// Each test runs a whole rig in real time (cameras, two sensing threads, leader, 10 Hz loop); run
+/// side by side on a 2-core machine they starve each other's deadlines, so they take turns.
+static ONE_RIG_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
@@ -104,6 +109,7 @@ fn print_summary(what: &str, s: &LoopSummary) {
 
 #[test]
 fn two_teleoperated_episodes_at_10_hz_pass_validation() {
+    let _turn = ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let rig = FakeRig::start(&FakeRigOptions {
         with_arm: true,
         ..FakeRigOptions::default()
@@ -281,6 +287,7 @@ fn episode_with_fault(
 
 #[test]
 fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
+    let _turn = ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let rig = FakeRig::start(&FakeRigOptions {
         with_arm: true,
         ..FakeRigOptions::default()
