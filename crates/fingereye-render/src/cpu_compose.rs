@@ -136,24 +136,23 @@ impl CpuCompose {
     /// view's colour times `tints[view]`.
     pub fn run(&self, world: &[u8], tints: &[[f32; 3]], atlas: &mut [u8], row_bytes: usize) {
         let pitch = self.world_pitch as usize;
-        let fixed: Vec<[u32; 3]> = tints
-            .iter()
-            .map(|t| t.map(|c| (c.clamp(0.0, 1.0) * 256.0).round() as u32))
-            .collect();
         atlas
             .par_chunks_mut(row_bytes)
             .zip(self.rows.par_iter())
             .for_each(|(row, spans)| {
                 for s in spans {
-                    let tint = fixed.get(s.view as usize).copied().unwrap_or([256; 3]);
+                    let tint = tints.get(s.view as usize).map_or([256; 3], |t| {
+                        t.map(|c| (c.clamp(0.0, 1.0) * 256.0).round() as u32)
+                    });
                     let Some(out) = row.get_mut(s.x as usize * 4..(s.x + s.len) as usize * 4)
                     else {
                         continue;
                     };
+                    // Pinholes have no plate, so no tint: their rows are copies.
                     if let Some(from) = s.copy_from {
                         match world.get(from as usize..from as usize + out.len()) {
-                            Some(src) if tint == [256; 3] => out.copy_from_slice(src),
-                            _ => out.fill(0),
+                            Some(src) => out.copy_from_slice(src),
+                            None => out.fill(0),
                         }
                         continue;
                     }

@@ -1485,25 +1485,26 @@ impl Renderer {
     /// host's views from the world atlas.
     fn read_back(&mut self) -> Result<(), RenderError> {
         let out_needed = self.needs_output_readback();
-        let mut pending = Vec::new();
-        let mut buffers: Vec<&wgpu::Buffer> = Vec::new();
-        if out_needed {
-            buffers.push(&self.readback);
-        }
-        if let Some(h) = &self.host {
-            buffers.push(&h.world_readback);
-        }
-        for b in &buffers {
-            let (tx, rx) = mpsc::channel();
+        // One channel for both maps: each callback sends its result, so waiting needs no list.
+        let buffers = [
+            out_needed.then_some(&self.readback),
+            self.host.as_ref().map(|h| &h.world_readback),
+        ];
+        let (tx, rx) = mpsc::channel();
+        let mut mapping = 0;
+        for b in buffers.into_iter().flatten() {
+            let tx = tx.clone();
             b.slice(..).map_async(wgpu::MapMode::Read, move |r| {
                 let _ = tx.send(r);
             });
-            pending.push(rx);
+            mapping += 1;
         }
+        // Only the callbacks hold senders now: a callback dropped unrun ends the wait with an error.
+        drop(tx);
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
-        for rx in pending {
+        for _ in 0..mapping {
             rx.recv()
                 .map_err(|e| RenderError::Gpu(format!("readback callback lost: {e}")))?
                 .map_err(|e| RenderError::Gpu(format!("mapping a readback buffer: {e}")))?;
