@@ -9,7 +9,9 @@ use tract_onnx::prelude::*;
 use crate::config::{BackboneConfig, ChannelOrder, Layout};
 use crate::{sha256_hex, Backbone, BackboneError, RgbImage};
 
-/// An ONNX model run by tract on the CPU (one image per run, images spread over the rayon pool).
+/// An ONNX model run by tract on the CPU (one image per run, images spread over the rayon pool); clones
+/// share the optimised plan.
+#[derive(Clone)]
 pub struct OnnxBackbone {
     config: BackboneConfig,
     plan: Arc<TypedRunnableModel>,

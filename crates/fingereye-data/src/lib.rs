@@ -12,6 +12,7 @@
 
 pub mod dataset;
 pub mod derived;
+pub mod keys;
 pub mod sampler;
 pub mod spec;
 mod store;
@@ -23,6 +24,7 @@ pub use dataset::{
     EpisodeWriter, FrameTiming, Recovery,
 };
 pub use derived::{DerivedSpec, DerivedWriter, DERIVED_FROM_ATTR};
+pub use keys::Key;
 pub use sampler::{
     EpisodeSplit, Normalizer, Normalizers, SplitConfig, Window, WindowSampler, MIN_STD,
     NORMALIZERS_FILE,

@@ -58,36 +58,44 @@ fn host(t: burn::tensor::Tensor<4>) -> Result<(Vec<f32>, [usize; 4])> {
     Ok((v, dims))
 }
 
-/// Runs `model` over (at most `max_samples` of) `data` and aggregates its decoder's cross-attention.
-pub fn diagnose(
-    model: &Policy,
-    config: &PolicyConfig,
-    data: &dyn SampleSource,
-    max_samples: usize,
-    device: &Device,
-) -> Result<AttentionDiagnostics> {
-    let layout = model.layout().clone();
-    let n_groups = layout.group_ranges.len();
-    let n = data.len().min(max_samples);
-    if n == 0 {
-        return Err(PolicyError::Input("no samples to diagnose".into()));
+/// Aggregates a decoder's cross-attention over batches of observations: from validation windows
+/// ([`diagnose`]) or from the replanning steps of rollouts (the paper's Table A is measured there).
+#[derive(Debug, Clone)]
+pub struct AttentionAccumulator {
+    layout: crate::model::TokenLayout,
+    decoder: DecoderKind,
+    variant: String,
+    mass: Vec<f64>,
+    wins: Vec<usize>,
+    pairs: usize,
+    norm: Vec<f64>,
+    norm_count: usize,
+    samples: usize,
+}
+
+impl AttentionAccumulator {
+    /// An empty accumulator for `model` (configured by `config`).
+    pub fn new(model: &Policy, config: &PolicyConfig) -> Self {
+        let layout = model.layout().clone();
+        let n_groups = layout.group_ranges.len();
+        Self {
+            layout,
+            decoder: model.decoder_kind(),
+            variant: config.model.variant_name(),
+            mass: vec![0.0; n_groups],
+            wins: vec![0; n_groups],
+            pairs: 0,
+            norm: vec![0.0; n_groups],
+            norm_count: 0,
+            samples: 0,
+        }
     }
-    let bs = config.train.batch_size.clamp(1, 64);
-    let mut mass = vec![0.0f64; n_groups];
-    let mut wins = vec![0usize; n_groups];
-    let mut pairs = 0usize;
-    let mut norm = vec![0.0f64; n_groups];
-    let mut norm_count = 0usize;
-    let mut start = 0;
-    while start < n {
-        let end = (start + bs).min(n);
-        let samples = (start..end)
-            .map(|i| data.sample(i))
-            .collect::<Result<Vec<_>>>()?;
-        let batch = make_batch(config, &samples, device)?;
-        let mut trace = DecoderTrace::default();
-        model.forward_traced(batch.tokens, Some(&mut trace))?;
-        match model.decoder_kind() {
+
+    /// Adds the trace of one forward pass over `batch` observations.
+    pub fn add(&mut self, trace: DecoderTrace, batch: usize) -> Result<()> {
+        let n_groups = self.layout.group_ranges.len();
+        self.samples += batch;
+        match self.decoder {
             DecoderKind::FlatDec => {
                 // Per (b, q): group masses averaged over layers and heads.
                 let layers = trace.cross_weights.len().max(1);
@@ -104,7 +112,7 @@ pub fn diagnose(
                             for hi in 0..h {
                                 for qi in 0..tq {
                                     let row = &v[((bi * h + hi) * tq + qi) * tk..][..tk];
-                                    for (g, r) in layout.group_ranges.iter().enumerate() {
+                                    for (g, r) in self.layout.group_ranges.iter().enumerate() {
                                         let s: f32 = row[r.clone()].iter().sum();
                                         acc[(bi * tq + qi) * n_groups + g] +=
                                             s as f64 / (h * layers) as f64;
@@ -118,13 +126,13 @@ pub fn diagnose(
                 for p in 0..b * tq {
                     let row = &acc[p * n_groups..(p + 1) * n_groups];
                     for g in 0..n_groups {
-                        mass[g] += row[g];
+                        self.mass[g] += row[g];
                     }
                     let best = (0..n_groups)
                         .max_by(|&x, &y| row[x].total_cmp(&row[y]))
                         .unwrap_or(0);
-                    wins[best] += 1;
-                    pairs += 1;
+                    self.wins[best] += 1;
+                    self.pairs += 1;
                 }
             }
             DecoderKind::GroupDec => {
@@ -136,59 +144,98 @@ pub fn diagnose(
                             .into_data()
                             .try_to_vec::<f32>()
                             .map_err(|e| PolicyError::Input(format!("reading updates: {e:?}")))?;
-                        if let Some(acc) = norm.get_mut(g) {
+                        if let Some(acc) = self.norm.get_mut(g) {
                             *acc += v.iter().map(|&x| x as f64).sum::<f64>();
                         }
                         if g == 0 {
-                            norm_count += b * tq;
+                            self.norm_count += b * tq;
                         }
                     }
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Observations added so far.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    /// The table of everything added.
+    pub fn finish(&self) -> AttentionDiagnostics {
+        let n_tokens = self.layout.input_dims.len() as f64;
+        let uniform_mass = self
+            .layout
+            .group_ranges
+            .iter()
+            .map(|r| r.len() as f64 / n_tokens)
+            .collect();
+        let (flat, group) = match self.decoder {
+            DecoderKind::FlatDec => {
+                let p = self.pairs.max(1) as f64;
+                (
+                    Some(FlatAttention {
+                        mass: self.mass.iter().map(|m| m / p).collect(),
+                        win_rate: self.wins.iter().map(|&w| w as f64 / p).collect(),
+                        uniform_mass,
+                    }),
+                    None,
+                )
+            }
+            DecoderKind::GroupDec => {
+                let c = self.norm_count.max(1) as f64;
+                let update_norm: Vec<f64> = self.norm.iter().map(|x| x / c).collect();
+                let total: f64 = update_norm.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+                let share = update_norm.iter().map(|x| x / total).collect();
+                (None, Some(GroupUpdates { update_norm, share }))
+            }
+        };
+        let proprio_win_rate = flat.as_ref().and_then(|f| {
+            self.layout
+                .group_names
+                .iter()
+                .position(|g| g == "proprio")
+                .map(|i| f.win_rate[i])
+        });
+        AttentionDiagnostics {
+            variant: self.variant.clone(),
+            groups: self.layout.group_names.clone(),
+            samples: self.samples,
+            flat,
+            group,
+            proprio_win_rate,
+        }
+    }
+}
+
+/// Runs `model` over (at most `max_samples` of) `data` and aggregates its decoder's cross-attention.
+pub fn diagnose(
+    model: &Policy,
+    config: &PolicyConfig,
+    data: &dyn SampleSource,
+    max_samples: usize,
+    device: &Device,
+) -> Result<AttentionDiagnostics> {
+    let n = data.len().min(max_samples);
+    if n == 0 {
+        return Err(PolicyError::Input("no samples to diagnose".into()));
+    }
+    let bs = config.train.batch_size.clamp(1, 64);
+    let mut acc = AttentionAccumulator::new(model, config);
+    let mut start = 0;
+    while start < n {
+        let end = (start + bs).min(n);
+        let samples = (start..end)
+            .map(|i| data.sample(i))
+            .collect::<Result<Vec<_>>>()?;
+        let batch = make_batch(config, &samples, device)?;
+        let mut trace = DecoderTrace::default();
+        model.forward_traced(batch.tokens, Some(&mut trace))?;
+        acc.add(trace, end - start)?;
         start = end;
     }
-    let n_tokens = layout.input_dims.len() as f64;
-    let uniform_mass = layout
-        .group_ranges
-        .iter()
-        .map(|r| r.len() as f64 / n_tokens)
-        .collect();
-    let (flat, group) = match model.decoder_kind() {
-        DecoderKind::FlatDec => {
-            let p = pairs.max(1) as f64;
-            (
-                Some(FlatAttention {
-                    mass: mass.iter().map(|m| m / p).collect(),
-                    win_rate: wins.iter().map(|&w| w as f64 / p).collect(),
-                    uniform_mass,
-                }),
-                None,
-            )
-        }
-        DecoderKind::GroupDec => {
-            let c = norm_count.max(1) as f64;
-            let update_norm: Vec<f64> = norm.iter().map(|x| x / c).collect();
-            let total: f64 = update_norm.iter().sum::<f64>().max(f64::MIN_POSITIVE);
-            let share = update_norm.iter().map(|x| x / total).collect();
-            (None, Some(GroupUpdates { update_norm, share }))
-        }
-    };
-    let proprio_win_rate = flat.as_ref().and_then(|f| {
-        layout
-            .group_names
-            .iter()
-            .position(|g| g == "proprio")
-            .map(|i| f.win_rate[i])
-    });
-    Ok(AttentionDiagnostics {
-        variant: config.model.variant_name(),
-        groups: layout.group_names.clone(),
-        samples: n,
-        flat,
-        group,
-        proprio_win_rate,
-    })
+    Ok(acc.finish())
 }
 
 impl AttentionDiagnostics {

@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::config::PolicyConfig;
 use crate::data::tokens_from_obs;
 use crate::error::{PolicyError, Result};
-use crate::model::Policy;
+use crate::model::{DecoderTrace, Policy};
 use crate::train::load_eval_model;
 
 /// Latency statistics of the predictions made so far (seconds).
@@ -101,23 +101,51 @@ impl PolicyRuntime {
     /// Predicts the de-normalised action chunk (T_p rows of d_a) for one observation (raw values by key:
     /// `obs/<camera>/summary` and the vector keys).
     pub fn predict(&mut self, obs: &BTreeMap<String, Vec<f32>>) -> Result<Vec<Vec<f32>>> {
+        let mut chunks = self.predict_batch(std::slice::from_ref(obs), None)?;
+        chunks
+            .pop()
+            .ok_or_else(|| PolicyError::Input("no action chunk predicted".into()))
+    }
+
+    /// Predicts one de-normalised action chunk per observation in one forward pass (batch = the number of
+    /// observations), recording the decoder's cross-attention in `trace` when given. Each chunk depends only
+    /// on its own observation.
+    pub fn predict_batch(
+        &mut self,
+        obs: &[BTreeMap<String, Vec<f32>>],
+        trace: Option<&mut DecoderTrace>,
+    ) -> Result<Vec<Vec<Vec<f32>>>> {
         let start = Instant::now();
-        let mut obs = obs.clone();
-        if let Some(n) = &self.normalizers {
-            for (k, v) in obs.iter_mut() {
-                if let Some(norm) = n.get(k) {
-                    norm.apply(v)?;
+        let b = obs.len();
+        if b == 0 {
+            return Ok(Vec::new());
+        }
+        let mut columns: Vec<Vec<f32>> = Vec::new();
+        let mut widths: Vec<usize> = Vec::new();
+        for (row, o) in obs.iter().enumerate() {
+            let mut o = o.clone();
+            if let Some(n) = &self.normalizers {
+                for (k, v) in o.iter_mut() {
+                    if let Some(norm) = n.get(k) {
+                        norm.apply(v)?;
+                    }
                 }
             }
+            let tokens = tokens_from_obs(&self.config, &o)?;
+            if row == 0 {
+                widths = tokens.iter().map(Vec::len).collect();
+                columns = widths.iter().map(|&d| Vec::with_capacity(b * d)).collect();
+            }
+            for (j, t) in tokens.into_iter().enumerate() {
+                columns[j].extend_from_slice(&t);
+            }
         }
-        let tokens = tokens_from_obs(&self.config, &obs)?
+        let tokens = columns
             .into_iter()
-            .map(|t| {
-                let d = t.len();
-                Tensor::from_data(TensorData::new(t, [1, d]), &self.device)
-            })
+            .zip(&widths)
+            .map(|(v, &d)| Tensor::from_data(TensorData::new(v, [b, d]), &self.device))
             .collect();
-        let out = self.model.forward(tokens)?;
+        let out = self.model.forward_traced(tokens, trace)?;
         let mut flat = out
             .into_data()
             .try_to_vec::<f32>()
@@ -133,7 +161,16 @@ impl PolicyRuntime {
         }
         self.latencies.push(start.elapsed().as_secs_f64());
         let da = self.config.model.action_dim;
-        Ok(flat.chunks(da).map(<[f32]>::to_vec).collect())
+        let per = self.config.model.horizon * da;
+        Ok(flat
+            .chunks(per.max(1))
+            .map(|c| c.chunks(da).map(<[f32]>::to_vec).collect())
+            .collect())
+    }
+
+    /// The network (for diagnostics).
+    pub fn model(&self) -> &Policy {
+        &self.model
     }
 
     /// The action to execute now: predicts a new chunk when the queue of planned actions is empty and queues its

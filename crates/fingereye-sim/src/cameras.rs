@@ -446,7 +446,9 @@ pub struct TwinCameras {
     palm_body: usize,
     randomization: Randomization,
     appearance: Vec<Appearance>,
-    noise_rng: ChaCha8Rng,
+    /// Per environment: the episode seed and the control step of the last render, which key the
+    /// camera noise (so an image does not depend on which other images were taken before it).
+    noise_keys: Vec<(u64, u64)>,
     instances: Vec<Instance>,
     poses: Vec<ViewPose>,
     lights: Vec<Light>,
@@ -455,6 +457,19 @@ pub struct TwinCameras {
 /// Seed offsets of the camera-noise and appearance streams, so they never coincide with the reset's.
 const NOISE_STREAM: u64 = 0x006e_6f69_7365;
 const LIGHT_STREAM: u64 = 0x006c_6967_6874;
+
+/// The seed of one image's camera noise: episode seed, control step and camera slot mixed
+/// (SplitMix64 finaliser), in its own stream.
+fn noise_seed(seed: u64, step: u64, slot: usize) -> u64 {
+    let mut z = seed ^ NOISE_STREAM;
+    for v in [step, slot as u64] {
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15).wrapping_add(v);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+    }
+    z
+}
 
 /// Group id that hides a module's holder and plate from its own cameras.
 fn module_group(plate_index: usize) -> u32 {
@@ -651,7 +666,7 @@ impl TwinCameras {
             palm_body,
             randomization,
             appearance: vec![Appearance::nominal(); envs],
-            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ NOISE_STREAM),
+            noise_keys: vec![(seed, 0); envs],
             instances: Vec::new(),
             poses: Vec::new(),
             lights: Vec::new(),
@@ -669,14 +684,26 @@ impl TwinCameras {
     }
 
     /// Draws environment `env`'s appearance for a new episode from `seed` (nominal when scene
-    /// randomisation is off).
+    /// randomisation is off) and restarts its camera-noise stream at step 0.
     pub fn reset_env(&mut self, env: usize, seed: u64) {
+        if let Some(k) = self.noise_keys.get_mut(env) {
+            *k = (seed, 0);
+        }
         if let Some(a) = self.appearance.get_mut(env) {
             *a = if self.randomization.scene {
                 Appearance::draw(&mut ChaCha8Rng::seed_from_u64(seed ^ LIGHT_STREAM))
             } else {
                 Appearance::nominal()
             };
+        }
+    }
+
+    /// Sets the control step of environment `env`'s next render: the camera noise of its images is
+    /// drawn from (episode seed, step, camera), so the same state at the same step of the same episode
+    /// gives the same images whichever steps were rendered before.
+    pub fn set_step(&mut self, env: usize, step: u64) {
+        if let Some(k) = self.noise_keys.get_mut(env) {
+            k.1 = step;
         }
     }
 
@@ -771,26 +798,49 @@ impl TwinCameras {
     /// images when it is on (sensing images are never augmented: the pipeline sees the clean render,
     /// as a real sensor sees its scene).
     pub fn image(&mut self, env: usize, slot: usize) -> Result<RgbImage, SimError> {
+        let mut img = RgbImage::new(0, 0);
+        self.image_into(env, slot, &mut img)?;
+        Ok(img)
+    }
+
+    /// [`TwinCameras::image`] into a reused buffer (no allocation once `out` has the view's size).
+    pub fn image_into(&self, env: usize, slot: usize, out: &mut RgbImage) -> Result<(), SimError> {
+        if env >= self.envs || slot >= self.slots.len() {
+            return Err(SimError::Config {
+                field: "cameras",
+                message: format!(
+                    "no camera {slot} of environment {env} ({} cameras, {} environments)",
+                    self.slots.len(),
+                    self.envs
+                ),
+            });
+        }
         let i = env * self.slots.len() + slot;
-        let mut img = self
+        let mut buf = std::mem::take(out).into_raw();
+        let [w, h] = self
             .renderer
-            .view(i)
+            .view_into(i, &mut buf)
             .map_err(|e| SimError::Render(e.to_string()))?;
+        *out = RgbImage::from_raw(w, h, buf).ok_or_else(|| {
+            SimError::Render(format!("view {i}: {w}×{h} does not match its buffer"))
+        })?;
         let kind = self.slots[slot].kind;
         if let (Some(noise), true) = (
             self.randomization.camera_noise,
             matches!(kind, CameraKind::Tip | CameraKind::Root | CameraKind::Wrist),
         ) {
-            let s = noise.sample(&mut self.noise_rng);
+            let (seed, step) = self.noise_keys[env];
+            let mut rng = ChaCha8Rng::seed_from_u64(noise_seed(seed, step, slot));
+            let s = noise.sample(&mut rng);
             // The authors blur only the tip cameras.
             let blur = if kind == CameraKind::Tip {
                 noise.blur
             } else {
                 0
             };
-            augment(&mut img, &s, noise.noise_sigma, blur, &mut self.noise_rng);
+            augment(out, &s, noise.noise_sigma, blur, &mut rng);
         }
-        Ok(img)
+        Ok(())
     }
 
     /// The scene plate a FingerEye slot looks through.

@@ -66,6 +66,7 @@ struct ModuleSensor {
 /// The pipeline of every module with a sensing camera, for one environment.
 pub struct LoopSensing {
     modules: Vec<ModuleSensor>,
+    rgb: RgbImage,
     gray: GrayImage,
 }
 
@@ -128,6 +129,7 @@ impl LoopSensing {
         }
         Ok(Self {
             modules,
+            rgb: RgbImage::new(1, 1),
             gray: GrayImage::new(1, 1),
         })
     }
@@ -136,15 +138,15 @@ impl LoopSensing {
     /// state): the pipeline's pose becomes the reference, and so does the true pose.
     pub fn tare(
         &mut self,
-        cameras: &mut TwinCameras,
+        cameras: &TwinCameras,
         scene: &Scene,
         state: &State,
         env: usize,
     ) -> Result<(), SimError> {
         for m in &mut self.modules {
             m.sensor.reset_tracking();
-            let rgb = cameras.image(env, m.slot)?;
-            to_gray(&rgb, &mut self.gray);
+            cameras.image_into(env, m.slot, &mut self.rgb)?;
+            to_gray(&self.rgb, &mut self.gray);
             let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {
                 field: "sensor",
                 message: e.to_string(),
@@ -176,15 +178,15 @@ impl LoopSensing {
     /// Reads every module from the last render of environment `env`.
     pub fn read(
         &mut self,
-        cameras: &mut TwinCameras,
+        cameras: &TwinCameras,
         scene: &Scene,
         state: &State,
         env: usize,
     ) -> Result<Vec<PlateReading>, SimError> {
         let mut out = Vec::with_capacity(self.modules.len());
         for m in &mut self.modules {
-            let rgb = cameras.image(env, m.slot)?;
-            to_gray(&rgb, &mut self.gray);
+            cameras.image_into(env, m.slot, &mut self.rgb)?;
+            to_gray(&self.rgb, &mut self.gray);
             let truth = true_camera_from_plate(cameras, scene, state, m.slot, m.plate);
             let reference = m.true_ref.unwrap_or(truth);
             let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {

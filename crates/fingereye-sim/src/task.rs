@@ -147,7 +147,13 @@ pub fn run_episode(
     let (mut success_step, mut max_progress, mut last) = (None, 0.0f64, 0.0);
     let mut steps = 0;
     for step in 0..task.episode_steps() {
-        let action = policy.act(scene, state, &episode, step);
+        // Actions cross to the actuators as f32, as datasets store them and the episode loop sends
+        // them, so a recorded episode replays exactly.
+        let action: Vec<f64> = policy
+            .act(scene, state, &episode, step)
+            .iter()
+            .map(|&a| f64::from(a as f32))
+            .collect();
         task.apply(scene, state, &episode, &action);
         state.step(n_sub);
         steps = step + 1;

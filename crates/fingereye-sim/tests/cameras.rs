@@ -42,7 +42,7 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
                 .expect("png");
         }
     }
-    sensing.tare(&mut cams, &scene, &state, 0).expect("tare");
+    sensing.tare(&cams, &scene, &state, 0).expect("tare");
     let index = scene
         .plates
         .iter()
@@ -57,7 +57,7 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
         scene.plates[index].hold_wrench(&mut state, &w, 150);
         scene.plates[index].apply_wrench(&mut state, &w);
         cams.render(&scene, &[&state]).expect("render");
-        let readings = sensing.read(&mut cams, &scene, &state, 0).expect("read");
+        let readings = sensing.read(&cams, &scene, &state, 0).expect("read");
         for r in &readings {
             assert!(
                 r.valid,

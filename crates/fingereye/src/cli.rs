@@ -116,6 +116,9 @@ pub enum BenchTarget {
     Cache(crate::cmd::cache::BenchCacheArgs),
     /// Live sensing service latency per module frame (median, p99) with fake modules at 25 fps.
     SenseLive(crate::cmd::hw::BenchSenseLiveArgs),
+    /// Collection and evaluation control steps/s per task and environment count, with and without the
+    /// sensing views, with the share of each stage.
+    Rollout(crate::cmd::rollout_bench::BenchRolloutArgs),
 }
 
 /// Arguments of `fingereye bench sense`.
@@ -301,9 +304,12 @@ pub enum SimAction {
     /// Render one step's camera views (FingerEye tip/root, wrist, third-person), tactile maps and the
     /// sensing pipeline's readings of the rendered tip images.
     Render(SimRenderArgs),
-    /// Demonstrations: run the scripted expert with every camera rendered and the sensing pipeline in
-    /// the loop, keep the successful episodes in a new dataset.
+    /// Demonstrations: run the scripted expert with every policy camera rendered (and, with --sensing,
+    /// the sensing pipeline in the loop), keep the successful episodes in a new dataset.
     Collect(SimCollectArgs),
+    /// A trained checkpoint (or the expert, or a recorded dataset's actions) acting in the twin:
+    /// success rate with its 95 % interval, one JSON line per episode, videos, rollout attention.
+    Eval(crate::cmd::eval::SimEvalArgs),
 }
 
 /// Arguments of `fingereye sim collect`.
@@ -327,6 +333,14 @@ pub struct SimCollectArgs {
     /// Also record the W+T tactile maps (index and thumb, 64 × 96).
     #[arg(long)]
     pub tactile: bool,
+    /// Also render each module's 640 × 480 tip view, run the sensing pipeline on it and record the
+    /// sensed ΔL with its validity (`obs/<module>/delta_l`, `delta_l_valid`); the twin's true ΔL is
+    /// recorded either way. Slower: only for policies that read the plate pose.
+    #[arg(long)]
+    pub sensing: bool,
+    /// Environments stepped together (default: one per core); the dataset does not depend on it.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub envs: Option<u64>,
     /// Camera rig TOML (default: the built-in rig).
     #[arg(long, value_name = "CAMERAS.toml")]
     pub cameras: Option<PathBuf>,

@@ -11,7 +11,7 @@ pub mod calibration;
 pub mod calibsim;
 pub mod cli;
 pub mod cmd;
-pub mod collect;
+
 pub mod cputime;
 pub mod demo;
 pub mod groundtruth;

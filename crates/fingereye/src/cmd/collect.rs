@@ -1,113 +1,129 @@
-//! `fingereye sim collect`: demonstrations from the scripted expert on the twin, with rendered
-//! cameras and the sensing pipeline in the loop, into a new episode dataset.
+//! `fingereye sim collect`: demonstrations from the scripted expert through the episode loop, with
+//! every policy camera rendered (and optionally the sensing pipeline and tactile maps), into a new
+//! episode dataset.
 
 use std::process::ExitCode;
-use std::time::Instant;
 
 use anyhow::{Context, Result};
+use fingereye_episode::collect::{collect, CollectConfig, CollectReport};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::SimCollectArgs;
-use crate::collect::{collect, CollectConfig};
 
 /// Runs `fingereye sim collect`.
 pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
     let task = crate::cmd::sim::task(&args.task)?;
     let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
-    let rig = crate::cmd::render::rig(args.cameras.as_deref())?;
-    let cfg = CollectConfig {
-        episodes: args.episodes as usize,
-        max_tries: args.max_tries.unwrap_or(args.episodes * 3) as usize,
-        seed: args.seed,
-        randomize: !args.no_randomize,
-        tactile: args.tactile,
-    };
+    let mut cfg = CollectConfig::new(args.episodes as usize, args.seed);
+    cfg.max_tries = args.max_tries.unwrap_or(args.episodes * 3) as usize;
+    cfg.randomize = !args.no_randomize;
+    cfg.tactile = args.tactile;
+    cfg.sensing = args.sensing;
+    if let Some(e) = args.envs {
+        cfg.envs = e as usize;
+    }
+    cfg.rig = crate::cmd::render::rig(args.cameras.as_deref())?;
     outln!(
-        "sim collect: task {}, {} successful episodes wanted (at most {} tries), seed {}, randomisation {}{}",
+        "sim collect: task {}, {} successful episodes wanted (at most {} tries), seed {}, randomisation {}, {} environment(s){}{}",
         task.name(),
         cfg.episodes,
         cfg.max_tries,
         cfg.seed,
         if cfg.randomize { "on" } else { "off" },
+        cfg.envs,
+        if cfg.sensing { ", sensing pipeline" } else { "" },
         if cfg.tactile { ", tactile maps" } else { "" }
     );
     let bar = ProgressBar::new(cfg.episodes as u64);
     bar.set_style(
         ProgressStyle::with_template(
-            "kept {pos}/{len} episodes {bar:40} {msg} ({elapsed}, eta {eta})",
+            "succeeded {pos}/{len} episodes {bar:40} {msg} ({elapsed}, eta {eta})",
         )
         .context("progress bar style")?,
     );
-    let t = Instant::now();
-    let report = collect(
-        task.as_ref(),
-        &scene,
-        &rig,
-        &cfg,
-        &args.out,
-        &|tried, kept| {
-            bar.set_position(kept as u64);
-            bar.set_message(format!("{tried} tried"));
-        },
-    )?;
+    let report = collect(task.as_ref(), &scene, &cfg, &args.out, &mut |tried, ok| {
+        bar.set_position(ok as u64);
+        bar.set_message(format!("{tried} tried"));
+    })
+    .with_context(|| format!("collecting into {}", args.out.display()))?;
     bar.finish_and_clear();
-    let wall = t.elapsed().as_secs_f64();
-    outln!(
-        "kept {} of {} tried episodes ({} frames, {:.1} frames/s); {} invalid plate readings; wrote {}",
-        report.kept,
-        report.tried,
-        report.frames,
-        report.frames as f64 / wall,
-        report.invalid_readings,
-        args.out.display()
-    );
+    print_report(&report, &args.out)?;
     let ds = fingereye_data::Dataset::open_read_only(&args.out)
         .with_context(|| format!("reopening {}", args.out.display()))?;
     outln!("{}", ds.summary());
     if args.json {
         outln!(
             "{}",
-            serde_json::to_string(&report).context("encoding the report")?
+            serde_json::json!({
+                "tried": report.record.tried,
+                "kept": report.record.kept,
+                "frames": report.record.frames,
+                "invalid_readings": report.record.invalid_readings,
+                "kept_seeds": report.record.kept_seeds,
+                "control_steps": report.control_steps,
+                "wall_s": report.wall_s,
+                "control_steps_per_s": report.control_steps as f64 / report.wall_s.max(1e-9),
+            })
         );
     }
-    Ok(if report.kept < cfg.episodes {
+    Ok(if report.record.kept < cfg.episodes {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
 }
 
-/// Demo section 6: a small demonstration dataset (coin standing, expert, randomised) in the run
-/// folder, validated and summarised.
+/// Prints what a collection kept and how fast it ran.
+fn print_report(r: &CollectReport, out: &std::path::Path) -> Result<()> {
+    outln!(
+        "kept {} of {} tried episodes ({} frames); {} control steps in {:.1} s ({:.1} control steps/s); {} invalid plate readings; wrote {}",
+        r.record.kept,
+        r.record.tried,
+        r.record.frames,
+        r.control_steps,
+        r.wall_s,
+        r.control_steps as f64 / r.wall_s.max(1e-9),
+        r.record.invalid_readings,
+        out.display()
+    );
+    Ok(())
+}
+
+/// Demo section 6: a small demonstration dataset (coin standing, expert, randomised, the sensing
+/// pipeline and tactile maps in the loop) in the run folder, validated and summarised.
 pub fn demo_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Value> {
-    outln!("\n6. demonstrations (scripted expert on the twin, cameras rendered, sensing in the loop, recorder)");
+    outln!("\n6. demonstrations (scripted expert on the twin through the episode loop: cameras rendered, sensing in the loop, recorder)");
     let task = crate::cmd::sim::task("coin")?;
     let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
-    let rig = crate::cmd::render::rig(None)?;
-    let cfg = CollectConfig {
-        episodes: 2,
-        max_tries: 6,
-        seed,
-        randomize: true,
-        tactile: true,
-    };
+    let mut cfg = CollectConfig::new(2, seed);
+    cfg.max_tries = 6;
+    cfg.tactile = true;
+    cfg.sensing = true;
     let path = out.join("demos-coin.zarr");
-    let t = Instant::now();
-    let report = collect(task.as_ref(), &scene, &rig, &cfg, &path, &|_, _| {})?;
-    let wall = t.elapsed().as_secs_f64();
+    let report = collect(task.as_ref(), &scene, &cfg, &path, &mut |_, _| {})?;
     let validation = fingereye_data::validate(&path);
     outln!(
-        "kept {} of {} tried coin episodes, {} frames in {:.1} s ({:.1} frames/s: 5 policy views, 2 sensing views, pipeline, tactile, zstd chunks); validate: {}",
-        report.kept,
-        report.tried,
-        report.frames,
-        wall,
-        report.frames as f64 / wall,
+        "kept {} of {} tried coin episodes, {} frames; {} control steps in {:.1} s ({:.1} control steps/s with 5 policy views, 2 sensing views and the pipeline, tactile maps, zstd chunks; {} environments); validate: {}",
+        report.record.kept,
+        report.record.tried,
+        report.record.frames,
+        report.control_steps,
+        report.wall_s,
+        report.control_steps as f64 / report.wall_s.max(1e-9),
+        cfg.envs,
         if validation.is_ok() { "ok" } else { "PROBLEMS" }
     );
     outln!("dataset: {}", path.display());
-    if !validation.is_ok() || report.kept == 0 {
+    if !validation.is_ok() || report.record.kept == 0 {
         anyhow::bail!("the demonstration dataset is not valid:\n{validation}");
     }
-    serde_json::to_value(&report).context("encoding the report")
+    Ok(serde_json::json!({
+        "tried": report.record.tried,
+        "kept": report.record.kept,
+        "frames": report.record.frames,
+        "invalid_readings": report.record.invalid_readings,
+        "kept_seeds": report.record.kept_seeds,
+        "control_steps": report.control_steps,
+        "wall_s": report.wall_s,
+    }))
 }

@@ -35,6 +35,7 @@ pub mod collect;
 pub mod dataset;
 pub mod demo;
 pub mod diagnose;
+pub mod eval;
 pub mod grasp;
 pub mod hw;
 pub mod interop;
@@ -42,6 +43,7 @@ pub mod layout;
 #[path = "../policy_bench.rs"]
 pub mod policy_bench;
 pub mod render;
+pub mod rollout_bench;
 pub mod sense;
 pub mod sim;
 pub mod train;
@@ -68,6 +70,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             BenchTarget::Render(args) => render::bench(&args),
             BenchTarget::Cache(args) => cache::bench(&args),
             BenchTarget::SenseLive(args) => hw::bench_sense_live(&args),
+            BenchTarget::Rollout(args) => rollout_bench::run(&args),
         },
         Command::Calibrate(args) => match args.action {
             CalibrateAction::Fit(args) => calibrate::fit(&args),
@@ -79,6 +82,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             SimAction::Grasp(args) => sim::grasp(&args),
             SimAction::Render(args) => render::render(&args),
             SimAction::Collect(args) => collect::run(&args),
+            SimAction::Eval(args) => eval::run(&args),
         },
         Command::Dataset(args) => match args.action {
             DatasetAction::Info(args) => dataset::info(&args),

@@ -103,7 +103,7 @@ pub fn contact_sheet(
 }
 
 /// A tactile map as an RGB image, scaled up 3×.
-fn tactile_image(m: &fingereye_sim::tactile::TactileMap) -> RgbImage {
+pub fn tactile_image(m: &fingereye_sim::tactile::TactileMap) -> RgbImage {
     let g = m.to_image();
     let g = image::imageops::resize(
         &g,
@@ -160,7 +160,7 @@ pub fn render_step(
     episode.seed = seed;
     cams.reset_env(0, seed);
     cams.render(scene, &[&state])?;
-    sensing.tare(&mut cams, scene, &state, 0)?;
+    sensing.tare(&cams, scene, &state, 0)?;
     let mut expert = task.expert(&episode);
     let n_sub = substeps(scene);
     let mut success = false;
@@ -171,7 +171,7 @@ pub fn render_step(
         success |= task.evaluate(scene, &state, &episode).success;
     }
     cams.render(scene, &[&state])?;
-    let readings = sensing.read(&mut cams, scene, &state, 0)?;
+    let readings = sensing.read(&cams, scene, &state, 0)?;
     let mut images = Vec::new();
     for (i, s) in cams.slots().to_vec().iter().enumerate() {
         images.push((s.name.clone(), cams.image(0, i)?));
@@ -615,7 +615,7 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     let mut state = scene.model.make_data();
     state.step(50);
     cams.render(&scene, &[&state])?;
-    sensing.tare(&mut cams, &scene, &state, 0)?;
+    sensing.tare(&cams, &scene, &state, 0)?;
     let index = scene
         .plates
         .iter()
@@ -628,7 +628,7 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         scene.plates[index].hold_wrench(&mut state, &w, 150);
         scene.plates[index].apply_wrench(&mut state, &w);
         cams.render(&scene, &[&state])?;
-        for r in sensing.read(&mut cams, &scene, &state, 0)? {
+        for r in sensing.read(&cams, &scene, &state, 0)? {
             if let Some((t, q)) = r.delta_l_error() {
                 et.push(t);
                 er.push(q);

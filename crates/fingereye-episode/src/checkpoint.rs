@@ -1,0 +1,290 @@
+//! A trained checkpoint as an action source: at every replanning step the frozen backbone summarises
+//! the policy's cameras (one batch over every environment that replans), the vector observations are
+//! read by the keys the checkpoint was trained on, the policy predicts one action chunk per
+//! environment (one batch) and its first T_a actions are executed before the next replanning step
+//! (receding horizon). The backbone must be the one whose summaries the checkpoint was trained on
+//! (sha256 checked).
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::Path;
+use std::time::Instant;
+
+use fingereye_backbone::{file_sha256, Backbone, OnnxBackbone, RgbImage as BackboneImage};
+use fingereye_data::keys::Key;
+use fingereye_policy::burn::tensor::Device;
+use fingereye_policy::diagnostics::{AttentionAccumulator, AttentionDiagnostics};
+use fingereye_policy::model::DecoderTrace;
+use fingereye_policy::runtime::PolicyRuntime;
+use fingereye_policy::train::load_eval_model;
+use fingereye_policy::PolicyConfig;
+
+use crate::env::Env;
+use crate::observation::Needs;
+use crate::source::{ActionSource, EpisodeStart, ReplanStats};
+use crate::{EpisodeError, Result};
+
+/// One observation key the checkpoint reads, and where it comes from.
+#[derive(Clone, Debug)]
+enum Input {
+    /// A camera's backbone summary.
+    Summary { key: String, camera: String },
+    /// A vector observation (proprioception, ΔL, …).
+    Vector { key: String, parsed: Key },
+}
+
+/// A checkpoint in the loop.
+pub struct CheckpointSource {
+    runtime: PolicyRuntime,
+    backbone: Box<dyn Backbone>,
+    inputs: Vec<Input>,
+    uses_sensing: bool,
+    queues: Vec<VecDeque<Vec<f32>>>,
+    stats: Vec<ReplanStats>,
+    attention: Option<AttentionAccumulator>,
+    label: String,
+    backbone_s: f64,
+    policy_s: f64,
+    /// Reused per call: the environments that replan, their observation maps.
+    replan: Vec<usize>,
+    maps: Vec<BTreeMap<String, Vec<f32>>>,
+}
+
+impl CheckpointSource {
+    /// Loads the evaluation weights of `checkpoint` (a run folder or one checkpoint) onto `device`,
+    /// with `backbone` (the default EfficientNet-Lite0 when `None`); refuses a backbone whose sha256
+    /// differs from the one the checkpoint's summaries were made with.
+    pub fn load(checkpoint: &Path, backbone: Option<&Path>, device: &Device) -> Result<Self> {
+        let (model, meta) = load_eval_model(checkpoint, device)?;
+        let backbone = match backbone {
+            Some(p) => OnnxBackbone::open(p)?,
+            None => OnnxBackbone::default_model()?,
+        };
+        let sha = file_sha256(backbone.model_path())?;
+        for (key, want) in &meta.backbone_sha256 {
+            if *want != sha {
+                return Err(EpisodeError::BackboneMismatch {
+                    key: key.clone(),
+                    checkpoint: want.clone(),
+                    backbone: sha.clone(),
+                    path: backbone.model_path().display().to_string(),
+                });
+            }
+        }
+        let runtime = PolicyRuntime::new(model, meta.config, meta.normalizers, device);
+        Self::new(
+            runtime,
+            Box::new(backbone),
+            checkpoint.display().to_string(),
+        )
+    }
+
+    /// A source over an in-memory runtime and backbone (already checked against each other).
+    pub fn new(runtime: PolicyRuntime, backbone: Box<dyn Backbone>, label: String) -> Result<Self> {
+        let config = runtime.config().clone();
+        let mut inputs = Vec::new();
+        let mut uses_sensing = false;
+        for key in config.obs_keys() {
+            match Key::parse(&key) {
+                Some(Key::Summary(camera)) => inputs.push(Input::Summary { key, camera }),
+                Some(Key::TactileSummary(m)) => {
+                    return Err(EpisodeError::Config(format!(
+                        "the checkpoint reads the tactile summary of {m}, which the episode loop does not encode yet"
+                    )))
+                }
+                Some(parsed) => {
+                    uses_sensing |= matches!(
+                        parsed,
+                        Key::DeltaL(_) | Key::DeltaLValid(_) | Key::Wrench(_)
+                    );
+                    inputs.push(Input::Vector { key, parsed });
+                }
+                None => {
+                    return Err(EpisodeError::MissingObservation {
+                        source_name: format!("checkpoint {label}"),
+                        key,
+                        hint: " (not a key of the dataset vocabulary)".into(),
+                    })
+                }
+            }
+        }
+        Ok(Self {
+            runtime,
+            backbone,
+            inputs,
+            uses_sensing,
+            queues: Vec::new(),
+            stats: Vec::new(),
+            attention: None,
+            label,
+            backbone_s: 0.0,
+            policy_s: 0.0,
+            replan: Vec::new(),
+            maps: Vec::new(),
+        })
+    }
+
+    /// The checkpoint's configuration.
+    pub fn config(&self) -> &PolicyConfig {
+        self.runtime.config()
+    }
+
+    /// Records the decoder's cross-attention at every replanning step from now on.
+    pub fn record_attention(&mut self) {
+        self.attention = Some(AttentionAccumulator::new(
+            self.runtime.model(),
+            self.runtime.config(),
+        ));
+    }
+
+    /// The attention statistics over the replanning steps so far (when recorded).
+    pub fn attention(&self) -> Option<AttentionDiagnostics> {
+        self.attention.as_ref().map(AttentionAccumulator::finish)
+    }
+
+    /// Latency statistics of every prediction so far.
+    pub fn policy_latency(&self) -> fingereye_policy::runtime::LatencyStats {
+        self.runtime.latency()
+    }
+
+    fn ensure(&mut self, env: usize) {
+        if self.queues.len() <= env {
+            self.queues.resize_with(env + 1, VecDeque::new);
+            self.stats.resize(env + 1, ReplanStats::default());
+        }
+    }
+
+    /// Predicts chunks for the environments in `self.replan` and queues their first T_a actions.
+    fn replan(&mut self, envs: &dyn Env) -> Result<()> {
+        let t = Instant::now();
+        let n = self.replan.len();
+        // Every camera image of every replanning environment, one backbone batch.
+        let mut images: Vec<BackboneImage<'_>> = Vec::new();
+        for &i in &self.replan {
+            let obs = envs.observation(i);
+            for input in &self.inputs {
+                if let Input::Summary { camera, key } = input {
+                    let c = obs.camera(camera).ok_or_else(|| EpisodeError::MissingObservation {
+                        source_name: format!("checkpoint {}", self.label),
+                        key: key.clone(),
+                        hint: format!(" (no camera {camera:?})"),
+                    })?;
+                    images.push(BackboneImage::new(
+                        c.image.width(),
+                        c.image.height(),
+                        c.image.as_raw(),
+                    ));
+                }
+            }
+        }
+        let summaries = if images.is_empty() {
+            Vec::new()
+        } else {
+            self.backbone.summarize(&images)?
+        };
+        drop(images);
+        let backbone_s = t.elapsed().as_secs_f64();
+        self.backbone_s += backbone_s;
+        let d = self.backbone.summary_dim();
+        self.maps.resize_with(n, BTreeMap::new);
+        let mut next_image = 0;
+        for (k, &i) in self.replan.iter().enumerate() {
+            let obs = envs.observation(i);
+            let map = &mut self.maps[k];
+            for input in &self.inputs {
+                match input {
+                    Input::Summary { key, .. } => {
+                        let v = map.entry(key.clone()).or_default();
+                        v.clear();
+                        v.extend_from_slice(&summaries[next_image * d..(next_image + 1) * d]);
+                        next_image += 1;
+                    }
+                    Input::Vector { key, parsed } => {
+                        let v = map.entry(key.clone()).or_default();
+                        if !obs.vector_into(parsed, v) {
+                            return Err(EpisodeError::MissingObservation {
+                                source_name: format!("checkpoint {}", self.label),
+                                key: key.clone(),
+                                hint: String::new(),
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        let tp = Instant::now();
+        let mut trace = self.attention.as_ref().map(|_| DecoderTrace::default());
+        let chunks = self.runtime.predict_batch(&self.maps[..n], trace.as_mut())?;
+        if let (Some(acc), Some(tr)) = (self.attention.as_mut(), trace) {
+            acc.add(tr, n)?;
+        }
+        let policy_s = tp.elapsed().as_secs_f64();
+        self.policy_s += policy_s;
+        let ta = self.runtime.config().model.n_action_steps;
+        let latency = t.elapsed().as_secs_f64();
+        for (k, chunk) in chunks.into_iter().enumerate() {
+            let i = self.replan[k];
+            self.queues[i].extend(chunk.into_iter().take(ta));
+            self.stats[i].replans += 1;
+            self.stats[i].latency_s += latency;
+        }
+        Ok(())
+    }
+}
+
+impl ActionSource for CheckpointSource {
+    fn name(&self) -> String {
+        format!(
+            "checkpoint {} ({})",
+            self.label,
+            self.runtime.config().model.variant_name()
+        )
+    }
+
+    fn begin(&mut self, _envs: &dyn Env, env: usize, _start: EpisodeStart) -> Result<()> {
+        self.ensure(env);
+        self.queues[env].clear();
+        self.stats[env] = ReplanStats::default();
+        Ok(())
+    }
+
+    fn needs(&self, env: usize) -> Needs {
+        let replanning = self.queues.get(env).is_none_or(VecDeque::is_empty);
+        Needs {
+            cameras: replanning,
+            // The tracker sees every frame, as the sensing service does on a rig.
+            sensing: self.uses_sensing,
+            tactile: false,
+            third: false,
+        }
+    }
+
+    fn act(&mut self, envs: &dyn Env, ids: &[usize], actions: &mut [Vec<f32>]) -> Result<()> {
+        self.replan.clear();
+        for &i in ids {
+            self.ensure(i);
+            if self.queues[i].is_empty() {
+                self.replan.push(i);
+            }
+        }
+        if !self.replan.is_empty() {
+            self.replan(envs)?;
+        }
+        for (&i, out) in ids.iter().zip(actions.iter_mut()) {
+            let a = self.queues[i].pop_front().ok_or_else(|| {
+                EpisodeError::Config("the policy predicted an empty action chunk".into())
+            })?;
+            out.clear();
+            out.extend_from_slice(&a);
+        }
+        Ok(())
+    }
+
+    fn take_replan_stats(&mut self, env: usize) -> ReplanStats {
+        self.ensure(env);
+        std::mem::take(&mut self.stats[env])
+    }
+
+    fn stage_times(&self) -> Vec<(&'static str, f64)> {
+        vec![("backbone", self.backbone_s), ("policy", self.policy_s)]
+    }
+}
