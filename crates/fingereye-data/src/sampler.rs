@@ -20,7 +20,8 @@ pub const MIN_STD: f64 = 1e-6;
 /// How to split episodes into training and validation sets.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SplitConfig {
-    /// Fraction of episodes held out for validation, in [0, 1) (at least one when there are ≥ 2 episodes).
+    /// Fraction of episodes held out for validation, in [0, 1): 0 trains on every episode; above 0, at
+    /// least one is held out when there are ≥ 2 episodes.
     pub val_fraction: f64,
     /// Seed of the shuffle that picks the validation episodes.
     pub seed: u64,
@@ -73,7 +74,7 @@ impl SplitConfig {
             let j = (splitmix64(&mut state) % (i as u64 + 1)) as usize;
             order.swap(i, j);
         }
-        let n_val = if num_episodes < 2 {
+        let n_val = if num_episodes < 2 || self.val_fraction == 0.0 {
             0
         } else {
             ((self.val_fraction * num_episodes as f64).round() as usize).clamp(1, num_episodes - 1)

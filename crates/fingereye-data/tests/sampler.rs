@@ -40,6 +40,17 @@ fn split_is_seeded_disjoint_and_complete() {
     }
     assert_eq!(SplitConfig::default().split(10).unwrap().val.len(), 1);
     assert_eq!(SplitConfig::default().split(37).unwrap().val.len(), 4);
+    // A fraction of 0 trains on every episode (the paper's setting); any positive one holds out one.
+    let all = SplitConfig {
+        val_fraction: 0.0,
+        seed: 3,
+    };
+    assert_eq!(all.split(50).unwrap().train, (0..50).collect::<Vec<_>>());
+    let tiny = SplitConfig {
+        val_fraction: 0.001,
+        seed: 3,
+    };
+    assert_eq!(tiny.split(50).unwrap().val.len(), 1);
     let splits: BTreeSet<Vec<usize>> = (0..8)
         .map(|seed| {
             SplitConfig {

@@ -1,8 +1,9 @@
 //! A trained checkpoint as an action source: at every replanning step the frozen backbone summarises
 //! the policy's cameras (one batch over every environment that replans), the vector observations are
 //! read by the keys the checkpoint was trained on, the policy predicts one action chunk per
-//! environment (one batch) and its first T_a actions are executed before the next replanning step
-//! (receding horizon). The backbone must be the one whose summaries the checkpoint was trained on
+//! environment (one observation at a time unless [`CheckpointSource::set_batch_policy`], so that an
+//! episode's result depends on its seed alone) and its first T_a actions are executed before the next
+//! replanning step (receding horizon). The backbone must be the one whose summaries the checkpoint was trained on
 //! (sha256 checked).
 
 use std::collections::{BTreeMap, VecDeque};
@@ -41,6 +42,7 @@ pub struct CheckpointSource {
     queues: Vec<VecDeque<Vec<f32>>>,
     stats: Vec<ReplanStats>,
     attention: Option<AttentionAccumulator>,
+    batch_policy: bool,
     label: String,
     backbone_s: f64,
     policy_s: f64,
@@ -115,6 +117,7 @@ impl CheckpointSource {
             queues: Vec::new(),
             stats: Vec::new(),
             attention: None,
+            batch_policy: false,
             label,
             backbone_s: 0.0,
             policy_s: 0.0,
@@ -126,6 +129,15 @@ impl CheckpointSource {
     /// The checkpoint's configuration.
     pub fn config(&self) -> &PolicyConfig {
         self.runtime.config()
+    }
+
+    /// Runs the policy on every replanning environment's observation in one batch (faster with many
+    /// environments) instead of one observation at a time. A matrix product's rows come out a few ulp
+    /// apart with the batch size (measured: up to 4e-7 on the normalised actions), which the contact
+    /// dynamics amplify, so with batching an episode's outcome depends on which other episodes replan at
+    /// the same step; one at a time (the default), it depends on its seed alone.
+    pub fn set_batch_policy(&mut self, on: bool) {
+        self.batch_policy = on;
     }
 
     /// Records the decoder's cross-attention at every replanning step from now on.
@@ -146,6 +158,20 @@ impl CheckpointSource {
         self.runtime.latency()
     }
 
+    /// The raw (not normalised) observation the policy would be given for environment `env`'s current
+    /// observation, by key, exactly as a replanning step builds it: what training reads from a dataset
+    /// and its summary cache (`fingereye_policy::data::observation_at`), for parity checks.
+    pub fn observation_map(
+        &mut self,
+        envs: &dyn Env,
+        env: usize,
+    ) -> Result<BTreeMap<String, Vec<f32>>> {
+        self.replan.clear();
+        self.replan.push(env);
+        self.build_maps(envs)?;
+        Ok(self.maps[0].clone())
+    }
+
     fn ensure(&mut self, env: usize) {
         if self.queues.len() <= env {
             self.queues.resize_with(env + 1, VecDeque::new);
@@ -153,8 +179,8 @@ impl CheckpointSource {
         }
     }
 
-    /// Predicts chunks for the environments in `self.replan` and queues their first T_a actions.
-    fn replan(&mut self, envs: &dyn Env) -> Result<()> {
+    /// Builds the observation maps of the environments in `self.replan` (one backbone batch).
+    fn build_maps(&mut self, envs: &dyn Env) -> Result<()> {
         let t = Instant::now();
         let n = self.replan.len();
         // Every camera image of every replanning environment, one backbone batch.
@@ -211,11 +237,28 @@ impl CheckpointSource {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Predicts chunks for the environments in `self.replan` and queues their first T_a actions.
+    fn replan(&mut self, envs: &dyn Env) -> Result<()> {
+        let t = Instant::now();
+        let n = self.replan.len();
+        self.build_maps(envs)?;
         let tp = Instant::now();
-        let mut trace = self.attention.as_ref().map(|_| DecoderTrace::default());
-        let chunks = self.runtime.predict_batch(&self.maps[..n], trace.as_mut())?;
-        if let (Some(acc), Some(tr)) = (self.attention.as_mut(), trace) {
-            acc.add(tr, n)?;
+        let batches: Vec<std::ops::Range<usize>> = if self.batch_policy {
+            vec![0..n]
+        } else {
+            (0..n).map(|k| k..k + 1).collect()
+        };
+        let mut chunks = Vec::with_capacity(n);
+        for range in batches {
+            let mut trace = self.attention.as_ref().map(|_| DecoderTrace::default());
+            let len = range.len();
+            chunks.extend(self.runtime.predict_batch(&self.maps[range], trace.as_mut())?);
+            if let (Some(acc), Some(tr)) = (self.attention.as_mut(), trace) {
+                acc.add(tr, len)?;
+            }
         }
         let policy_s = tp.elapsed().as_secs_f64();
         self.policy_s += policy_s;

@@ -103,6 +103,7 @@ pub fn collect(
         sensing: cfg.sensing,
         tactile: cfg.tactile,
         third: false,
+        batch_render: false,
         sensor: Default::default(),
     };
     let mut env = TwinEnv::new(task, scene, twin)?;

@@ -48,6 +48,10 @@ pub trait Env {
     /// Sends `action` to environment `env` (held until the next one).
     fn apply(&mut self, env: usize, action: &[f32]) -> Result<()>;
 
+    /// The last action sent to environment `env`, in the recorded action layout (on a rig with an arm
+    /// that the source does not drive, the arm's part is where it held).
+    fn applied_action(&self, env: usize) -> &[f32];
+
     /// Advances the environments marked `active` by one control step (the twin: physics, in
     /// parallel; the rig: nothing, time passes by itself).
     fn advance(&mut self, active: &[bool]) -> Result<()>;

@@ -20,7 +20,7 @@ pub mod collect;
 pub mod env;
 pub mod observation;
 pub mod record;
-
+pub mod rig;
 pub mod runner;
 pub mod source;
 pub mod twin;

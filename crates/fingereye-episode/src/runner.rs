@@ -54,7 +54,7 @@ pub trait RunHook {
         true
     }
 
-    /// Episode `index` acts with `action` on environment `env`'s current observation.
+    /// Episode `index` has acted with `action` (as sent) on environment `env`'s current observation.
     fn on_step(&mut self, _index: usize, _envs: &dyn Env, _env: usize, _action: &[f32]) -> Result<()> {
         Ok(())
     }
@@ -203,12 +203,12 @@ pub fn run_episodes(
         act_s += t.elapsed().as_secs_f64();
         let t = Instant::now();
         for (k, &i) in ids.iter().enumerate() {
+            envs.apply(i, &actions[k])?;
             if let Some(r) = &running[i] {
                 for h in hooks.iter_mut() {
-                    h.on_step(r.index, envs, i, &actions[k])?;
+                    h.on_step(r.index, envs, i, envs.applied_action(i))?;
                 }
             }
-            envs.apply(i, &actions[k])?;
         }
         apply_s += t.elapsed().as_secs_f64();
         envs.advance(&active)?;

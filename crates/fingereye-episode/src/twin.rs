@@ -5,6 +5,11 @@
 //! Everything an episode shows depends only on its seed: the reset draw, the scene's appearance and
 //! the camera noise (keyed by seed, step and camera), so an episode's observations and outcome are the
 //! same whichever environment runs it, beside whichever others, and whichever steps were rendered.
+//! For that, each environment has its own renderer by default: the rasteriser's results depend on a
+//! view's place in the atlas (measured: up to 23 DN on a few thousand bytes of a root view between two
+//! places), so one shared atlas would make an image depend on the environment slot.
+//! [`TwinConfig::batch_render`] renders all environments in one atlas and one submit instead (less
+//! setup and memory, fewer submits on a GPU; images then differ by slot in those few pixels).
 
 use std::time::Instant;
 
@@ -51,6 +56,9 @@ pub struct TwinConfig {
     pub tactile: bool,
     /// Render the third-person camera when asked for (videos).
     pub third: bool,
+    /// Render every environment in one shared atlas with one submit (see the module docs); off: one
+    /// renderer per environment, and only the environments whose observation needs images are rendered.
+    pub batch_render: bool,
     /// The sensing pipeline's settings.
     pub sensor: SensorConfig,
 }
@@ -66,6 +74,7 @@ impl TwinConfig {
             sensing: false,
             tactile: false,
             third: false,
+            batch_render: false,
             sensor: SensorConfig::default(),
         }
     }
@@ -87,6 +96,7 @@ struct Slot {
     /// The renderer's last output shows this environment's current state.
     rendered: bool,
     action: Vec<f64>,
+    applied: Vec<f32>,
 }
 
 /// Time per stage, s.
@@ -105,7 +115,8 @@ pub struct TwinEnv<'a> {
     task: &'a dyn Task,
     scene: &'a Scene,
     config: TwinConfig,
-    cams: Option<TwinCameras>,
+    /// One renderer for all environments (`batch_render`), one per environment, or none.
+    cams: Vec<TwinCameras>,
     /// (renderer slot, observation camera) of every camera the observations carry.
     camera_slots: Vec<(usize, usize, CameraKind)>,
     slots: Vec<Slot>,
@@ -144,21 +155,26 @@ impl<'a> TwinEnv<'a> {
         } else {
             Randomization::off()
         };
-        let cams = if config.cameras || config.sensing || config.third {
-            Some(TwinCameras::new(
-                scene,
-                &config.rig,
-                select,
-                config.envs,
-                rand,
-                0,
-            )?)
-        } else {
-            None
-        };
+        let mut cams = Vec::new();
+        if config.cameras || config.sensing || config.third {
+            if config.batch_render {
+                cams.push(TwinCameras::new(
+                    scene,
+                    &config.rig,
+                    select,
+                    config.envs,
+                    rand,
+                    0,
+                )?);
+            } else {
+                for _ in 0..config.envs {
+                    cams.push(TwinCameras::new(scene, &config.rig, select, 1, rand, 0)?);
+                }
+            }
+        }
         let mut camera_slots = Vec::new();
         let mut frames = Vec::new();
-        if let Some(c) = &cams {
+        if let Some(c) = cams.first() {
             for (i, s) in c.slots().iter().enumerate() {
                 let role = match s.kind {
                     CameraKind::Tip => CameraRole::FingertipTip,
@@ -192,8 +208,8 @@ impl<'a> TwinEnv<'a> {
             })
             .collect();
         let mut slots = Vec::with_capacity(config.envs);
-        for _ in 0..config.envs {
-            let sensing = match (&cams, config.sensing) {
+        for env in 0..config.envs {
+            let sensing = match (cams.get(env).or(cams.first()), config.sensing) {
                 (Some(c), true) => Some(LoopSensing::new(c, &config.sensor)?),
                 _ => None,
             };
@@ -219,6 +235,7 @@ impl<'a> TwinEnv<'a> {
                 eval: None,
                 rendered: false,
                 action: Vec::new(),
+                applied: Vec::new(),
             });
         }
         Ok(Self {
@@ -253,21 +270,33 @@ impl<'a> TwinEnv<'a> {
         self.slots.get(env).map(|s| &s.state)
     }
 
-    /// Renders every environment at its current step.
-    fn render(&mut self) -> Result<()> {
-        let Some(cams) = self.cams.as_mut() else {
+    /// Renders the environments marked in `want` at their current steps (with a shared atlas: all of
+    /// them, in one submit).
+    fn render(&mut self, want: &[bool]) -> Result<()> {
+        if self.cams.is_empty() {
             return Err(EpisodeError::Config(
                 "no cameras were set up in this twin (TwinConfig::cameras / sensing / third)".into(),
             ));
-        };
-        let t = Instant::now();
-        for (i, s) in self.slots.iter().enumerate() {
-            cams.set_step(i, s.step as u64);
         }
-        let states: Vec<&State> = self.slots.iter().map(|s| &s.state).collect();
-        cams.render(self.scene, &states)?;
-        for s in &mut self.slots {
-            s.rendered = true;
+        let t = Instant::now();
+        if self.config.batch_render {
+            let cams = &mut self.cams[0];
+            for (i, s) in self.slots.iter().enumerate() {
+                cams.set_step(i, s.step as u64);
+            }
+            let states: Vec<&State> = self.slots.iter().map(|s| &s.state).collect();
+            cams.render(self.scene, &states)?;
+            for s in &mut self.slots {
+                s.rendered = true;
+            }
+        } else {
+            for (i, (slot, cams)) in self.slots.iter_mut().zip(&mut self.cams).enumerate() {
+                if want.get(i).copied().unwrap_or(false) && !slot.rendered {
+                    cams.set_step(0, slot.step as u64);
+                    cams.render(self.scene, &[&slot.state])?;
+                    slot.rendered = true;
+                }
+            }
         }
         self.times.render += t.elapsed().as_secs_f64();
         Ok(())
@@ -282,7 +311,7 @@ impl Env for TwinEnv<'_> {
     fn dataset_spec(&self) -> DatasetSpec {
         let mut cameras = Vec::new();
         let mut arrays = Vec::new();
-        if let Some(c) = &self.cams {
+        if let Some(c) = self.cams.first() {
             for &(slot, _, kind) in &self.camera_slots {
                 if kind == CameraKind::Third {
                     continue;
@@ -380,18 +409,26 @@ impl Env for TwinEnv<'_> {
             c.fresh = false;
             c.seq = -1;
         }
-        if let Some(c) = self.cams.as_mut() {
-            c.reset_env(env, seed);
+        let batch = self.config.batch_render;
+        if let Some(c) = self.cams.get_mut(if batch { 0 } else { env }) {
+            c.reset_env(if batch { env } else { 0 }, seed);
         }
         if self.config.sensing {
             // The tare is taken on the reset state's render, as a real module is tared before contact.
-            self.render()?;
-            let (Some(cams), slot) = (self.cams.as_ref(), &mut self.slots[env]) else {
+            let mut want = vec![false; self.slots.len()];
+            want[env] = true;
+            self.render(&want)?;
+            let (index, cams) = if batch {
+                (env, self.cams.first())
+            } else {
+                (0, self.cams.get(env))
+            };
+            let (Some(cams), slot) = (cams, &mut self.slots[env]) else {
                 return Err(EpisodeError::Config("sensing needs the cameras".into()));
             };
             if let Some(s) = slot.sensing.as_mut() {
                 let ts = Instant::now();
-                s.tare(cams, scene, &slot.state, env)?;
+                s.tare(cams, scene, &slot.state, index)?;
                 self.times.sensing += ts.elapsed().as_secs_f64();
             }
         }
@@ -407,17 +444,19 @@ impl Env for TwinEnv<'_> {
                 self.slots.len()
             )));
         }
-        let must_render = self
+        let want: Vec<bool> = self
             .slots
             .iter()
             .zip(needs)
-            .any(|(s, n)| s.episode.is_some() && n.any_image() && !s.rendered);
-        if must_render {
-            self.render()?;
+            .map(|(s, n)| s.episode.is_some() && n.any_image())
+            .collect();
+        if self.slots.iter().zip(&want).any(|(s, &w)| w && !s.rendered) {
+            self.render(&want)?;
         }
         let scene = self.scene;
         let plates = scene.plates.len();
-        let cams = self.cams.as_ref();
+        let batch = self.config.batch_render;
+        let all_cams = &self.cams;
         let camera_slots = &self.camera_slots;
         let t = Instant::now();
         // Per environment: (image copy, sensing, tactile) seconds, summed after the parallel section.
@@ -451,7 +490,12 @@ impl Env for TwinEnv<'_> {
                 for c in &mut o.cameras {
                     c.fresh = false;
                 }
-                if let Some(cams) = cams {
+                let (cams, index) = if batch {
+                    (all_cams.first(), env)
+                } else {
+                    (all_cams.get(env), 0)
+                };
+                if let Some(cams) = cams.filter(|_| need.any_image()) {
                     let ti = Instant::now();
                     for &(rs, oc, kind) in camera_slots {
                         let wanted = match kind {
@@ -460,7 +504,7 @@ impl Env for TwinEnv<'_> {
                         };
                         if wanted {
                             let f = &mut o.cameras[oc];
-                            cams.image_into(env, rs, &mut f.image)?;
+                            cams.image_into(index, rs, &mut f.image)?;
                             f.capture_ns = stamp;
                             f.seq = step as i64;
                             f.fresh = true;
@@ -470,7 +514,7 @@ impl Env for TwinEnv<'_> {
                     if need.sensing {
                         if let Some(s) = slot.sensing.as_mut() {
                             let ts = Instant::now();
-                            let readings = s.read(cams, scene, &slot.state, env)?;
+                            let readings = s.read(cams, scene, &slot.state, index)?;
                             for r in readings {
                                 if let Some(m) = o.modules.iter_mut().find(|m| m.module == r.module)
                                 {
@@ -562,8 +606,14 @@ impl Env for TwinEnv<'_> {
         }
         slot.action.clear();
         slot.action.extend(action.iter().map(|&a| f64::from(a)));
+        slot.applied.clear();
+        slot.applied.extend_from_slice(action);
         task.apply(scene, &mut slot.state, episode, &slot.action);
         Ok(())
+    }
+
+    fn applied_action(&self, env: usize) -> &[f32] {
+        self.slots.get(env).map_or(&[], |s| &s.applied)
     }
 
     fn advance(&mut self, active: &[bool]) -> Result<()> {

@@ -113,7 +113,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["demonstrations"] = crate::cmd::collect::demo_section(&out, args.seed)?;
     write_summary(&out, &json)?;
-    json["policy"] = policy_section(&out)?;
+    json["policy"] = policy_section(&out, args.seed)?;
     write_summary(&out, &json)?;
     json["rig"] = crate::cmd::hw::demo_section(&out)?;
     write_summary(&out, &json)?;
@@ -235,11 +235,16 @@ const POLICY_STEPS: usize = 600;
 /// Timed batch-1 inferences of the demo's policy (after 5 warm-ups).
 const POLICY_INFER_RUNS: usize = 50;
 
+/// Episodes of section 7's evaluation of its policy in the twin.
+const POLICY_EVAL_EPISODES: usize = 4;
+
 /// Section 7: the FingerEye policy on section 6's demonstrations: backbone summaries of every camera
 /// (EfficientNet-Lite0), the `quick` preset (GEnc+GDec) for [`POLICY_STEPS`] updates, the decoder
-/// diagnostics on the validation episode, and batch-1 inference through the control runtime. Returns the
-/// section's summary; fails when the training loss does not fall to half its start or a number is not finite.
-fn policy_section(out: &Path) -> Result<serde_json::Value> {
+/// diagnostics on the validation episode, batch-1 inference through the control runtime, and the policy
+/// acting in the twin through the episode loop on unseen seeds (success rate, a rollout video). Returns
+/// the section's summary; fails when the training loss does not fall to half its start or a number is
+/// not finite.
+fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     use fingereye_backbone::cache::{cache_summaries, CacheOptions};
     use fingereye_backbone::{Backbone, OnnxBackbone};
     use fingereye_policy::burn::tensor::Device;
@@ -327,7 +332,63 @@ fn policy_section(out: &Path) -> Result<serde_json::Value> {
             );
         }
     }
-    outln!("wrote {}/{{loss.png, policy/}}", out.display());
+
+    // The trained policy acting in the twin: unseen seeds, every observation built as at collection.
+    let task = crate::cmd::sim::task("coin")?;
+    let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
+    let video_dir = out.join("rollout");
+    let eval = crate::cmd::eval::evaluate(crate::cmd::eval::EvalPlan {
+        task: task.as_ref(),
+        scene: &scene,
+        actor: crate::cmd::eval::Actor::Checkpoint(run_dir.clone()),
+        episodes: Some(POLICY_EVAL_EPISODES),
+        seed: seed.wrapping_add(1),
+        twin: fingereye_episode::twin::TwinConfig::new(2),
+        video: Some((video_dir.clone(), 1)),
+        attention: false,
+        batch_policy: false,
+        record: None,
+        backbone: None,
+        device: "flex".into(),
+        progress: false,
+    })?;
+    let es = &eval.summary;
+    outln!(
+        "in the twin (sim eval, {} unseen coin episodes, 2 environments): {}/{} successes ({:.0} %, 95 % CI {:.0}–{:.0} %); \
+         {} control steps in {:.1} s ({:.1} steps/s), replanning {:.1} ms on average{}",
+        es.episodes,
+        es.successes,
+        es.episodes,
+        100.0 * es.success_rate,
+        100.0 * es.ci95[0],
+        100.0 * es.ci95[1],
+        es.control_steps,
+        es.wall_s,
+        es.control_steps as f64 / es.wall_s.max(1e-9),
+        es.mean_replan_latency_s * 1e3,
+        if es.successes == 0 {
+            " (two demonstrations and 600 updates are far from the paper's 50 and 500 epochs: the loop runs, the policy has not learnt the task)"
+        } else {
+            ""
+        }
+    );
+    // One frame of the rollout video, halfway through, as a picture in the run folder.
+    let episode_dir = video_dir.join("coin-episode000");
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(&episode_dir)
+        .with_context(|| format!("reading {}", episode_dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    frames.sort();
+    let frame = frames
+        .get(frames.len() / 2)
+        .context("the rollout video has no frames")?;
+    std::fs::copy(frame, out.join("rollout.png"))
+        .with_context(|| format!("copying {} into the run folder", frame.display()))?;
+    outln!(
+        "wrote {}/{{loss.png, policy/, rollout.png, rollout/}}",
+        out.display()
+    );
 
     let window = (trained.history.len() / 10).max(1);
     let mean = |h: &[fingereye_policy::train::LossPoint]| {
@@ -362,8 +423,11 @@ fn policy_section(out: &Path) -> Result<serde_json::Value> {
         "diagnostics": diag,
         "inference": lat,
         "first_action_rad": first_action,
+        "twin": es,
     });
     let ok = end.is_finite()
+        && es.episodes == POLICY_EVAL_EPISODES
+        && es.success_rate.is_finite()
         && end < 0.5 * start
         && trained.final_val.is_none_or(|v| v.is_finite())
         && finite_diag

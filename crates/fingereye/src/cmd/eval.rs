@@ -59,6 +59,17 @@ pub struct SimEvalArgs {
     /// Episodes to record with --video.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub video_episodes: u64,
+    /// Run the policy on all replanning environments in one batch (faster with many environments, but
+    /// batched rows differ from single ones in the last bits, so an episode's result then depends on
+    /// which others replan beside it; by default each observation runs alone and results depend on the
+    /// seed only).
+    #[arg(long)]
+    pub batch_policy: bool,
+    /// Render every environment in one shared atlas and one submit (on a GPU, fewer submits) instead of
+    /// one renderer per environment; the rasteriser then gives a view slightly different pixels in each
+    /// slot, so results depend on the slot an episode ran in.
+    #[arg(long)]
+    pub batch_render: bool,
     /// Record the flat decoder's group attention mass and win rate (or the group decoder's update
     /// shares) at every replanning step, into the summary.
     #[arg(long)]
@@ -341,6 +352,8 @@ pub struct EvalPlan<'a> {
     pub video: Option<(PathBuf, usize)>,
     /// Decoder attention on the rollouts.
     pub attention: bool,
+    /// One policy batch over the replanning environments.
+    pub batch_policy: bool,
     /// Record every step into this new dataset.
     pub record: Option<PathBuf>,
     /// The checkpoint's backbone.
@@ -398,6 +411,7 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
             if plan.attention {
                 src.record_attention();
             }
+            src.set_batch_policy(plan.batch_policy);
             let n = plan.episodes.unwrap_or(64);
             (
                 Source::Checkpoint(Box::new(src)),
@@ -509,6 +523,7 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
     twin.rig = crate::cmd::render::rig(args.cameras.as_deref())?;
     twin.cameras = matches!(actor, Actor::Checkpoint(_)) || args.video.is_some() || args.record.is_some();
     twin.sensing = args.sensing;
+    twin.batch_render = args.batch_render;
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -541,6 +556,7 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
             .as_ref()
             .map(|d| (d.clone(), args.video_episodes as usize)),
         attention: args.attention,
+        batch_policy: args.batch_policy,
         record: args.record.clone(),
         backbone: args.backbone.clone(),
         device: args.device.clone(),

@@ -1,7 +1,6 @@
 //! The real-rig commands (also runnable on the built-in fakes with `[fake]` in the rig file):
 //! `record`, `deploy`, `teleop leader`, `sense --live`, `grasp --config` and `bench sense-live`.
 
-use std::collections::BTreeMap;
 use std::io::BufRead as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -16,10 +15,12 @@ use fingereye_data::Dataset;
 use fingereye_hw::dxl::fake::FakeBus;
 use fingereye_hw::dxl::leap::{LeapConfig, LeapHand};
 use fingereye_hw::fake_rig::FakeRigOptions;
-use fingereye_hw::record::{
-    dataset_spec, Action, ActionSource, ControlLoop, FollowerArm, LoopCommand, LoopDevices,
-    LoopSummary, Observation, TeleopActions,
+use fingereye_episode::checkpoint::CheckpointSource;
+use fingereye_episode::rig::{
+    rig_dataset_spec, run_realtime, LeaderSource, LoopCommand, LoopSummary, RigDevices, RigEnv,
 };
+use fingereye_episode::ActionSource;
+use fingereye_hw::record::{FollowerArm, TeleopActions};
 use fingereye_hw::rig::{RigConfig, RigStreams};
 use fingereye_hw::service::{ModuleStats, SensingService};
 use fingereye_hw::teleop::{LeaderClient, LeaderDevices, LeaderServer, TeleopConfig};
@@ -366,22 +367,22 @@ fn run_loop(
     let with_arm = arm.is_some();
     let mut ds = match out {
         Some(p) => {
-            let spec = dataset_spec(task, &cfg.record, &streams.feeds, &modules, with_arm)?;
+            let spec = rig_dataset_spec(task, &cfg.record, &streams.feeds, &modules, with_arm)?;
             Some(open_or_create(p, &spec)?)
         }
         None => None,
     };
-    let feeds = streams.feeds.clone();
-    let mut lp = ControlLoop::new(
+    let mut env = RigEnv::new(
+        task,
         cfg.record.clone(),
-        LoopDevices {
-            feeds,
+        RigDevices {
+            feeds: streams.feeds.clone(),
             sensing,
             hand: hand.as_mut(),
             arm: arm.as_mut().map(|a| a as &mut dyn FollowerArm),
         },
     )?;
-    let summary = lp.run(ds.as_mut(), actions, &commands, max_ticks)?;
+    let summary = run_realtime(&mut env, actions, ds.as_mut(), &commands, max_ticks)?;
     Ok(summary)
 }
 
@@ -398,13 +399,13 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
         .fake
         .as_ref()
         .map(|f| fake_operator(f.leader_bus.clone(), stop.clone()));
-    let mut actions = match &streams.fake {
+    let mut actions = LeaderSource(match &streams.fake {
         Some(f) => f.teleop_actions()?,
         None => TeleopActions {
             client: LeaderClient::connect(&zmq::Context::new(), cfg.teleop.clone())?,
             with_arm: cfg.xarm.is_some() && cfg.leader.xarm.is_some(),
         },
-    };
+    });
     let (tx, rx) = channel();
     match args.episodes {
         Some(n) => auto_commands(tx, n, args.episode_s),
@@ -442,120 +443,12 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A trained policy as the loop's action source: backbone summaries of the recorded images and the
-/// vector observations by the keys it was trained on.
-struct PolicyActions {
-    runtime: fingereye_policy::runtime::PolicyRuntime,
-    backbone: fingereye_backbone::OnnxBackbone,
-    keys: Vec<String>,
-    /// Actions still queued in the runtime (the receding horizon): while some are, the observation
-    /// is not needed and its backbone summaries are not computed.
-    queued: usize,
-    last: BTreeMap<String, Vec<f32>>,
-}
-
-impl ActionSource for PolicyActions {
-    fn act(&mut self, obs: &Observation<'_>) -> std::result::Result<Action, DeviceError> {
-        if self.queued > 0 {
-            self.queued -= 1;
-            let a = self.runtime.act(&self.last)?;
-            return split_action(&a);
-        }
-        let mut map = BTreeMap::new();
-        for key in &self.keys {
-            let value = if let Some(cam) = key
-                .strip_prefix("obs/")
-                .and_then(|k| k.strip_suffix("/summary"))
-            {
-                let sample = obs.camera(cam).ok_or_else(|| {
-                    format!("the policy needs camera {cam:?}, which this rig does not record")
-                })?;
-                let img = fingereye_backbone::RgbImage::new(
-                    sample.image.width(),
-                    sample.image.height(),
-                    sample.image.as_raw(),
-                );
-                let input = self.backbone.preprocess(0, &img)?;
-                self.backbone.run_preprocessed(&input)?
-            } else {
-                obs.vector(key).ok_or_else(|| {
-                    format!("the policy needs {key:?}, which this rig does not provide")
-                })?
-            };
-            map.insert(key.clone(), value);
-        }
-        let a = self.runtime.act(&map)?;
-        self.queued = self.runtime.config().model.n_action_steps.saturating_sub(1);
-        self.last = map;
-        split_action(&a)
-    }
-
-    fn reset(&mut self) {
-        self.runtime.reset();
-        self.queued = 0;
-    }
-}
-
-/// A policy's action vector as hand (16) or arm + hand (7 + 16) targets.
-fn split_action(a: &[f32]) -> std::result::Result<Action, DeviceError> {
-    {
-        let to64 = |s: &[f32]| s.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
-        let mut hand = [0.0; 16];
-        match a.len() {
-            16 => {
-                hand.copy_from_slice(&to64(a));
-                Ok(Action { hand, arm: None })
-            }
-            23 => {
-                let mut arm = [0.0; 7];
-                arm.copy_from_slice(&to64(&a[..7]));
-                hand.copy_from_slice(&to64(&a[7..]));
-                Ok(Action {
-                    hand,
-                    arm: Some(arm),
-                })
-            }
-            n => Err(format!(
-                "the policy outputs {n} action values; a rig takes 16 (hand) or 23 (arm + hand)"
-            )
-            .into()),
-        }
-    }
-}
-
 /// `fingereye deploy`.
 pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
     let cfg = load_rig(&args.config)?;
     let device = fingereye_policy::device::by_name(&args.device)?;
-    let (model, meta) = fingereye_policy::train::load_eval_model(&args.checkpoint, &device)
+    let mut actions = CheckpointSource::load(&args.checkpoint, args.backbone.as_deref(), &device)
         .with_context(|| format!("loading the policy {}", args.checkpoint.display()))?;
-    let backbone = match &args.backbone {
-        Some(p) => fingereye_backbone::OnnxBackbone::open(p)?,
-        None => fingereye_backbone::OnnxBackbone::default_model()?,
-    };
-    let sha = fingereye_backbone::file_sha256(backbone.model_path())?;
-    for (key, want) in &meta.backbone_sha256 {
-        if *want != sha {
-            bail!(
-                "the policy's {key} summaries came from a backbone with sha256 {want}, not {} ({sha}); pass --backbone",
-                backbone.model_path().display()
-            );
-        }
-    }
-    let keys = meta.config.obs_keys();
-    let runtime = fingereye_policy::runtime::PolicyRuntime::new(
-        model,
-        meta.config,
-        meta.normalizers,
-        &device,
-    );
-    let mut actions = PolicyActions {
-        runtime,
-        backbone,
-        keys,
-        queued: 0,
-        last: BTreeMap::new(),
-    };
     let streams = RigStreams::start(&cfg)?;
     let (tx, rx) = channel();
     let max_ticks = args.seconds.map(|s| (s * cfg.record.rate_hz).ceil() as u64);
@@ -579,18 +472,40 @@ pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
         max_ticks,
     )?;
     print_loop_summary(&summary)?;
-    let lat = actions.runtime.latency();
-    outln!(
-        "policy: {} predictions, median {:.1} ms, p90 {:.1} ms",
-        lat.count,
-        lat.median_s * 1e3,
-        lat.p90_s * 1e3
-    );
+    print_policy_timing(&actions, &summary, cfg.record.rate_hz)?;
     if let Some(why) = &summary.ended_by {
         eprintln!("error: deployment stopped: {why}");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The policy's replanning time against the tick, and the ticks it overran.
+fn print_policy_timing(actions: &CheckpointSource, s: &LoopSummary, rate_hz: f64) -> Result<()> {
+    let lat = actions.policy_latency();
+    let times = actions.stage_times();
+    let backbone = times
+        .iter()
+        .find(|(n, _)| *n == "backbone")
+        .map_or(0.0, |(_, t)| *t);
+    let replans = lat.count.max(1) as f64;
+    outln!(
+        "policy: {} replanning steps (every {} ticks); backbone {:.1} ms + policy median {:.1} ms (p90 {:.1} ms) per replanning step, \
+         against a {:.0} ms tick; {} overrun(s) ({} per episode: {:?}), {} tick(s) whose work exceeded the period, work median {:.1} ms, max {:.1} ms",
+        lat.count,
+        actions.config().model.n_action_steps,
+        backbone / replans * 1e3,
+        lat.median_s * 1e3,
+        lat.p90_s * 1e3,
+        1e3 / rate_hz,
+        s.overruns,
+        if s.episode_overruns.is_empty() { "none recorded" } else { "recorded" },
+        s.episode_overruns,
+        s.long_ticks,
+        s.work.median_s * 1e3,
+        s.work.max_s * 1e3
+    );
+    Ok(())
 }
 
 /// `fingereye teleop leader`.
@@ -937,7 +852,7 @@ pub fn demo_section(out: &Path) -> Result<serde_json::Value> {
     let fake = streams.fake.as_ref().context("the fake rig")?;
     let stop = Arc::new(AtomicBool::new(false));
     let operator = fake_operator(fake.leader_bus.clone(), stop.clone());
-    let mut actions = fake.teleop_actions()?;
+    let mut actions = LeaderSource(fake.teleop_actions()?);
     let (tx, rx) = channel();
     auto_commands(tx, 2, 2.0);
     // Unplug the index camera during the second episode (starts at about 0.3 + 2.0 + 0.3 s).

@@ -109,13 +109,26 @@ pub fn run(args: &SimRunArgs) -> Result<ExitCode> {
     );
     outln!("wrote {}", out.display());
     if let Some(dir) = &args.video {
-        let seeds: Vec<u64> = (0..args.video_episodes as usize)
-            .map(|i| episode_seed(args.seed, i))
-            .collect();
-        let rig = crate::cmd::render::rig(None)?;
-        let files =
-            crate::cmd::render::record_video(task.as_ref(), &scene, &rig, &seeds, randomize, dir)?;
-        for f in &files {
+        // The same episodes again through the episode loop, their cameras rendered every step.
+        let k = (args.video_episodes as usize).min(n);
+        let mut twin = fingereye_episode::twin::TwinConfig::new(1);
+        twin.randomize = randomize;
+        let result = crate::cmd::eval::evaluate(crate::cmd::eval::EvalPlan {
+            task: task.as_ref(),
+            scene: &scene,
+            actor: crate::cmd::eval::Actor::Expert,
+            episodes: Some(k),
+            seed: args.seed,
+            twin,
+            video: Some((dir.clone(), k)),
+            attention: false,
+            batch_policy: false,
+            record: None,
+            backbone: None,
+            device: "flex".into(),
+            progress: false,
+        })?;
+        for f in &result.videos {
             outln!("video: {}", f.display());
         }
     }

@@ -10,9 +10,11 @@ use std::time::{Duration, Instant};
 
 use fingereye_data::{Dataset, Values};
 use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
-use fingereye_hw::record::{
-    dataset_spec, ControlLoop, LoopCommand, LoopConfig, LoopDevices, LoopSummary,
+use fingereye_episode::rig::{
+    rig_dataset_spec as dataset_spec, run_realtime, LeaderSource, LoopCommand, LoopSummary,
+    RigDevices, RigEnv,
 };
+use fingereye_hw::record::LoopConfig;
 
 /// Each test runs a whole rig in real time (cameras, two sensing threads, leader, 10 Hz loop); run
 /// side by side on a 2-core machine they starve each other's deadlines, so they take turns.
@@ -128,7 +130,7 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
         .follower_arm()
         .expect("arm")
         .expect("the rig has an arm");
-    let mut actions = rig.teleop_actions().expect("teleop");
+    let actions = rig.teleop_actions().expect("teleop");
     let (tx, rx) = channel();
     let s = Duration::from_millis(1500);
     let cmds = script(
@@ -159,17 +161,18 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
         }
     });
     let summary = {
-        let mut lp = ControlLoop::new(
+        let mut env = RigEnv::new(
+            "coin_standing",
             cfg.clone(),
-            LoopDevices {
+            RigDevices {
                 feeds,
                 sensing: rig.sensing(),
                 hand: &mut hand,
                 arm: Some(&mut arm),
             },
         )
-        .expect("loop");
-        lp.run(Some(&mut ds), &mut actions, &rx, Some(200))
+        .expect("rig");
+        run_realtime(&mut env, &mut LeaderSource(actions), Some(&mut ds), &rx, Some(200))
             .expect("loop runs")
     };
     cmds.join().expect("script");
@@ -260,26 +263,26 @@ fn episode_with_fault(
 ) -> LoopSummary {
     let mut hand = rig.follower_hand().expect("hand");
     let mut arm = rig.follower_arm().expect("arm").expect("arm");
-    let mut actions = rig.teleop_actions().expect("teleop");
+    let actions = rig.teleop_actions().expect("teleop");
     let (tx, rx) = channel();
     let cmds = script(tx, script_steps);
-    let mut lp = ControlLoop::new(
+    let mut env = RigEnv::new(
+        "coin_standing",
         LoopConfig::default(),
-        LoopDevices {
+        RigDevices {
             feeds: rig.feeds(),
             sensing: rig.sensing(),
             hand: &mut hand,
             arm: Some(&mut arm),
         },
     )
-    .expect("loop");
+    .expect("rig");
     let summary = std::thread::scope(|sc| {
         sc.spawn(move || {
             std::thread::sleep(fault_after);
             fault();
         });
-        lp.run(Some(ds), &mut actions, &rx, Some(100))
-            .expect("runs")
+        run_realtime(&mut env, &mut LeaderSource(actions), Some(ds), &rx, Some(100)).expect("runs")
     });
     cmds.join().expect("script");
     summary
