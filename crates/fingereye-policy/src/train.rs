@@ -72,7 +72,9 @@ struct Collect {
 
 impl ModuleVisitor for Collect {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let t = param.val();
+        // Off autodiff before the reshape: a reshape of a tracked weight is recorded in its graph, and
+        // those records were never swept (a step's time grew linearly with the step count).
+        let t = param.val().inner();
         let n = t.shape().num_elements();
         self.out.push(t.reshape([n]));
     }
@@ -82,7 +84,7 @@ impl ModuleVisitor for Collect {
 fn collect_params(m: &Policy) -> Vec<Tensor<1>> {
     let mut c = Collect { out: Vec::new() };
     m.visit(&mut c);
-    c.out.into_iter().map(|t| t.inner()).collect()
+    c.out
 }
 
 /// AdamW moments: a module so that they save and load through safetensors like the weights.
@@ -162,8 +164,10 @@ impl ModuleMapper for EmaStep {
         let i = self.index;
         self.index += 1;
         let (id, e, mapper) = param.consume();
+        // Plain tensors on both sides, so that no update is recorded in an autodiff graph.
+        let e = e.inner();
         let shape = e.shape();
-        let Some(p) = self.params.get(i).cloned() else {
+        let Some(p) = self.params.get(i).cloned().map(Tensor::inner) else {
             return Param::from_mapped_value(id, e, mapper);
         };
         let e = if self.decay == 0.0 {
