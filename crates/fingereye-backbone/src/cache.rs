@@ -15,14 +15,14 @@ pub const BACKBONE_SHA256_ATTR: &str = "backbone_sha256";
 /// Rows per chunk of a summary array (1.3 MB of f32 at D = 1280).
 pub const SUMMARY_CHUNK_ROWS: u64 = 256;
 
-/// Key (below `data/`) of camera `camera`'s images.
+/// Key (below `data/`) of camera `camera`'s images (the dataset vocabulary's [`fingereye_data::keys::rgb`]).
 pub fn rgb_key(camera: &str) -> String {
-    format!("obs/{camera}/rgb")
+    fingereye_data::keys::rgb(camera)
 }
 
-/// Key (below `data/`) of camera `camera`'s summaries.
+/// Key (below `data/`) of camera `camera`'s summaries ([`fingereye_data::keys::summary`]).
 pub fn summary_key(camera: &str) -> String {
-    format!("obs/{camera}/summary")
+    fingereye_data::keys::summary(camera)
 }
 
 /// Anything that stops the cache.

@@ -341,7 +341,13 @@ mod tests {
         ] {
             assert_eq!(Key::parse(p), None, "{p}");
         }
-        assert_eq!(Key::parse("obs/index_tip/rgb").unwrap().camera(), Some("index_tip"));
-        assert_eq!(Key::parse("obs/index/delta_l").unwrap().module(), Some("index"));
+        assert_eq!(
+            Key::parse("obs/index_tip/rgb").unwrap().camera(),
+            Some("index_tip")
+        );
+        assert_eq!(
+            Key::parse("obs/index/delta_l").unwrap().module(),
+            Some("index")
+        );
     }
 }

@@ -328,7 +328,7 @@ impl DatasetSpec {
             {
                 return Err(bad("cx, cy and distortion must be finite"));
             }
-            let key = format!("obs/{}/rgb", c.name);
+            let key = crate::keys::rgb(&c.name);
             if let Some(a) = self.arrays.iter().find(|a| a.key == key) {
                 let expected = vec![u64::from(c.height), u64::from(c.width), 3];
                 if a.shape != expected || a.dtype != Dtype::U8 {

@@ -43,6 +43,7 @@ pub struct CheckpointSource {
     stats: Vec<ReplanStats>,
     attention: Option<AttentionAccumulator>,
     batch_policy: bool,
+    action_steps: Option<usize>,
     label: String,
     backbone_s: f64,
     policy_s: f64,
@@ -118,6 +119,7 @@ impl CheckpointSource {
             stats: Vec::new(),
             attention: None,
             batch_policy: false,
+            action_steps: None,
             label,
             backbone_s: 0.0,
             policy_s: 0.0,
@@ -138,6 +140,25 @@ impl CheckpointSource {
     /// the same step; one at a time (the default), it depends on its seed alone.
     pub fn set_batch_policy(&mut self, on: bool) {
         self.batch_policy = on;
+    }
+
+    /// Executes `n` actions of every chunk before replanning (1 ≤ n ≤ T_p) instead of the checkpoint's
+    /// T_a: the receding horizon is an inference-time choice.
+    pub fn set_action_steps(&mut self, n: usize) -> Result<()> {
+        let tp = self.runtime.config().model.horizon;
+        if n == 0 || n > tp {
+            return Err(EpisodeError::Config(format!(
+                "{n} executed actions per chunk: the checkpoint predicts {tp}, so 1 to {tp}"
+            )));
+        }
+        self.action_steps = Some(n);
+        Ok(())
+    }
+
+    /// Actions executed per chunk.
+    pub fn action_steps(&self) -> usize {
+        self.action_steps
+            .unwrap_or(self.runtime.config().model.n_action_steps)
     }
 
     /// Records the decoder's cross-attention at every replanning step from now on.
@@ -189,11 +210,13 @@ impl CheckpointSource {
             let obs = envs.observation(i);
             for input in &self.inputs {
                 if let Input::Summary { camera, key } = input {
-                    let c = obs.camera(camera).ok_or_else(|| EpisodeError::MissingObservation {
-                        source_name: format!("checkpoint {}", self.label),
-                        key: key.clone(),
-                        hint: format!(" (no camera {camera:?})"),
-                    })?;
+                    let c = obs
+                        .camera(camera)
+                        .ok_or_else(|| EpisodeError::MissingObservation {
+                            source_name: format!("checkpoint {}", self.label),
+                            key: key.clone(),
+                            hint: format!(" (no camera {camera:?})"),
+                        })?;
                     images.push(BackboneImage::new(
                         c.image.width(),
                         c.image.height(),
@@ -255,14 +278,17 @@ impl CheckpointSource {
         for range in batches {
             let mut trace = self.attention.as_ref().map(|_| DecoderTrace::default());
             let len = range.len();
-            chunks.extend(self.runtime.predict_batch(&self.maps[range], trace.as_mut())?);
+            chunks.extend(
+                self.runtime
+                    .predict_batch(&self.maps[range], trace.as_mut())?,
+            );
             if let (Some(acc), Some(tr)) = (self.attention.as_mut(), trace) {
                 acc.add(tr, len)?;
             }
         }
         let policy_s = tp.elapsed().as_secs_f64();
         self.policy_s += policy_s;
-        let ta = self.runtime.config().model.n_action_steps;
+        let ta = self.action_steps();
         let latency = t.elapsed().as_secs_f64();
         for (k, chunk) in chunks.into_iter().enumerate() {
             let i = self.replan[k];

@@ -295,12 +295,12 @@ mod tests {
         assert_eq!(o.vector(keys::JOINT_POS), Some(vec![0.5, -0.25]));
         assert_eq!(o.vector(keys::WRIST_POS), Some(vec![0.0, 0.01, 0.0]));
         let dl = o.vector(&keys::delta_l("index")).unwrap();
-        assert!(dl.iter().all(|v| v.is_nan()), "an invalid ΔL is NaN: {dl:?}");
-        assert_eq!(o.vector(&keys::delta_l_valid("index")), Some(vec![0.0]));
-        assert_eq!(
-            o.vector(&keys::delta_l_true("index")).unwrap()[2],
-            -2e-4f32
+        assert!(
+            dl.iter().all(|v| v.is_nan()),
+            "an invalid ΔL is NaN: {dl:?}"
         );
+        assert_eq!(o.vector(&keys::delta_l_valid("index")), Some(vec![0.0]));
+        assert_eq!(o.vector(&keys::delta_l_true("index")).unwrap()[2], -2e-4f32);
         assert_eq!(o.vector(&keys::delta_l("thumb")), None);
         assert_eq!(o.vector("obs/proprio"), None);
     }
@@ -319,7 +319,10 @@ mod tests {
         ] {
             o.record_into(&a, &mut f).unwrap();
         }
-        assert_eq!(f.values["obs/wrist/rgb"], Values::U8(vec![1, 2, 3, 1, 2, 3]));
+        assert_eq!(
+            f.values["obs/wrist/rgb"],
+            Values::U8(vec![1, 2, 3, 1, 2, 3])
+        );
         assert_eq!(f.values["obs/wrist/seq"], Values::I64(vec![3]));
         assert_eq!(f.values["obs/index/delta_l_valid"], Values::U8(vec![0]));
         let e = o

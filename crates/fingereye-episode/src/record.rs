@@ -193,7 +193,8 @@ impl<'d> Recorder<'d> {
                 for f in &frames {
                     for k in &self.valid_keys {
                         if let Some(Values::U8(v)) = f.values.get(k) {
-                            self.report.invalid_readings += v.iter().filter(|&&x| x == 0).count() as u64;
+                            self.report.invalid_readings +=
+                                v.iter().filter(|&&x| x == 0).count() as u64;
                         }
                     }
                 }
@@ -223,7 +224,8 @@ impl RunHook for Recorder<'_> {
     fn on_step(&mut self, index: usize, envs: &dyn Env, env: usize, action: &[f32]) -> Result<()> {
         let t = std::time::Instant::now();
         let mut frame = self.pool.pop().unwrap_or_default();
-        self.builder.fill(envs.observation(env), action, &mut frame)?;
+        self.builder
+            .fill(envs.observation(env), action, &mut frame)?;
         self.frames.entry(index).or_default().push(frame);
         self.time_s += t.elapsed().as_secs_f64();
         Ok(())

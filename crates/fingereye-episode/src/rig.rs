@@ -22,7 +22,9 @@ use fingereye_data::keys::specs;
 use fingereye_data::{
     CameraRole, CameraSpec, Dataset, DatasetSpec, EpisodeMeta, Frame, Intrinsics,
 };
-use fingereye_hw::record::{CameraFeed, FeedKind, FollowerArm, LoopConfig, RecordError, TeleopActions};
+use fingereye_hw::record::{
+    CameraFeed, FeedKind, FollowerArm, LoopConfig, RecordError, TeleopActions,
+};
 use fingereye_hw::resize::AreaResizer;
 use fingereye_hw::service::SensingService;
 use fingereye_hw::teleop::{ARM_JOINTS, LEAP_JOINTS};
@@ -50,29 +52,32 @@ pub fn rig_dataset_spec(
     let (w, h) = cfg.image_size;
     let mut cameras = Vec::new();
     let mut arrays = Vec::new();
-    let mut add_camera =
-        |name: String, role: CameraRole, module: Option<String>, full: (u32, u32), k: &Intrinsics| {
-            let sx = f64::from(w) / f64::from(full.0);
-            let sy = f64::from(h) / f64::from(full.1);
-            cameras.push(CameraSpec {
-                name: name.clone(),
-                role,
-                module,
-                width: w,
-                height: h,
-                // Area resampling maps pixel centres (x + ½)·s − ½.
-                intrinsics: Intrinsics {
-                    fx: k.fx * sx,
-                    fy: k.fy * sy,
-                    cx: (k.cx + 0.5) * sx - 0.5,
-                    cy: (k.cy + 0.5) * sy - 0.5,
-                    distortion: k.distortion,
-                },
-            });
-            arrays.push(specs::rgb(&name, h, w));
-            arrays.push(specs::capture_ns(&name));
-            arrays.push(specs::seq(&name));
-        };
+    let mut add_camera = |name: String,
+                          role: CameraRole,
+                          module: Option<String>,
+                          full: (u32, u32),
+                          k: &Intrinsics| {
+        let sx = f64::from(w) / f64::from(full.0);
+        let sy = f64::from(h) / f64::from(full.1);
+        cameras.push(CameraSpec {
+            name: name.clone(),
+            role,
+            module,
+            width: w,
+            height: h,
+            // Area resampling maps pixel centres (x + ½)·s − ½.
+            intrinsics: Intrinsics {
+                fx: k.fx * sx,
+                fy: k.fy * sy,
+                cx: (k.cx + 0.5) * sx - 0.5,
+                cy: (k.cy + 0.5) * sy - 0.5,
+                distortion: k.distortion,
+            },
+        });
+        arrays.push(specs::rgb(&name, h, w));
+        arrays.push(specs::capture_ns(&name));
+        arrays.push(specs::seq(&name));
+    };
     for f in feeds {
         match &f.kind {
             FeedKind::Stereo {
@@ -207,8 +212,16 @@ impl<'a> RigEnv<'a> {
                 } => (
                     *eye_size,
                     vec![
-                        (format!("{module}_tip"), CameraRole::FingertipTip, Some(module.clone())),
-                        (format!("{module}_root"), CameraRole::FingertipRoot, Some(module.clone())),
+                        (
+                            format!("{module}_tip"),
+                            CameraRole::FingertipTip,
+                            Some(module.clone()),
+                        ),
+                        (
+                            format!("{module}_root"),
+                            CameraRole::FingertipRoot,
+                            Some(module.clone()),
+                        ),
                     ],
                 ),
                 FeedKind::Mono { name, role, size } => (*size, vec![(name.clone(), *role, None)]),
@@ -721,7 +734,12 @@ impl Realtime<'_> {
     fn tick(&mut self, env: &mut RigEnv<'_>) -> Result<Tick> {
         let (tick, skipped) = self.ticker.wait();
         self.summary.overruns += skipped;
-        if let Some(o) = self.summary.episode_overruns.last_mut().filter(|_| skipped > 0) {
+        if let Some(o) = self
+            .summary
+            .episode_overruns
+            .last_mut()
+            .filter(|_| skipped > 0)
+        {
             *o += skipped;
         }
         let start = Instant::now();
@@ -810,7 +828,8 @@ pub fn run_realtime(
     let mut episode_index = 0usize;
     let out_of_ticks = |s: &LoopSummary| max_ticks.is_some_and(|m| s.ticks >= m);
     env.reset(0, 0)?;
-    rt.source.begin(env, 0, EpisodeStart { index: 0, seed: 0 })?;
+    rt.source
+        .begin(env, 0, EpisodeStart { index: 0, seed: 0 })?;
     'idle: while !out_of_ticks(&rt.summary) {
         let mut start = false;
         loop {
@@ -873,7 +892,11 @@ pub fn run_realtime(
                     }
                     match rt.tick(env)? {
                         Tick::Step(None) => {
-                            builder.fill(env.observation(0), env.applied_action(0), &mut rt.frame)?;
+                            builder.fill(
+                                env.observation(0),
+                                env.applied_action(0),
+                                &mut rt.frame,
+                            )?;
                             ep.append(&rt.frame)?;
                             rt.summary.recorded += 1;
                         }

@@ -55,7 +55,13 @@ pub trait RunHook {
     }
 
     /// Episode `index` has acted with `action` (as sent) on environment `env`'s current observation.
-    fn on_step(&mut self, _index: usize, _envs: &dyn Env, _env: usize, _action: &[f32]) -> Result<()> {
+    fn on_step(
+        &mut self,
+        _index: usize,
+        _envs: &dyn Env,
+        _env: usize,
+        _action: &[f32],
+    ) -> Result<()> {
         Ok(())
     }
 
@@ -156,10 +162,10 @@ pub fn run_episodes(
     let (mut act_s, mut observe_s, mut apply_s, mut control_steps) = (0.0, 0.0, 0.0, 0usize);
 
     let start = |env: usize,
-                     envs: &mut dyn Env,
-                     source: &mut dyn ActionSource,
-                     hooks: &mut [&mut dyn RunHook],
-                     next: &mut usize|
+                 envs: &mut dyn Env,
+                 source: &mut dyn ActionSource,
+                 hooks: &mut [&mut dyn RunHook],
+                 next: &mut usize|
      -> Result<Option<Running>> {
         if *next >= seeds.len() || !hooks.iter_mut().all(|h| h.want(*next)) {
             return Ok(None);

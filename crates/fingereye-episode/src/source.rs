@@ -245,11 +245,10 @@ impl ActionSource for ReplaySource {
                     EpisodeError::Config(format!("environment {i} has no episode started"))
                 })?;
             let step = envs.observation(i).step;
-            let a = e
-                .actions
-                .get(step)
-                .or(e.actions.last())
-                .ok_or_else(|| EpisodeError::Config("a recorded episode has no actions".into()))?;
+            let a =
+                e.actions.get(step).or(e.actions.last()).ok_or_else(|| {
+                    EpisodeError::Config("a recorded episode has no actions".into())
+                })?;
             out.clear();
             out.extend_from_slice(a);
         }

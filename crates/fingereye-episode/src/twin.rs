@@ -44,8 +44,15 @@ const OBSERVED_JOINTS: [usize; 8] = [0, 1, 2, 3, 12, 13, 14, 15];
 pub struct TwinConfig {
     /// Environments stepped together.
     pub envs: usize,
-    /// Domain randomisation (reset draw, lights and colours, camera noise).
+    /// Randomise the task's reset draw (object poses, offsets).
     pub randomize: bool,
+    /// Randomise the appearance (lights, object colours, table grey) and add camera noise to the
+    /// policy images; applied only with `randomize`.
+    pub appearance: bool,
+    /// Which appearance an episode gets: 0 draws it (and the camera noise) from the episode's seed;
+    /// another value draws a different one for the same physics (the demonstrations' replayed
+    /// copies of `sim collect --augment`).
+    pub appearance_variant: u64,
     /// The camera rig.
     pub rig: CameraRigConfig,
     /// Render the policy cameras (FingerEye tip and root per module, wrist) when asked for.
@@ -69,6 +76,8 @@ impl TwinConfig {
         Self {
             envs,
             randomize: true,
+            appearance: true,
+            appearance_variant: 0,
             rig: CameraRigConfig::default(),
             cameras: true,
             sensing: false,
@@ -124,6 +133,18 @@ pub struct TwinEnv<'a> {
     times: Times,
 }
 
+/// The seed of an episode's appearance and camera noise: its own seed for variant 0, otherwise the
+/// seed mixed with the variant (SplitMix64 finaliser).
+pub fn appearance_seed(seed: u64, variant: u64) -> u64 {
+    if variant == 0 {
+        return seed;
+    }
+    let mut z = seed ^ variant.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
 /// Translation and rotation vector of a pose.
 fn pose6(p: &Isometry3<f64>) -> [f64; 6] {
     let t = p.translation.vector;
@@ -150,7 +171,7 @@ impl<'a> TwinEnv<'a> {
             sensing: config.sensing,
             third: config.third,
         };
-        let rand = if config.randomize {
+        let rand = if config.randomize && config.appearance {
             Randomization::on()
         } else {
             Randomization::off()
@@ -275,7 +296,8 @@ impl<'a> TwinEnv<'a> {
     fn render(&mut self, want: &[bool]) -> Result<()> {
         if self.cams.is_empty() {
             return Err(EpisodeError::Config(
-                "no cameras were set up in this twin (TwinConfig::cameras / sensing / third)".into(),
+                "no cameras were set up in this twin (TwinConfig::cameras / sensing / third)"
+                    .into(),
             ));
         }
         let t = Instant::now();
@@ -411,7 +433,10 @@ impl Env for TwinEnv<'_> {
         }
         let batch = self.config.batch_render;
         if let Some(c) = self.cams.get_mut(if batch { 0 } else { env }) {
-            c.reset_env(if batch { env } else { 0 }, seed);
+            c.reset_env(
+                if batch { env } else { 0 },
+                appearance_seed(seed, self.config.appearance_variant),
+            );
         }
         if self.config.sensing {
             // The tare is taken on the reset state's render, as a real module is tared before contact.

@@ -9,11 +9,11 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use fingereye_data::{Dataset, Values};
-use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
 use fingereye_episode::rig::{
     rig_dataset_spec as dataset_spec, run_realtime, LeaderSource, LoopCommand, LoopSummary,
     RigDevices, RigEnv,
 };
+use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
 use fingereye_hw::record::LoopConfig;
 
 /// Each test runs a whole rig in real time (cameras, two sensing threads, leader, 10 Hz loop); run
@@ -172,8 +172,14 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
             },
         )
         .expect("rig");
-        run_realtime(&mut env, &mut LeaderSource(actions), Some(&mut ds), &rx, Some(200))
-            .expect("loop runs")
+        run_realtime(
+            &mut env,
+            &mut LeaderSource(actions),
+            Some(&mut ds),
+            &rx,
+            Some(200),
+        )
+        .expect("loop runs")
     };
     cmds.join().expect("script");
     mover.join().expect("mover");
@@ -282,7 +288,14 @@ fn episode_with_fault(
             std::thread::sleep(fault_after);
             fault();
         });
-        run_realtime(&mut env, &mut LeaderSource(actions), Some(ds), &rx, Some(100)).expect("runs")
+        run_realtime(
+            &mut env,
+            &mut LeaderSource(actions),
+            Some(ds),
+            &rx,
+            Some(100),
+        )
+        .expect("runs")
     });
     cmds.join().expect("script");
     summary

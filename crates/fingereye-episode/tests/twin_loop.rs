@@ -85,7 +85,10 @@ fn the_expert_through_the_loop_is_the_twins_own_rollout() {
             assert_eq!(a.episode.params, b.params);
         }
     }
-    assert!(reference.iter().all(|r| r.success), "the coin expert succeeds from these seeds");
+    assert!(
+        reference.iter().all(|r| r.success),
+        "the coin expert succeeds from these seeds"
+    );
 }
 
 #[test]
@@ -107,7 +110,14 @@ fn a_collection_replays_its_successes_and_evaluation_sees_what_collection_record
     let mut tcfg = TwinConfig::new(2);
     tcfg.cameras = false;
     let mut env = TwinEnv::new(task.as_ref(), &scene, tcfg).unwrap();
-    let r = run_episodes(&mut env, &mut replay, &seeds, &RunOptions::default(), &mut []).unwrap();
+    let r = run_episodes(
+        &mut env,
+        &mut replay,
+        &seeds,
+        &RunOptions::default(),
+        &mut [],
+    )
+    .unwrap();
     let collected: Vec<&EpisodeOutcome> = c
         .outcomes
         .iter()
@@ -162,9 +172,13 @@ fn a_collection_replays_its_successes_and_evaluation_sees_what_collection_record
                         cam.name
                     );
                 }
-                let trained_on = fingereye_policy::data::observation_at(&ds, &config, e, step).unwrap();
+                let trained_on =
+                    fingereye_policy::data::observation_at(&ds, &config, e, step).unwrap();
                 let built = policy.observation_map(&env, 0).unwrap();
-                assert_eq!(trained_on.keys().collect::<Vec<_>>(), built.keys().collect::<Vec<_>>());
+                assert_eq!(
+                    trained_on.keys().collect::<Vec<_>>(),
+                    built.keys().collect::<Vec<_>>()
+                );
                 for (k, want) in &trained_on {
                     let got = &built[k];
                     let worst = want
@@ -241,4 +255,50 @@ fn a_collection_keeps_the_same_episodes_with_one_environment_or_several() {
     }
     assert_eq!(kept[0], kept[1]);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn rollout_attention_covers_every_replanning_step() {
+    let (task, scene) = coin();
+    let mut env = TwinEnv::new(task.as_ref(), &scene, TwinConfig::new(2)).unwrap();
+    let mut config = PolicyConfig::quick();
+    config.groups = fingereye_policy::summary::dataset_groups(&env.dataset_spec());
+    config.model.action_dim = env.action_names().len();
+    config.model.encoder = fingereye_policy::EncoderKind::NoEnc;
+    config.model.decoder = fingereye_policy::DecoderKind::FlatDec;
+    let device = Device::flex();
+    let model = Policy::new(&config, 3, &device).unwrap();
+    let runtime = PolicyRuntime::new(model, config, None, &device);
+    let mut policy = CheckpointSource::new(
+        runtime,
+        Box::new(OnnxBackbone::default_model().unwrap()),
+        "untrained flat".into(),
+    )
+    .unwrap();
+    policy.record_attention();
+    let seeds: Vec<u64> = (0..3).map(|i| episode_seed(8, i)).collect();
+    let r = run_episodes(
+        &mut env,
+        &mut policy,
+        &seeds,
+        &RunOptions {
+            max_steps: Some(17),
+        },
+        &mut [],
+    )
+    .unwrap();
+    let replans: usize = r.outcomes.iter().map(|o| o.replans).sum();
+    // 17 steps with T_a 8: chunks at steps 0, 8 and 16.
+    assert_eq!(replans, 3 * 3);
+    let a = policy.attention().unwrap();
+    assert_eq!(a.samples, replans);
+    assert_eq!(a.groups, ["fe", "wrist", "proprio"]);
+    let flat = a.flat.unwrap();
+    let mass: f64 = flat.mass.iter().sum();
+    let wins: f64 = flat.win_rate.iter().sum();
+    assert!((mass - 1.0).abs() < 1e-6, "masses sum to {mass}");
+    assert!((wins - 1.0).abs() < 1e-9, "win rates sum to {wins}");
+    // 4 FingerEye tokens, 1 wrist, 1 proprioception.
+    assert_eq!(flat.uniform_mass, [4.0 / 6.0, 1.0 / 6.0, 1.0 / 6.0]);
+    assert!(a.proprio_win_rate.is_some());
 }

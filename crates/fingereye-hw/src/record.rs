@@ -68,7 +68,6 @@ impl LoopConfig {
         }
         Ok(())
     }
-
 }
 
 /// What the loop can fail with.
@@ -187,4 +186,3 @@ impl FollowerArm for crate::xarm::XArm {
         Ok(self.stop_arm()?)
     }
 }
-

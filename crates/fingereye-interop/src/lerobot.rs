@@ -510,7 +510,7 @@ pub fn export_lerobot(
     let camera_keys: Vec<String> = spec
         .cameras
         .iter()
-        .map(|c| format!("obs/{}/rgb", c.name))
+        .map(|c| fingereye_data::keys::rgb(&c.name))
         .collect();
     let mut features: Vec<Feature> = Vec::new();
     for a in &spec.arrays {

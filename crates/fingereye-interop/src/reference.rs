@@ -447,7 +447,7 @@ pub fn import_reference_zarr(
                     height: h32,
                     intrinsics: intrinsics(&name, w32, h32),
                 };
-                let k = format!("obs/{name}/rgb");
+                let k = fingereye_data::keys::rgb(&name);
                 report
                     .arrays
                     .push((format!("{}[:, {slot}]", s.path), k.clone()));

@@ -66,7 +66,7 @@ impl GroupConfig {
 
 /// Dataset key of a camera's cached backbone summaries.
 pub fn summary_key(camera: &str) -> String {
-    format!("obs/{camera}/summary")
+    fingereye_data::keys::summary(camera)
 }
 
 /// Encoder interface (PD1).

@@ -355,21 +355,37 @@ mod tests {
     #[test]
     fn the_normal_table_has_the_standard_normal_quantiles() {
         // Φ⁻¹ at known probabilities.
-        for (p, z) in [(0.5, 0.0), (0.975, 1.959_964), (0.841_344_746, 1.0), (0.001, -3.090_232)] {
-            assert!((normal_quantile(p) - z).abs() < 1e-5, "Φ⁻¹({p}) = {}", normal_quantile(p));
+        for (p, z) in [
+            (0.5, 0.0),
+            (0.975, 1.959_964),
+            (0.841_344_746, 1.0),
+            (0.001, -3.090_232),
+        ] {
+            assert!(
+                (normal_quantile(p) - z).abs() < 1e-5,
+                "Φ⁻¹({p}) = {}",
+                normal_quantile(p)
+            );
         }
         let t = normal_table();
         let n = t.len() as f64;
         let mean = t.iter().map(|&z| f64::from(z)).sum::<f64>() / n;
         let var = t.iter().map(|&z| f64::from(z).powi(2)).sum::<f64>() / n;
-        assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 5e-3, "mean {mean}, var {var}");
+        assert!(
+            mean.abs() < 1e-6 && (var - 1.0).abs() < 5e-3,
+            "mean {mean}, var {var}"
+        );
     }
 
     #[test]
     fn box_blur_is_the_clamped_mean_of_the_window() {
         // Against the direct k × k mean with clamped edges, on a non-trivial image.
         let img = RgbImage::from_fn(13, 9, |x, y| {
-            image::Rgb([((x * 37 + y * 11) % 256) as u8, ((x * x + 3 * y) % 256) as u8, (y * 29) as u8])
+            image::Rgb([
+                ((x * 37 + y * 11) % 256) as u8,
+                ((x * x + 3 * y) % 256) as u8,
+                (y * 29) as u8,
+            ])
         });
         let mut blurred = img.clone();
         box_blur(&mut blurred, 5);
@@ -379,12 +395,19 @@ mod tests {
                     let mut acc = 0u32;
                     for dy in -2..=2 {
                         for dx in -2..=2 {
-                            let p = img.get_pixel((x + dx).clamp(0, 12) as u32, (y + dy).clamp(0, 8) as u32);
+                            let p = img.get_pixel(
+                                (x + dx).clamp(0, 12) as u32,
+                                (y + dy).clamp(0, 8) as u32,
+                            );
                             acc += u32::from(p.0[c]);
                         }
                     }
                     let want = (f64::from(acc) / 25.0).round() as u8;
-                    assert_eq!(blurred.get_pixel(x as u32, y as u32).0[c], want, "({x}, {y}, {c})");
+                    assert_eq!(
+                        blurred.get_pixel(x as u32, y as u32).0[c],
+                        want,
+                        "({x}, {y}, {c})"
+                    );
                 }
             }
         }

@@ -330,6 +330,9 @@ pub struct SimCollectArgs {
     /// Turn domain randomisation off (it is on by default for data generation).
     #[arg(long)]
     pub no_randomize: bool,
+    /// Keep the randomised reset but draw no appearance (nominal lights and colours, no camera noise).
+    #[arg(long)]
+    pub no_appearance: bool,
     /// Also record the W+T tactile maps (index and thumb, 64 × 96).
     #[arg(long)]
     pub tactile: bool,
@@ -338,6 +341,11 @@ pub struct SimCollectArgs {
     /// recorded either way. Slower: only for policies that read the plate pose.
     #[arg(long)]
     pub sensing: bool,
+    /// Appearance copies per kept demonstration: each is replayed from its seed (the same physics, bit
+    /// for bit) under this many other drawn appearances and camera noise, each copy its own episode
+    /// (the authors' demo-level augmentation; attribute `appearance_variant`).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=64))]
+    pub augment: u64,
     /// Environments stepped together (default: one per core); the dataset does not depend on it.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub envs: Option<u64>,

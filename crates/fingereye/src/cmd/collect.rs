@@ -17,6 +17,8 @@ pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
     let mut cfg = CollectConfig::new(args.episodes as usize, args.seed);
     cfg.max_tries = args.max_tries.unwrap_or(args.episodes * 3) as usize;
     cfg.randomize = !args.no_randomize;
+    cfg.appearance = !args.no_appearance;
+    cfg.augment = args.augment as usize;
     cfg.tactile = args.tactile;
     cfg.sensing = args.sensing;
     if let Some(e) = args.envs {
@@ -29,7 +31,11 @@ pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
         cfg.episodes,
         cfg.max_tries,
         cfg.seed,
-        if cfg.randomize { "on" } else { "off" },
+        match (cfg.randomize, cfg.appearance) {
+            (false, _) => "off",
+            (true, false) => "of the reset only",
+            (true, true) => "on",
+        },
         cfg.envs,
         if cfg.sensing { ", sensing pipeline" } else { "" },
         if cfg.tactile { ", tactile maps" } else { "" }

@@ -347,6 +347,7 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         video: Some((video_dir.clone(), 1)),
         attention: false,
         batch_policy: false,
+        action_steps: None,
         record: None,
         backbone: None,
         device: "flex".into(),

@@ -65,6 +65,9 @@ pub struct SimEvalArgs {
     /// seed only).
     #[arg(long)]
     pub batch_policy: bool,
+    /// Actions executed per predicted chunk before replanning (default: the checkpoint's T_a).
+    #[arg(long, value_name = "T_A")]
+    pub action_steps: Option<usize>,
     /// Render every environment in one shared atlas and one submit (on a GPU, fewer submits) instead of
     /// one renderer per environment; the rasteriser then gives a view slightly different pixels in each
     /// slot, so results depend on the slot an episode ran in.
@@ -90,6 +93,10 @@ pub struct SimEvalArgs {
     /// Turn domain randomisation off (it is on by default, as at collection).
     #[arg(long)]
     pub no_randomize: bool,
+    /// Keep the randomised reset but draw no appearance (nominal lights and colours, no camera
+    /// noise), as `sim collect --no-appearance` does.
+    #[arg(long)]
+    pub no_appearance: bool,
     /// Render the 640 × 480 sensing views and run the pipeline every step even when the actor does
     /// not read ΔL (it is on by itself for checkpoints that read it).
     #[arg(long)]
@@ -165,7 +172,13 @@ impl VideoWriter {
         self.dir.join(format!("{}-episode{index:03}", self.task))
     }
 
-    fn sheet(&self, envs: &dyn Env, env: usize, footer: &str, border: Option<[u8; 3]>) -> Result<RgbImage> {
+    fn sheet(
+        &self,
+        envs: &dyn Env,
+        env: usize,
+        footer: &str,
+        border: Option<[u8; 3]>,
+    ) -> Result<RgbImage> {
         let obs = envs.observation(env);
         let tactile: Vec<RgbImage> = obs
             .tactile
@@ -258,7 +271,11 @@ impl RunHook for VideoWriter {
             // The verdict as the last frame: the final sheet with a green (success) or red border.
             if let Some((step, sheet)) = self.last.remove(&o.index) {
                 let mut framed = sheet;
-                let color = if o.success { [40, 200, 80] } else { [220, 60, 60] };
+                let color = if o.success {
+                    [40, 200, 80]
+                } else {
+                    [220, 60, 60]
+                };
                 let (w, h) = framed.dimensions();
                 for (x, y, p) in framed.enumerate_pixels_mut() {
                     if x < 4 || y < 4 || x + 4 >= w || y + 4 >= h {
@@ -277,19 +294,28 @@ impl RunHook for VideoWriter {
                 let status = std::process::Command::new("ffmpeg")
                     .args(["-y", "-loglevel", "error", "-framerate", "10", "-i"])
                     .arg(dir.join("frame%04d.png"))
-                    .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
+                    .args([
+                        "-vf",
+                        "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                        "-pix_fmt",
+                        "yuv420p",
+                    ])
                     .arg(&mp4)
                     .status()
                     .context("running ffmpeg")?;
                 if status.success() {
                     files.push(mp4);
                 } else {
-                    tracing::warn!("ffmpeg failed ({status}); the PNG sequence in {} stays", dir.display());
+                    tracing::warn!(
+                        "ffmpeg failed ({status}); the PNG sequence in {} stays",
+                        dir.display()
+                    );
                 }
             }
             Ok(files)
         };
-        let files = finish().map_err(|e| fingereye_episode::EpisodeError::Config(format!("{e:#}")))?;
+        let files =
+            finish().map_err(|e| fingereye_episode::EpisodeError::Config(format!("{e:#}")))?;
         self.files.extend(files);
         Ok(())
     }
@@ -354,6 +380,8 @@ pub struct EvalPlan<'a> {
     pub attention: bool,
     /// One policy batch over the replanning environments.
     pub batch_policy: bool,
+    /// Actions executed per chunk, when not the checkpoint's T_a.
+    pub action_steps: Option<usize>,
     /// Record every step into this new dataset.
     pub record: Option<PathBuf>,
     /// The checkpoint's backbone.
@@ -412,6 +440,9 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
                 src.record_attention();
             }
             src.set_batch_policy(plan.batch_policy);
+            if let Some(n) = plan.action_steps {
+                src.set_action_steps(n)?;
+            }
             let n = plan.episodes.unwrap_or(64);
             (
                 Source::Checkpoint(Box::new(src)),
@@ -420,6 +451,9 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
             )
         }
     };
+    if plan.action_steps.is_some() && !matches!(plan.actor, Actor::Checkpoint(_)) {
+        bail!("--action-steps needs --checkpoint (only a policy predicts chunks)");
+    }
     if plan.attention && !matches!(plan.actor, Actor::Checkpoint(_)) {
         bail!("--attention needs --checkpoint (only a trained policy has a decoder)");
     }
@@ -437,6 +471,10 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
         Some(ds) => {
             let mut attrs = BTreeMap::new();
             attrs.insert("randomized".to_owned(), serde_json::json!(twin.randomize));
+            attrs.insert(
+                "appearance_randomized".to_owned(),
+                serde_json::json!(twin.randomize && twin.appearance),
+            );
             attrs.insert("source".to_owned(), serde_json::json!(label.clone()));
             Some(Recorder::new(ds, Keep::All, None, attrs)?)
         }
@@ -449,8 +487,10 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
     let bar = if plan.progress {
         let b = ProgressBar::new(seeds.len() as u64);
         b.set_style(
-            ProgressStyle::with_template("episodes {bar:40} {pos}/{len} {msg} ({elapsed}, eta {eta})")
-                .context("progress bar style")?,
+            ProgressStyle::with_template(
+                "episodes {bar:40} {pos}/{len} {msg} ({elapsed}, eta {eta})",
+            )
+            .context("progress bar style")?,
         );
         b
     } else {
@@ -497,7 +537,11 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
         control_steps: report.control_steps,
         wall_s: report.wall_s,
         envs: twin.envs,
-        mean_replan_latency_s: if replans > 0 { latency / replans as f64 } else { 0.0 },
+        mean_replan_latency_s: if replans > 0 {
+            latency / replans as f64
+        } else {
+            0.0
+        },
         attention,
     };
     Ok(EvalResult {
@@ -510,18 +554,23 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
 /// Runs `fingereye sim eval`.
 pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
     let task = crate::cmd::sim::task(&args.task)?;
-    let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(args.plate.as_deref())?)?;
+    let scene =
+        fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(args.plate.as_deref())?)?;
     let actor = match (&args.checkpoint, &args.policy, &args.replay) {
         (Some(c), _, _) => Actor::Checkpoint(c.clone()),
         (_, Some(p), _) if p == "expert" => Actor::Expert,
-        (_, Some(p), _) => bail!("unknown policy {p:?}: `expert` is the only built-in one (or give --checkpoint RUN)"),
+        (_, Some(p), _) => bail!(
+            "unknown policy {p:?}: `expert` is the only built-in one (or give --checkpoint RUN)"
+        ),
         (_, _, Some(d)) => Actor::Replay(d.clone()),
         _ => bail!("give --checkpoint RUN, --policy expert or --replay DATASET"),
     };
     let mut twin = TwinConfig::new(args.envs as usize);
     twin.randomize = !args.no_randomize;
+    twin.appearance = !args.no_appearance;
     twin.rig = crate::cmd::render::rig(args.cameras.as_deref())?;
-    twin.cameras = matches!(actor, Actor::Checkpoint(_)) || args.video.is_some() || args.record.is_some();
+    twin.cameras =
+        matches!(actor, Actor::Checkpoint(_)) || args.video.is_some() || args.record.is_some();
     twin.sensing = args.sensing;
     twin.batch_render = args.batch_render;
     let threads = args
@@ -542,7 +591,11 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
         task.name(),
         args.seed,
         args.envs,
-        if twin.randomize { "on" } else { "off" }
+        match (twin.randomize, twin.appearance) {
+            (false, _) => "off",
+            (true, false) => "of the reset only",
+            (true, true) => "on",
+        }
     );
     let plan = EvalPlan {
         task: task.as_ref(),
@@ -557,6 +610,7 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
             .map(|d| (d.clone(), args.video_episodes as usize)),
         attention: args.attention,
         batch_policy: args.batch_policy,
+        action_steps: args.action_steps,
         record: args.record.clone(),
         backbone: args.backbone.clone(),
         device: args.device.clone(),
@@ -586,7 +640,10 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
         }
     );
     if let Some(a) = &s.attention {
-        out!("decoder attention on the rollouts' replanning steps:\n{}", a.table());
+        out!(
+            "decoder attention on the rollouts' replanning steps:\n{}",
+            a.table()
+        );
     }
     for f in &result.videos {
         outln!("video: {}", f.display());
@@ -596,7 +653,10 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
     }
     outln!("wrote {}", out.display());
     if args.json {
-        outln!("{}", serde_json::to_string(s).context("encoding the summary")?);
+        outln!(
+            "{}",
+            serde_json::to_string(s).context("encoding the summary")?
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -610,8 +670,13 @@ pub fn write_jsonl(path: &Path, outcomes: &[EpisodeOutcome]) -> Result<()> {
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
     );
     for o in outcomes {
-        writeln!(file, "{}", serde_json::to_string(o).context("encoding a result")?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        writeln!(
+            file,
+            "{}",
+            serde_json::to_string(o).context("encoding a result")?
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
     }
-    file.flush().with_context(|| format!("writing {}", path.display()))
+    file.flush()
+        .with_context(|| format!("writing {}", path.display()))
 }

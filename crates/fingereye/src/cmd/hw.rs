@@ -12,14 +12,14 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use fingereye_control::{DeviceError, Hand};
 use fingereye_data::Dataset;
-use fingereye_hw::dxl::fake::FakeBus;
-use fingereye_hw::dxl::leap::{LeapConfig, LeapHand};
-use fingereye_hw::fake_rig::FakeRigOptions;
 use fingereye_episode::checkpoint::CheckpointSource;
 use fingereye_episode::rig::{
     rig_dataset_spec, run_realtime, LeaderSource, LoopCommand, LoopSummary, RigDevices, RigEnv,
 };
 use fingereye_episode::ActionSource;
+use fingereye_hw::dxl::fake::FakeBus;
+use fingereye_hw::dxl::leap::{LeapConfig, LeapHand};
+use fingereye_hw::fake_rig::FakeRigOptions;
 use fingereye_hw::record::{FollowerArm, TeleopActions};
 use fingereye_hw::rig::{RigConfig, RigStreams};
 use fingereye_hw::service::{ModuleStats, SensingService};
@@ -447,8 +447,9 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
 pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
     let cfg = load_rig(&args.config)?;
     let device = fingereye_policy::device::by_name(&args.device)?;
-    let mut actions = CheckpointSource::load(&args.checkpoint, args.backbone.as_deref(), &device)
-        .with_context(|| format!("loading the policy {}", args.checkpoint.display()))?;
+    let mut actions =
+        CheckpointSource::load(&args.checkpoint, args.backbone.as_deref(), &device)
+            .with_context(|| format!("loading the policy {}", args.checkpoint.display()))?;
     let streams = RigStreams::start(&cfg)?;
     let (tx, rx) = channel();
     let max_ticks = args.seconds.map(|s| (s * cfg.record.rate_hz).ceil() as u64);
@@ -490,7 +491,7 @@ fn print_policy_timing(actions: &CheckpointSource, s: &LoopSummary, rate_hz: f64
         .map_or(0.0, |(_, t)| *t);
     let replans = lat.count.max(1) as f64;
     outln!(
-        "policy: {} replanning steps (every {} ticks); backbone {:.1} ms + policy median {:.1} ms (p90 {:.1} ms) per replanning step, \
+        "policy: {} predictions (a replanning step every {} ticks); backbone {:.1} ms + policy median {:.1} ms (p90 {:.1} ms) per replanning step, \
          against a {:.0} ms tick; {} overrun(s) ({} per episode: {:?}), {} tick(s) whose work exceeded the period, work median {:.1} ms, max {:.1} ms",
         lat.count,
         actions.config().model.n_action_steps,
@@ -906,7 +907,7 @@ pub fn demo_section(out: &Path) -> Result<serde_json::Value> {
     let (w, h) = cfg.record.image_size;
     let mut sheet = image::RgbImage::new(w * cams.len() as u32, h);
     for (i, c) in cams.iter().enumerate() {
-        let a = ds.read_array(&format!("obs/{c}/rgb"), 0..1)?;
+        let a = ds.read_array(&fingereye_data::keys::rgb(c), 0..1)?;
         if let fingereye_data::Values::U8(px) = a.values {
             if let Some(img) = image::RgbImage::from_raw(w, h, px) {
                 image::imageops::replace(&mut sheet, &img, i64::from(w) * i as i64, 0);

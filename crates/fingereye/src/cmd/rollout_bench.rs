@@ -181,7 +181,11 @@ pub fn run(args: &BenchRolloutArgs) -> Result<ExitCode> {
         let task = crate::cmd::sim::task(name)?;
         let scene = build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
         let physics = physics_rate(&scene);
-        let sensing_modes: &[bool] = if args.no_sensing { &[false] } else { &[false, true] };
+        let sensing_modes: &[bool] = if args.no_sensing {
+            &[false]
+        } else {
+            &[false, true]
+        };
         for &sensing in sensing_modes {
             for &envs in &args.envs {
                 let episodes = args.episodes.unwrap_or(envs.max(2));

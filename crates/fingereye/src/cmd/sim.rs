@@ -123,6 +123,7 @@ pub fn run(args: &SimRunArgs) -> Result<ExitCode> {
             video: Some((dir.clone(), k)),
             attention: false,
             batch_policy: false,
+            action_steps: None,
             record: None,
             backbone: None,
             device: "flex".into(),

@@ -3,4 +3,5 @@
 mod calibrate;
 mod cli;
 mod dataset;
+mod eval;
 mod fuzz;
