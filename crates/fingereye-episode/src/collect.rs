@@ -172,6 +172,7 @@ pub fn collect(
                 )));
             }
             let extra = recorder.report();
+            record.tried += extra.tried;
             record.kept += extra.kept;
             record.frames += extra.frames;
             record.kept_seeds.extend(&extra.kept_seeds);

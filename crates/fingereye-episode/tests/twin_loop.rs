@@ -302,3 +302,35 @@ fn rollout_attention_covers_every_replanning_step() {
     assert_eq!(flat.uniform_mass, [4.0 / 6.0, 1.0 / 6.0, 1.0 / 6.0]);
     assert!(a.proprio_win_rate.is_some());
 }
+
+#[test]
+fn augmented_copies_replay_the_demonstration_under_another_appearance() {
+    let (task, scene) = coin();
+    let dir = scratch("augment");
+    let path = dir.join("aug.zarr");
+    let mut cfg = CollectConfig::new(1, 17);
+    cfg.augment = 1;
+    let c = collect(task.as_ref(), &scene, &cfg, &path, &mut |_, _| {}).unwrap();
+    assert_eq!(c.record.kept, 2, "the demonstration and one copy");
+    let ds = Dataset::open_read_only(&path).unwrap();
+    assert_eq!(ds.num_episodes(), 2);
+    let (a, b) = (ds.episode_meta(0).unwrap(), ds.episode_meta(1).unwrap());
+    assert_eq!(a.attrs["seed"], b.attrs["seed"]);
+    assert_eq!(b.attrs["appearance_variant"], 1);
+    assert_eq!(b.attrs["success"], true);
+    // The same physics, bit for bit: actions and joints equal; the images are not.
+    for key in [keys::ACTION, keys::JOINT_POS] {
+        assert_eq!(
+            ds.read_episode(key, 0).unwrap(),
+            ds.read_episode(key, 1).unwrap(),
+            "{key}"
+        );
+    }
+    let wrist = keys::rgb("wrist");
+    assert_ne!(
+        ds.read_episode(&wrist, 0).unwrap(),
+        ds.read_episode(&wrist, 1).unwrap()
+    );
+    assert!(fingereye_data::validate(&path).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -82,7 +82,7 @@ pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
 /// Prints what a collection kept and how fast it ran.
 fn print_report(r: &CollectReport, out: &std::path::Path) -> Result<()> {
     outln!(
-        "kept {} of {} tried episodes ({} frames); {} control steps in {:.1} s ({:.1} control steps/s); {} invalid plate readings; wrote {}",
+        "kept {} of {} episodes run ({} frames); {} control steps in {:.1} s ({:.1} control steps/s); {} invalid plate readings; wrote {}",
         r.record.kept,
         r.record.tried,
         r.record.frames,
