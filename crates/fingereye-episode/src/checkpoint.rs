@@ -269,13 +269,10 @@ impl CheckpointSource {
         let n = self.replan.len();
         self.build_maps(envs)?;
         let tp = Instant::now();
-        let batches: Vec<std::ops::Range<usize>> = if self.batch_policy {
-            vec![0..n]
-        } else {
-            (0..n).map(|k| k..k + 1).collect()
-        };
+        let batch = if self.batch_policy { n.max(1) } else { 1 };
         let mut chunks = Vec::with_capacity(n);
-        for range in batches {
+        for start in (0..n).step_by(batch) {
+            let range = start..(start + batch).min(n);
             let mut trace = self.attention.as_ref().map(|_| DecoderTrace::default());
             let len = range.len();
             chunks.extend(
