@@ -110,17 +110,22 @@ pub trait Backbone: Send + Sync {
     fn summarize(&self, images: &[RgbImage<'_>]) -> Result<Vec<f32>, BackboneError>;
 }
 
-/// `assets/backbone/efficientnet_lite0_256x192.toml` of this source tree (the default backbone's
-/// config; the model sits beside it).
+/// `assets/backbone/efficientnet_lite0_256x192.toml` of the source tree (the default backbone's
+/// config; the model sits beside it), found at run time (see [`fingereye_data::source_tree`]).
 pub fn default_config_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../assets/backbone/efficientnet_lite0_256x192.toml")
+    source_file("assets/backbone/efficientnet_lite0_256x192.toml")
 }
 
-/// `assets/backbone/efficientnet_lite0_256x192.onnx` of this source tree (the default model).
+/// `assets/backbone/efficientnet_lite0_256x192.onnx` of the source tree (the default model).
 pub fn default_model_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../assets/backbone/efficientnet_lite0_256x192.onnx")
+    source_file("assets/backbone/efficientnet_lite0_256x192.onnx")
+}
+
+fn source_file(relative: &str) -> PathBuf {
+    fingereye_data::source_tree::locate(
+        relative,
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."),
+    )
 }
 
 /// Lowercase hex sha256 of a file.

@@ -14,6 +14,7 @@ pub mod dataset;
 pub mod derived;
 pub mod keys;
 pub mod sampler;
+pub mod source_tree;
 pub mod spec;
 mod store;
 pub mod validate;

@@ -22,3 +22,12 @@ pub mod report;
 pub mod sensing;
 #[cfg(feature = "viz")]
 pub mod viz;
+
+/// A file of the source tree (`bench/...`, `assets/...`), found at run time
+/// ([`fingereye_data::source_tree::locate`]) rather than where this binary was compiled.
+pub fn source_file(relative: &str) -> std::path::PathBuf {
+    fingereye_data::source_tree::locate(
+        relative,
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."),
+    )
+}

@@ -79,16 +79,17 @@ fn torch_python() -> Result<PathBuf> {
     Ok(py)
 }
 
-/// The twin script, found from the working directory or the repository root.
+/// The PyTorch twin script of the source tree.
 fn script() -> Result<PathBuf> {
-    let candidates = [
-        PathBuf::from("bench/policy_torch.py"),
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/policy_torch.py"),
-    ];
-    candidates
-        .into_iter()
-        .find(|p| p.exists())
-        .context("bench/policy_torch.py not found (run from the repository)")
+    let p = crate::source_file("bench/policy_torch.py");
+    if p.exists() {
+        Ok(p)
+    } else {
+        anyhow::bail!(
+            "{} not found (run from a checkout or set FINGEREYE_SOURCE to one)",
+            p.display()
+        )
+    }
 }
 
 /// Runs `fingereye bench policy`.

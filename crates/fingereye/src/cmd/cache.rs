@@ -60,7 +60,8 @@ fn load_backbone(path: Option<&Path>) -> Result<OnnxBackbone> {
     match path {
         Some(p) => OnnxBackbone::open(p).with_context(|| format!("loading the backbone {}", p.display())),
         None => OnnxBackbone::default_model().context(
-            "loading the default backbone (assets/backbone/efficientnet_lite0_256x192.toml of the source tree)",
+            "loading the default backbone (assets/backbone/efficientnet_lite0_256x192.toml of the source tree: \
+             run from a checkout or set FINGEREYE_SOURCE to one)",
         ),
     }
 }
@@ -203,7 +204,7 @@ pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
         std::env::temp_dir().join(format!("fingereye-bench-cache-{}.f32", std::process::id()));
     let bytes: Vec<u8> = input_f32.iter().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../bench/backbone_ort.py");
+    let script = crate::source_file("bench/backbone_ort.py");
     let out = std::process::Command::new(&args.python)
         .arg(script)
         .arg(backbone.model_path())

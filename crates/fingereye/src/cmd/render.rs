@@ -414,7 +414,7 @@ fn mujoco_anchor(
     python: &str,
     frames: u32,
 ) -> Result<Option<f64>> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/mujoco_render.py");
+    let script = crate::source_file("bench/mujoco_render.py");
     let ok = std::process::Command::new(python)
         .args(["-c", "import mujoco"])
         .status()

@@ -221,10 +221,7 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
         std::fs::write(&file, scene.config.mjcf())
             .with_context(|| format!("writing {}", file.display()))?;
         let py = std::process::Command::new(&args.python)
-            .arg(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../bench/mujoco_steps.py"
-            ))
+            .arg(crate::source_file("bench/mujoco_steps.py"))
             .arg(&file)
             .arg(steps.to_string())
             .arg(n_sub.to_string())
