@@ -58,19 +58,7 @@ pub fn run(args: &SimCollectArgs) -> Result<ExitCode> {
         .with_context(|| format!("reopening {}", args.out.display()))?;
     outln!("{}", ds.summary());
     if args.json {
-        outln!(
-            "{}",
-            serde_json::json!({
-                "tried": report.record.tried,
-                "kept": report.record.kept,
-                "frames": report.record.frames,
-                "invalid_readings": report.record.invalid_readings,
-                "kept_seeds": report.record.kept_seeds,
-                "control_steps": report.control_steps,
-                "wall_s": report.wall_s,
-                "control_steps_per_s": report.control_steps as f64 / report.wall_s.max(1e-9),
-            })
-        );
+        outln!("{}", report_json(&report));
     }
     Ok(if report.record.kept < cfg.episodes {
         ExitCode::from(1)
@@ -123,7 +111,12 @@ pub fn demo_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
     if !validation.is_ok() || report.record.kept == 0 {
         anyhow::bail!("the demonstration dataset is not valid:\n{validation}");
     }
-    Ok(serde_json::json!({
+    Ok(report_json(&report))
+}
+
+/// The collection's counts and speed as the JSON that `--json` prints and the demo's report holds.
+fn report_json(report: &CollectReport) -> serde_json::Value {
+    serde_json::json!({
         "tried": report.record.tried,
         "kept": report.record.kept,
         "frames": report.record.frames,
@@ -131,5 +124,6 @@ pub fn demo_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
         "kept_seeds": report.record.kept_seeds,
         "control_steps": report.control_steps,
         "wall_s": report.wall_s,
-    }))
+        "control_steps_per_s": report.control_steps as f64 / report.wall_s.max(1e-9),
+    })
 }

@@ -338,20 +338,15 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     let scene = fingereye_sim::build_scene(task.as_ref(), crate::cmd::sim::hand(None)?)?;
     let video_dir = out.join("rollout");
     let eval = crate::cmd::eval::evaluate(crate::cmd::eval::EvalPlan {
-        task: task.as_ref(),
-        scene: &scene,
-        actor: crate::cmd::eval::Actor::Checkpoint(run_dir.clone()),
         episodes: Some(POLICY_EVAL_EPISODES),
-        seed: seed.wrapping_add(1),
-        twin: fingereye_episode::twin::TwinConfig::new(2),
         video: Some((video_dir.clone(), 1)),
-        attention: false,
-        batch_policy: false,
-        action_steps: None,
-        record: None,
-        backbone: None,
-        device: "flex".into(),
-        progress: false,
+        ..crate::cmd::eval::EvalPlan::new(
+            task.as_ref(),
+            &scene,
+            crate::cmd::eval::Actor::Checkpoint(run_dir.clone()),
+            seed.wrapping_add(1),
+            fingereye_episode::twin::TwinConfig::new(2),
+        )
     })?;
     let es = &eval.summary;
     outln!(

@@ -392,6 +392,36 @@ pub struct EvalPlan<'a> {
     pub progress: bool,
 }
 
+impl<'a> EvalPlan<'a> {
+    /// A plan with every option at its command-line default: all of the actor's episodes or the
+    /// task's default count, no video, attention, recording or progress bar, the checkpoint's T_a, the
+    /// built-in backbone on the CPU.
+    pub fn new(
+        task: &'a dyn Task,
+        scene: &'a Scene,
+        actor: Actor,
+        seed: u64,
+        twin: TwinConfig,
+    ) -> Self {
+        Self {
+            task,
+            scene,
+            actor,
+            episodes: None,
+            seed,
+            twin,
+            video: None,
+            attention: false,
+            batch_policy: false,
+            action_steps: None,
+            record: None,
+            backbone: None,
+            device: "flex".into(),
+            progress: false,
+        }
+    }
+}
+
 /// How an evaluation went.
 pub struct EvalResult {
     /// The run.

@@ -114,20 +114,15 @@ pub fn run(args: &SimRunArgs) -> Result<ExitCode> {
         let mut twin = fingereye_episode::twin::TwinConfig::new(1);
         twin.randomize = randomize;
         let result = crate::cmd::eval::evaluate(crate::cmd::eval::EvalPlan {
-            task: task.as_ref(),
-            scene: &scene,
-            actor: crate::cmd::eval::Actor::Expert,
             episodes: Some(k),
-            seed: args.seed,
-            twin,
             video: Some((dir.clone(), k)),
-            attention: false,
-            batch_policy: false,
-            action_steps: None,
-            record: None,
-            backbone: None,
-            device: "flex".into(),
-            progress: false,
+            ..crate::cmd::eval::EvalPlan::new(
+                task.as_ref(),
+                &scene,
+                crate::cmd::eval::Actor::Expert,
+                args.seed,
+                twin,
+            )
         })?;
         for f in &result.videos {
             outln!("video: {}", f.display());
