@@ -19,6 +19,14 @@ pub trait Hand {
     fn command_positions(&mut self, positions: &[f64]) -> Result<(), DeviceError>;
     /// Reads the measured joint positions into `out`.
     fn read_positions(&mut self, out: &mut [f64]) -> Result<(), DeviceError>;
+    /// Puts the hand in its safe state when a run ends, however it ends. The default holds the
+    /// measured pose (targets set to where the joints are, so a half-executed motion goes no further);
+    /// drivers with a configured choice (hold or limp) override it.
+    fn go_safe(&mut self) -> Result<(), DeviceError> {
+        let mut q = vec![0.0; self.joint_count()];
+        self.read_positions(&mut q)?;
+        self.command_positions(&q)
+    }
 }
 
 /// An arm under Cartesian velocity control.

@@ -23,7 +23,7 @@ use fingereye_data::{
     CameraRole, CameraSpec, Dataset, DatasetSpec, EpisodeMeta, Frame, Intrinsics,
 };
 use fingereye_hw::record::{
-    CameraFeed, FeedKind, FollowerArm, LoopConfig, RecordError, TeleopActions,
+    CameraFeed, FeedKind, FollowerArm, LoopConfig, OpenEpisode, RecordError, TeleopActions,
 };
 use fingereye_hw::resize::AreaResizer;
 use fingereye_hw::service::SensingService;
@@ -196,6 +196,7 @@ pub struct RigEnv<'a> {
     spec: DatasetSpec,
     tick_ns: u64,
     skew_ns: u64,
+    made_safe: bool,
 }
 
 impl<'a> RigEnv<'a> {
@@ -285,6 +286,7 @@ impl<'a> RigEnv<'a> {
             spec,
             tick_ns: 0,
             skew_ns: 0,
+            made_safe: false,
         })
     }
 
@@ -308,12 +310,23 @@ impl<'a> RigEnv<'a> {
         self.tick_ns = tick_ns;
     }
 
-    /// Stops the arm (after a failure, or when the loop ends).
-    pub fn stop_arm(&mut self) -> Result<()> {
-        if let Some(arm) = self.devices.arm.as_deref_mut() {
-            arm.stop().map_err(|e| device("follower arm", e))?;
+    /// Stops the arm and puts the hand in its safe state ([`Hand::go_safe`]); done once, by the loop's
+    /// end or else by this environment's drop (an error return, a panic), so no exit path leaves the
+    /// rig moving. Failures are logged: on an exit path there is nothing else left to do with them.
+    pub fn make_safe(&mut self) {
+        if self.made_safe {
+            return;
         }
-        Ok(())
+        self.made_safe = true;
+        if let Some(arm) = self.devices.arm.as_deref_mut() {
+            if let Err(e) = arm.stop() {
+                tracing::error!("stopping the follower arm: {e}");
+            }
+        }
+        if let Err(e) = self.devices.hand.go_safe() {
+            tracing::error!("putting the follower hand in its safe state: {e}");
+        }
+        tracing::info!("rig left safe: arm stopped, hand in its safe state");
     }
 
     /// Samples every camera; returns the oldest capture stamp and whether every camera was fresh.
@@ -703,6 +716,12 @@ impl Ticker {
     }
 }
 
+impl Drop for RigEnv<'_> {
+    fn drop(&mut self) {
+        self.make_safe();
+    }
+}
+
 enum EpisodeEnd {
     Save,
     Discard,
@@ -744,6 +763,9 @@ impl Realtime<'_> {
         }
         let start = Instant::now();
         self.summary.ticks += 1;
+        if let Some(cause) = fingereye_hw::safety::stop_cause() {
+            return Ok(Tick::Fault(cause.to_string()));
+        }
         env.set_tick(tick);
         let needs = [self.source.needs(0)];
         match env.observe(&needs) {
@@ -756,12 +778,23 @@ impl Realtime<'_> {
         self.skew
             .push(i64::try_from(env.skew_ns()).unwrap_or(i64::MAX));
         self.jitter.push(self.ticker.last_late);
-        let acted = match self.source.act(env, &[0], &mut self.action[..1]) {
-            Ok(()) => {
+        // A panicking policy ends the loop as a fault would: the open episode is kept and the rig
+        // left safe, instead of unwinding past the recorder.
+        let acted = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.source.act(env, &[0], &mut self.action[..1])
+        })) {
+            Err(payload) => {
+                fingereye_hw::safety::clear_panic();
+                return Ok(Tick::Fault(format!(
+                    "the action source panicked: {}",
+                    panic_message(payload.as_ref())
+                )));
+            }
+            Ok(Ok(())) => {
                 self.failures = 0;
                 true
             }
-            Err(e) => {
+            Ok(Err(e)) => {
                 self.failures += 1;
                 tracing::warn!("no action this tick: {e}");
                 if self.failures > env.config().max_action_failures {
@@ -799,6 +832,15 @@ impl Realtime<'_> {
         }
         Ok(Tick::Step(reject))
     }
+}
+
+/// The text of a panic's payload (a `&str` or a `String`; anything else is unnamed).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
 }
 
 /// Runs the rig until [`LoopCommand::Stop`], `max_ticks`, or a fault, with `source` choosing the
@@ -911,7 +953,10 @@ pub fn run_realtime(
                         Tick::Fault(e) => {
                             ended_by = Some(e);
                             stop_after = true;
-                            break EpisodeEnd::Save;
+                            break match env.config().on_fault {
+                                OpenEpisode::Commit => EpisodeEnd::Save,
+                                OpenEpisode::Discard => EpisodeEnd::Discard,
+                            };
                         }
                     }
                 };
@@ -951,11 +996,7 @@ pub fn run_realtime(
             break;
         }
     }
-    if ended_by.is_some() {
-        if let Err(e) = env.stop_arm() {
-            tracing::error!("stopping the arm after the failure: {e}");
-        }
-    }
+    env.make_safe();
     let mut summary = rt.summary;
     summary.jitter = Quantiles::of(&rt.jitter);
     summary.skew = Quantiles::of(&rt.skew);

@@ -22,7 +22,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::camera::fake::FakeCamera;
 use crate::camera::{encode_jpeg, CameraStream, Eye, StereoConfig, StereoSplit, StreamConfig};
-use crate::dxl::fake::FakeBus;
+use crate::dxl::fake::{addr, FakeBus};
 use crate::dxl::leap::{LeapConfig, LeapHand};
 use crate::record::{CameraFeed, FeedKind, TeleopActions};
 use crate::service::{ModuleSetup, ModuleStats, SensingService};
@@ -430,6 +430,39 @@ impl FakeRig {
         }
     }
 
+    /// What the follower devices were told last: the safety checks read it after a run.
+    pub fn follower_state(&self) -> FollowerState {
+        let (arm_stops, arm_last_request) = match &self.arm_fake {
+            Some(a) => {
+                let st = a.state();
+                (Some(st.stops), st.log.last().map(|(r, _)| *r))
+            }
+            None => (None, None),
+        };
+        let st = self.follower_bus.state();
+        let word =
+            |t: &[u8; 256], a: usize| i32::from_le_bytes([t[a], t[a + 1], t[a + 2], t[a + 3]]);
+        FollowerState {
+            arm_stops,
+            arm_last_request,
+            hand_torque_on: st
+                .servos
+                .iter()
+                .filter(|sv| sv.table[addr::TORQUE_ENABLE] != 0)
+                .count(),
+            hand_servos: st.servos.len(),
+            hand_goal_error_ticks: st
+                .servos
+                .iter()
+                .map(|sv| {
+                    (word(&sv.table, addr::GOAL_POSITION) - word(&sv.table, addr::PRESENT_POSITION))
+                        .unsigned_abs()
+                })
+                .max()
+                .unwrap_or(0),
+        }
+    }
+
     /// Stops the leader and the sensing service; returns their statistics.
     pub fn shutdown(mut self) -> (Option<LeaderStats>, Vec<ModuleStats>) {
         self.leader_stop.store(true, Ordering::Relaxed);
@@ -444,6 +477,44 @@ impl FakeRig {
             .map(SensingService::stop)
             .unwrap_or_default();
         (leader, sensing)
+    }
+}
+
+/// The follower devices of a fake rig as a run left them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FollowerState {
+    /// Stop commands (SET_STATE 4) the fake xArm received; `None` without an arm.
+    pub arm_stops: Option<usize>,
+    /// The register of the last request the fake xArm received.
+    pub arm_last_request: Option<u8>,
+    /// Follower servos with torque on.
+    pub hand_torque_on: usize,
+    /// Follower servos.
+    pub hand_servos: usize,
+    /// Largest |goal − present| over the servos, ticks (0: holding where it is).
+    pub hand_goal_error_ticks: u32,
+}
+
+impl std::fmt::Display for FollowerState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (self.arm_stops, self.arm_last_request) {
+            (Some(n), Some(r)) => write!(
+                f,
+                "arm: {n} stop(s), last request {}; ",
+                if r == crate::xarm::protocol::reg::SET_STATE {
+                    "SET_STATE (stop)".to_owned()
+                } else {
+                    format!("register {r}")
+                }
+            )?,
+            (Some(n), None) => write!(f, "arm: {n} stop(s), no request; ")?,
+            _ => f.write_str("no arm; ")?,
+        }
+        write!(
+            f,
+            "hand: torque on {} of {}, largest goal − present {} ticks",
+            self.hand_torque_on, self.hand_servos, self.hand_goal_error_ticks
+        )
     }
 }
 

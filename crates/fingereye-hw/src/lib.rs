@@ -29,6 +29,7 @@ pub mod fake_rig;
 pub mod record;
 pub mod resize;
 pub mod rig;
+pub mod safety;
 pub mod service;
 pub mod teleop;
 pub mod time;

@@ -26,6 +26,18 @@ pub struct LoopConfig {
     pub max_action_failures: u32,
     /// The last part of each wait is a busy wait, for a tight deadline, s.
     pub spin_s: f64,
+    /// What becomes of the open episode when a fault, a signal or a panic ends the loop.
+    pub on_fault: OpenEpisode,
+}
+
+/// What becomes of the open episode when the loop is ended by a fault (TOML `on_fault`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OpenEpisode {
+    /// Commit what it holds, marked with `ended_by` (nothing recorded is lost).
+    Commit,
+    /// Discard it.
+    Discard,
 }
 
 impl Default for LoopConfig {
@@ -36,6 +48,7 @@ impl Default for LoopConfig {
             image_size: (256, 192),
             max_action_failures: 10,
             spin_s: 0.001,
+            on_fault: OpenEpisode::Commit,
         }
     }
 }

@@ -155,3 +155,99 @@ fn teleop_leader_answers_the_authors_request_and_live_sensing_reports() {
     );
     assert!(text.contains("latency median"), "{text}");
 }
+
+#[test]
+fn sigterm_during_a_recording_saves_the_episode_and_leaves_the_fake_rig_safe() {
+    use std::io::{BufRead, BufReader, Read};
+    let dir = temp_dir("sigterm");
+    let ds = dir.join("rec.zarr");
+    let rig = fake_rig();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fingereye"))
+        .args(["record", "--config"])
+        .arg(&rig)
+        .args([
+            "--task",
+            "coin",
+            "--episodes",
+            "1",
+            "--episode-s",
+            "60",
+            "--json",
+            "--out",
+        ])
+        .arg(&ds)
+        .env("RUST_LOG", "fingereye_episode=info")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the fingereye binary runs");
+    let mut stdout = child.stdout.take().expect("stdout");
+    let out = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = stdout.read_to_string(&mut s);
+        s
+    });
+    let stderr = child.stderr.take().expect("stderr");
+    let (started_tx, started_rx) = std::sync::mpsc::channel();
+    let err = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if line.contains("episode started") {
+                let _ = started_tx.send(());
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    let started = started_rx.recv_timeout(Duration::from_secs(120));
+    // A second of the episode (about ten ticks), then the signal a service manager sends.
+    std::thread::sleep(Duration::from_millis(1200));
+    let pid = child.id().to_string();
+    let killed = Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .expect("kill runs");
+    let status = child.wait().expect("the recorder exits");
+    let stdout = out.join().expect("stdout reader");
+    let stderr = err.join().expect("stderr reader");
+    assert!(
+        started.is_ok(),
+        "the episode never started:\n{stdout}\n{stderr}"
+    );
+    assert!(killed.success());
+    assert_eq!(
+        status.code(),
+        Some(143),
+        "128 + SIGTERM:\n{stdout}\n{stderr}"
+    );
+    assert!(
+        stderr.contains("recording stopped: SIGTERM received (the open episode was saved)"),
+        "{stderr}"
+    );
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("fake follower at exit: "))
+        .unwrap_or_else(|| panic!("no follower report:\n{stdout}"));
+    let stops: usize = line
+        .split("arm: ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(stops >= 1, "the arm was not stopped: {line}");
+    assert!(line.contains("last request SET_STATE (stop)"), "{line}");
+    assert!(
+        line.contains("torque on 16 of 16"),
+        "the hand was not held: {line}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().unwrap_or_default())
+            .unwrap_or_else(|e| panic!("JSON summary ({e}):\n{stdout}"));
+    assert_eq!(summary["ended_by"], "SIGTERM received", "{summary}");
+    let report = fingereye_data::validate(&ds);
+    assert!(report.problems.is_empty(), "{:?}", report.problems);
+    assert_eq!(report.episodes, 1, "the open episode was committed");
+    assert!(report.frames >= 5, "{} frames kept", report.frames);
+    let _ = std::fs::remove_dir_all(&dir);
+}

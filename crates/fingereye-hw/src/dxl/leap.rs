@@ -104,6 +104,9 @@ pub struct LeapConfig {
     pub retries: u32,
     /// What to do when the retries are spent.
     pub on_comm_failure: FailurePolicy,
+    /// The safe state a run leaves the hand in when it ends (error, panic, signal or a normal end):
+    /// `hold` the measured pose with torque on, or go `limp`.
+    pub on_stop: FailurePolicy,
     /// Position P gain per joint (raw control-table units).
     pub kp: Vec<u16>,
     /// Position I gain per joint.
@@ -132,6 +135,7 @@ impl Default for LeapConfig {
             timeout_ms: 20,
             retries: 2,
             on_comm_failure: FailurePolicy::Hold,
+            on_stop: FailurePolicy::Hold,
             kp: (0..16).map(|i| if side(i) { 450 } else { 600 }).collect(),
             ki: vec![0; 16],
             kd: (0..16).map(|i| if side(i) { 150 } else { 200 }).collect(),
@@ -615,6 +619,26 @@ impl<T: IntoServoLink> fingereye_control::Hand for LeapHand<T> {
             ))));
         }
         out.copy_from_slice(&st.positions);
+        Ok(())
+    }
+
+    fn go_safe(&mut self) -> Result<(), fingereye_control::DeviceError> {
+        match self.cfg.on_stop {
+            FailurePolicy::Hold => {
+                let st = self.read_state()?;
+                self.command(&st.positions)?;
+            }
+            FailurePolicy::Limp => {
+                self.link
+                    .write(BROADCAST_ID, reg::TORQUE_ENABLE, &[0])
+                    .map_err(|e| LeapError::Comm {
+                        operation: "torque off",
+                        attempts: 1,
+                        last: e,
+                        action: FailureAction::LimpFailed,
+                    })?;
+            }
+        }
         Ok(())
     }
 }

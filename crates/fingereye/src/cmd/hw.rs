@@ -389,6 +389,7 @@ fn run_loop(
 /// `fingereye record`.
 pub fn record(args: &RecordArgs) -> Result<ExitCode> {
     let cfg = load_rig(&args.config)?;
+    fingereye_hw::safety::install().context("installing the stop-signal handlers")?;
     anyhow::ensure!(
         args.episode_s > 0.0 && args.episode_s.is_finite(),
         "--episode-s must be positive"
@@ -427,6 +428,7 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
     if let Some(t) = operator {
         let _ = t.join();
     }
+    report_fake_follower(&streams)?;
     let summary = summary?;
     print_loop_summary(&summary)?;
     if let Some(s) = streams.sensing() {
@@ -437,15 +439,33 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
         outln!("{}", serde_json::to_string(&summary)?);
     }
     if let Some(why) = &summary.ended_by {
-        eprintln!("error: recording stopped: {why} (the open episode was saved)");
-        return Ok(ExitCode::from(1));
+        let kept = match cfg.record.on_fault {
+            fingereye_hw::record::OpenEpisode::Commit => "saved",
+            fingereye_hw::record::OpenEpisode::Discard => "discarded",
+        };
+        eprintln!("error: recording stopped: {why} (the open episode was {kept})");
+        return Ok(stopped_exit_code());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// 128 + the signal's number after a stop signal (as a shell reports a signalled process), else 1.
+fn stopped_exit_code() -> ExitCode {
+    ExitCode::from(fingereye_hw::safety::stop_cause().map_or(1, |c| c.exit_code()))
+}
+
+/// On a fake rig, what its follower arm and hand were told last (the loop has left them safe by now).
+fn report_fake_follower(streams: &RigStreams) -> Result<()> {
+    if let Some(f) = &streams.fake {
+        outln!("fake follower at exit: {}", f.follower_state());
+    }
+    Ok(())
 }
 
 /// `fingereye deploy`.
 pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
     let cfg = load_rig(&args.config)?;
+    fingereye_hw::safety::install().context("installing the stop-signal handlers")?;
     let device = fingereye_policy::device::by_name(&args.device)?;
     let mut actions =
         CheckpointSource::load(&args.checkpoint, args.backbone.as_deref(), &device)
@@ -471,12 +491,14 @@ pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
         &mut actions,
         rx,
         max_ticks,
-    )?;
+    );
+    report_fake_follower(&streams)?;
+    let summary = summary?;
     print_loop_summary(&summary)?;
     print_policy_timing(&actions, &summary, cfg.record.rate_hz)?;
     if let Some(why) = &summary.ended_by {
         eprintln!("error: deployment stopped: {why}");
-        return Ok(ExitCode::from(1));
+        return Ok(stopped_exit_code());
     }
     Ok(ExitCode::SUCCESS)
 }
