@@ -1422,6 +1422,11 @@ mod tests {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../../shared/data/tags/gt.json");
         let Ok(text) = std::fs::read_to_string(&path) else {
+            assert!(
+                std::env::var("CI").map_or(true, |v| v != "true"),
+                "{} is missing and CI=true: the shared-data test must run in CI",
+                path.display()
+            );
             eprintln!("skipping: {} not found", path.display());
             return;
         };

@@ -15,12 +15,23 @@ fn data_dir() -> Option<PathBuf> {
     if dir.join("gt.json").exists() {
         Some(dir)
     } else {
+        missing_data(&dir);
         eprintln!(
             "note: {} not found; skipping the shared-data acceptance test",
             dir.display()
         );
         None
     }
+}
+
+/// A missing data file skips the test on a checkout without the shared data, but fails it under CI
+/// (`CI=true`), where a skip would be a silent pass.
+fn missing_data(path: &std::path::Path) {
+    assert!(
+        std::env::var("CI").map_or(true, |v| v != "true"),
+        "{} is missing and CI=true: the shared-data test must run in CI",
+        path.display()
+    );
 }
 
 fn vec3(v: &serde_json::Value) -> Vector3<f64> {
@@ -201,6 +212,7 @@ fn default_layout_matches_the_sticker_artwork() {
         return;
     };
     if !dir.join("sticker_x3.png").exists() {
+        missing_data(&dir);
         eprintln!("note: {} not found; skipping", dir.display());
         return;
     }

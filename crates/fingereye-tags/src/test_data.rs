@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 /// The path of `name` in the shared data folder, or `None` (with a note) when it is absent, so that a
-/// test depending on it skips instead of failing on a checkout without the data.
+/// test depending on it skips on a checkout without the data; under `CI=true` absence is a failure.
 pub(crate) fn shared_file(name: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/data/tags")
@@ -11,6 +11,12 @@ pub(crate) fn shared_file(name: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
+        // Under CI a skip would be a silent pass.
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "{} is missing and CI=true: the shared-data test must run in CI",
+            p.display()
+        );
         println!("note: {} is absent; skipping", p.display());
         None
     }

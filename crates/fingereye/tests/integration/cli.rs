@@ -33,9 +33,20 @@ fn data_dir() -> Option<PathBuf> {
     if dir.join("gt.json").is_file() {
         Some(dir)
     } else {
+        missing_data(&dir);
         println!("note: {} is absent; test skipped", dir.display());
         None
     }
+}
+
+/// A missing data file skips the test on a checkout without the shared data, but fails it under CI
+/// (`CI=true`), where a skip would be a silent pass.
+fn missing_data(path: &std::path::Path) {
+    assert!(
+        std::env::var("CI").map_or(true, |v| v != "true"),
+        "{} is missing and CI=true: the shared-data test must run in CI",
+        path.display()
+    );
 }
 
 /// The process's stdout as text.
