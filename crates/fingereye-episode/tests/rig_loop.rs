@@ -187,12 +187,30 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
     assert_eq!(summary.ended_by, None);
     assert_eq!(summary.episodes.len(), 2, "two saved episodes");
     assert_eq!(summary.discarded, 1);
-    // 1.5 s at 10 Hz is 15 ticks per episode; a loaded machine may reject a few.
+    // 1.5 s at 10 Hz is 15 ticks per episode; a loaded machine may reject a few, a loop that lost
+    // its schedule or its frames would keep far fewer (or more).
     for ep in &summary.episodes {
         let n = ep.end - ep.start;
-        assert!((4..=17).contains(&n), "episode {} has {n} frames", ep.index);
+        assert!((8..=17).contains(&n), "episode {} has {n} frames", ep.index);
     }
-    assert!(summary.jitter.n > 0 && summary.skew.n > 0);
+    // Deadline scheduling: the typical tick lands on time (a loop that slept a period after its work,
+    // instead of to the next deadline, would be late by its work time on every tick; the tail is
+    // left to the machine: a shared VM stalls for hundreds of ms now and then), and every stream is
+    // fresher than the skew limit at most ticks (a loop that read stale buffers would not be).
+    assert_eq!(summary.jitter.n, summary.ticks as usize);
+    assert!(summary.jitter.median_s < 0.010, "jitter {:?}", summary.jitter);
+    assert!(
+        summary.skew.median_s < cfg.max_skew_s,
+        "skew {:?} against {} s",
+        summary.skew,
+        cfg.max_skew_s
+    );
+    assert!(
+        summary.rejected_skew * 5 <= summary.recorded,
+        "{} steps rejected for skew against {} recorded",
+        summary.rejected_skew,
+        summary.recorded
+    );
     drop(ds);
 
     let report = fingereye_data::validate(&dir);

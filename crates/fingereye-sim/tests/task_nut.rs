@@ -232,4 +232,6 @@ fn expert_success_rate_64() {
         "nut expert: {ok}/64 = {:.3}, Wilson 95 % [{lo:.3}, {hi:.3}]",
         ok as f64 / 64.0
     );
+    // The twin's target for every scripted expert: at least 80 % (52 of 64).
+    assert!(ok >= 52, "nut expert {ok}/64 is below the 80 % target");
 }

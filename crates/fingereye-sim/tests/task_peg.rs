@@ -165,4 +165,6 @@ fn expert_success_rate_over_64_episodes() {
         ok as f64 / r.len() as f64,
         t0.elapsed()
     );
+    // The twin's target for every scripted expert: at least 80 % (52 of 64).
+    assert!(ok >= 52, "peg expert {ok}/64 is below the 80 % target");
 }
