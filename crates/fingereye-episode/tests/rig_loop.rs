@@ -198,7 +198,11 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
     // left to the machine: a shared VM stalls for hundreds of ms now and then), and every stream is
     // fresher than the skew limit at most ticks (a loop that read stale buffers would not be).
     assert_eq!(summary.jitter.n, summary.ticks as usize);
-    assert!(summary.jitter.median_s < 0.010, "jitter {:?}", summary.jitter);
+    assert!(
+        summary.jitter.median_s < 0.010,
+        "jitter {:?}",
+        summary.jitter
+    );
     assert!(
         summary.skew.median_s < cfg.max_skew_s,
         "skew {:?} against {} s",

@@ -194,6 +194,14 @@ impl RigConfig {
 
     /// Checks the whole file, returning the field and the problem.
     pub fn validate(&self) -> Result<(), (String, String)> {
+        // An empty or cut-off file would otherwise parse to defaults and drive /dev/ttyUSB0 as a real
+        // rig with no cameras: a rig file must say what it is.
+        if self.fake.is_none() && self.cameras.is_empty() && self.modules.is_empty() {
+            return Err((
+                "(devices)".into(),
+                "no [fake] table and no [[cameras]] or [[modules]]: nothing to record (empty or cut-off file?)".into(),
+            ));
+        }
         self.record
             .validate()
             .map_err(|e| ("record".to_string(), e.to_string()))?;

@@ -32,7 +32,7 @@ fn main() -> ExitCode {
         // A closed stdout (`fingereye ... | head`) ends the run quietly, as for other Unix tools.
         Err(err) if is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", fingereye::error_line(&err));
             ExitCode::from(2)
         }
     }

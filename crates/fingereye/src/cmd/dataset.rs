@@ -17,6 +17,17 @@ pub fn info(args: &DatasetPathArgs) -> Result<ExitCode> {
 
 /// Runs `fingereye dataset validate`: every problem found, named; exit code 1 when there is one.
 pub fn validate(args: &DatasetPathArgs) -> Result<ExitCode> {
+    // A path that cannot be a dataset is a usage error (exit 2), not a dataset with problems (exit 1).
+    let p = &args.path;
+    if !p.exists() {
+        anyhow::bail!("{}: no such dataset (the path does not exist)", p.display());
+    }
+    if !p.is_dir() {
+        anyhow::bail!("{} is a file, not a dataset folder", p.display());
+    }
+    if !p.join("zarr.json").is_file() {
+        anyhow::bail!("{} is not a dataset: it has no zarr.json", p.display());
+    }
     let report = fingereye_data::validate(&args.path);
     out!("{report}");
     Ok(if report.is_ok() {
