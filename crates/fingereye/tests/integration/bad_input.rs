@@ -171,6 +171,41 @@ fn every_file_argument_refuses_bad_files_with_one_error_line_and_exit_2() {
             ],
             Some(&rig),
         ),
+        (
+            "deploy --config",
+            vec!["deploy", "--checkpoint", "nope-run", "--config", "FILE"],
+            Some(&rig),
+        ),
+        (
+            "teleop leader --config",
+            vec!["teleop", "leader", "--config", "FILE"],
+            Some(&rig),
+        ),
+        (
+            "sim run --plate",
+            vec![
+                "sim",
+                "run",
+                "--task",
+                "coin",
+                "--episodes",
+                "1",
+                "--plate",
+                "FILE",
+            ],
+            None,
+        ),
+        ("dataset info", vec!["dataset", "info", "FILE"], None),
+        (
+            "dataset export",
+            vec!["dataset", "export", "--out", out_s, "FILE"],
+            None,
+        ),
+        (
+            "diagnose --checkpoint",
+            vec!["diagnose", "--checkpoint", "FILE", "--dataset", "nope.zarr"],
+            None,
+        ),
     ];
     let mut failures = Vec::new();
     let mut tried = 0;
