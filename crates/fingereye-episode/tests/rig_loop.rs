@@ -3,7 +3,6 @@
 //! recording of two episodes that passes dataset validation; and the documented fault behaviour of a
 //! camera unplug, a servo that stops answering and an xArm error code.
 
-use std::path::PathBuf;
 use std::sync::mpsc::{channel, Sender};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -16,41 +15,12 @@ use fingereye_episode::rig::{
 use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
 use fingereye_hw::record::LoopConfig;
 
+mod common;
+use common::{temp_dir, wait_for_tare};
+
 /// Each test runs a whole rig in real time (cameras, two sensing threads, leader, 10 Hz loop); run
 /// side by side on a 2-core machine they starve each other's deadlines, so they take turns.
 static ONE_RIG_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "fingereye-record-{tag}-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-/// Waits until every module has a tared, valid reading.
-fn wait_for_tare(rig: &FakeRig) {
-    let sensing = rig.sensing().expect("sensing");
-    let t0 = Instant::now();
-    loop {
-        let ready = (0..sensing.module_names().len())
-            .all(|i| sensing.reading(i).is_some_and(|r| r.tared && r.valid));
-        if ready {
-            return;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "the sensing service never tared: {:?}",
-            (0..2).map(|i| sensing.last_error(i)).collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 /// Sends the commands of a script: (delay before, command).
 fn script(

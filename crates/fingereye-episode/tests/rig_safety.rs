@@ -2,10 +2,8 @@
 //! source, a fault, and an error return or unwind that only drops the environment. Each test checks what
 //! the fake follower arm and hand received last.
 
-use std::path::PathBuf;
 use std::sync::mpsc::channel;
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
 
 use fingereye_data::Dataset;
 use fingereye_episode::rig::{
@@ -18,21 +16,11 @@ use fingereye_hw::dxl::leap::{FailurePolicy, LeapConfig, LeapHand};
 use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions, FollowerState};
 use fingereye_hw::record::{LoopConfig, OpenEpisode};
 
+mod common;
+use common::{temp_dir, wait_for_tare};
+
 /// Whole rigs in real time starve each other's deadlines on two cores: one at a time.
 static ONE_RIG_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "fingereye-safety-{tag}-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 fn rig() -> FakeRig {
     let rig = FakeRig::start(&FakeRigOptions {
@@ -40,14 +28,7 @@ fn rig() -> FakeRig {
         ..FakeRigOptions::default()
     })
     .expect("fake rig");
-    let sensing = rig.sensing().expect("sensing");
-    let t0 = Instant::now();
-    while !(0..sensing.module_names().len())
-        .all(|i| sensing.reading(i).is_some_and(|r| r.tared && r.valid))
-    {
-        assert!(t0.elapsed() < Duration::from_secs(60), "never tared");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_tare(&rig);
     rig
 }
 
