@@ -21,6 +21,10 @@ pub const SPEC_ATTR: &str = "fingereye";
 pub const COMMIT_FILE: &str = "meta/commit.json";
 /// Marker of an open (uncommitted) episode.
 pub const OPEN_FILE: &str = "meta/open_episode.json";
+/// The writer's lock file: a writable open holds an exclusive advisory lock on it (the kernel drops
+/// it when the process dies, however it dies), so a second recorder is refused instead of "recovering"
+/// the first one's open episode from under it.
+pub const LOCK_FILE: &str = "meta/writer.lock";
 /// Episodes per chunk of `meta/episode_ends`.
 const ENDS_CHUNK: u64 = 1024;
 /// zstd level of every chunk.
@@ -52,6 +56,9 @@ pub enum DataError {
     /// `create` on a path that exists and is not an empty directory.
     #[error("{0} already exists and is not an empty directory")]
     Exists(PathBuf),
+    /// Another process (or another handle in this one) has the dataset open for writing.
+    #[error("{0} is open for writing elsewhere (another recorder holds meta/writer.lock); open it read-only or stop that one first")]
+    Locked(PathBuf),
     /// The path holds no readable fingereye dataset.
     #[error("{path} is not a fingereye dataset: {reason}")]
     NotADataset {
@@ -423,6 +430,8 @@ pub struct Dataset {
     log: CommitLog,
     read_only: bool,
     recovery: Recovery,
+    /// Held while writable; dropping the dataset (or the process dying) releases the lock.
+    _writer_lock: Option<std::fs::File>,
 }
 
 impl std::fmt::Debug for Dataset {
@@ -513,6 +522,12 @@ impl Dataset {
         if !root.join("zarr.json").is_file() {
             return Err(not("no zarr.json".into()));
         }
+        // Before anything is repaired: a live recorder's open episode must not be "recovered".
+        let writer_lock = if read_only {
+            None
+        } else {
+            Some(lock_writer(root)?)
+        };
         let store = Arc::new(AtomicStore::new(root).map_err(not)?);
         let spec = read_spec(&store, root)?;
         let log: CommitLog =
@@ -604,6 +619,7 @@ impl Dataset {
             log,
             read_only,
             recovery,
+            _writer_lock: writer_lock,
         })
     }
 
@@ -852,6 +868,22 @@ fn store_ends(ends_array: &mut Array<AtomicStore>, ends: &[u64]) -> Result<()> {
             .map_err(zerr(ctx))?;
     }
     ends_array.store_metadata().map_err(zerr(ctx))
+}
+
+/// Takes the dataset's writer lock, or says who has it.
+fn lock_writer(root: &Path) -> Result<std::fs::File> {
+    let path = root.join(LOCK_FILE);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(ioerr(&path))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(DataError::Locked(root.to_path_buf())),
+        Err(std::fs::TryLockError::Error(e)) => Err(DataError::Io { path, source: e }),
+    }
 }
 
 /// One line describing a [`Recovery`].

@@ -169,3 +169,53 @@ fn sigkill_between_and_inside_commits_keeps_every_committed_episode() {
     }
     println!("(episodes committed before the kill, killed inside a commit): {seen:?}");
 }
+
+#[test]
+fn a_second_writer_is_refused_while_the_first_lives_and_admitted_once_it_is_killed() {
+    let dir = std::env::temp_dir().join(format!("fe-data-lock-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let ready = dir.with_extension("ready");
+    let _ = std::fs::remove_file(&ready);
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_DIR, &dir)
+        .env(CHILD_MODE, "open")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !ready.exists() {
+        assert!(child.try_wait().unwrap().is_none(), "child exited early");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "child never got ready"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // While the child records its open episode: a writer is refused, a reader is not (and sees the
+    // three committed episodes).
+    let err = Dataset::open(&dir).expect_err("the live recorder holds the lock");
+    assert!(matches!(err, fingereye_data::DataError::Locked(_)), "{err}");
+    assert!(
+        err.to_string().contains("open for writing elsewhere"),
+        "{err}"
+    );
+    let reader = Dataset::open_read_only(&dir).expect("readers are not locked out");
+    assert_eq!(reader.episodes().len(), 3);
+    drop(reader);
+    child.kill().unwrap();
+    let _ = child.wait().unwrap();
+    // A dead process holds nothing: the next writer opens (and drops the open episode).
+    let ds = Dataset::open(&dir).expect("the lock died with the recorder");
+    assert!(ds.recovery().dropped_episode.is_some());
+    // In one process, too, a second writable handle is refused until the first is dropped.
+    assert!(matches!(
+        Dataset::open(&dir),
+        Err(fingereye_data::DataError::Locked(_))
+    ));
+    drop(ds);
+    Dataset::open(&dir).expect("released on drop");
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(&ready);
+}

@@ -353,7 +353,7 @@ fn dropped_and_late_frames_are_counted() {
         ),
         (1, 2, 4, 370 * ms)
     );
-    let ds = Dataset::open(&dir).unwrap();
+    let ds = Dataset::open_read_only(&dir).unwrap();
     let m = ds.episode_meta(0).unwrap();
     assert_eq!((m.late_frames, m.drop_events, m.dropped_frames), (1, 2, 4));
     assert_eq!(m.attrs["success"], serde_json::json!(true));

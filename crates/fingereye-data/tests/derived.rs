@@ -73,7 +73,9 @@ fn derived_arrays_append_resume_and_stay_out_of_the_recorder() {
         ));
         assert_eq!(w.rows(), 5);
     }
-    // Reopen: 5 committed rows, attributes as stored, readable through read_array.
+    // Reopen (the first writer closed: one writer at a time): 5 committed rows, attributes as
+    // stored, readable through read_array.
+    drop(ds);
     let ds2 = Dataset::open(&dir).unwrap();
     assert!(ds2.recovery().is_clean());
     assert_eq!(ds2.derived_rows(KEY).unwrap(), Some(5));
