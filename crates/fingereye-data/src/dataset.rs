@@ -21,7 +21,7 @@ pub const SPEC_ATTR: &str = "fingereye";
 pub const COMMIT_FILE: &str = "meta/commit.json";
 /// Marker of an open (uncommitted) episode.
 pub const OPEN_FILE: &str = "meta/open_episode.json";
-/// The writer's lock file: a writable open holds an exclusive advisory lock on it (the kernel drops
+/// The writer's lock file: a writable open holds an exclusive advisory lock (flock) on it (the kernel drops
 /// it when the process dies, however it dies), so a second recorder is refused instead of "recovering"
 /// the first one's open episode from under it.
 pub const LOCK_FILE: &str = "meta/writer.lock";
@@ -879,10 +879,13 @@ fn lock_writer(root: &Path) -> Result<std::fs::File> {
         .write(true)
         .open(&path)
         .map_err(ioerr(&path))?;
-    match file.try_lock() {
+    match rustix::fs::flock(&file, rustix::fs::FlockOperation::NonBlockingLockExclusive) {
         Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(DataError::Locked(root.to_path_buf())),
-        Err(std::fs::TryLockError::Error(e)) => Err(DataError::Io { path, source: e }),
+        Err(e) if e == rustix::io::Errno::WOULDBLOCK => Err(DataError::Locked(root.to_path_buf())),
+        Err(e) => Err(DataError::Io {
+            path,
+            source: e.into(),
+        }),
     }
 }
 
