@@ -58,7 +58,8 @@ fn crash_child() {
     }
 }
 
-fn run_and_kill(dir: &Path, mode: &str, delay: Duration) {
+/// Starts the child recorder in `mode` on `dir` and waits until it says it is ready.
+fn spawn_ready_child(dir: &Path, mode: &str) -> std::process::Child {
     let ready = dir.with_extension("ready");
     let _ = std::fs::remove_file(&ready);
     let mut child = Command::new(std::env::current_exe().unwrap())
@@ -78,11 +79,16 @@ fn run_and_kill(dir: &Path, mode: &str, delay: Duration) {
         );
         std::thread::sleep(Duration::from_millis(2));
     }
+    child
+}
+
+fn run_and_kill(dir: &Path, mode: &str, delay: Duration) {
+    let mut child = spawn_ready_child(dir, mode);
     std::thread::sleep(delay);
     child.kill().unwrap();
     let status = child.wait().unwrap();
     assert!(!status.success(), "the child must die by the signal");
-    let _ = std::fs::remove_file(&ready);
+    let _ = std::fs::remove_file(dir.with_extension("ready"));
 }
 
 fn check_after_crash(dir: &Path, expect_episodes: Option<usize>) -> (usize, bool) {
@@ -174,25 +180,7 @@ fn sigkill_between_and_inside_commits_keeps_every_committed_episode() {
 fn a_second_writer_is_refused_while_the_first_lives_and_admitted_once_it_is_killed() {
     let dir = std::env::temp_dir().join(format!("fe-data-lock-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let ready = dir.with_extension("ready");
-    let _ = std::fs::remove_file(&ready);
-    let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
-        .env(CHILD_DIR, &dir)
-        .env(CHILD_MODE, "open")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    while !ready.exists() {
-        assert!(child.try_wait().unwrap().is_none(), "child exited early");
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "child never got ready"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let mut child = spawn_ready_child(&dir, "open");
     // While the child records its open episode: a writer is refused, a reader is not (and sees the
     // three committed episodes).
     let err = Dataset::open(&dir).expect_err("the live recorder holds the lock");
@@ -217,5 +205,5 @@ fn a_second_writer_is_refused_while_the_first_lives_and_admitted_once_it_is_kill
     drop(ds);
     Dataset::open(&dir).expect("released on drop");
     let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::remove_file(&ready);
+    let _ = std::fs::remove_file(dir.with_extension("ready"));
 }

@@ -109,13 +109,6 @@ pub fn clear_panic() {
     PANICKED.store(false, Ordering::SeqCst);
 }
 
-/// Forgets a served stop request, so that a later loop in the same process (tests, the demo) starts
-/// clean.
-pub fn clear() {
-    SIGNAL.store(0, Ordering::SeqCst);
-    PANICKED.store(false, Ordering::SeqCst);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

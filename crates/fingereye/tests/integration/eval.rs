@@ -130,28 +130,19 @@ fn a_collection_replays_through_sim_eval_and_the_expert_matches_sim_run() {
 fn sim_eval_refuses_what_it_cannot_do() {
     let o = run(&["sim", "eval", "--task", "coin"]);
     assert!(!o.status.success(), "no actor must be refused");
-    let o = run(&["sim", "eval", "--task", "coin", "--policy", "dance"]);
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("expert"), "{}", stderr(&o));
-    let o = run(&[
-        "sim",
-        "eval",
-        "--task",
-        "coin",
-        "--policy",
-        "expert",
-        "--attention",
-    ]);
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("--checkpoint"), "{}", stderr(&o));
-    let o = run(&[
-        "sim",
-        "eval",
-        "--task",
-        "coin",
-        "--checkpoint",
-        "/nonexistent/run",
-    ]);
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("/nonexistent/run"), "{}", stderr(&o));
+    // (the arguments after `sim eval --task coin`, what the error must name)
+    let cases: [(&[&str], &str); 3] = [
+        (&["--policy", "dance"], "expert"),
+        (&["--policy", "expert", "--attention"], "--checkpoint"),
+        (&["--checkpoint", "/nonexistent/run"], "/nonexistent/run"),
+    ];
+    for (extra, named) in cases {
+        let args: Vec<&str> = ["sim", "eval", "--task", "coin"]
+            .into_iter()
+            .chain(extra.iter().copied())
+            .collect();
+        let o = run(&args);
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(named), "{args:?}: {}", stderr(&o));
+    }
 }
