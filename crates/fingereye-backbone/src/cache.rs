@@ -5,6 +5,7 @@
 
 use std::time::Instant;
 
+use fingereye_data::keys::Key;
 use fingereye_data::{DataError, Dataset, DerivedSpec, Dtype, Values};
 use serde_json::json;
 
@@ -113,38 +114,35 @@ pub struct CameraReport {
     pub seconds: f64,
 }
 
-/// Computes the missing summaries of every camera (see the module docs); returns per-camera reports.
-pub fn cache_summaries(
-    ds: &Dataset,
-    backbone: &dyn Backbone,
-    opts: &CacheOptions,
-    progress: &mut dyn FnMut(&CacheProgress),
-) -> Result<Vec<CameraReport>, CacheError> {
-    let batch = opts.batch.max(1) as u64;
+/// What a summary array is computed from.
+enum SourceKind {
+    /// A camera's `[h, w, 3]` u8 images.
+    Rgb,
+    /// A module's `[rows, cols]` f32 tactile map, as [`crate::tactile::tactile_rgb`] draws it.
+    Tactile,
+}
+
+/// One summary array to fill.
+struct Source {
+    name: String,
+    from: String,
+    to: String,
+    kind: SourceKind,
+    width: u32,
+    height: u32,
+}
+
+/// The summary sources of a dataset: every camera with an image array, then every module with a
+/// tactile map (`obs/<module>/tactile` → `obs/<module>/tactile_summary`), filtered by `names`.
+fn sources(ds: &Dataset, names: &[String]) -> Result<Vec<Source>, CacheError> {
     let keys = ds.array_keys();
-    let cameras: Vec<String> = ds
-        .spec()
-        .cameras
-        .iter()
-        .map(|c| c.name.clone())
-        .filter(|n| opts.cameras.is_empty() || opts.cameras.contains(n))
-        .filter(|n| keys.contains(&rgb_key(n).as_str()))
-        .collect();
-    if let Some(missing) = opts.cameras.iter().find(|c| !cameras.contains(c)) {
-        return Err(DataError::NoSuchArray(rgb_key(missing)).into());
-    }
-    if cameras.is_empty() {
-        return Err(CacheError::NoCameras);
-    }
-    let total = ds.num_frames();
-    let dim = backbone.summary_dim() as u64;
-    let id = backbone.id().to_string();
-    let all_total = total * cameras.len() as u64;
-    let mut all_done = 0;
-    let mut reports = Vec::new();
-    for camera in &cameras {
-        let t0 = Instant::now();
-        let rgb = rgb_key(camera);
+    let wanted = |n: &str| names.is_empty() || names.iter().any(|c| c == n);
+    let mut out = Vec::new();
+    for c in &ds.spec().cameras {
+        let rgb = rgb_key(&c.name);
+        if !wanted(&c.name) || !keys.contains(&rgb.as_str()) {
+            continue;
+        }
         let a = ds
             .spec()
             .arrays
@@ -157,8 +155,70 @@ pub fn cache_summaries(
                 detail: format!("{:?} {}", a.shape, a.dtype.name()),
             });
         }
-        let (h, w) = (a.shape[0] as u32, a.shape[1] as u32);
-        let key = summary_key(camera);
+        out.push(Source {
+            name: c.name.clone(),
+            to: summary_key(&c.name),
+            from: rgb,
+            kind: SourceKind::Rgb,
+            width: a.shape[1] as u32,
+            height: a.shape[0] as u32,
+        });
+    }
+    for a in &ds.spec().arrays {
+        let Some(Key::Tactile(module)) = Key::parse(&a.key) else {
+            continue;
+        };
+        if !wanted(&module) {
+            continue;
+        }
+        if a.dtype != Dtype::F32 || a.shape.len() != 2 {
+            return Err(CacheError::NotRgb {
+                key: a.key.clone(),
+                detail: format!(
+                    "{:?} {} (a tactile map is [rows, cols] f32)",
+                    a.shape,
+                    a.dtype.name()
+                ),
+            });
+        }
+        out.push(Source {
+            to: fingereye_data::keys::tactile_summary(&module),
+            name: module,
+            from: a.key.clone(),
+            kind: SourceKind::Tactile,
+            width: a.shape[1] as u32,
+            height: a.shape[0] as u32,
+        });
+    }
+    if let Some(missing) = names.iter().find(|c| !out.iter().any(|s| &s.name == *c)) {
+        return Err(DataError::NoSuchArray(rgb_key(missing)).into());
+    }
+    if out.is_empty() {
+        return Err(CacheError::NoCameras);
+    }
+    Ok(out)
+}
+
+/// Computes the missing summaries of every camera (and of every tactile map, see [`sources`]); returns
+/// per-source reports.
+pub fn cache_summaries(
+    ds: &Dataset,
+    backbone: &dyn Backbone,
+    opts: &CacheOptions,
+    progress: &mut dyn FnMut(&CacheProgress),
+) -> Result<Vec<CameraReport>, CacheError> {
+    let batch = opts.batch.max(1) as u64;
+    let sources = sources(ds, &opts.cameras)?;
+    let total = ds.num_frames();
+    let dim = backbone.summary_dim() as u64;
+    let id = backbone.id().to_string();
+    let all_total = total * sources.len() as u64;
+    let mut all_done = 0;
+    let mut reports = Vec::new();
+    let mut pixels = Vec::new();
+    for src in &sources {
+        let t0 = Instant::now();
+        let key = src.to.clone();
         let mut attrs = serde_json::Map::new();
         attrs.insert(BACKBONE_SHA256_ATTR.into(), json!(id));
         attrs.insert("summary_dim".into(), json!(dim));
@@ -167,7 +227,7 @@ pub fn cache_summaries(
             dtype: Dtype::F32,
             shape: vec![dim],
             chunk_rows: SUMMARY_CHUNK_ROWS,
-            derived_from: Some(rgb.clone()),
+            derived_from: Some(src.from.clone()),
             attrs,
         };
         let mut replaced = false;
@@ -215,21 +275,29 @@ pub fn cache_summaries(
         let rows_before = writer.rows();
         all_done += rows_before;
         progress(&CacheProgress {
-            camera: camera.clone(),
+            camera: src.name.clone(),
             rows_done: rows_before,
             rows_total: total,
             all_done,
             all_total,
         });
+        let (w, h) = (src.width, src.height);
         while writer.rows() < total {
             let from = writer.rows();
             let to = (from + batch).min(total);
-            let data = ds.read_array(&rgb, from..to)?;
-            let Values::U8(bytes) = data.values else {
-                return Err(CacheError::NotRgb {
-                    key: rgb,
-                    detail: format!("{:?}", data.values.dtype()),
-                });
+            let data = ds.read_array(&src.from, from..to)?;
+            let bytes: &[u8] = match (&src.kind, &data.values) {
+                (SourceKind::Rgb, Values::U8(b)) => b,
+                (SourceKind::Tactile, Values::F32(cells)) => {
+                    crate::tactile::tactile_rgb(cells, &mut pixels);
+                    &pixels
+                }
+                (_, v) => {
+                    return Err(CacheError::NotRgb {
+                        key: src.from.clone(),
+                        detail: format!("{:?}", v.dtype()),
+                    })
+                }
             };
             let frame = (h * w * 3) as usize;
             let images: Vec<RgbImage<'_>> = bytes
@@ -240,7 +308,7 @@ pub fn cache_summaries(
             writer.append(&Values::F32(summaries))?;
             all_done += to - from;
             progress(&CacheProgress {
-                camera: camera.clone(),
+                camera: src.name.clone(),
                 rows_done: to,
                 rows_total: total,
                 all_done,
@@ -248,7 +316,7 @@ pub fn cache_summaries(
             });
         }
         reports.push(CameraReport {
-            camera: camera.clone(),
+            camera: src.name.clone(),
             key,
             rows_before,
             rows_computed: total - rows_before,
@@ -259,7 +327,6 @@ pub fn cache_summaries(
     Ok(reports)
 }
 
-/// Checks that `key`'s summaries were made by a backbone with id `sha256` (what training does before
 /// using them); the error names both hashes.
 pub fn check_summary_backbone(ds: &Dataset, key: &str, sha256: &str) -> Result<(), CacheError> {
     let attrs = ds.array_attributes(key)?;

@@ -11,6 +11,7 @@
 pub mod cache;
 mod config;
 mod onnx;
+pub mod tactile;
 
 pub use config::{BackboneConfig, ChannelOrder, Layout};
 pub use onnx::OnnxBackbone;

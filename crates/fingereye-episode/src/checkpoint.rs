@@ -29,6 +29,8 @@ use crate::{EpisodeError, Result};
 enum Input {
     /// A camera's backbone summary.
     Summary { key: String, camera: String },
+    /// A module's W+T tactile map through the backbone, drawn as the summary cache draws it.
+    Tactile { key: String, module: String },
     /// A vector observation (proprioception, ΔL, …).
     Vector { key: String, parsed: Key },
 }
@@ -39,6 +41,7 @@ pub struct CheckpointSource {
     backbone: Box<dyn Backbone>,
     inputs: Vec<Input>,
     uses_sensing: bool,
+    uses_tactile: bool,
     queues: Vec<VecDeque<Vec<f32>>>,
     stats: Vec<ReplanStats>,
     attention: Option<AttentionAccumulator>,
@@ -50,6 +53,8 @@ pub struct CheckpointSource {
     /// Reused per call: the environments that replan, their observation maps.
     replan: Vec<usize>,
     maps: Vec<BTreeMap<String, Vec<f32>>>,
+    /// Reused per call: the tactile maps of the replanning environments as backbone images.
+    tactile_pixels: Vec<Vec<u8>>,
 }
 
 impl CheckpointSource {
@@ -86,13 +91,13 @@ impl CheckpointSource {
         let config = runtime.config().clone();
         let mut inputs = Vec::new();
         let mut uses_sensing = false;
+        let mut uses_tactile = false;
         for key in config.obs_keys() {
             match Key::parse(&key) {
                 Some(Key::Summary(camera)) => inputs.push(Input::Summary { key, camera }),
-                Some(Key::TactileSummary(m)) => {
-                    return Err(EpisodeError::Config(format!(
-                        "the checkpoint reads the tactile summary of {m}, which the episode loop does not encode yet"
-                    )))
+                Some(Key::TactileSummary(module)) => {
+                    uses_tactile = true;
+                    inputs.push(Input::Tactile { key, module });
                 }
                 Some(parsed) => {
                     uses_sensing |= matches!(
@@ -115,6 +120,7 @@ impl CheckpointSource {
             backbone,
             inputs,
             uses_sensing,
+            uses_tactile,
             queues: Vec::new(),
             stats: Vec::new(),
             attention: None,
@@ -125,6 +131,7 @@ impl CheckpointSource {
             policy_s: 0.0,
             replan: Vec::new(),
             maps: Vec::new(),
+            tactile_pixels: Vec::new(),
         })
     }
 
@@ -204,11 +211,41 @@ impl CheckpointSource {
     fn build_maps(&mut self, envs: &dyn Env) -> Result<()> {
         let t = Instant::now();
         let n = self.replan.len();
-        // Every camera image of every replanning environment, one backbone batch.
-        let mut images: Vec<BackboneImage<'_>> = Vec::new();
+        // The tactile maps first, drawn into buffers that outlive the batch below.
+        let mut k = 0;
         for &i in &self.replan {
             let obs = envs.observation(i);
             for input in &self.inputs {
+                if let Input::Tactile { key, module } = input {
+                    let t = obs
+                        .tactile
+                        .iter()
+                        .find(|t| &t.module == module)
+                        .ok_or_else(|| EpisodeError::MissingObservation {
+                            source_name: format!("checkpoint {}", self.label),
+                            key: key.clone(),
+                            hint: format!(" (no tactile map of {module:?})"),
+                        })?;
+                    if self.tactile_pixels.len() <= k {
+                        self.tactile_pixels.push(Vec::new());
+                    }
+                    fingereye_backbone::tactile::tactile_rgb(&t.cells, &mut self.tactile_pixels[k]);
+                    k += 1;
+                }
+            }
+        }
+        // Every camera image and tactile map of every replanning environment, one backbone batch.
+        let mut images: Vec<BackboneImage<'_>> = Vec::new();
+        let mut k = 0;
+        for &i in &self.replan {
+            let obs = envs.observation(i);
+            for input in &self.inputs {
+                if let Input::Tactile { module, .. } = input {
+                    let t = obs.tactile.iter().find(|t| &t.module == module);
+                    let (w, h) = t.map(|t| (t.cols as u32, t.rows as u32)).unwrap_or((0, 0));
+                    images.push(BackboneImage::new(w, h, &self.tactile_pixels[k]));
+                    k += 1;
+                }
                 if let Input::Summary { camera, key } = input {
                     let c = obs
                         .camera(camera)
@@ -241,7 +278,7 @@ impl CheckpointSource {
             let map = &mut self.maps[k];
             for input in &self.inputs {
                 match input {
-                    Input::Summary { key, .. } => {
+                    Input::Summary { key, .. } | Input::Tactile { key, .. } => {
                         let v = map.entry(key.clone()).or_default();
                         v.clear();
                         v.extend_from_slice(&summaries[next_image * d..(next_image + 1) * d]);
@@ -319,7 +356,7 @@ impl ActionSource for CheckpointSource {
             cameras: replanning,
             // The tracker sees every frame, as the sensing service does on a rig.
             sensing: self.uses_sensing,
-            tactile: false,
+            tactile: replanning && self.uses_tactile,
             third: false,
         }
     }

@@ -15,7 +15,18 @@ pub enum GroupKind {
     /// Members are vector arrays (proprioception, plate deformation ΔL, ...): concatenated (flattened) and
     /// projected by the group's MLP into one token, or one token per member with `per_member = true`.
     Vector,
+    /// Each member is a FingerEye module whose W+T tactile map went through the frozen backbone
+    /// (`obs/<module>/tactile_summary`, `summary_dim` floats); one token per module, projected like a camera.
+    Tactile,
+    /// Each member is a FingerEye module whose sensed plate pose ΔL (`obs/<module>/delta_l`, 6 values,
+    /// normalised) and its validity (`obs/<module>/delta_l_valid`) make one token of [`PLATE_TOKEN_DIM`]
+    /// inputs: the six components (zero when the reading is invalid or not finite) and the validity flag,
+    /// so an invalid reading never reaches the network as NaN.
+    Plate,
 }
+
+/// Inputs of one plate-pose token: ΔL's six components and the validity flag.
+pub const PLATE_TOKEN_DIM: usize = 7;
 
 /// One observation group U^m: a name (used by the diagnostics: e.g. `fe`, `wrist`, `proprio`) and its members.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,7 +50,7 @@ impl GroupConfig {
     /// Number of tokens this group contributes.
     pub fn num_tokens(&self) -> usize {
         match self.kind {
-            GroupKind::Camera => self.members.len(),
+            GroupKind::Camera | GroupKind::Tactile | GroupKind::Plate => self.members.len(),
             GroupKind::Vector if self.per_member => self.members.len(),
             GroupKind::Vector => 1,
         }
@@ -48,19 +59,53 @@ impl GroupConfig {
     /// Input width of each token's projection MLP.
     pub fn token_input_dims(&self, summary_dim: usize) -> Vec<usize> {
         match self.kind {
-            GroupKind::Camera => vec![summary_dim; self.members.len()],
+            GroupKind::Camera | GroupKind::Tactile => vec![summary_dim; self.members.len()],
+            GroupKind::Plate => vec![PLATE_TOKEN_DIM; self.members.len()],
             GroupKind::Vector if self.per_member => self.dims.clone(),
             GroupKind::Vector => vec![self.dims.iter().sum()],
         }
     }
 
-    /// The dataset key of member `i`: `obs/<camera>/summary` for cameras, the key itself for vectors.
+    /// The main dataset key of member `i`: `obs/<camera>/summary` for cameras,
+    /// `obs/<module>/tactile_summary` for tactile members, `obs/<module>/delta_l` for plate members, the key
+    /// itself for vectors.
     pub fn member_key(&self, i: usize) -> Option<String> {
         let m = self.members.get(i)?;
         Some(match self.kind {
             GroupKind::Camera => summary_key(m),
+            GroupKind::Tactile => fingereye_data::keys::tactile_summary(m),
+            GroupKind::Plate => fingereye_data::keys::delta_l(m),
             GroupKind::Vector => m.clone(),
         })
+    }
+
+    /// Every dataset key member `i` reads: [`GroupConfig::member_key`], and for a plate member its
+    /// validity `obs/<module>/delta_l_valid` after it.
+    pub fn member_keys(&self, i: usize) -> Vec<String> {
+        let Some(main) = self.member_key(i) else {
+            return Vec::new();
+        };
+        match (self.kind, self.members.get(i)) {
+            (GroupKind::Plate, Some(m)) => vec![main, fingereye_data::keys::delta_l_valid(m)],
+            _ => vec![main],
+        }
+    }
+
+    /// Keys whose values are min–max normalised before they reach the network: the vector members and
+    /// the plate members' ΔL (not their validity flags, not the summaries).
+    pub fn normalized_keys(&self) -> Vec<String> {
+        match self.kind {
+            GroupKind::Vector => self.members.clone(),
+            GroupKind::Plate => (0..self.members.len())
+                .filter_map(|i| self.member_key(i))
+                .collect(),
+            GroupKind::Camera | GroupKind::Tactile => Vec::new(),
+        }
+    }
+
+    /// Whether the group's tokens are backbone summaries (projected with `camera_hidden`).
+    pub fn is_summary(&self) -> bool {
+        matches!(self.kind, GroupKind::Camera | GroupKind::Tactile)
     }
 }
 
@@ -173,6 +218,14 @@ pub struct TrainConfig {
     pub ema_max_decay: f64,
     /// Fraction of episodes held out for validation.
     pub val_fraction: f64,
+    /// Training length in epochs (passes over the training windows): when set, `steps` is derived from
+    /// it when training starts (epochs × whole batches per epoch) and written back.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub epochs: Option<usize>,
+    /// Seed of the train/validation split, kept apart from `seed` so that training seeds never change
+    /// which episodes train (absent in older files: `seed` is used).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_seed: Option<u64>,
 }
 
 /// The whole policy configuration file.
@@ -184,6 +237,9 @@ pub struct PolicyConfig {
     /// [`PolicyConfig::resolve_match_params`], which adjusts the FFN widths and clears this field.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub match_params: Option<String>,
+    /// The observation preset the groups were made from (a label for reports; the groups are what counts).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modality: Option<crate::presets::Modality>,
     /// Observation groups, in token order.
     pub groups: Vec<GroupConfig>,
     /// Dataset key of the actions.
@@ -303,6 +359,17 @@ pub fn parse_variant(name: &str) -> Result<(EncoderKind, DecoderKind)> {
 }
 
 impl TrainConfig {
+    /// Seed of the train/validation split (`split_seed`, or `seed` in files that predate it).
+    pub fn split_seed(&self) -> u64 {
+        self.split_seed.unwrap_or(self.seed)
+    }
+
+    /// Optimiser steps for `epochs` over `windows` training windows: whole batches per epoch (the last
+    /// incomplete batch is dropped), at least one.
+    pub fn steps_for_epochs(&self, epochs: usize, windows: usize) -> usize {
+        (epochs * (windows / self.batch_size.max(1))).max(1)
+    }
+
     /// The paper's training settings (the step count is task-specific: epochs × steps per epoch).
     pub fn paper(steps: usize) -> Self {
         Self {
@@ -321,6 +388,8 @@ impl TrainConfig {
             ema_power: 0.75,
             ema_max_decay: 0.9999,
             val_fraction: 0.1,
+            epochs: None,
+            split_seed: Some(0),
         }
     }
 
@@ -370,6 +439,7 @@ impl PolicyConfig {
     pub fn paper() -> Self {
         Self {
             match_params: None,
+            modality: Some(crate::presets::Modality::WFE),
             groups: paper_groups(),
             action_key: "action".into(),
             model: ModelConfig::paper(1280, 16, 8, 8),
@@ -381,6 +451,7 @@ impl PolicyConfig {
     pub fn quick() -> Self {
         Self {
             match_params: None,
+            modality: Some(crate::presets::Modality::WFE),
             groups: paper_groups(),
             action_key: "action".into(),
             model: ModelConfig::quick(1280, 16, 8, 8),
@@ -439,7 +510,15 @@ impl PolicyConfig {
     pub fn obs_keys(&self) -> Vec<String> {
         self.groups
             .iter()
-            .flat_map(|g| (0..g.members.len()).filter_map(move |i| g.member_key(i)))
+            .flat_map(|g| (0..g.members.len()).flat_map(move |i| g.member_keys(i)))
+            .collect()
+    }
+
+    /// The keys whose values are min–max normalised (see [`GroupConfig::normalized_keys`]), in group order.
+    pub fn normalized_keys(&self) -> Vec<String> {
+        self.groups
+            .iter()
+            .flat_map(GroupConfig::normalized_keys)
             .collect()
     }
 
@@ -467,7 +546,7 @@ impl PolicyConfig {
                 if mem.is_empty() {
                     return err(format!("group {:?}: member {i} has an empty name", g.name));
                 }
-                if let Some(k) = g.member_key(i) {
+                for k in g.member_keys(i) {
                     if !keys.insert(k.clone()) {
                         return err(format!(
                             "group {:?}: member {mem:?} (key {k:?}) appears in more than one place",
@@ -477,16 +556,21 @@ impl PolicyConfig {
                 }
             }
             match g.kind {
-                GroupKind::Camera => {
+                GroupKind::Camera | GroupKind::Tactile | GroupKind::Plate => {
+                    let kind = match g.kind {
+                        GroupKind::Camera => "camera",
+                        GroupKind::Tactile => "tactile",
+                        _ => "plate",
+                    };
                     if !g.dims.is_empty() {
                         return err(format!(
-                            "camera group {:?} must not set dims (its width is model.summary_dim)",
+                            "{kind} group {:?} must not set dims (its widths are fixed)",
                             g.name
                         ));
                     }
                     if g.per_member {
                         return err(format!(
-                            "camera group {:?}: per_member is for vector groups (cameras are always one token each)",
+                            "{kind} group {:?}: per_member is for vector groups (its members are always one token each)",
                             g.name
                         ));
                     }
@@ -597,9 +681,10 @@ impl PolicyConfig {
         };
         let mut n = 0;
         for g in &self.groups {
-            let h = match g.kind {
-                GroupKind::Camera => m.camera_hidden,
-                GroupKind::Vector => m.vector_hidden,
+            let h = if g.is_summary() {
+                m.camera_hidden
+            } else {
+                m.vector_hidden
             };
             for i in g.token_input_dims(m.summary_dim) {
                 n += mlp(i, h);

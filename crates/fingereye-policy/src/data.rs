@@ -50,9 +50,8 @@ pub fn tokens_from_obs(
     config: &PolicyConfig,
     obs: &std::collections::BTreeMap<String, Vec<f32>>,
 ) -> Result<Vec<Vec<f32>>> {
-    let get = |g: &crate::config::GroupConfig, i: usize, want: usize| -> Result<&Vec<f32>> {
-        let key = g.member_key(i).unwrap_or_default();
-        let v = obs.get(&key).ok_or_else(|| {
+    let get_key = |g: &crate::config::GroupConfig, key: &str, want: usize| -> Result<&Vec<f32>> {
+        let v = obs.get(key).ok_or_else(|| {
             PolicyError::Input(format!(
                 "group {:?}: observation {key:?} is missing",
                 g.name
@@ -67,12 +66,26 @@ pub fn tokens_from_obs(
         }
         Ok(v)
     };
+    let get = |g: &crate::config::GroupConfig, i: usize, want: usize| -> Result<&Vec<f32>> {
+        get_key(g, &g.member_key(i).unwrap_or_default(), want)
+    };
     let mut tokens = Vec::new();
     for g in &config.groups {
         match g.kind {
-            GroupKind::Camera => {
+            GroupKind::Camera | GroupKind::Tactile => {
                 for i in 0..g.members.len() {
                     tokens.push(get(g, i, config.model.summary_dim)?.clone());
+                }
+            }
+            GroupKind::Plate => {
+                for (i, m) in g.members.iter().enumerate() {
+                    let delta = get(g, i, 6)?;
+                    let flag = get_key(g, &fingereye_data::keys::delta_l_valid(m), 1)?[0];
+                    let valid = flag > 0.5 && delta.iter().all(|v| v.is_finite());
+                    let mut t = Vec::with_capacity(crate::config::PLATE_TOKEN_DIM);
+                    t.extend(delta.iter().map(|&v| if valid { v } else { 0.0 }));
+                    t.push(if valid { 1.0 } else { 0.0 });
+                    tokens.push(t);
                 }
             }
             GroupKind::Vector if g.per_member => {

@@ -12,6 +12,7 @@ pub mod device;
 pub mod diagnostics;
 pub mod error;
 pub mod model;
+pub mod presets;
 pub mod runtime;
 pub mod summary;
 pub mod train;
@@ -22,6 +23,7 @@ pub use config::{
 };
 pub use error::{PolicyError, Result};
 pub use model::Policy;
+pub use presets::{modality_groups, task_preset, task_settings, Modality, TaskSettings};
 
 /// The burn version this crate is built on, re-exported so that users need not pin it themselves.
 pub use burn;

@@ -367,9 +367,10 @@ impl Policy {
         let layout = TokenLayout::of(config);
         let mut tokenizers = Vec::new();
         for g in &config.groups {
-            let hidden = match g.kind {
-                GroupKind::Camera => m.camera_hidden,
-                GroupKind::Vector => m.vector_hidden,
+            let hidden = if g.is_summary() {
+                m.camera_hidden
+            } else {
+                m.vector_hidden
             };
             for i in g.token_input_dims(m.summary_dim) {
                 tokenizers.push(TokenMlp {

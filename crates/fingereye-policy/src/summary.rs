@@ -30,7 +30,7 @@ pub fn dataset_backbones(
     config: &PolicyConfig,
 ) -> Result<BTreeMap<String, String>> {
     let mut out = BTreeMap::new();
-    for g in config.groups.iter().filter(|g| g.kind == GroupKind::Camera) {
+    for g in config.groups.iter().filter(|g| g.is_summary()) {
         for i in 0..g.members.len() {
             let Some(key) = g.member_key(i) else { continue };
             let h = backbone_sha256(dataset, &key)?.ok_or_else(|| {
@@ -145,10 +145,17 @@ pub fn adapt_to_dataset(config: &mut PolicyConfig, ds: &Dataset) -> Result<()> {
         })?;
     config.model.action_dim = action.frame_len() as usize;
     config.groups = groups;
+    read_summary_dim(config, ds)?;
+    config.validate()
+}
+
+/// Sets the summary width D from the first summary group's cached array (when cached; otherwise D stays,
+/// and training reports the missing cache).
+pub fn read_summary_dim(config: &mut PolicyConfig, ds: &Dataset) -> Result<()> {
     let first_summary = config
         .groups
         .iter()
-        .find(|g| g.kind == GroupKind::Camera)
+        .find(|g| g.is_summary())
         .and_then(|g| g.member_key(0));
     if let Some(key) = first_summary {
         if ds.array_attributes(&key).is_ok() && ds.num_frames() > 0 {
@@ -156,5 +163,5 @@ pub fn adapt_to_dataset(config: &mut PolicyConfig, ds: &Dataset) -> Result<()> {
             config.model.summary_dim = a.shape.iter().skip(1).product::<u64>() as usize;
         }
     }
-    config.validate()
+    Ok(())
 }

@@ -55,6 +55,7 @@ pub fn groups(n_groups: usize, views: usize) -> Vec<GroupConfig> {
 pub fn tiny(groups: Vec<GroupConfig>, enc: EncoderKind, dec: DecoderKind) -> PolicyConfig {
     PolicyConfig {
         match_params: None,
+        modality: None,
         groups,
         action_key: "action".into(),
         model: ModelConfig {

@@ -61,7 +61,7 @@ pub fn diagnostics(args: &DiagnoseArgs) -> Result<AttentionDiagnostics> {
         &ds,
         &SplitConfig {
             val_fraction: config.train.val_fraction,
-            seed: config.train.seed,
+            seed: config.train.split_seed(),
         },
     )?;
     let episodes = if split.val.is_empty() {

@@ -466,6 +466,9 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
                     Some(Key::DeltaL(_) | Key::DeltaLValid(_) | Key::Wrench(_))
                 )
             });
+            twin.tactile |= keys
+                .iter()
+                .any(|k| matches!(Key::parse(k), Some(Key::TactileSummary(_))));
             if plan.attention {
                 src.record_attention();
             }

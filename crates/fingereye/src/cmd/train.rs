@@ -6,10 +6,13 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use fingereye_data::{Dataset, EpisodeSplit, Normalizers, SplitConfig};
-use fingereye_policy::config::{parse_variant, GroupKind, PolicyConfig};
+use fingereye_policy::config::{parse_variant, PolicyConfig};
 use fingereye_policy::data::{SampleSource, WindowSource};
-use fingereye_policy::summary::{adapt_to_dataset, check_backbones, dataset_backbones};
+use fingereye_policy::summary::{
+    adapt_to_dataset, check_backbones, dataset_backbones, read_summary_dim,
+};
 use fingereye_policy::train::{zero_prediction_loss, CheckpointPlan, LossPoint, Trainer};
+use fingereye_policy::{task_preset, Modality};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 
@@ -31,8 +34,24 @@ pub struct TrainArgs {
     #[arg(long, value_name = "RUN")]
     pub out: PathBuf,
     /// Override the number of training steps.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "epochs")]
     pub steps: Option<usize>,
+    /// Train for this many epochs (passes over the training windows) instead of a step count; the
+    /// steps follow from the training split (the paper preset's default: the task's epochs).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Observation preset over the dataset (with --preset): `W` (wrist + proprioception), `W+M` (+ each
+    /// module's tip camera), `W+FE` (+ tip and root cameras, the paper's default), `W+T` (+ the index and
+    /// thumb tactile maps through the backbone), `W+FE+P` (W+FE + one plate-pose token per sensed module).
+    #[arg(long, value_name = "PRESET")]
+    pub modality: Option<String>,
+    /// The task whose paper settings the preset takes (T_p/T_a, epochs, proprioception): coin, nut or peg
+    /// (with --preset; default: the dataset's task when --modality is given).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Seed of the initial weights and the batch order (the split of episodes does not depend on it).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Override the fusion variant, e.g. `NoEnc+FDec` (encoders NoEnc, FEnc, GEnc; decoders FDec, GDec).
     #[arg(long, value_name = "VARIANT")]
     pub variant: Option<String>,
@@ -47,15 +66,6 @@ pub struct TrainArgs {
     /// matching `policy-*` feature.
     #[arg(long, default_value = "flex")]
     pub device: String,
-}
-
-/// Vector keys (normalised min–max) of a configuration.
-fn vector_keys(c: &PolicyConfig) -> Vec<String> {
-    c.groups
-        .iter()
-        .filter(|g| g.kind == GroupKind::Vector)
-        .flat_map(|g| g.members.clone())
-        .collect()
 }
 
 /// Reads the windows of `episodes` normalised by `normalizers`.
@@ -149,9 +159,15 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
             .normalizers
             .clone()
             .context("the checkpoint has no normaliser statistics")?;
-        if args.variant.is_some() || args.match_params.is_some() || args.steps.is_some() {
+        if args.variant.is_some()
+            || args.match_params.is_some()
+            || args.steps.is_some()
+            || args.epochs.is_some()
+            || args.modality.is_some()
+            || args.seed.is_some()
+        {
             eprintln!(
-                "note: --variant, --match-params and --steps are ignored when resuming (the checkpoint's configuration holds)"
+                "note: --variant, --match-params, --steps, --epochs, --modality and --seed are ignored when resuming (the checkpoint's configuration holds)"
             );
         }
         eprintln!(
@@ -164,6 +180,28 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
     } else {
         let mut config = match (&args.config, &args.preset) {
             (Some(p), _) => PolicyConfig::load(p)?,
+            (None, Some(name)) if args.modality.is_some() || args.task.is_some() => {
+                let modality: Modality = args.modality.as_deref().unwrap_or("W+FE").parse()?;
+                let task = args.task.clone().unwrap_or_else(|| ds.spec().task.clone());
+                let mut c = task_preset(name, &task, modality, ds.spec()).with_context(|| {
+                    format!("preset {name:?}, task {task:?}, modality {modality}")
+                })?;
+                read_summary_dim(&mut c, &ds)?;
+                eprintln!(
+                    "preset {name:?}, task {task}, modality {modality} on {}: groups {}; T_p/T_a {}/{}; D = {}, d_a = {}",
+                    args.dataset.display(),
+                    c.groups
+                        .iter()
+                        .map(|g| format!("{} {:?}", g.name, g.members))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    c.model.horizon,
+                    c.model.n_action_steps,
+                    c.model.summary_dim,
+                    c.model.action_dim
+                );
+                c
+            }
             (None, Some(name)) => {
                 let mut c = PolicyConfig::preset(name)?;
                 adapt_to_dataset(&mut c, &ds)?;
@@ -184,6 +222,13 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
         };
         if let Some(s) = args.steps {
             config.train.steps = s;
+            config.train.epochs = None;
+        }
+        if let Some(e) = args.epochs {
+            config.train.epochs = Some(e);
+        }
+        if let Some(seed) = args.seed {
+            config.train.seed = seed;
         }
         if let Some(v) = &args.variant {
             (config.model.encoder, config.model.decoder) = parse_variant(v)?;
@@ -215,13 +260,28 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
             &ds,
             &SplitConfig {
                 val_fraction: config.train.val_fraction,
-                seed: config.train.seed,
+                seed: config.train.split_seed(),
             },
         )?;
-        let vk = vector_keys(&config);
+        let vk = config.normalized_keys();
         let vk_refs: Vec<&str> = vk.iter().map(String::as_str).collect();
         let norms = Normalizers::fit(&ds, &split, &vk_refs, &config.action_key)
             .context("fitting the normalisers on the training episodes")?;
+        let mut config = config;
+        if let Some(epochs) = config.train.epochs {
+            let ranges = ds.episodes();
+            let windows: usize = split
+                .train
+                .iter()
+                .filter_map(|&e| ranges.get(e))
+                .map(|r| (r.end - r.start) as usize)
+                .sum();
+            config.train.steps = config.train.steps_for_epochs(epochs, windows);
+            eprintln!(
+                "{epochs} epochs over {windows} training windows at batch {}: {} steps",
+                config.train.batch_size, config.train.steps
+            );
+        }
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
         std::fs::write(args.out.join("config.toml"), config.to_toml()?)
@@ -233,7 +293,7 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
         &ds,
         &SplitConfig {
             val_fraction: config.train.val_fraction,
-            seed: config.train.seed,
+            seed: config.train.split_seed(),
         },
     )?;
     let train = window_source(&ds, &split.train, &config, &normalizers)?;
