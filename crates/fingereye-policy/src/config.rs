@@ -115,7 +115,7 @@ pub fn summary_key(camera: &str) -> String {
 }
 
 /// Encoder interface (PD1).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub enum EncoderKind {
     /// Identity: tokens go straight to the decoder.
     NoEnc,
@@ -126,7 +126,7 @@ pub enum EncoderKind {
 }
 
 /// Decoder interface (PD2).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub enum DecoderKind {
     /// One cross-attention per layer over all context tokens.
     FlatDec,

@@ -44,6 +44,9 @@ pub enum Command {
     Deploy(crate::cmd::hw::DeployArgs),
     /// Leader–follower teleoperation over the authors' ZeroMQ protocol.
     Teleop(crate::cmd::hw::TeleopArgs),
+    /// The paper's simulation matrix from one spec: plan, run (locally, on Slurm, on Kubernetes), status,
+    /// report.
+    Experiment(crate::cmd::experiment::ExperimentArgs),
 }
 
 /// Arguments of `fingereye layout`.

@@ -80,6 +80,9 @@ pub struct SimEvalArgs {
     /// Per-episode results as JSON Lines (default: runs/eval-<task>-<seed>.jsonl).
     #[arg(long, value_name = "FILE.jsonl")]
     pub out: Option<PathBuf>,
+    /// Also write the summary (success rate, interval, attention, timing) as one JSON file.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
     /// Also record every step of every episode into this new dataset.
     #[arg(long, value_name = "DATASET")]
     pub record: Option<PathBuf>,
@@ -685,6 +688,11 @@ pub fn run(args: &SimEvalArgs) -> Result<ExitCode> {
         outln!("recorded every step into {}", r.display());
     }
     outln!("wrote {}", out.display());
+    if let Some(path) = &args.summary {
+        let json = serde_json::to_string_pretty(s).context("encoding the summary")?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+        outln!("wrote {}", path.display());
+    }
     if args.json {
         outln!(
             "{}",

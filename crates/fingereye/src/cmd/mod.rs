@@ -36,6 +36,7 @@ pub mod dataset;
 pub mod demo;
 pub mod diagnose;
 pub mod eval;
+pub mod experiment;
 pub mod grasp;
 pub mod hw;
 pub mod interop;
@@ -95,5 +96,6 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Demo(args) => demo::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Diagnose(args) => diagnose::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
     }
 }
