@@ -399,3 +399,24 @@ fn the_report_reads_finished_evaluations_into_the_paper_layout() {
     );
     assert!(!r.markdown.contains("## Plate pose"), "W+FE+P is not");
 }
+
+#[test]
+fn the_shipped_kubernetes_example_is_what_kube_writes_for_the_smoke_plan() {
+    let plan = Plan::new(&shipped("smoke")).expect("plan");
+    let manifests = kubernetes_manifests(
+        &plan,
+        &KubeOptions {
+            image: "fingereye:0.1.0".into(),
+            claim: "fingereye-experiments".into(),
+            mount: "/experiment".into(),
+            parallelism: 8,
+            gpus_per_job: 0,
+        },
+    );
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kubernetes");
+    for (name, m) in manifests {
+        let text = std::fs::read_to_string(dir.join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let shipped: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+        assert_eq!(shipped, m, "{name} differs from `experiment kube` output; regenerate it");
+    }
+}

@@ -162,6 +162,7 @@ fn checkpoint_round_trip_is_bit_exact() {
                     off += d;
                 }
             }
+            other => panic!("the test's configuration has no {other:?} group"),
         }
     }
     let chunk = rt.predict(&obs).expect("predict");

@@ -5,4 +5,5 @@ mod calibrate;
 mod cli;
 mod dataset;
 mod eval;
+mod experiment;
 mod fuzz;
