@@ -268,8 +268,8 @@ pub fn modality_groups(
 }
 
 /// A preset (`paper` or `quick`) set up for `task` with `modality` over `spec`: the task's T_p/T_a,
-/// epochs and proprioception, the modality's groups, the action width from the spec; in the `paper`
-/// preset every demonstration trains (no validation split). The summary width stays the preset's until
+/// proprioception and (for `paper`) epochs, the modality's groups, the action width from the spec, and
+/// every demonstration in training (no validation split). The summary width stays the preset's until
 /// the caller reads it from the cache.
 pub fn task_preset(
     preset: &str,
@@ -294,9 +294,10 @@ pub fn task_preset(
             ))
         })?;
     c.model.action_dim = action.frame_len() as usize;
+    // The paper's protocol: every demonstration trains; the twin's rollouts are the measure.
+    c.train.val_fraction = 0.0;
     if preset == "paper" {
         c.train.epochs = Some(settings.epochs);
-        c.train.val_fraction = 0.0;
     }
     c.validate()?;
     Ok(c)

@@ -164,7 +164,7 @@ fn task_presets_carry_the_papers_settings() {
         assert_eq!(other.train.split_seed(), c.train.split_seed());
     }
     let q = task_preset("quick", "coin", Modality::W, &spec).expect("quick");
-    assert_eq!(q.train.epochs, None);
+    assert_eq!((q.train.epochs, q.train.val_fraction), (None, 0.0));
     // 500 epochs over 4,100 windows at batch 256: 16 whole batches an epoch.
     let c = task_preset("paper", "coin", Modality::W, &spec).expect("paper");
     assert_eq!(c.train.steps_for_epochs(500, 4100), 8000);
