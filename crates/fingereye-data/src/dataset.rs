@@ -14,6 +14,7 @@ use zarrs::group::{Group, GroupBuilder};
 use crate::spec::{ArraySpec, DatasetSpec, Dtype, SpecError, TIMESTAMP_KEY};
 use crate::store::{write_atomic, AtomicStore, TMP_SUFFIX};
 use crate::values::{ArrayData, Frame, Values};
+use crate::wal::{WalReader, WalWriter, WAL_FILE, WAL_RECOVERING};
 
 /// Root-group attribute holding the [`DatasetSpec`].
 pub const SPEC_ATTR: &str = "fingereye";
@@ -216,11 +217,36 @@ pub struct DroppedEpisode {
     pub begun_unix_ms: u64,
 }
 
+/// An episode that was open when the recording process died, recovered from its write-ahead log into a
+/// committed episode (attribute `ended_by: "recovered"`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecoveredEpisode {
+    /// Its index among the committed episodes.
+    pub index: usize,
+    /// Global frame index it starts at.
+    pub start_frame: u64,
+    /// Frames recovered (every frame appended before the process died, except at most the one being
+    /// written).
+    pub frames: u64,
+}
+
+/// What to do with an episode left open by a recorder that died.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OpenEpisode {
+    /// Commit its logged frames as an episode marked `ended_by: "recovered"` (nothing recorded is lost).
+    #[default]
+    Recover,
+    /// Drop it.
+    Discard,
+}
+
 /// What [`Dataset::open`] had to do to get back to the committed state.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Recovery {
     /// The open episode found and dropped, if any.
     pub dropped_episode: Option<DroppedEpisode>,
+    /// The open episode found and recovered from its log, if any.
+    pub recovered_episode: Option<RecoveredEpisode>,
     /// Arrays whose stored length was beyond the committed end and was cut back.
     pub truncated_arrays: Vec<String>,
     /// `meta/episode_ends` disagreed with the commit log and was rewritten.
@@ -503,15 +529,72 @@ impl Dataset {
         Self::open_impl(root, false)
     }
 
-    /// Opens a dataset for reading and recording, dropping an episode left open by a crash
-    /// (reported by [`Dataset::recovery`] and a `tracing` warning).
+    /// Opens a dataset for reading and recording. An episode left open by a recorder that died is
+    /// recovered from its write-ahead log into a committed episode marked `ended_by: "recovered"` (or
+    /// dropped when its log holds no complete frame); reported by [`Dataset::recovery`] and a `tracing`
+    /// warning.
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
-        Self::open_impl(path.as_ref(), false)
+        Self::open_with(path, OpenEpisode::Recover)
+    }
+
+    /// [`Dataset::open`], choosing what happens to an episode left open by a recorder that died.
+    pub fn open_with(path: impl AsRef<Path>, open_episode: OpenEpisode) -> Result<Self> {
+        let mut ds = Self::open_impl(path.as_ref(), false)?;
+        ds.settle_open_episode(open_episode)?;
+        if !ds.recovery.is_clean() {
+            tracing::warn!(
+                path = %ds.root.display(),
+                "recovered dataset: {}",
+                describe_recovery(&ds.recovery)
+            );
+        }
+        Ok(ds)
     }
 
     /// Opens a dataset for reading only: nothing on disk is changed; reads see the committed episodes.
     pub fn open_read_only(path: impl AsRef<Path>) -> Result<Self> {
         Self::open_impl(path.as_ref(), true)
+    }
+
+    /// Recovers (or drops) the open episode's logged frames after the arrays were cut back to the committed
+    /// end. A log from before the last commit (the process died between the commit point and the log's
+    /// removal) belongs to a committed episode and is removed.
+    fn settle_open_episode(&mut self, policy: OpenEpisode) -> Result<()> {
+        let live = self.root.join(WAL_FILE);
+        let recovering = self.root.join(WAL_RECOVERING);
+        // A crash during an earlier recovery: its source log is complete, the new one is a partial copy.
+        if recovering.exists() {
+            remove_if_exists(&live)?;
+        } else if live.exists() {
+            std::fs::rename(&live, &recovering).map_err(ioerr(&recovering))?;
+        } else {
+            return Ok(());
+        }
+        let end = self.num_frames();
+        let reader = WalReader::open(&recovering)?.filter(|r| r.start == end);
+        if let (Some(mut reader), OpenEpisode::Recover) = (reader, policy) {
+            let specs: Vec<ArraySpec> = self.slots.iter().map(|s| s.spec.clone()).collect();
+            let mut w = self.begin_episode()?;
+            while let Some(frame) = reader.next_frame(specs.iter()) {
+                if w.append(&frame).is_err() {
+                    break;
+                }
+            }
+            let frames = w.len();
+            if frames > 0 {
+                w.set_attr("ended_by", serde_json::json!("recovered"));
+                let meta = w.commit()?;
+                self.recovery.dropped_episode = None;
+                self.recovery.recovered_episode = Some(RecoveredEpisode {
+                    index: meta.index,
+                    start_frame: meta.start,
+                    frames,
+                });
+            } else {
+                w.discard()?;
+            }
+        }
+        remove_if_exists(&recovering)
     }
 
     fn open_impl(root: &Path, read_only: bool) -> Result<Self> {
@@ -602,13 +685,6 @@ impl Dataset {
             recovery.removed_files += remove_tmp_files(&root.join("meta"))?;
             let p = root.join(OPEN_FILE);
             std::fs::remove_file(&p).map_err(ioerr(&p))?;
-        }
-        if !recovery.is_clean() {
-            tracing::warn!(
-                path = %root.display(),
-                "recovered dataset: {}",
-                describe_recovery(&recovery)
-            );
         }
         Ok(Self {
             root: root.to_path_buf(),
@@ -813,6 +889,7 @@ impl Dataset {
             begun_unix_ms: now_unix_ms(),
         };
         write_json(&self.root.join(OPEN_FILE), &marker)?;
+        let wal = WalWriter::create(&self.root, start)?;
         let buffers = self
             .slots
             .iter()
@@ -820,6 +897,7 @@ impl Dataset {
             .collect();
         Ok(EpisodeWriter {
             marker,
+            wal,
             ds: self,
             start,
             frames: 0,
@@ -847,6 +925,7 @@ impl Dataset {
                 .map_err(zerr(format!("rolling back data/{}", s.spec.key)))?;
             remove_tail(&self.root, &s.spec, end)?;
         }
+        remove_if_exists(&self.root.join(WAL_FILE))?;
         let p = self.root.join(OPEN_FILE);
         match std::fs::remove_file(&p) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
@@ -854,6 +933,16 @@ impl Dataset {
             }
             _ => Ok(()),
         }
+    }
+}
+
+fn remove_if_exists(p: &Path) -> Result<()> {
+    match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(DataError::Io {
+            path: p.to_path_buf(),
+            source: e,
+        }),
+        _ => Ok(()),
     }
 }
 
@@ -892,6 +981,12 @@ fn lock_writer(root: &Path) -> Result<std::fs::File> {
 /// One line describing a [`Recovery`].
 pub fn describe_recovery(r: &Recovery) -> String {
     let mut parts = Vec::new();
+    if let Some(e) = &r.recovered_episode {
+        parts.push(format!(
+            "recovered the episode left open at frame {} from its log: {} frames, committed as episode {} (ended_by \"recovered\")",
+            e.start_frame, e.frames, e.index
+        ));
+    }
     if let Some(d) = &r.dropped_episode {
         parts.push(format!(
             "dropped the uncommitted episode that started at frame {} (at least {} frames lost)",
@@ -942,6 +1037,7 @@ pub struct EpisodeWriter<'a> {
     meta: EpisodeStats,
     attrs: BTreeMap<String, serde_json::Value>,
     marker: OpenMarker,
+    wal: WalWriter,
     finished: bool,
 }
 
@@ -1006,11 +1102,14 @@ impl EpisodeWriter<'_> {
             return Err(DataError::UnknownKey(k.clone()));
         }
         let ts = frame.timestamp_ns;
+        if let Some(prev) = self.last_ts.filter(|&p| ts <= p) {
+            return Err(DataError::NonIncreasingTimestamp { prev, got: ts });
+        }
+        // Logged before anything else changes: from here on the frame survives the process.
+        self.wal
+            .append(self.ds.slots.iter().map(|s| &s.spec), frame)?;
         let mut timing = FrameTiming::OnTime;
         if let Some(prev) = self.last_ts {
-            if ts <= prev {
-                return Err(DataError::NonIncreasingTimestamp { prev, got: ts });
-            }
             let dt = ts - prev;
             let periods = dt as f64 / self.ds.spec.period_ns();
             self.meta.max_interval_ns = self.meta.max_interval_ns.max(dt);
@@ -1122,6 +1221,7 @@ impl EpisodeWriter<'_> {
         self.finished = true;
         self.ds.log = log;
         store_ends(&mut self.ds.ends_array, &self.ds.log.episode_ends)?;
+        remove_if_exists(&self.ds.root.join(WAL_FILE))?;
         let p = self.ds.root.join(OPEN_FILE);
         std::fs::remove_file(&p).map_err(ioerr(&p))?;
         if meta.drop_events > 0 || meta.late_frames > 0 {

@@ -19,10 +19,11 @@ pub mod spec;
 mod store;
 pub mod validate;
 pub mod values;
+pub mod wal;
 
 pub use dataset::{
     describe_recovery, timestamp_spec, DataError, Dataset, DroppedEpisode, EpisodeMeta,
-    EpisodeWriter, FrameTiming, Recovery,
+    EpisodeWriter, FrameTiming, OpenEpisode, RecoveredEpisode, Recovery,
 };
 pub use derived::{DerivedSpec, DerivedWriter, DERIVED_FROM_ATTR};
 pub use keys::Key;

@@ -11,6 +11,7 @@ use crate::dataset::{
 };
 use crate::spec::{Dtype, TIMESTAMP_KEY};
 use crate::store::AtomicStore;
+use crate::wal::{count_frames, WAL_FILE, WAL_RECOVERING};
 
 /// One thing wrong with a dataset.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -195,11 +196,24 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
             None
         }
     };
-    if let Ok(Some(m)) = read_json::<OpenMarker>(&root.join(OPEN_FILE)) {
-        r.notes.push(format!(
-            "an episode starting at frame {} was left open ({} frames appended); the next open drops it",
-            m.start, m.frames_appended
-        ));
+    let marker = read_json::<OpenMarker>(&root.join(OPEN_FILE))
+        .ok()
+        .flatten();
+    if let Some(m) = &marker {
+        let slots = all_arrays(&spec);
+        let logged = [WAL_RECOVERING, WAL_FILE]
+            .iter()
+            .find_map(|f| count_frames(&root.join(f), &slots).ok().flatten());
+        let committed_end = log.as_ref().map(CommitLog::end).unwrap_or(0);
+        r.notes.push(match logged {
+            Some((start, n)) if start == committed_end && n > 0 => format!(
+                "an episode starting at frame {start} was left open by a recorder that died; its log holds {n} complete frames, which `fingereye dataset recover` (or the next open) commits as an episode marked ended_by \"recovered\" (`--discard` drops them)"
+            ),
+            _ => format!(
+                "an episode starting at frame {} was left open ({} frames appended, none logged); the next open drops it",
+                m.start, m.frames_appended
+            ),
+        });
     }
     // episode_ends
     let mut ends: Vec<i64> = Vec::new();
@@ -242,7 +256,17 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
     }
     if let Some(log) = &log {
         let want: Vec<i64> = log.episode_ends.iter().map(|&e| e as i64).collect();
-        if want != ends {
+        // A commit interrupted after its commit point, before meta/episode_ends was rewritten: the log
+        // has one more episode, which the next open writes into episode_ends.
+        let one_more = want.len() == ends.len() + 1 && want.starts_with(&ends);
+        if want != ends && marker.is_some() && one_more {
+            r.notes.push(format!(
+                "a commit was interrupted after its commit point: meta/commit.json has episode {} (ending at frame {}), which meta/episode_ends does not list yet; the next open adds it",
+                ends.len(),
+                want[want.len() - 1]
+            ));
+            ends = want.clone();
+        } else if want != ends {
             r.problems.push(Problem::EndsDisagree {
                 stored: ends.clone(),
                 committed: log.episode_ends.clone(),
@@ -323,7 +347,33 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
         }
     }
     if lengths.windows(2).any(|w| w[0].1 != w[1].1) {
-        r.problems.push(Problem::LengthMismatch { lengths });
+        // A recorder that died inside a commit's metadata renames: some arrays already have the new
+        // episode's length, the others the committed one, and the commit log is the old one. The next
+        // open settles it (the log is the commit point); it is not corruption.
+        let committed_end = log.as_ref().map(CommitLog::end).unwrap_or(0);
+        let interrupted = marker.as_ref().is_some_and(|m| {
+            let longer: std::collections::BTreeSet<u64> = lengths
+                .iter()
+                .map(|(_, n)| *n)
+                .filter(|&n| n != committed_end)
+                .collect();
+            m.start == committed_end
+                && longer.len() == 1
+                && longer.iter().all(|&n| n > committed_end)
+        });
+        if interrupted {
+            r.notes.push(format!(
+                "a commit was interrupted while the arrays' lengths were being stored ({}); meta/commit.json still ends at frame {committed_end}, which the next open restores",
+                lengths
+                    .iter()
+                    .filter(|(_, n)| *n != committed_end)
+                    .map(|(k, n)| format!("{k}={n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        } else {
+            r.problems.push(Problem::LengthMismatch { lengths });
+        }
     }
     if let Some(ts) = timestamps {
         let mut start = 0u64;

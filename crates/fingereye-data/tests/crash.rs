@@ -1,5 +1,6 @@
-//! SIGKILL during recording loses only the open episode: the test re-executes its own binary as a child
-//! recorder and kills it (`Child::kill` sends SIGKILL on Unix) at different moments.
+//! SIGKILL during recording loses at most the frame being written: the test re-executes its own binary as
+//! a child recorder and kills it (`Child::kill` sends SIGKILL on Unix) at different moments; the committed
+//! episodes stay bit-identical and the open one is recovered from its write-ahead log.
 #![allow(clippy::unwrap_used, clippy::single_range_in_vec_init)]
 
 mod common;
@@ -9,7 +10,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
-use fingereye_data::{validate, Dataset, Problem};
+use fingereye_data::{validate, Dataset, OpenEpisode};
 
 const CHILD_DIR: &str = "FE_DATA_CRASH_DIR";
 const CHILD_MODE: &str = "FE_DATA_CRASH_MODE";
@@ -24,7 +25,8 @@ fn len_of(ep: u64) -> u64 {
 }
 
 /// Child mode only (does nothing in a normal run): records until killed.
-/// Mode `open`: 3 committed episodes, then one open episode appended to forever.
+/// Mode `open`: 3 committed episodes, then one open episode appended to forever, each appended frame's
+/// count published (atomically) in `<dir>.progress` once `append` returned.
 /// Mode `commits`: commits episodes back to back forever.
 #[test]
 fn crash_child() {
@@ -41,9 +43,13 @@ fn crash_child() {
         if mode == "open" && ep == 3 {
             let mut w = ds.begin_episode().unwrap();
             let mut i = 0;
+            let progress = dir.with_extension("progress");
+            let tmp = dir.with_extension("progress.tmp");
             while Instant::now() < deadline {
                 w.append(&frame(&s, ep, i)).unwrap();
                 i += 1;
+                std::fs::write(&tmp, i.to_string()).unwrap();
+                std::fs::rename(&tmp, &progress).unwrap();
                 if i == 4 {
                     std::fs::write(&ready, b"").unwrap();
                 }
@@ -91,33 +97,36 @@ fn run_and_kill(dir: &Path, mode: &str, delay: Duration) {
     let _ = std::fs::remove_file(dir.with_extension("ready"));
 }
 
+/// Whether committed episode `i` is one recovered from a log.
+fn recovered(ds: &Dataset, i: usize) -> bool {
+    ds.episode_meta(i)
+        .and_then(|m| m.attrs.get("ended_by"))
+        .is_some_and(|v| v == "recovered")
+}
+
 fn check_after_crash(dir: &Path, expect_episodes: Option<usize>) -> (usize, bool) {
-    // Committed episodes are readable and the dataset is valid even before recovery, except when the
-    // kill hit the few metadata renames inside `commit` (an open episode is then noted, and the only
-    // problems are array lengths / episode_ends between the old and new end, which open settles).
+    // Before any reopen the dataset validates: committed episodes are readable, and a kill inside a
+    // commit's metadata renames is reported as an interrupted commit (a note), not as corruption.
     let report = validate(dir);
-    let in_commit = !report.is_ok();
-    if in_commit {
-        assert!(expect_episodes.is_none(), "before reopen: {report}");
-        assert!(!report.notes.is_empty(), "before reopen: {report}");
-        assert!(
-            report.problems.iter().all(|p| matches!(
-                p,
-                Problem::LengthMismatch { .. } | Problem::EndsDisagree { .. }
-            )),
-            "before reopen: {report}"
-        );
-    }
+    assert!(report.is_ok(), "before reopen: {report}");
+    let in_commit = report
+        .notes
+        .iter()
+        .any(|n| n.contains("commit was interrupted"));
     let ds = Dataset::open(dir).unwrap();
     let n = ds.num_episodes();
     if let Some(e) = expect_episodes {
         assert_eq!(n, e, "{:?}", ds.recovery());
     }
     for i in 0..n {
-        assert_eq!(
-            ds.episodes()[i].end - ds.episodes()[i].start,
-            len_of(i as u64)
-        );
+        let len = ds.episodes()[i].end - ds.episodes()[i].start;
+        if recovered(&ds, i) {
+            // Only the last episode can be a recovered one: a prefix of what the recorder appended.
+            assert_eq!(i, n - 1);
+            assert!(len >= 1 && len <= len_of(i as u64), "{len}");
+        } else {
+            assert_eq!(len, len_of(i as u64));
+        }
         assert_episode(&ds, i, i as u64);
     }
     drop(ds);
@@ -135,31 +144,87 @@ fn check_after_crash(dir: &Path, expect_episodes: Option<usize>) -> (usize, bool
     (n, in_commit)
 }
 
+/// Kill delays (ms) of the open-episode runs: spread over the first 60 ms of the open episode by a fixed
+/// hash, the same in every run of the test.
+fn kill_delays(n: usize) -> Vec<u64> {
+    let mut x = 0x2545_F491_4F6C_DD1Du64;
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x % 60
+        })
+        .collect()
+}
+
 #[test]
-fn sigkill_while_recording_loses_only_the_open_episode() {
-    for (run, delay_ms) in [0u64, 2, 5, 11, 23].into_iter().enumerate() {
+fn sigkill_at_20_moments_of_an_open_episode_loses_at_most_the_frame_being_written() {
+    let committed = len_of(0) + len_of(1) + len_of(2);
+    for (run, delay_ms) in kill_delays(20).into_iter().enumerate() {
         let dir = scratch(&format!("kill-open-{run}"));
         run_and_kill(&dir, "open", Duration::from_millis(delay_ms));
+        let appended: u64 = std::fs::read_to_string(dir.with_extension("progress"))
+            .unwrap()
+            .parse()
+            .unwrap();
         let ds = Dataset::open_read_only(&dir).unwrap();
         assert_eq!(ds.num_episodes(), 3);
-        drop(ds);
-        {
-            let ds = Dataset::open(&dir).unwrap();
-            let dropped = ds
-                .recovery()
-                .dropped_episode
-                .clone()
-                .expect("the open episode is reported");
-            assert_eq!(dropped.start_frame, len_of(0) + len_of(1) + len_of(2));
-            assert!(dropped.frames_at_least >= 4, "{dropped:?}");
-            println!(
-                "run {run}: {}",
-                fingereye_data::describe_recovery(ds.recovery())
-            );
+        for i in 0..3 {
+            assert_episode(&ds, i, i as u64);
         }
-        check_after_crash(&dir, Some(3));
+        drop(ds);
+        let report = validate(&dir);
+        assert!(report.is_ok(), "{report}");
+        assert!(
+            report.notes.iter().any(|n| n.contains("complete frames")),
+            "{report}"
+        );
+        let ds = Dataset::open(&dir).unwrap();
+        let rec = ds
+            .recovery()
+            .recovered_episode
+            .clone()
+            .expect("the open episode is recovered");
+        assert_eq!((rec.index, rec.start_frame), (3, committed));
+        // Every frame whose append returned is back; at most one more (the one being written) may be.
+        assert!(
+            rec.frames >= appended && rec.frames <= appended + 1,
+            "run {run}: {} frames recovered, {appended} appended",
+            rec.frames
+        );
+        assert!(recovered(&ds, 3));
+        for i in 0..4 {
+            assert_episode(&ds, i, i as u64);
+        }
+        println!(
+            "run {run} (kill after {delay_ms} ms): {}",
+            fingereye_data::describe_recovery(ds.recovery())
+        );
+        drop(ds);
+        assert!(validate(&dir).is_ok() && validate(&dir).notes.is_empty());
         let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::remove_file(dir.with_extension("progress"));
     }
+}
+
+#[test]
+fn an_open_episode_can_be_discarded_instead() {
+    let dir = scratch("kill-open-discard");
+    run_and_kill(&dir, "open", Duration::from_millis(5));
+    let ds = Dataset::open_with(&dir, OpenEpisode::Discard).unwrap();
+    let dropped = ds
+        .recovery()
+        .dropped_episode
+        .clone()
+        .expect("the open episode is reported");
+    assert!(ds.recovery().recovered_episode.is_none());
+    assert_eq!(dropped.start_frame, len_of(0) + len_of(1) + len_of(2));
+    assert!(dropped.frames_at_least >= 4, "{dropped:?}");
+    drop(ds);
+    check_after_crash(&dir, Some(3));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(dir.with_extension("progress"));
 }
 
 #[test]
@@ -194,9 +259,9 @@ fn a_second_writer_is_refused_while_the_first_lives_and_admitted_once_it_is_kill
     drop(reader);
     child.kill().unwrap();
     let _ = child.wait().unwrap();
-    // A dead process holds nothing: the next writer opens (and drops the open episode).
+    // A dead process holds nothing: the next writer opens (and recovers the open episode).
     let ds = Dataset::open(&dir).expect("the lock died with the recorder");
-    assert!(ds.recovery().dropped_episode.is_some());
+    assert!(ds.recovery().recovered_episode.is_some());
     // In one process, too, a second writable handle is refused until the first is dropped.
     assert!(matches!(
         Dataset::open(&dir),

@@ -415,8 +415,12 @@ fn the_shipped_kubernetes_example_is_what_kube_writes_for_the_smoke_plan() {
     );
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kubernetes");
     for (name, m) in manifests {
-        let text = std::fs::read_to_string(dir.join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let text =
+            std::fs::read_to_string(dir.join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         let shipped: serde_json::Value = serde_json::from_str(&text).expect("JSON");
-        assert_eq!(shipped, m, "{name} differs from `experiment kube` output; regenerate it");
+        assert_eq!(
+            shipped, m,
+            "{name} differs from `experiment kube` output; regenerate it"
+        );
     }
 }

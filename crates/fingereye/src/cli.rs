@@ -495,6 +495,20 @@ pub enum DatasetAction {
     Export(crate::cmd::interop::ExportArgs),
     /// Import another layout (the reference implementation's zarr) into a new dataset.
     Import(crate::cmd::interop::ImportArgs),
+    /// Settle an episode left open by a recorder that died: commit its logged frames as an episode
+    /// marked `ended_by: "recovered"` (or drop them with --discard).
+    Recover(DatasetRecoverArgs),
+}
+
+/// Arguments of `fingereye dataset recover`.
+#[derive(Debug, Args)]
+pub struct DatasetRecoverArgs {
+    /// The dataset folder (zarr v3).
+    #[arg(value_name = "DATASET")]
+    pub path: PathBuf,
+    /// Drop the open episode's frames instead of committing them.
+    #[arg(long)]
+    pub discard: bool,
 }
 
 /// A dataset path.

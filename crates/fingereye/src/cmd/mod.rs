@@ -90,6 +90,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             DatasetAction::Validate(args) => dataset::validate(&args),
             DatasetAction::Export(args) => interop::export(&args),
             DatasetAction::Import(args) => interop::import(&args),
+            DatasetAction::Recover(args) => dataset::recover(&args),
         },
         Command::Cache(args) => cache::run(&args),
         Command::Grasp(args) => grasp::run(&args),

@@ -196,6 +196,22 @@ fn every_file_argument_refuses_bad_files_with_one_error_line_and_exit_2() {
             None,
         ),
         ("dataset info", vec!["dataset", "info", "FILE"], None),
+        ("dataset recover", vec!["dataset", "recover", "FILE"], None),
+        (
+            "experiment plan --spec",
+            vec!["experiment", "plan", "--spec", "FILE", "--out", out_s],
+            None,
+        ),
+        (
+            "experiment status",
+            vec!["experiment", "status", "FILE"],
+            None,
+        ),
+        (
+            "experiment report",
+            vec!["experiment", "report", "FILE"],
+            None,
+        ),
         (
             "dataset export",
             vec!["dataset", "export", "--out", out_s, "FILE"],
