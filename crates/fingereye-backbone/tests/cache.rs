@@ -216,8 +216,10 @@ fn cache_fills_every_camera_resumes_and_checks_the_backbone() {
 #[test]
 fn real_backbone_summaries_equal_direct_runs() {
     let chelsea = image::open(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../assets/backbone/test/chelsea_256x192.png"),
+        PathBuf::from(
+            std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+        )
+        .join("../../assets/backbone/test/chelsea_256x192.png"),
     )
     .unwrap()
     .to_rgb8();

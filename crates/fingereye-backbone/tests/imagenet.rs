@@ -6,9 +6,11 @@ use std::path::PathBuf;
 use fingereye_backbone::{Backbone, BackboneConfig, BackboneError, OnnxBackbone, RgbImage};
 
 fn asset(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../assets/backbone")
-        .join(rel)
+    PathBuf::from(
+        std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../../assets/backbone")
+    .join(rel)
 }
 
 fn load_rgb(rel: &str) -> image::RgbImage {

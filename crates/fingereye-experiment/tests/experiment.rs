@@ -11,9 +11,11 @@ use fingereye_experiment::store::{status, EndMark};
 use fingereye_experiment::{JobState, Plan, Spec, Stage, Store};
 
 fn shipped(name: &str) -> Spec {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../experiments")
-        .join(format!("{name}.toml"));
+    let path = Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../../experiments")
+    .join(format!("{name}.toml"));
     Spec::load(&path).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()))
 }
 
@@ -119,7 +121,10 @@ fn every_job_depends_on_the_right_earlier_job() {
 #[test]
 fn bad_specs_are_refused_with_the_field_named() {
     let base = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/smoke.toml"),
+        Path::new(
+            &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+        )
+        .join("../../experiments/smoke.toml"),
     )
     .expect("smoke spec");
     for (from, to, needle) in [
@@ -413,7 +418,10 @@ fn the_shipped_kubernetes_example_is_what_kube_writes_for_the_smoke_plan() {
             gpus_per_job: 0,
         },
     );
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kubernetes");
+    let dir = Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../../experiments/kubernetes");
     for (name, m) in manifests {
         let text =
             std::fs::read_to_string(dir.join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -425,7 +425,10 @@ mod tests {
 
     #[test]
     fn presets_load_and_validate() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("presets");
+        let dir = Path::new(
+            &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+        )
+        .join("presets");
         for name in ["rig.toml", "rig-fake.toml"] {
             let cfg = RigConfig::load(&dir.join(name));
             assert!(cfg.is_ok(), "{name}: {:?}", cfg.err());
@@ -434,9 +437,14 @@ mod tests {
 
     #[test]
     fn errors_name_the_field() {
-        let mut cfg =
-            RigConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("presets/rig.toml"))
-                .expect("preset");
+        let mut cfg = RigConfig::load(
+            &Path::new(
+                &std::env::var("CARGO_MANIFEST_DIR")
+                    .expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+            )
+            .join("presets/rig.toml"),
+        )
+        .expect("preset");
         cfg.modules[0].camera = "nope".into();
         let (field, msg) = cfg.validate().expect_err("invalid");
         assert_eq!(field, "modules[0].camera");

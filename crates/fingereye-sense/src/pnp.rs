@@ -1419,8 +1419,10 @@ mod tests {
     /// the data set is not next to the workspace).
     #[test]
     fn matches_the_shared_ground_truth() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/tags/gt.json");
+        let path = std::path::Path::new(
+            &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+        )
+        .join("../../../shared/data/tags/gt.json");
         let Ok(text) = std::fs::read_to_string(&path) else {
             assert!(
                 std::env::var("CI").map_or(true, |v| v != "true"),

@@ -5,9 +5,11 @@ use std::path::{Path, PathBuf};
 /// The path of `name` in the shared data folder, or `None` (with a note) when it is absent, so that a
 /// test depending on it skips on a checkout without the data; under `CI=true` absence is a failure.
 pub(crate) fn shared_file(name: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/tags")
-        .join(name);
+    let p = Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../../../shared/data/tags")
+    .join(name);
     if p.exists() {
         Some(p)
     } else {

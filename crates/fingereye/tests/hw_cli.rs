@@ -7,7 +7,10 @@ use std::process::{Command, Output};
 use std::time::Duration;
 
 fn fake_rig() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fingereye-hw/presets/rig-fake.toml")
+    Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../fingereye-hw/presets/rig-fake.toml")
 }
 
 fn run(args: &[&str]) -> Output {

@@ -50,7 +50,10 @@ type Case<'a> = (&'a str, Vec<&'a str>, Option<&'a [u8]>);
 #[test]
 fn every_file_argument_refuses_bad_files_with_one_error_line_and_exit_2() {
     let dir = temp_dir();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let root = Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../..");
     let layout = bin().arg("layout").output().expect("layout runs").stdout;
     let rig = std::fs::read(root.join("crates/fingereye-hw/presets/rig-fake.toml")).expect("rig");
     let cams = std::fs::read(root.join("crates/fingereye-sim/presets/cameras.toml")).expect("cams");

@@ -29,7 +29,10 @@ pub(crate) fn scratch(name: &str) -> PathBuf {
 
 /// `shared/data/tags` beside the repository, when present.
 fn data_dir() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tags");
+    let dir = Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../../../shared/data/tags");
     if dir.join("gt.json").is_file() {
         Some(dir)
     } else {

@@ -11,7 +11,10 @@ use serde_json::Value;
 use crate::cli::{fingereye, run, scratch, stderr, stdout};
 
 fn smoke_spec() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/smoke.toml")
+    Path::new(
+        &std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR for tests"),
+    )
+    .join("../../experiments/smoke.toml")
 }
 
 /// Per-episode results without the latencies (wall-clock measurements).
