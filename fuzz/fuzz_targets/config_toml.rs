@@ -13,6 +13,6 @@ fuzz_target!(|data: &[u8]| {
         3 => drop(fingereye_sense::wrench::WrenchModel::from_toml_str(text)),
         4 => drop(fingereye_hw::dxl::leap::LeapConfig::from_toml(text)),
         5 => drop(fingereye_hw::xarm::config::XArmConfig::from_toml(text)),
-        _ => drop(fingereye_hw::camera::config::CameraConfig::from_toml_str(text)),
+        _ => drop(fingereye_hw::camera::CameraConfig::from_toml_str(text)),
     }
 });

@@ -62,7 +62,7 @@ const TARGETS: [&str; 7] = [
     "meta/open_episode.json",
     "meta/open_episode.wal",
     "data/obs/q/zarr.json",
-    "data/obs/q/c/0",
+    "data/obs/q/c/0/0",
     "meta/episode_ends/zarr.json",
 ];
 
@@ -75,7 +75,12 @@ fuzz_target!(|data: &[u8]| {
     if let Some(parent) = target.parent() {
         let _ = std::fs::create_dir_all(parent);
     }
-    std::fs::write(&target, rest).expect("write");
+    if target.is_dir() {
+        let _ = std::fs::remove_dir_all(&target);
+    }
+    if std::fs::write(&target, rest).is_err() {
+        return;
+    }
     let _ = fingereye_data::validate(&dir);
     if let Ok(ds) = Dataset::open_read_only(&dir) {
         for e in 0..ds.num_episodes() {
