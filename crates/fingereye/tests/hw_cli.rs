@@ -160,9 +160,19 @@ fn teleop_leader_answers_the_authors_request_and_live_sensing_reports() {
 }
 
 #[test]
-fn sigterm_during_a_recording_saves_the_episode_and_leaves_the_fake_rig_safe() {
+fn sigterm_sigint_and_sighup_during_a_recording_save_the_episode_and_leave_the_fake_rig_safe() {
+    // What a service manager (TERM), a terminal's Ctrl-C (INT) and a closed terminal (HUP) send.
+    for (signal, code) in [("TERM", 143), ("INT", 130), ("HUP", 129)] {
+        signal_during_a_recording(signal, code);
+    }
+}
+
+/// Records on the fake rig, sends SIG`signal` a second into the episode, and checks the exit code
+/// (128 + the signal), the committed episode and what the fake arm and hand received last.
+fn signal_during_a_recording(signal: &str, code: i32) {
     use std::io::{BufRead, BufReader, Read};
-    let dir = temp_dir("sigterm");
+    let name = format!("SIG{signal}");
+    let dir = temp_dir(&format!("sig{}", signal.to_ascii_lowercase()));
     let ds = dir.join("rec.zarr");
     let rig = fake_rig();
     let mut child = Command::new(env!("CARGO_BIN_EXE_fingereye"))
@@ -208,7 +218,7 @@ fn sigterm_during_a_recording_saves_the_episode_and_leaves_the_fake_rig_safe() {
     std::thread::sleep(Duration::from_millis(1200));
     let pid = child.id().to_string();
     let killed = Command::new("kill")
-        .args(["-TERM", &pid])
+        .args([&format!("-{signal}"), &pid])
         .status()
         .expect("kill runs");
     let status = child.wait().expect("the recorder exits");
@@ -221,11 +231,13 @@ fn sigterm_during_a_recording_saves_the_episode_and_leaves_the_fake_rig_safe() {
     assert!(killed.success());
     assert_eq!(
         status.code(),
-        Some(143),
-        "128 + SIGTERM:\n{stdout}\n{stderr}"
+        Some(code),
+        "128 + {name}:\n{stdout}\n{stderr}"
     );
     assert!(
-        stderr.contains("recording stopped: SIGTERM received (the open episode was saved)"),
+        stderr.contains(&format!(
+            "recording stopped: {name} received (the open episode was saved)"
+        )),
         "{stderr}"
     );
     let line = stdout
@@ -247,7 +259,7 @@ fn sigterm_during_a_recording_saves_the_episode_and_leaves_the_fake_rig_safe() {
     let summary: serde_json::Value =
         serde_json::from_str(stdout.lines().last().unwrap_or_default())
             .unwrap_or_else(|e| panic!("JSON summary ({e}):\n{stdout}"));
-    assert_eq!(summary["ended_by"], "SIGTERM received", "{summary}");
+    assert_eq!(summary["ended_by"], format!("{name} received"), "{summary}");
     let report = fingereye_data::validate(&ds);
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     assert_eq!(report.episodes, 1, "the open episode was committed");
