@@ -68,6 +68,15 @@ pub struct TrainArgs {
     pub device: String,
 }
 
+/// The groups of a configuration and their members, for the preset's one-line summary.
+fn groups_line(c: &PolicyConfig) -> String {
+    c.groups
+        .iter()
+        .map(|g| format!("{} {:?}", g.name, g.members))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Reads the windows of `episodes` normalised by `normalizers`.
 pub fn window_source<'a>(
     ds: &Dataset,
@@ -190,11 +199,7 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
                 eprintln!(
                     "preset {name:?}, task {task}, modality {modality} on {}: groups {}; T_p/T_a {}/{}; D = {}, d_a = {}",
                     args.dataset.display(),
-                    c.groups
-                        .iter()
-                        .map(|g| format!("{} {:?}", g.name, g.members))
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    groups_line(&c),
                     c.model.horizon,
                     c.model.n_action_steps,
                     c.model.summary_dim,
@@ -208,11 +213,7 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
                 eprintln!(
                     "preset {name:?} on {}: groups {}; D = {}, d_a = {}",
                     args.dataset.display(),
-                    c.groups
-                        .iter()
-                        .map(|g| format!("{} {:?}", g.name, g.members))
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    groups_line(&c),
                     c.model.summary_dim,
                     c.model.action_dim
                 );
