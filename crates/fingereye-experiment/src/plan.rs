@@ -327,6 +327,23 @@ impl Plan {
         }
     }
 
+    /// The order in which a local run tries jobs: later stages first, so that every finished run is
+    /// evaluated before the next one trains and a report made part-way has whole cells; within a stage,
+    /// the modality rows (the default interface: Table 1) before the interface-only cells (Table 2),
+    /// then the plan order.
+    pub fn local_order(&self) -> Vec<usize> {
+        let mut ids: Vec<usize> = (0..self.jobs.len()).collect();
+        ids.sort_by_key(|&id| {
+            let job = &self.jobs[id];
+            let interface_only = job
+                .interface
+                .as_deref()
+                .is_some_and(|i| i != self.spec.default_interface);
+            (std::cmp::Reverse(job.stage), interface_only, id)
+        });
+        ids
+    }
+
     /// The job with global index `id`, or an error naming the valid range.
     pub fn job(&self, id: usize) -> Result<&Job> {
         self.jobs.get(id).ok_or_else(|| {

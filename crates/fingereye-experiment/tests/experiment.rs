@@ -119,6 +119,46 @@ fn every_job_depends_on_the_right_earlier_job() {
 }
 
 #[test]
+fn a_local_run_tries_later_stages_and_table_one_rows_first() {
+    let plan = Plan::new(&shipped("laptop")).expect("plan");
+    let order = plan.local_order();
+    let mut sorted = order.clone();
+    sorted.sort_unstable();
+    assert_eq!(
+        sorted,
+        (0..plan.jobs.len()).collect::<Vec<_>>(),
+        "every job once"
+    );
+    let jobs: Vec<_> = order.iter().map(|&id| &plan.jobs[id]).collect();
+    let interface_only =
+        |j: &fingereye_experiment::Job| j.interface.as_deref().is_some_and(|i| i != "GEnc+GDec");
+    for w in jobs.windows(2) {
+        assert!(
+            w[0].stage >= w[1].stage,
+            "{} before {}",
+            w[0].name,
+            w[1].name
+        );
+        if w[0].stage == w[1].stage {
+            assert!(
+                (interface_only(w[0]), w[0].id) < (interface_only(w[1]), w[1].id),
+                "{} before {}",
+                w[0].name,
+                w[1].name
+            );
+        }
+    }
+    // The first training tried is a Table 1 row of the first task, the first of Table 2 comes after all
+    // 5 modalities × 3 tasks × 3 seeds.
+    let trains: Vec<_> = jobs.iter().filter(|j| j.stage == Stage::Train).collect();
+    assert_eq!(trains[0].name, "train/coin/w_genc-gdec/s42");
+    assert_eq!(
+        trains.iter().position(|j| interface_only(j)),
+        Some(5 * 3 * 3)
+    );
+}
+
+#[test]
 fn bad_specs_are_refused_with_the_field_named() {
     let base = std::fs::read_to_string(
         Path::new(

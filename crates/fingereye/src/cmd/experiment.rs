@@ -418,12 +418,13 @@ fn execute(argv: &[String]) -> Result<ExitCode> {
     crate::cmd::run(cli)
 }
 
-/// Runs every ready job, `parallel` at a time, each as a child `fingereye experiment run EXP --job I`
-/// with its output in `EXP/logs/`, until no job can start.
+/// Runs every ready job, `parallel` at a time and in [`Plan::local_order`], each as a child
+/// `fingereye experiment run EXP --job I` with its output in `EXP/logs/`, until no job can start.
 fn run_all(plan: &Plan, store: &Store, exp: &Path, parallel: usize) -> Result<ExitCode> {
     let program = std::env::current_exe().context("locating this binary")?;
     let logs = exp.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let order = plan.local_order();
     let mut running: Vec<(usize, std::process::Child, Instant)> = Vec::new();
     let mut tried = std::collections::BTreeSet::new();
     let (mut ran, mut failed) = (0usize, 0usize);
@@ -431,7 +432,7 @@ fn run_all(plan: &Plan, store: &Store, exp: &Path, parallel: usize) -> Result<Ex
     loop {
         while running.len() < parallel {
             let mut next = None;
-            for job in &plan.jobs {
+            for job in order.iter().map(|&id| &plan.jobs[id]) {
                 if tried.contains(&job.id) || running.iter().any(|(id, _, _)| *id == job.id) {
                     continue;
                 }
