@@ -30,6 +30,15 @@ pub enum BackboneError {
         #[source]
         source: std::io::Error,
     },
+    /// The default backbone's files were not found (a binary run from outside the source tree).
+    #[error(
+        "the default backbone {path} is not there: set FINGEREYE_SOURCE to the fingereye source tree \
+         (the folder holding assets/) or run from inside it, or give a backbone with --backbone"
+    )]
+    DefaultMissing {
+        /// Where it was looked for last.
+        path: PathBuf,
+    },
     /// A config file is malformed or has invalid values.
     #[error("backbone config {path}: {reason}")]
     Config {

@@ -42,7 +42,11 @@ impl OnnxBackbone {
     /// The default backbone (ImageNet EfficientNet-Lite0, 1280-d summary) from this source tree's
     /// `assets/backbone/`.
     pub fn default_model() -> Result<Self, BackboneError> {
-        Self::load(BackboneConfig::from_file(crate::default_config_path())?)
+        let path = crate::default_config_path();
+        if !path.exists() {
+            return Err(BackboneError::DefaultMissing { path });
+        }
+        Self::load(BackboneConfig::from_file(path)?)
     }
 
     /// Loads a model given by path: a `.toml` config, or an `.onnx` file (with its `<stem>.toml` beside

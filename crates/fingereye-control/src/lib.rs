@@ -6,6 +6,7 @@
 //! the loops and reports their timing. SI units inside (rad, m, s, N).
 
 pub mod grasp;
+pub mod safe;
 pub mod schedule;
 pub mod sim;
 pub mod traits;
@@ -14,6 +15,7 @@ pub use grasp::{
     leap_fingers, DelicateGrasp, DelicateGraspConfig, FingerConfig, FingerReport, GraspOutcome,
     GraspReport, StopPolicy,
 };
+pub use safe::SafeFollower;
 pub use schedule::{DeadlineScheduler, LoopStats, Tick};
 pub use traits::{
     Arm, Clock, ControlError, DeviceError, DeviceKind, Hand, MonotonicClock, PlateReading,

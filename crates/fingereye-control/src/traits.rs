@@ -36,6 +36,12 @@ pub trait Arm {
     fn command_velocity(&mut self, velocity_mps: Vector3<f64>) -> Result<(), DeviceError>;
     /// Stops all motion.
     fn stop(&mut self) -> Result<(), DeviceError>;
+    /// Leaves the arm safe when a run ends, however it ends. The default is [`stop`](Self::stop);
+    /// drivers whose `stop` only pauses (a zero velocity, ready for the next command) override it with
+    /// their controller's stop.
+    fn go_safe(&mut self) -> Result<(), DeviceError> {
+        self.stop()
+    }
 }
 
 /// The newest processed frame of one FingerEye module.

@@ -11,25 +11,23 @@ use std::path::{Path, PathBuf};
 pub const SOURCE_TREE_ENV: &str = "FINGEREYE_SOURCE";
 
 /// Where `relative` (a path inside the source tree, e.g. `assets/backbone/x.toml`) is: under
-/// `$FINGEREYE_SOURCE`, else under the nearest folder above the working directory that has it, else
-/// under the executable's folders, else under `compiled_root` (the caller's compile-time workspace root,
-/// returned even when missing so that the error names a path).
+/// `$FINGEREYE_SOURCE` when that is set (whether or not it is there: the user named the tree), else under
+/// the nearest folder above the working directory that has it, else under the executable's folders,
+/// else under `compiled_root` (the caller's compile-time workspace root, returned even when missing so
+/// that the error names a path).
 pub fn locate(relative: impl AsRef<Path>, compiled_root: impl AsRef<Path>) -> PathBuf {
     let relative = relative.as_ref();
-    let from_env = std::env::var_os(SOURCE_TREE_ENV).map(PathBuf::from);
+    if let Some(root) = std::env::var_os(SOURCE_TREE_ENV).filter(|r| !r.is_empty()) {
+        return PathBuf::from(root).join(relative);
+    }
     let cwd = std::env::current_dir().ok();
     let exe_dir = std::env::current_exe()
         .ok()
         .and_then(|p| p.parent().map(Path::to_path_buf));
-    let found = from_env
-        .iter()
-        .map(|root| root.join(relative))
-        .chain(
-            [cwd, exe_dir]
-                .into_iter()
-                .flatten()
-                .flat_map(|start| ancestors_with(&start, relative)),
-        )
+    let found = [cwd, exe_dir]
+        .into_iter()
+        .flatten()
+        .flat_map(|start| ancestors_with(&start, relative))
         .find(|p| p.exists());
     found.unwrap_or_else(|| compiled_root.as_ref().join(relative))
 }

@@ -171,14 +171,24 @@ pub enum RigError {
 impl RigConfig {
     /// Reads and validates a rig file; relative paths in it are taken from its folder.
     pub fn load(path: &Path) -> Result<Self, RigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| RigError::Config {
+            path: path.to_path_buf(),
+            field: "(file)".into(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates a rig file's text; `path` names it in errors and its folder resolves the
+    /// relative paths in it.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, RigError> {
         let err = |field: &str, message: String| RigError::Config {
             path: path.to_path_buf(),
             field: field.into(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err("(file)", e.to_string()))?;
         let mut cfg: RigConfig =
-            toml::from_str(&text).map_err(|e| err("(toml)", e.message().to_string()))?;
+            toml::from_str(text).map_err(|e| err("(toml)", e.message().to_string()))?;
         let base = path.parent().unwrap_or(Path::new("."));
         for m in &mut cfg.modules {
             for p in [&mut m.layout, &mut m.wrench].into_iter().flatten() {

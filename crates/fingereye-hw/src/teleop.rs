@@ -418,7 +418,8 @@ impl LeaderServer {
     pub fn serve_once(&mut self) -> Result<Option<Request>, TeleopError> {
         let msg = match self.socket.recv_bytes(0) {
             Ok(m) => m,
-            Err(zmq::Error::EAGAIN) => return Ok(None),
+            // EINTR: a stop signal arrived (the caller checks for it).
+            Err(zmq::Error::EAGAIN | zmq::Error::EINTR) => return Ok(None),
             Err(e) => return Err(zmq_err("recv", &self.endpoint)(e)),
         };
         let (reply, request) = match Request::decode(&msg, self.cfg.max_message_bytes) {

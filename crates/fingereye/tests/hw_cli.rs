@@ -1,6 +1,7 @@
 //! The real-rig commands through the binary on the built-in fake rig (`[fake]` in the rig file):
 //! `record` two episodes → `dataset validate` → `cache` → `train --preset quick` → `deploy` with the
-//! recorded rollout validated; `teleop leader` answering the authors' request; `sense --live`.
+//! recorded rollout validated; `teleop leader` answering the authors' request; `sense --live`; and the
+//! stop signals: during a recording, a grasp and a serving leader, with what the fake follower saw last.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -167,79 +168,69 @@ fn sigterm_sigint_and_sighup_during_a_recording_save_the_episode_and_leave_the_f
     }
 }
 
-/// Records on the fake rig, sends SIG`signal` a second into the episode, and checks the exit code
-/// (128 + the signal), the committed episode and what the fake arm and hand received last.
-fn signal_during_a_recording(signal: &str, code: i32) {
+/// What a signalled run left: its exit code and both outputs.
+struct Signalled {
+    code: Option<i32>,
+    stdout: String,
+    stderr: String,
+}
+
+/// Runs `fingereye ARGS`, waits (up to two minutes) for a line containing `cue` on stdout or stderr,
+/// then `delay`, then sends SIG`signal`, and collects what the process left.
+fn signal_after(args: &[&str], cue: &'static str, delay: Duration, signal: &str) -> Signalled {
     use std::io::{BufRead, BufReader, Read};
-    let name = format!("SIG{signal}");
-    let dir = temp_dir(&format!("sig{}", signal.to_ascii_lowercase()));
-    let ds = dir.join("rec.zarr");
-    let rig = fake_rig();
     let mut child = Command::new(env!("CARGO_BIN_EXE_fingereye"))
-        .args(["record", "--config"])
-        .arg(&rig)
-        .args([
-            "--task",
-            "coin",
-            "--episodes",
-            "1",
-            "--episode-s",
-            "60",
-            "--json",
-            "--out",
-        ])
-        .arg(&ds)
+        .args(args)
         .env("RUST_LOG", "fingereye_episode=info")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("the fingereye binary runs");
-    let mut stdout = child.stdout.take().expect("stdout");
-    let out = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = stdout.read_to_string(&mut s);
-        s
-    });
-    let stderr = child.stderr.take().expect("stderr");
-    let (started_tx, started_rx) = std::sync::mpsc::channel();
-    let err = std::thread::spawn(move || {
-        let mut all = String::new();
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if line.contains("episode started") {
-                let _ = started_tx.send(());
+    let (cue_tx, cue_rx) = std::sync::mpsc::channel();
+    let readers: Vec<_> = [
+        Box::new(child.stdout.take().expect("stdout")) as Box<dyn Read + Send>,
+        Box::new(child.stderr.take().expect("stderr")),
+    ]
+    .into_iter()
+    .map(|pipe| {
+        let tx = cue_tx.clone();
+        std::thread::spawn(move || {
+            let mut all = String::new();
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                if line.contains(cue) {
+                    let _ = tx.send(());
+                }
+                all.push_str(&line);
+                all.push('\n');
             }
-            all.push_str(&line);
-            all.push('\n');
-        }
-        all
-    });
-    let started = started_rx.recv_timeout(Duration::from_secs(120));
-    // A second of the episode (about ten ticks), then the signal a service manager sends.
-    std::thread::sleep(Duration::from_millis(1200));
-    let pid = child.id().to_string();
+            all
+        })
+    })
+    .collect();
+    let cued = cue_rx.recv_timeout(Duration::from_secs(120));
+    std::thread::sleep(delay);
     let killed = Command::new("kill")
-        .args([&format!("-{signal}"), &pid])
+        .args([&format!("-{signal}"), &child.id().to_string()])
         .status()
         .expect("kill runs");
-    let status = child.wait().expect("the recorder exits");
-    let stdout = out.join().expect("stdout reader");
-    let stderr = err.join().expect("stderr reader");
-    assert!(
-        started.is_ok(),
-        "the episode never started:\n{stdout}\n{stderr}"
+    let status = child.wait().expect("the process exits");
+    let mut outs = readers.into_iter().map(|r| r.join().expect("reader"));
+    let (stdout, stderr) = (
+        outs.next().unwrap_or_default(),
+        outs.next().unwrap_or_default(),
     );
+    assert!(cued.is_ok(), "never saw {cue:?}:\n{stdout}\n{stderr}");
     assert!(killed.success());
-    assert_eq!(
-        status.code(),
-        Some(code),
-        "128 + {name}:\n{stdout}\n{stderr}"
-    );
-    assert!(
-        stderr.contains(&format!(
-            "recording stopped: {name} received (the open episode was saved)"
-        )),
-        "{stderr}"
-    );
+    Signalled {
+        code: status.code(),
+        stdout,
+        stderr,
+    }
+}
+
+/// The fake follower's report at exit: the arm stopped by its controller (SET_STATE stop) and the hand
+/// holding with torque on every servo.
+fn assert_follower_left_safe(stdout: &str) {
     let line = stdout
         .lines()
         .find(|l| l.starts_with("fake follower at exit: "))
@@ -256,6 +247,48 @@ fn signal_during_a_recording(signal: &str, code: i32) {
         line.contains("torque on 16 of 16"),
         "the hand was not held: {line}"
     );
+}
+
+/// Records on the fake rig, sends SIG`signal` a second into the episode, and checks the exit code
+/// (128 + the signal), the committed episode and what the fake arm and hand received last.
+fn signal_during_a_recording(signal: &str, code: i32) {
+    let name = format!("SIG{signal}");
+    let dir = temp_dir(&format!("sig{}", signal.to_ascii_lowercase()));
+    let ds = dir.join("rec.zarr");
+    let rig = fake_rig();
+    let (rig, ds_arg) = (rig.to_str().expect("utf-8"), ds.to_str().expect("utf-8"));
+    // A second of the episode (about ten ticks), then the signal.
+    let Signalled {
+        code: got,
+        stdout,
+        stderr,
+    } = signal_after(
+        &[
+            "record",
+            "--config",
+            rig,
+            "--task",
+            "coin",
+            "--episodes",
+            "1",
+            "--episode-s",
+            "60",
+            "--json",
+            "--out",
+            ds_arg,
+        ],
+        "episode started",
+        Duration::from_millis(1200),
+        signal,
+    );
+    assert_eq!(got, Some(code), "128 + {name}:\n{stdout}\n{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "recording stopped: {name} received (the open episode was saved)"
+        )),
+        "{stderr}"
+    );
+    assert_follower_left_safe(&stdout);
     let summary: serde_json::Value =
         serde_json::from_str(stdout.lines().last().unwrap_or_default())
             .unwrap_or_else(|e| panic!("JSON summary ({e}):\n{stdout}"));
@@ -265,4 +298,82 @@ fn signal_during_a_recording(signal: &str, code: i32) {
     assert_eq!(report.episodes, 1, "the open episode was committed");
     assert!(report.frames >= 5, "{} frames kept", report.frames);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigterm_during_a_grasp_on_the_fake_rig_stops_the_arm_and_holds_the_hand() {
+    let rig = fake_rig();
+    // Half a second into the hand's move to the initial pose: the hand is moving, the arm is ready.
+    let Signalled {
+        code,
+        stdout,
+        stderr,
+    } = signal_after(
+        &["grasp", "--config", rig.to_str().expect("utf-8")],
+        "moving the hand to the grasp's initial pose",
+        Duration::from_millis(500),
+        "TERM",
+    );
+    assert_eq!(code, Some(143), "128 + SIGTERM:\n{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("grasp stopped: SIGTERM received"),
+        "{stderr}"
+    );
+    assert_follower_left_safe(&stdout);
+    assert!(
+        !stdout.contains("Lifted"),
+        "the grasp ran to its end:\n{stdout}"
+    );
+}
+
+#[test]
+fn a_grasp_on_the_fake_rig_that_ends_normally_leaves_the_arm_stopped_too() {
+    let o = Command::new(env!("CARGO_BIN_EXE_fingereye"))
+        .args(["grasp", "--config"])
+        .arg(fake_rig())
+        .output()
+        .expect("the fingereye binary runs");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    // The fakes replay frames on their own clock, so the outcome varies (lifted: 0, not: 1); either way
+    // the run ended in the controller and the follower was left safe.
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("grape: "), "{stdout}");
+    assert_follower_left_safe(&stdout);
+}
+
+#[test]
+fn sigterm_ends_a_serving_teleop_leader_with_its_counters() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("free port");
+    let endpoint = format!("tcp://127.0.0.1:{port}");
+    let rig = fake_rig();
+    let Signalled {
+        code,
+        stdout,
+        stderr,
+    } = signal_after(
+        &[
+            "teleop",
+            "leader",
+            "--config",
+            rig.to_str().expect("utf-8"),
+            "--bind",
+            &endpoint,
+        ],
+        "leader serving on",
+        Duration::from_millis(300),
+        "TERM",
+    );
+    assert_eq!(code, Some(143), "128 + SIGTERM:\n{stdout}\n{stderr}");
+    assert!(stdout.contains("answered 0 request(s)"), "{stdout}");
+    assert!(
+        stderr.contains("leader stopped: SIGTERM received"),
+        "{stderr}"
+    );
 }

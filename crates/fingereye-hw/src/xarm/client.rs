@@ -590,4 +590,11 @@ impl fingereye_control::Arm for XArm {
         self.cartesian_velocity([0.0; 3], [0.0; 3])
             .map_err(Into::into)
     }
+
+    /// A zero velocity, then the controller's stop (SET_STATE 4), tried even when the first fails.
+    fn go_safe(&mut self) -> Result<(), fingereye_control::DeviceError> {
+        let zero = self.cartesian_velocity([0.0; 3], [0.0; 3]);
+        self.stop_arm()?;
+        zero.map_err(Into::into)
+    }
 }

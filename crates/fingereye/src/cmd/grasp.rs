@@ -107,7 +107,18 @@ pub fn run(args: &GraspArgs) -> Result<ExitCode> {
     }
     let preset = presets.get(&args.object)?;
     if let Some(config) = &args.config {
-        let report = crate::cmd::hw::grasp_on_rig(config, preset, args.policy.into())?;
+        let report = match crate::cmd::hw::grasp_on_rig(config, preset, args.policy.into()) {
+            Ok(r) => r,
+            Err(e) => {
+                let Some(cause) = fingereye_hw::safety::stop_cause() else {
+                    return Err(e);
+                };
+                eprintln!(
+                    "error: grasp stopped: {cause} (the arm was stopped and the hand left in its safe state)"
+                );
+                return Ok(ExitCode::from(cause.exit_code()));
+            }
+        };
         outln!(
             "{}: {:?} ({} closing ticks, lifted {:.1} mm)",
             preset.name,

@@ -129,6 +129,7 @@ fn load_rig(path: &Path) -> Result<RigConfig> {
 fn wait_for_tare(sensing: &SensingService, timeout: Duration) -> Result<()> {
     let t0 = Instant::now();
     while t0.elapsed() < timeout {
+        stop_requested()?;
         let n = sensing.module_names().len();
         if (0..n).all(|i| sensing.reading(i).is_some_and(|r| r.tared)) {
             return Ok(());
@@ -154,6 +155,15 @@ fn wait_for_tare(sensing: &SensingService, timeout: Duration) -> Result<()> {
         timeout.as_secs_f64(),
         missing.join(", ")
     )
+}
+
+/// An error once a stop signal or a panicked thread asked the process to stop (once the handlers of
+/// [`fingereye_hw::safety::install`] are in; before that a signal ends the process itself).
+fn stop_requested() -> Result<()> {
+    match fingereye_hw::safety::stop_cause() {
+        Some(cause) => bail!("stop requested: {cause}"),
+        None => Ok(()),
+    }
 }
 
 /// Why cameras are not streaming, one clause per disconnected camera (empty when all stream).
@@ -535,6 +545,9 @@ fn print_policy_timing(actions: &CheckpointSource, s: &LoopSummary, rate_hz: f64
 pub fn teleop(args: &TeleopArgs) -> Result<ExitCode> {
     let TeleopRole::Leader(args) = &args.role;
     let cfg = load_rig(&args.config)?;
+    // The leader is passive (hand torque off, arm in manual mode) and stays so on every exit; the
+    // handlers let a signal end the serving loop so the counters are printed and the sockets closed.
+    fingereye_hw::safety::install().context("installing the stop-signal handlers")?;
     let mut tcfg: TeleopConfig = cfg.teleop.clone();
     tcfg.endpoint = args
         .bind
@@ -589,7 +602,9 @@ pub fn teleop(args: &TeleopArgs) -> Result<ExitCode> {
     let mut server = LeaderServer::bind(&ctx, tcfg, devices)?;
     outln!("leader serving on {}", server.endpoint());
     let t0 = Instant::now();
-    while args.seconds.is_none_or(|s| t0.elapsed().as_secs_f64() < s) {
+    while args.seconds.is_none_or(|s| t0.elapsed().as_secs_f64() < s)
+        && fingereye_hw::safety::stop_cause().is_none()
+    {
         server.serve_once()?;
     }
     stop.store(true, Ordering::Relaxed);
@@ -603,6 +618,10 @@ pub fn teleop(args: &TeleopArgs) -> Result<ExitCode> {
         s.refused,
         s.device_errors
     );
+    if let Some(cause) = fingereye_hw::safety::stop_cause() {
+        eprintln!("error: leader stopped: {cause} (the leader hand's torque is off)");
+        return Ok(stopped_exit_code());
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -779,17 +798,31 @@ pub fn grasp_on_rig(
     preset: &fingereye_sense::ObjectPreset,
     policy: fingereye_control::StopPolicy,
 ) -> Result<fingereye_control::GraspReport> {
-    use fingereye_control::{DelicateGrasp, DelicateGraspConfig, MonotonicClock};
     let cfg = load_rig(config)?;
+    fingereye_hw::safety::install().context("installing the stop-signal handlers")?;
     let streams = RigStreams::start(&cfg)?;
+    let result = grasp_with_streams(&cfg, &streams, preset, policy);
+    report_fake_follower(&streams)?;
+    result
+}
+
+/// The delicate grasp on started streams; the follower is left safe by the guard however it ends.
+fn grasp_with_streams(
+    cfg: &RigConfig,
+    streams: &RigStreams,
+    preset: &fingereye_sense::ObjectPreset,
+    policy: fingereye_control::StopPolicy,
+) -> Result<fingereye_control::GraspReport> {
+    use fingereye_control::{DelicateGrasp, DelicateGraspConfig, MonotonicClock, SafeFollower};
     let sensing = streams
         .sensing()
         .context("the rig has no FingerEye modules")?;
     wait_for_tare(sensing, Duration::from_secs(30))?;
-    let Follower { mut hand, arm } = follower(&cfg, &streams)?;
+    let Follower { mut hand, arm } = follower(cfg, streams)?;
     let mut arm = arm.context("the delicate grasp lifts with the arm: the rig needs an [xarm]")?;
     arm.prepare(Mode::CartesianVelocity)
         .context("putting the xArm in Cartesian velocity mode")?;
+    let mut follower = SafeFollower::new(hand.as_mut(), &mut arm);
     let names = sensing.module_names().to_vec();
     let mut fingers = fingereye_control::leap_fingers();
     for f in &mut fingers {
@@ -808,13 +841,18 @@ pub fn grasp_on_rig(
         preset,
     );
     let controller = DelicateGrasp::new(grasp_cfg).context("setting up the grasp")?;
-    move_hand_to(hand.as_mut(), &fingereye_sim::grasp::AUTHORS_INITIAL, 2.0)
+    outln!("moving the hand to the grasp's initial pose…");
+    move_hand_to(follower.hand, &fingereye_sim::grasp::AUTHORS_INITIAL, 2.0)
         .context("moving the hand to the grasp's initial pose")?;
     let mut stream = SensingStream(sensing);
     let mut clock = MonotonicClock::new();
-    controller
-        .run(hand.as_mut(), &mut arm, &mut stream, &mut clock)
-        .context("running the delicate grasp on the rig")
+    let report = controller
+        .run(follower.hand, follower.arm, &mut stream, &mut clock)
+        .context("running the delicate grasp on the rig")?;
+    follower
+        .make_safe()
+        .map_err(|e| anyhow::anyhow!("leaving the follower safe after the grasp: {e}"))?;
+    Ok(report)
 }
 
 /// Moves the hand to `target` along a straight joint-space line over `duration_s` (50 Hz commands),
@@ -832,6 +870,7 @@ fn move_hand_to(hand: &mut dyn Hand, target: &[f64], duration_s: f64) -> Result<
     let steps = (duration_s * 50.0).ceil().max(1.0) as usize;
     let mut q = q0.clone();
     for k in 1..=steps {
+        stop_requested()?;
         let s = k as f64 / steps as f64;
         for ((qi, a), b) in q.iter_mut().zip(&q0).zip(target) {
             *qi = a + s * (b - a);
@@ -855,6 +894,11 @@ impl fingereye_control::PlateStream for SensingStream<'_> {
         &mut self,
         module: usize,
     ) -> std::result::Result<Option<fingereye_control::PlateReading>, DeviceError> {
+        // The controller reads every tick: a stop signal or a panicked thread ends its run here, as a
+        // device fault would, and the follower guard leaves the rig safe.
+        if let Some(cause) = fingereye_hw::safety::stop_cause() {
+            return Err(format!("stop requested: {cause}").into());
+        }
         Ok(self.0.plate_reading(module))
     }
 }

@@ -265,3 +265,26 @@ fn every_file_argument_refuses_bad_files_with_one_error_line_and_exit_2() {
         failures.join("\n")
     );
 }
+
+#[test]
+fn a_source_tree_without_the_default_backbone_is_named_with_the_fix() {
+    // FINGEREYE_SOURCE names the tree (as for a binary installed outside it); here one without assets/.
+    let dir = std::env::temp_dir().join(format!("fingereye-notree-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let o = bin()
+        .args(["bench", "cache"])
+        .env("FINGEREYE_SOURCE", &dir)
+        .output()
+        .expect("the binary runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    let want = dir.join("assets/backbone/efficientnet_lite0_256x192.toml");
+    assert!(
+        stderr.contains(&format!(
+            "the default backbone {} is not there",
+            want.display()
+        )) && stderr.contains("set FINGEREYE_SOURCE"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
