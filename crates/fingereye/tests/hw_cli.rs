@@ -377,3 +377,37 @@ fn sigterm_ends_a_serving_teleop_leader_with_its_counters() {
         "{stderr}"
     );
 }
+
+#[test]
+fn sigint_during_the_tare_ends_a_recording_with_130_and_no_episode() {
+    let dir = temp_dir("sigtare");
+    let ds = dir.join("rec.zarr");
+    let rig = fake_rig();
+    let Signalled {
+        code,
+        stdout,
+        stderr,
+    } = signal_after(
+        &[
+            "record",
+            "--config",
+            rig.to_str().expect("utf-8"),
+            "--task",
+            "coin",
+            "--episodes",
+            "1",
+            "--out",
+            ds.to_str().expect("utf-8"),
+        ],
+        "waiting for the tare",
+        Duration::ZERO,
+        "INT",
+    );
+    assert_eq!(code, Some(130), "128 + SIGINT:\n{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("stopped: SIGINT received (the rig was left safe)"),
+        "{stderr}"
+    );
+    assert!(!ds.join("meta").exists(), "no dataset was started");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -439,7 +439,10 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
         let _ = t.join();
     }
     report_fake_follower(&streams)?;
-    let summary = summary?;
+    let summary = match summary {
+        Ok(s) => s,
+        Err(e) => return stopped_or(e),
+    };
     print_loop_summary(&summary)?;
     if let Some(s) = streams.sensing() {
         print_sensing_stats(&s.stats())?;
@@ -457,6 +460,18 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
         return Ok(stopped_exit_code());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A loop that ended in an error (a stop signal during the tare, say): the stop's exit code when a
+/// stop was asked for, else the error.
+fn stopped_or(err: anyhow::Error) -> Result<ExitCode> {
+    match fingereye_hw::safety::stop_cause() {
+        Some(cause) => {
+            eprintln!("error: stopped: {cause} (the rig was left safe)");
+            Ok(stopped_exit_code())
+        }
+        None => Err(err),
+    }
 }
 
 /// 128 + the signal's number after a stop signal (as a shell reports a signalled process), else 1.
@@ -503,7 +518,10 @@ pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
         max_ticks,
     );
     report_fake_follower(&streams)?;
-    let summary = summary?;
+    let summary = match summary {
+        Ok(s) => s,
+        Err(e) => return stopped_or(e),
+    };
     print_loop_summary(&summary)?;
     print_policy_timing(&actions, &summary, cfg.record.rate_hz)?;
     if let Some(why) = &summary.ended_by {
