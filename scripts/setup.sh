@@ -18,7 +18,8 @@ set -euo pipefail
 # machine; a GPU's own driver replaces it where there is one).
 # libzmq3-dev: teleoperation speaks the authors' ZeroMQ request/reply protocol through libzmq (the `zmq` crate).
 # libclang-dev: the `v4l` crate (UVC cameras) generates its V4L2 bindings with bindgen at build time.
-want=(pkg-config mesa-vulkan-drivers libvulkan1 libzmq3-dev libclang-dev)
+# ffmpeg: the LeRobot export encodes camera streams as MP4 through it (its test runs in CI).
+want=(pkg-config mesa-vulkan-drivers libvulkan1 libzmq3-dev libclang-dev ffmpeg)
 command -v cc >/dev/null 2>&1 || want+=(gcc libc6-dev)
 python_bindings=0
 for arg in "$@"; do

@@ -380,6 +380,11 @@ fn cameras_become_mp4_when_ffmpeg_is_installed() {
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
+        // scripts/setup.sh installs it: in CI a missing ffmpeg is a failure, not a skip.
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "ffmpeg is not on PATH (scripts/setup.sh installs it)"
+        );
         eprintln!("ffmpeg is not on PATH: the video export is not tested here");
         return;
     }
