@@ -212,11 +212,69 @@ fn sanitize(name: &str) -> String {
     }
 }
 
-fn read_names(store: &Store, path: &str) -> Option<Vec<String>> {
+/// The camera names (a vlen-utf8 object array), `None` when missing or unreadable.
+fn read_names(src: &Path, store: &Store, path: &str) -> Option<Vec<String>> {
     let a = Array::open(store.clone(), &format!("/{path}")).ok()?;
     let n = *a.shape().first()?;
+    // zarrs 0.23's vlen decoder slices past a chunk whose element lengths overrun it (a panic found by
+    // fuzz/reference_import): chunks stored uncompressed, as the authors write them, are checked first,
+    // and a decoder panic on a compressed one is caught.
+    if !uncompressed_vlen_chunks_are_framed(&src.join(path)) {
+        return None;
+    }
     let r = [0..n];
-    a.retrieve_array_subset::<Vec<String>>(&r).ok()
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        a.retrieve_array_subset::<Vec<String>>(&r).ok()
+    }))
+    .ok()
+    .flatten()
+}
+
+/// For a 1-D zarr v2 array without a compressor: whether every stored chunk is a well-formed
+/// vlen-utf8 chunk of the chunk's size (u32 count, then u32 length and the bytes per element, nothing
+/// after). True when the array is compressed or its `.zarray` unreadable (left to the decoder).
+fn uncompressed_vlen_chunks_are_framed(dir: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(dir.join(".zarray")) else {
+        return true;
+    };
+    let Ok(meta) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return true;
+    };
+    let (Some(n), Some(c)) = (
+        meta["shape"].get(0).and_then(serde_json::Value::as_u64),
+        meta["chunks"].get(0).and_then(serde_json::Value::as_u64),
+    ) else {
+        return true;
+    };
+    if !meta["compressor"].is_null() || c == 0 {
+        return true;
+    }
+    (0..n.div_ceil(c)).all(|i| match std::fs::read(dir.join(i.to_string())) {
+        Ok(bytes) => vlen_framed(&bytes, c),
+        Err(_) => true,
+    })
+}
+
+/// Whether `bytes` is exactly a vlen-utf8 chunk of `count` elements.
+fn vlen_framed(bytes: &[u8], count: u64) -> bool {
+    let word = |at: usize| -> Option<u64> {
+        let b = bytes.get(at..at.checked_add(4)?)?;
+        Some(u64::from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])))
+    };
+    if word(0) != Some(count) {
+        return false;
+    }
+    let mut at = 4usize;
+    for _ in 0..count {
+        let Some(len) = word(at).and_then(|l| usize::try_from(l).ok()) else {
+            return false;
+        };
+        at = match at.checked_add(4).and_then(|a| a.checked_add(len)) {
+            Some(end) if end <= bytes.len() => end,
+            _ => return false,
+        };
+    }
+    at == bytes.len()
 }
 
 /// A camera of the source: which image array, which slot in it, our name and spec.
@@ -415,7 +473,7 @@ pub fn import_reference_zarr(
             } else {
                 (shape[2], shape[3])
             };
-            let names = read_names(&store, names_path);
+            let names = read_names(src, &store, names_path);
             if names.is_none() {
                 report.notes.push(format!(
                     "{names_path} is missing or unreadable: cameras of {} are named {prefix}0, {prefix}1, ...",

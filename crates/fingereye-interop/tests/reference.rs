@@ -249,3 +249,36 @@ fn import_names_what_is_wrong() {
     let _ = std::fs::remove_dir_all(&src);
     let _ = std::fs::remove_dir_all(&missing);
 }
+
+#[test]
+fn camera_names_whose_lengths_overrun_their_chunk_fall_back_to_numbered_names() {
+    // fuzz/reference_import's first crash: the names chunk says 2 elements, the first 5 bytes long,
+    // with 6 bytes left; zarrs' vlen decoder sliced past the end and panicked.
+    let bad_chunks: [&[u8]; 3] = [
+        b"\x02\x00\x00\x00\x05\x00\x00\x00|O\"iot",
+        // Count right, second length huge.
+        b"\x02\x00\x00\x00\x01\x00\x00\x00a\xff\xff\xff\xff",
+        // Count wrong.
+        b"\x03\x00\x00\x00\x01\x00\x00\x00a\x01\x00\x00\x00b",
+    ];
+    for (k, chunk) in bad_chunks.iter().enumerate() {
+        let src = scratch(&format!("names-{k}"));
+        write_store(&src, false, false);
+        std::fs::write(src.join("meta/rgb_camera_name_list/0"), chunk).unwrap();
+        let out = scratch(&format!("names-{k}-out"));
+        let report = import_reference_zarr(&src, &out, &ImportOptions::default()).unwrap();
+        assert_eq!(report.cameras, vec!["cam0".to_string(), "cam1".to_string()]);
+        assert!(
+            report
+                .notes
+                .iter()
+                .any(|n| n.contains("missing or unreadable")),
+            "{:?}",
+            report.notes
+        );
+        assert!(validate(&out).is_ok());
+        for d in [&src, &out] {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+}

@@ -29,10 +29,13 @@ mod tests {
 
     #[test]
     fn busy_loop_uses_cpu_time() {
-        let (sum, cpu) = measure(|| (0..2_000_000u64).map(std::hint::black_box).sum::<u64>());
-        assert_eq!(sum, 1_999_999_000_000);
-        if let Some(cpu) = cpu {
-            assert!((0.0..10.0).contains(&cpu), "cpu {cpu} s");
+        let (sum, cpu) = measure(|| (0..50_000_000u64).map(std::hint::black_box).sum::<u64>());
+        assert_eq!(sum, 50_000_000 * 49_999_999 / 2);
+        // Linux always says (the module's source). Fifty million additions take tens of milliseconds,
+        // several scheduler ticks (the kernel accounts run time at ticks and switches), so never zero.
+        if cfg!(target_os = "linux") {
+            let cpu = cpu.expect("Linux reports thread CPU time");
+            assert!(cpu > 0.0 && cpu < 10.0, "cpu {cpu} s");
         }
     }
 }
