@@ -28,6 +28,15 @@ fn run(args: &[&str]) -> Output {
     o
 }
 
+/// A loopback ZeroMQ endpoint on a free port (bound, read, released).
+fn free_endpoint() -> String {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("free port");
+    format!("tcp://127.0.0.1:{port}")
+}
+
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fingereye-hwcli-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -110,12 +119,7 @@ fn record_train_and_deploy_on_the_fake_rig() {
 
 #[test]
 fn teleop_leader_answers_the_authors_request_and_live_sensing_reports() {
-    // A free port: bind, read it, release.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("free port");
-    let endpoint = format!("tcp://127.0.0.1:{port}");
+    let endpoint = free_endpoint();
     let rig = fake_rig();
     let mut leader = Command::new(env!("CARGO_BIN_EXE_fingereye"))
         .args([
@@ -347,11 +351,7 @@ fn a_grasp_on_the_fake_rig_that_ends_normally_leaves_the_arm_stopped_too() {
 
 #[test]
 fn sigterm_ends_a_serving_teleop_leader_with_its_counters() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("free port");
-    let endpoint = format!("tcp://127.0.0.1:{port}");
+    let endpoint = free_endpoint();
     let rig = fake_rig();
     let Signalled {
         code,

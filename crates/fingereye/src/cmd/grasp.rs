@@ -109,15 +109,7 @@ pub fn run(args: &GraspArgs) -> Result<ExitCode> {
     if let Some(config) = &args.config {
         let report = match crate::cmd::hw::grasp_on_rig(config, preset, args.policy.into()) {
             Ok(r) => r,
-            Err(e) => {
-                let Some(cause) = fingereye_hw::safety::stop_cause() else {
-                    return Err(e);
-                };
-                eprintln!(
-                    "error: grasp stopped: {cause} (the arm was stopped and the hand left in its safe state)"
-                );
-                return Ok(ExitCode::from(cause.exit_code()));
-            }
+            Err(e) => return crate::cmd::hw::stopped_or("grasp", e),
         };
         outln!(
             "{}: {:?} ({} closing ticks, lifted {:.1} mm)",

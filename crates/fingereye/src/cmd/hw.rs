@@ -441,7 +441,7 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
     report_fake_follower(&streams)?;
     let summary = match summary {
         Ok(s) => s,
-        Err(e) => return stopped_or(e),
+        Err(e) => return stopped_or("recording", e),
     };
     print_loop_summary(&summary)?;
     if let Some(s) = streams.sensing() {
@@ -462,12 +462,12 @@ pub fn record(args: &RecordArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A loop that ended in an error (a stop signal during the tare, say): the stop's exit code when a
-/// stop was asked for, else the error.
-fn stopped_or(err: anyhow::Error) -> Result<ExitCode> {
+/// A hardware command (`what`) that ended in an error: when a stop signal or a panic asked for the
+/// stop, its line and exit code (the guards have left the rig safe by now), else the error.
+pub(crate) fn stopped_or(what: &str, err: anyhow::Error) -> Result<ExitCode> {
     match fingereye_hw::safety::stop_cause() {
         Some(cause) => {
-            eprintln!("error: stopped: {cause} (the rig was left safe)");
+            eprintln!("error: {what} stopped: {cause} (the rig was left safe)");
             Ok(stopped_exit_code())
         }
         None => Err(err),
@@ -520,7 +520,7 @@ pub fn deploy(args: &DeployArgs) -> Result<ExitCode> {
     report_fake_follower(&streams)?;
     let summary = match summary {
         Ok(s) => s,
-        Err(e) => return stopped_or(e),
+        Err(e) => return stopped_or("deployment", e),
     };
     print_loop_summary(&summary)?;
     print_policy_timing(&actions, &summary, cfg.record.rate_hz)?;
