@@ -6,7 +6,7 @@
 #   scripts/setup.sh --python     also MuJoCo's Python bindings (same version), for `fingereye bench sim`
 #
 # Uses apt-get and pip (cargo fetches crates from crates.io during the build). A Rust toolchain
-# (cargo, rustc >= 1.85) and python3 with pip must already be installed.
+# (cargo, rustc >= 1.95) and python3 with pip must already be installed.
 #
 # MuJoCo: the digital twin links libmujoco dynamically through the `mujoco-rs` crate, whose version is
 # pinned to one MuJoCo release. The library is taken from the PyPI wheel of exactly that release (the
@@ -16,11 +16,12 @@ set -euo pipefail
 
 # mesa-vulkan-drivers + libvulkan1: the simulated cameras render through wgpu on Vulkan (lavapipe on a CPU
 # machine; a GPU's own driver replaces it where there is one).
-# libzmq3-dev: teleoperation speaks the authors' ZeroMQ request/reply protocol through libzmq (the `zmq` crate).
+# (libzmq needs no package: the `zmq` crate's zmq-sys 0.12 builds it from source with the C++ compiler.)
 # libclang-dev: the `v4l` crate (UVC cameras) generates its V4L2 bindings with bindgen at build time.
 # ffmpeg: the LeRobot export encodes camera streams as MP4 through it (its test runs in CI).
-want=(pkg-config mesa-vulkan-drivers libvulkan1 libzmq3-dev libclang-dev ffmpeg)
+want=(pkg-config mesa-vulkan-drivers libvulkan1 libclang-dev ffmpeg)
 command -v cc >/dev/null 2>&1 || want+=(gcc libc6-dev)
+command -v c++ >/dev/null 2>&1 || want+=(g++)
 python_bindings=0
 for arg in "$@"; do
     case "$arg" in
@@ -75,7 +76,7 @@ if ((python_bindings)); then
 fi
 
 if ! command -v cargo >/dev/null 2>&1; then
-    echo "setup: cargo not found: install a Rust toolchain (rustc >= 1.85) first" >&2
+    echo "setup: cargo not found: install a Rust toolchain (rustc >= 1.95) first" >&2
     exit 1
 fi
 echo "setup: ok ($(cargo --version); MuJoCo $MUJOCO_VERSION in third_party/mujoco/lib)"

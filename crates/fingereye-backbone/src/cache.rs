@@ -199,7 +199,7 @@ fn sources(ds: &Dataset, names: &[String]) -> Result<Vec<Source>, CacheError> {
     Ok(out)
 }
 
-/// Computes the missing summaries of every camera (and of every tactile map, see [`sources`]); returns
+/// Computes the missing summaries of every camera (and of every tactile map, see `sources`); returns
 /// per-source reports.
 pub fn cache_summaries(
     ds: &Dataset,

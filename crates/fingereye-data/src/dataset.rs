@@ -968,13 +968,11 @@ fn lock_writer(root: &Path) -> Result<std::fs::File> {
         .write(true)
         .open(&path)
         .map_err(ioerr(&path))?;
-    match rustix::fs::flock(&file, rustix::fs::FlockOperation::NonBlockingLockExclusive) {
+    // An advisory lock (flock on Linux): it dies with the process that holds it.
+    match file.try_lock() {
         Ok(()) => Ok(file),
-        Err(e) if e == rustix::io::Errno::WOULDBLOCK => Err(DataError::Locked(root.to_path_buf())),
-        Err(e) => Err(DataError::Io {
-            path,
-            source: e.into(),
-        }),
+        Err(std::fs::TryLockError::WouldBlock) => Err(DataError::Locked(root.to_path_buf())),
+        Err(std::fs::TryLockError::Error(source)) => Err(DataError::Io { path, source }),
     }
 }
 
@@ -1141,7 +1139,7 @@ impl EpisodeWriter<'_> {
         self.frames += 1;
         let end = self.start + self.frames;
         for i in 0..self.ds.slots.len() {
-            if end % self.ds.slots[i].spec.chunk_frames == 0 {
+            if end.is_multiple_of(self.ds.slots[i].spec.chunk_frames) {
                 self.flush(i)?;
             }
         }

@@ -405,7 +405,7 @@ impl DerivedWriter {
             });
         }
         let row_len = self.row_len();
-        if values.len() as u64 % row_len != 0 {
+        if !(values.len() as u64).is_multiple_of(row_len) {
             return Err(DataError::LengthMismatch {
                 key: key.clone(),
                 expected: row_len,

@@ -129,7 +129,7 @@ impl Normalizer {
             Normalizer::MinMax { min, max } => min.len() == max.len(),
             Normalizer::ZScore { mean, std } => mean.len() == std.len(),
         };
-        if !ok || d == 0 || len % d != 0 {
+        if !ok || d == 0 || !len.is_multiple_of(d) {
             return Err(DataError::Sampling(format!(
                 "normaliser of {d} components cannot apply to {len} elements"
             )));
@@ -237,7 +237,7 @@ impl Normalizer {
 }
 
 fn check_rows(len: usize, dim: usize) -> Result<()> {
-    if dim == 0 || len % dim != 0 {
+    if dim == 0 || !len.is_multiple_of(dim) {
         return Err(DataError::Sampling(format!(
             "{len} elements are not rows of {dim} components"
         )));

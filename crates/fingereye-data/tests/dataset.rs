@@ -51,6 +51,25 @@ fn round_trip_is_bit_identical() {
         // A range across episodes equals the concatenation.
         let all = ds.read_array("obs/proprio", 5..30).unwrap();
         assert_eq!(all.shape, vec![25, 4]);
+        let proprio = ds
+            .spec()
+            .arrays
+            .iter()
+            .find(|a| a.key == "obs/proprio")
+            .unwrap()
+            .clone();
+        // Frames 5..30 are episode 0's frames 5–6 (written as ep 0), episode 1's 0–19 (ep 2) and
+        // episode 2's 0–2 (ep 3): the values the writer was given, in that order.
+        let mut want = Vec::new();
+        for (ep, local) in [(0, 5..7), (2, 0..20), (3, 0..3)] {
+            for i in local {
+                want.extend(values(&proprio, ep, i).to_le_bytes());
+            }
+        }
+        assert!(
+            all.values.to_le_bytes() == want,
+            "frames 5..30 are not the concatenation of the episodes' frames"
+        );
         assert!(matches!(
             ds.read_array("obs/proprio", 30..41),
             Err(DataError::OutOfRange { .. })

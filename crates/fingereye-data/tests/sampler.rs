@@ -312,6 +312,17 @@ fn as_f32_bits(v: &Values) -> Vec<u32> {
     }
 }
 
+/// Values as f64 (the sampler's inputs before its f32 conversion).
+fn as_f64(v: &Values) -> Vec<f64> {
+    match v {
+        Values::U8(x) => x.iter().map(|&e| f64::from(e)).collect(),
+        Values::U16(x) => x.iter().map(|&e| f64::from(e)).collect(),
+        Values::I64(x) => x.iter().map(|&e| e as f64).collect(),
+        Values::F32(x) => x.iter().map(|&e| f64::from(e)).collect(),
+        Values::F64(x) => x.clone(),
+    }
+}
+
 fn bits(x: &[f32]) -> Vec<u32> {
     x.iter().map(|e| e.to_bits()).collect()
 }
@@ -393,6 +404,55 @@ fn windows_match_recorded_frames_and_pad_the_end() {
     let before = w.clone();
     n.apply_window(&mut w, ACTION).unwrap();
     assert_eq!(w.obs[PROPRIO], before.obs[PROPRIO]);
+    // ΔL is normalised with statistics of the training episodes (0 and 2) computed here from the
+    // recorded frames, not taken from the normaliser.
+    const DL: &str = "obs/plate/index/delta_l";
+    let mut train_rows = Vec::new();
+    for ep in [0, 2] {
+        train_rows.extend(as_f64(&ds.read_episode(DL, ep).unwrap().values));
+    }
+    let expect = |x: f32, k: usize| -> f64 {
+        let col: Vec<f64> = train_rows
+            .iter()
+            .skip(k)
+            .step_by(6)
+            .copied()
+            .filter(|v| v.is_finite())
+            .collect();
+        match n.get(DL).unwrap() {
+            Normalizer::MinMax { .. } => {
+                let (lo, hi) = col
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                        (a.min(v), b.max(v))
+                    });
+                2.0 * (f64::from(x) - lo) / (hi - lo) - 1.0
+            }
+            Normalizer::ZScore { .. } => {
+                let m = col.iter().sum::<f64>() / col.len() as f64;
+                let sd =
+                    (col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / col.len() as f64).sqrt();
+                (f64::from(x) - m) / sd
+            }
+        }
+    };
+    assert_eq!(w.obs[DL].len(), before.obs[DL].len());
+    assert_ne!(
+        bits(&w.obs[DL]),
+        bits(&before.obs[DL]),
+        "ΔL left as recorded"
+    );
+    for (i, (&got, &raw)) in w.obs[DL].iter().zip(&before.obs[DL]).enumerate() {
+        if raw.is_nan() {
+            assert!(got.is_nan(), "ΔL element {i}: NaN normalised to {got}");
+            continue;
+        }
+        let want = expect(raw, i % 6);
+        assert!(
+            (f64::from(got) - want).abs() < 1e-5 * want.abs().max(1.0),
+            "ΔL element {i}: {got} normalised, {want} expected from {raw}"
+        );
+    }
     let mut want = before.actions.clone();
     n.get(ACTION).unwrap().apply(&mut want).unwrap();
     assert_eq!(bits(&w.actions), bits(&want));

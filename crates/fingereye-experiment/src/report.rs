@@ -340,7 +340,7 @@ pub struct Report {
     pub markdown: String,
     /// CSV rows (every table cell).
     pub csv: Vec<CsvRow>,
-    /// Bar-chart data per success table: (id, title, row labels, tasks, ours[row][task], paper[row][task]).
+    /// Bar-chart data per success table: (id, title, row labels, tasks, `ours[row][task]`, `paper[row][task]`).
     pub charts: Vec<Chart>,
     /// Evaluations the plan has, and how many were found done.
     pub evals_done: (usize, usize),

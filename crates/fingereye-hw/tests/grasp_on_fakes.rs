@@ -103,8 +103,18 @@ fn delicate_grasp_runs_on_the_fake_hand_and_arm() {
         thumb.stop_frame.expect("thumb stopped"),
         index.stop_frame.expect("index stopped"),
     );
-    // 0.025 rad per frame: the thumb passes 0.2 rad at frame 8, the index 0.3 rad at frame 12.
-    assert!(ts < is && ts < 20 && is < 20, "stops {ts}, {is}");
+    // 0.5 rad over the eggshell's 20 frames is 0.025 rad (0.25 mm of press) per frame: the thumb
+    // touches at 0.2 rad (frame 8) and its press first exceeds the 0.05 mm threshold at frame 9; the
+    // index touches at 0.3 rad (frame 12) and exceeds it at frame 13. A finger stops on the frame its
+    // servo reading crosses or, the reading lagging the command by one tick, the frame after.
+    assert!(
+        (9..=10).contains(&ts),
+        "thumb stopped at frame {ts}, crossing at 9"
+    );
+    assert!(
+        (13..=14).contains(&is),
+        "index stopped at frame {is}, crossing at 13"
+    );
     // The hand holds the stopped thumb short of its target; the arm lifted at +z 30 mm/s, then
     // got a zero velocity.
     let q12 = stream.joint(12);

@@ -249,7 +249,7 @@ fn fake_bus_survives_garbage() {
         s ^= s >> 7;
         s ^= s << 17;
         let mut bytes: Vec<u8> = s.to_le_bytes().to_vec();
-        if s % 3 == 0 {
+        if s.is_multiple_of(3) {
             bytes.splice(0..0, packet::HEADER);
         }
         bus.write_all(&bytes).expect("write");

@@ -224,11 +224,19 @@ fn dropped_connection_and_short_frame_are_errors() {
     );
     // The next request reconnects by itself.
     assert_eq!(arm.get_state().expect("reconnected"), 4);
-    // A controller that closes without answering is an error, not a hang.
+    // A controller that closes without answering is seen as the close itself, not waited out to the
+    // socket's read timeout (which would come back as an I/O error of kind TimedOut / WouldBlock).
     f.state().drop_after = Some(0);
-    let t = std::time::Instant::now();
-    assert!(arm.get_state().is_err());
-    assert!(t.elapsed() < Duration::from_secs(2));
+    let e = arm.get_state().expect_err("closed without an answer");
+    let timed_out = matches!(
+        &e,
+        XArmError::Io { source, .. }
+            if matches!(source.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock)
+    );
+    assert!(
+        !timed_out && matches!(e, XArmError::Disconnected(_) | XArmError::Io { .. }),
+        "{e}"
+    );
 }
 
 #[test]

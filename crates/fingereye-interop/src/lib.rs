@@ -1,5 +1,5 @@
 //! Dataset interop for FingerEye: export to LeRobot v3.0 ([`lerobot`]) and import of the reference
-//! implementation's zarr layout ([`reference`]). In a crate of its own so that the parquet build only
+//! implementation's zarr layout ([`reference`](mod@reference)). In a crate of its own so that the parquet build only
 //! lands where it is used.
 
 pub mod lerobot;

@@ -220,6 +220,23 @@ fn imports_the_reference_layout() {
     write_store(&src2, false, false);
     let out2 = scratch("out2");
     import_reference_zarr(&src2, &out2, &ImportOptions::default()).unwrap();
+    // The same source data with only episode_ends stored differently: the same dataset.
+    let (a, b) = (
+        Dataset::open_read_only(&out).unwrap(),
+        Dataset::open_read_only(&out2).unwrap(),
+    );
+    assert_eq!(a.episodes(), b.episodes());
+    assert_eq!(a.spec().arrays, b.spec().arrays);
+    for arr in &a.spec().arrays {
+        let n = a.num_frames();
+        assert_eq!(
+            a.read_array(&arr.key, 0..n).unwrap(),
+            b.read_array(&arr.key, 0..n).unwrap(),
+            "{}",
+            arr.key
+        );
+    }
+    drop((a, b));
     for d in [&src, &out, &src2, &out2] {
         let _ = std::fs::remove_dir_all(d);
     }

@@ -22,11 +22,14 @@ fn vector(key: &str, n: u64) -> ArraySpec {
 #[test]
 fn dataset_windows_become_normalised_samples() {
     // Summaries recorded as plain arrays here (the summary cache stores them as derived arrays).
-    let c = common::tiny(
+    let mut c = common::tiny(
         common::groups(3, 2),
         EncoderKind::GroupEnc,
         DecoderKind::GroupDec,
     );
+    // Long enough to learn the linear map below (0.6 s here).
+    c.train.steps = 300;
+    c.train.eval_every = 100;
     let dir = std::env::temp_dir().join(format!("fingereye-policy-ds-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let spec = DatasetSpec {
@@ -55,7 +58,7 @@ fn dataset_windows_become_normalised_samples() {
                 .with("obs/fe1/summary", vec![-x; 8])
                 .with("obs/wrist/summary", vec![0.5f32; 8])
                 .with("obs/qpos", vec![x, 2.0 * x, 0.0, 1.0])
-                .with("action", vec![x.sin(), x.cos()]);
+                .with("action", vec![x / 40.0, -x / 20.0]);
             w.append(&f).expect("append");
         }
         w.commit().expect("commit");
@@ -86,7 +89,21 @@ fn dataset_windows_become_normalised_samples() {
     let val = WindowSource::new(&ds, &split.val, &c, &norms).expect("val");
     tr.run(&src, Some(&val), None, &mut |_| {}).expect("train");
     assert_eq!(tr.step(), c.train.steps);
-    assert!(tr.history().iter().any(|p| p.val.is_some()));
+    // The known answer: the actions are linear in the observed frame index, uniformly spaced, so after
+    // z-scoring a policy that ignores its observations (predicting the mean, 0) scores
+    // E|z| = √12/4 ≈ 0.87 in L1. One that reads them must end far below; 0.4 is under half of that.
+    let h = tr.history();
+    let tail = &h[h.len() - 20..];
+    let train_tail = tail.iter().map(|p| f64::from(p.train)).sum::<f64>() / tail.len() as f64;
+    let val_last = h
+        .iter()
+        .rev()
+        .find_map(|p| p.val)
+        .expect("a validation loss");
+    assert!(
+        train_tail < 0.4 && f64::from(val_last) < 0.4,
+        "training loss {train_tail:.3} (last 20 steps), validation {val_last:.3}: not learning"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

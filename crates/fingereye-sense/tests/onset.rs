@@ -25,8 +25,9 @@ const DT_NS: u64 = 20_000_000;
 /// few frames of a 3–150-frame approach).
 const PRESS_RATE_MPS: f64 = 0.5e-3;
 
-/// σ of the press depth over static rendered frames, metres.
-fn measured_jitter_m() -> f64 {
+/// σ of the press depth over static rendered frames with the given camera noise, and the mean 1σ of the
+/// pose's z translation that the PnP's covariance gives for those frames, metres.
+fn measured_jitter_m(read_noise_dn: f64, shot_noise: f64) -> (f64, f64) {
     let cam = CameraModel::simulated_tip();
     let layout = BoardLayout::fingereye_default();
     let family = TagFamily::tag25h9();
@@ -43,7 +44,8 @@ fn measured_jitter_m() -> f64 {
     );
     let opts = |seed| RenderOptions {
         blur_sigma_px: 0.8,
-        read_noise_dn: 1.5,
+        read_noise_dn,
+        shot_noise,
         seed,
         ..RenderOptions::default()
     };
@@ -51,19 +53,27 @@ fn measured_jitter_m() -> f64 {
         let img = render_plate(&cam, &pose, &layout, &family, &opts(seed)).unwrap();
         let rep = sensor.process(&img).unwrap();
         assert!(rep.valid, "static frame {seed}: {:?}", rep.invalid_reason);
+        let pose = rep.pose.as_ref().unwrap();
         (
-            rep.pose.as_ref().unwrap().camera_from_plate,
+            pose.camera_from_plate,
             rep.deformation,
+            pose.covariance[(5, 5)].sqrt(),
         )
     };
     let tare: Vec<_> = (0..8).map(|s| frame(&mut sensor, 1000 + s).0).collect();
     sensor.set_reference(TareReference::from_poses(&tare).unwrap());
+    let mut predicted = 0.0;
     let depths: Vec<f64> = (0..40)
-        .map(|s| frame(&mut sensor, 2000 + s).1.unwrap().press_depth())
+        .map(|s| {
+            let (_, deformation, sigma_z) = frame(&mut sensor, 2000 + s);
+            predicted += sigma_z;
+            deformation.unwrap().press_depth()
+        })
         .collect();
     let n = depths.len() as f64;
     let mean = depths.iter().sum::<f64>() / n;
-    (depths.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    let sigma = (depths.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (sigma, predicted / n)
 }
 
 /// Depth of a press starting at `t0_s` with rate `PRESS_RATE_MPS` at the crossing of `thr`.
@@ -81,11 +91,46 @@ fn press(shape: u8, t_s: f64, t0_s: f64, thr: f64) -> f64 {
 }
 
 #[test]
+fn press_depth_jitter_is_the_image_noise_propagated_and_bounded_by_the_pose_covariance() {
+    // Known answers of first-order error propagation: no image noise, no jitter at all (the
+    // pipeline is deterministic); the jitter is linear in the corner noise, so doubling the read
+    // noise (shot noise off) doubles it. With 40 frames each sample σ is within about ±22 % of its
+    // true value at 95 %, so the ratio lies in [1.5, 2.7] unless the pipeline filters the noise or adds
+    // a floor of its own.
+    let (quiet, quiet_cov) = measured_jitter_m(0.0, 0.0);
+    assert!(quiet < 1e-12, "identical frames jitter by {quiet:e} m");
+    eprintln!(
+        "without noise the pose covariance still gives {:.3} µm (the static model error)",
+        quiet_cov * 1e6
+    );
+    let (one, _) = measured_jitter_m(1.5, 0.0);
+    let (two, _) = measured_jitter_m(3.0, 0.0);
+    let ratio = two / one;
+    eprintln!(
+        "σ at read noise 1.5 DN: {:.3} µm, at 3.0 DN: {:.3} µm (ratio {ratio:.2})",
+        one * 1e6,
+        two * 1e6
+    );
+    assert!(
+        (1.5..2.7).contains(&ratio),
+        "σ(3 DN)/σ(1.5 DN) = {ratio:.3}"
+    );
+    // The covariance σ²(JᵀJ)⁻¹ takes σ² from each frame's residuals, which hold the static model
+    // error (blur bias, print) besides the noise: it bounds the frame-to-frame spread from above
+    // (here it is about 2.5× the spread), up to the sample σ's +22 %.
+    let (sigma, predicted) = measured_jitter_m(1.5, 0.5);
+    assert!(
+        sigma < 1.3 * predicted,
+        "σ = {sigma:e} m exceeds the pose covariance's {predicted:e} m"
+    );
+}
+
+#[test]
 fn onset_is_within_one_frame_at_the_measured_jitter_and_never_false() {
-    let sigma = measured_jitter_m();
+    let (sigma, _) = measured_jitter_m(1.5, 0.5);
     eprintln!("measured press-depth jitter σ = {:.3} µm", sigma * 1e6);
     assert!(
-        sigma > 1e-9,
+        sigma > 0.0,
         "a static plate with image noise must jitter: σ = {sigma:e} m"
     );
     // Below about 5σ per frame, one-frame accuracy is a property of the noise, not of the detector.

@@ -246,7 +246,7 @@ impl State {
 pub enum GeomKind {
     /// Infinite plane (size: half extents for rendering).
     Plane,
-    /// Sphere (size[0]: radius).
+    /// Sphere (`size[0]`: radius).
     Sphere,
     /// Capsule along local z (radius, half length).
     Capsule,

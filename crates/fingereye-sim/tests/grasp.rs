@@ -46,6 +46,35 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
                 "{:?}",
                 onset
             );
+            // The known answers of the trace the controller saw: the onset is the first tick whose
+            // press depth reaches the threshold (debounced over the preset's frames), and the
+            // finger's last command is the frame before the tick that completed the detection.
+            let thr = preset.threshold_mm * 1e-3;
+            let first_above = f
+                .press_depth_m
+                .iter()
+                .position(|&d| d >= thr)
+                .expect("the trace crosses the threshold");
+            assert_eq!(
+                onset.frame as usize, first_above,
+                "{} {}: onset frame against the trace's crossing",
+                object.preset, f.name
+            );
+            let debounce = u64::from(preset.debounce_frames.max(1));
+            assert_eq!(
+                onset.detected_frame - onset.frame,
+                debounce - 1,
+                "{} {}",
+                object.preset,
+                f.name
+            );
+            assert_eq!(
+                f.stop_frame.map(u64::from),
+                Some(onset.detected_frame - 1),
+                "{} {}: the stop frame against the detection",
+                object.preset,
+                f.name
+            );
         }
         assert!(
             g.report.lift_distance_m > 0.05,

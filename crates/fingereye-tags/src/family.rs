@@ -237,7 +237,7 @@ impl TagFamily {
             );
         }
         if self.total_width < self.width_at_border
-            || (self.total_width - self.width_at_border) % 2 != 0
+            || !(self.total_width - self.width_at_border).is_multiple_of(2)
         {
             return invalid(
                 "total_width",
@@ -380,7 +380,7 @@ impl TagFamily {
     }
 
     /// The code read from the tag of `code` turned a quarter turn clockwise as displayed (x right,
-    /// y down): new[r][c] = old[N − 1 − c][r].
+    /// y down): `new[r][c] = old[N − 1 − c][r]`.
     pub fn rotate90(&self, code: u64) -> u64 {
         self.apply_rotation(&self.rotation_source(), code)
     }

@@ -904,7 +904,6 @@ mod tests {
     use super::*;
     use crate::test_data::shared_file as data;
     use nalgebra::{Translation3, UnitQuaternion};
-    use std::time::Instant;
 
     /// Pinhole + radial (k1, k2) distortion with a Newton inverse: enough to test the renderer without
     /// fingereye-sense's camera model.
@@ -1414,25 +1413,45 @@ mod tests {
     }
 
     #[test]
-    fn render_time_640x480_s4() {
+    fn noise_has_the_configured_variance_and_follows_its_seed() {
+        // (Its speed is measured by `fingereye bench render`, not here.)
         let family = TagFamily::tag25h9();
         let layout = BoardLayout::fingereye_default();
         let lens = gt_lens();
-        let opts = RenderOptions::default();
         let pose = default_pose();
-        let _ = render_plate(&lens, &pose, &layout, &family, &opts).unwrap();
-        let n = 5;
-        let t0 = Instant::now();
-        for i in 0..n {
-            let o = RenderOptions {
-                seed: i,
-                ..opts.clone()
-            };
-            let _ = render_plate(&lens, &pose, &layout, &family, &o).unwrap();
+        let noisy = RenderOptions::default();
+        let clean = RenderOptions {
+            read_noise_dn: 0.0,
+            shot_noise: 0.0,
+            ..noisy.clone()
+        };
+        let render = |o: &RenderOptions| render_plate(&lens, &pose, &layout, &family, o).unwrap();
+        let (a, b) = (render(&noisy), render(&noisy));
+        assert_eq!(a, b, "the same seed must give the same image");
+        let other = render(&RenderOptions {
+            seed: noisy.seed + 1,
+            ..noisy.clone()
+        });
+        assert_ne!(a, other, "another seed must give other noise");
+        // The known answer: per pixel, noisy − clean has variance read² + shot·DN plus two
+        // roundings to integers (1/12 each). Pixels near 0 or 255 are left out (clipping).
+        let c = render(&clean);
+        let (mut seen, mut expected, mut n) = (0.0, 0.0, 0usize);
+        for (&x, &y) in a.as_raw().iter().zip(c.as_raw()) {
+            if !(20..=235).contains(&y) {
+                continue;
+            }
+            let d = f64::from(x) - f64::from(y);
+            seen += d * d;
+            expected += noisy.read_noise_dn.powi(2) + noisy.shot_noise * f64::from(y) + 1.0 / 6.0;
+            n += 1;
         }
-        let per = t0.elapsed().as_secs_f64() / n as f64;
-        println!("render_plate 640×480 s=4: {:.1} ms per frame", per * 1e3);
-        // Generous: the target is 0.5 s; shared CI machines are slow and busy.
-        assert!(per < 2.0, "{per}");
+        assert!(n > 100_000, "{n} unclipped pixels");
+        // Over > 1e5 pixels the sample variance is within about 1 % of the true one.
+        let ratio = seen / expected;
+        assert!(
+            (0.95..1.05).contains(&ratio),
+            "noise variance {ratio:.4}× the model's"
+        );
     }
 }

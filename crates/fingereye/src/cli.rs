@@ -78,7 +78,7 @@ pub struct SenseArgs {
     /// Camera model TOML (width, height, fx, fy, cx, cy, distortion = [k1, k2, p1, p2, k3]).
     #[arg(long, value_name = "CAMERA.toml", required_unless_present = "live")]
     pub camera: Option<PathBuf>,
-    /// Board layout TOML (family, tag_size_mm, [[tags]] id, x_mm, y_mm, theta_rad).
+    /// Board layout TOML (family, tag_size_mm, `[[tags]]` id, x_mm, y_mm, theta_rad).
     #[arg(long, value_name = "LAYOUT.toml", required_unless_present = "live")]
     pub layout: Option<PathBuf>,
     /// Sensor configuration TOML (detector, tracker, pnp, quality); defaults when absent. With
@@ -139,7 +139,7 @@ pub struct BenchSenseArgs {
 /// Arguments of `fingereye demo`.
 #[derive(Debug, Args)]
 pub struct DemoArgs {
-    /// Run folder for the PNGs and summary.json (default: runs/demo-<YYYYmmdd-HHMMSS>).
+    /// Run folder for the PNGs and summary.json (default: `runs/demo-<YYYYmmdd-HHMMSS>`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Seed of the rendering noise.
@@ -430,7 +430,7 @@ pub struct SimRunArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Per-episode results as JSON Lines (default: runs/sim-<task>-<seed>.jsonl).
+    /// Per-episode results as JSON Lines (default: `runs/sim-<task>-<seed>.jsonl`).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Print one JSON object as the last line: task, episodes, successes, success_rate, ci95.

@@ -219,7 +219,7 @@ impl CameraConfig {
             return Err(self.invalid("buffers", self.buffers, "must be in 2..=32"));
         }
         if let Some(stereo) = &self.stereo {
-            if self.width % 2 != 0 {
+            if !self.width.is_multiple_of(2) {
                 return Err(self.invalid(
                     "width",
                     self.width,

@@ -281,7 +281,7 @@ where
 }
 
 impl FakeXArm {
-    /// Starts a fake on loopback ephemeral ports; reports of `report_len` bytes (87, 133 or 233)
+    /// Starts a fake on loopback ephemeral ports; reports of `report_len` bytes (87 or 135 real, 145 normal, 587 rich)
     /// every `report_period`.
     pub fn start(report_len: usize, report_period: Duration) -> std::io::Result<Self> {
         let cmd = TcpListener::bind("127.0.0.1:0")?;

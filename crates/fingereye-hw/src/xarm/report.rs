@@ -1,29 +1,43 @@
 //! The controller's report streams. Each frame is `data_size u32 BE` (the whole frame's length,
 //! these 4 bytes included), `state_mode u8` (low nibble state, high nibble mode), `cmd_num u16 BE`,
 //! then fp32 LE: 7 joint angles (rad), the TCP pose (x, y, z mm; roll, pitch, yaw rad), 7 joint
-//! torques: 87 bytes, the whole "real" frame (port 30003). The normal (30001, 133 bytes) and rich
-//! (30002, 233 bytes) frames go on with `mtbrake u8, mtable u8, error_code u8, warn_code u8` at
-//! 87..91, the TCP offset (6 × fp32) at 91..115, the TCP load (4 × fp32) at 115..131 and the
-//! collision/teach sensitivities at 131..133; the rich frame's further fields are not parsed.
+//! torques: 87 bytes, the whole "real" frame (port 30003) of a controller without a force-torque
+//! sensor; with one, the real frame goes on with the sensor's external and raw force (6 × fp32 each)
+//! at 87..135 and still has no codes. The normal (30001, 145 bytes; 133 on older firmware) and rich
+//! (30002, 587 bytes; 233 on older firmware) frames go on with `mtbrake u8, mtable u8, error_code u8,
+//! warn_code u8` at 87..91, the TCP offset (6 × fp32) at 91..115, the TCP load (4 × fp32) at 115..131,
+//! the collision/teach sensitivities at 131..133 and the gravity direction at 133..145; only the
+//! codes of that tail are parsed. Layouts as the vendor's Python SDK reads them (`xarm/x3/report.py`),
+//! pinned byte for byte in `tests/xarm_vendor_frames.rs`.
 
 use std::io::Read;
 
 /// Report ports.
 pub mod port {
-    /// Normal report (133-byte frames).
+    /// Normal report (145-byte frames; 133 on older firmware).
     pub const NORMAL: u16 = 30001;
-    /// Rich report (233-byte frames).
+    /// Rich report (587-byte frames; 233 on older firmware).
     pub const RICH: u16 = 30002;
-    /// "Real" report (87-byte frames).
+    /// "Real" report (87-byte frames, 135 with a force-torque sensor).
     pub const REAL: u16 = 30003;
 }
 
 /// Length of the common prefix (= the "real" frame).
 pub const COMMON_LEN: usize = 87;
-/// Length of a normal frame.
-pub const NORMAL_LEN: usize = 133;
-/// Length of a rich frame.
-pub const RICH_LEN: usize = 233;
+/// Length of a "real" frame from a controller with a force-torque sensor (no codes either).
+pub const REAL_FT_LEN: usize = 135;
+/// Length of a normal frame (current firmware).
+pub const NORMAL_LEN: usize = 145;
+/// Length of a rich frame (current firmware).
+pub const RICH_LEN: usize = 587;
+/// End of the error and warning codes in normal and rich frames.
+const CODES_END: usize = 91;
+
+/// Whether a frame of `len` bytes carries the error and warning codes at 89..91: normal and rich
+/// frames do; real-port frames (87 bytes, or 135 with the force-torque data at 87..135) do not.
+fn has_codes(len: usize) -> bool {
+    len >= CODES_END && len != REAL_FT_LEN
+}
 /// Largest frame accepted.
 pub const MAX_FRAME: usize = 4096;
 
@@ -60,9 +74,9 @@ pub struct Report {
     pub tcp_rpy_rad: [f64; 3],
     /// Joint torques, N·m.
     pub torques_nm: [f64; 7],
-    /// Error code (normal/rich frames only).
+    /// Error code (normal/rich frames only; `None` on the real port).
     pub error_code: Option<u8>,
-    /// Warning code (normal/rich frames only).
+    /// Warning code (normal/rich frames only; `None` on the real port).
     pub warn_code: Option<u8>,
 }
 
@@ -101,7 +115,7 @@ pub fn parse_report(frame: &[u8]) -> Result<Report, ReportError> {
     {
         return Err(ReportError::NonFinite("tcp pose"));
     }
-    let (error_code, warn_code) = if frame.len() >= 91 {
+    let (error_code, warn_code) = if has_codes(frame.len()) {
         (Some(frame[89]), Some(frame[90]))
     } else {
         (None, None)
@@ -120,8 +134,8 @@ pub fn parse_report(frame: &[u8]) -> Result<Report, ReportError> {
     })
 }
 
-/// Encodes a frame of `len` bytes (87, 133, 233; zero-padded beyond the fields set here), as the
-/// controller does; used by the fake.
+/// Encodes a frame of `len` bytes (87 or 135 real, 145 normal, 587 rich; zero beyond the fields set
+/// here), as the controller does; used by the fake.
 pub fn encode_report(len: usize, r: &Report) -> Vec<u8> {
     let len = len.max(COMMON_LEN);
     let mut b = vec![0u8; len];
@@ -137,7 +151,7 @@ pub fn encode_report(len: usize, r: &Report) -> Vec<u8> {
         put(35 + 4 * k, r.tcp_position_m[k] * 1e3);
         put(47 + 4 * k, r.tcp_rpy_rad[k]);
     }
-    if len >= 91 {
+    if has_codes(len) {
         b[89] = r.error_code.unwrap_or(0);
         b[90] = r.warn_code.unwrap_or(0);
     }
@@ -235,7 +249,14 @@ mod tests {
 
     #[test]
     fn report_layouts_round_trip() {
-        for (len, codes) in [(COMMON_LEN, false), (NORMAL_LEN, true), (RICH_LEN, true)] {
+        for (len, codes) in [
+            (COMMON_LEN, false),
+            (REAL_FT_LEN, false),
+            (133, true),
+            (NORMAL_LEN, true),
+            (233, true),
+            (RICH_LEN, true),
+        ] {
             let mut s = sample();
             s.error_code = Some(22);
             s.warn_code = Some(11);

@@ -233,7 +233,7 @@ impl Tracker {
             // few frames, not every frame: each search of a missing tag costs a full long search.
             if !fresh
                 && self.lost_since[ti] > 0
-                && (self.frame - self.lost_since[ti]) % LOST_RETRY_FRAMES != 0
+                && !(self.frame - self.lost_since[ti]).is_multiple_of(LOST_RETRY_FRAMES)
             {
                 continue;
             }
@@ -801,7 +801,7 @@ impl Tracker {
             for side in tag {
                 for s in side.iter().take(self.cfg.samples_per_edge) {
                     i += 1;
-                    if !s.ok || i % every != 0 {
+                    if !s.ok || !i.is_multiple_of(every) {
                         continue;
                     }
                     let Some(lv) = levels_of(image, s) else {

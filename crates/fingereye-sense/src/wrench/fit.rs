@@ -522,10 +522,14 @@ mod tests {
 
     #[test]
     fn ridge_handles_a_rank_deficient_design_and_ols_refuses_it() {
-        // Every pair has δθz = 0.3·δθx exactly: the two columns are collinear.
-        let mut pairs = synthetic(&truth(), &Vector6::zeros(), 20, 0.0, 4);
+        // Every pair has δθz = 0.3·δθx exactly: the two columns are collinear. The wrenches are
+        // recomputed from the altered deformations, so the truth still fits every pair exactly.
+        let k_true = truth();
+        let mut pairs = synthetic(&k_true, &Vector6::zeros(), 20, 0.0, 4);
         for p in &mut pairs {
             p.deformation[5] = 0.3 * p.deformation[3];
+            let f = k_true * Vector6::from_column_slice(&p.deformation);
+            p.wrench = [f[0], f[1], f[2], f[3], f[4], f[5]];
         }
         let err = fit(&pairs, &FitOptions::default()).unwrap_err();
         assert!(
@@ -547,7 +551,23 @@ mod tests {
             },
         )
         .unwrap();
-        assert!(cal.model.k.iter().all(|v| v.is_finite()));
+        // The known answer. The data fix only K₃ + 0.3·K₅ (columns δθx, δθz); the other columns are
+        // the truth. Standardised, the two columns are the same vector, so the minimum-norm solution
+        // the vanishing ridge tends to gives them equal standardised weights: K₃·σ₃ = K₅·σ₅ with
+        // σ₅ = 0.3·σ₃, i.e. K₅ = K₃ / 0.3. A ridge of 1e-6 shrinks by about 1e-6; the margin is 1e-4.
+        let k = cal.model.k;
+        let rel = |a: Vector6<f64>, b: Vector6<f64>| (a - b).norm() / b.norm();
+        for c in [0, 1, 2, 4] {
+            let err = rel(k.column(c).into_owned(), k_true.column(c).into_owned());
+            assert!(err < 1e-4, "column {c}: relative error {err:e}");
+        }
+        let combined = k.column(3) + 0.3 * k.column(5);
+        let combined_true = k_true.column(3) + 0.3 * k_true.column(5);
+        let err = rel(combined, combined_true);
+        assert!(err < 1e-4, "K₃ + 0.3·K₅: relative error {err:e}");
+        let split = rel(k.column(5).into_owned(), k.column(3) / 0.3);
+        assert!(split < 1e-4, "minimum-norm split K₅ = K₃/0.3: {split:e}");
+        assert!(cal.model.b.norm() < 1e-6, "b = {:?}", cal.model.b);
     }
 
     #[test]

@@ -195,7 +195,7 @@ fn least_squares(
 }
 
 /// Index and thumb joint targets (action order) that best put the two plate faces `width` apart
-/// along palm x, centred on [`PINCH_PALM`], faces vertical and opposed (index on +x facing −x):
+/// along palm x, centred on `PINCH_PALM`, faces vertical and opposed (index on +x facing −x):
 /// damped least squares from `guess` on a scratch state. Eight joints cannot meet both faces'
 /// positions and normals exactly, so the fit is within about 1 mm and 3°.
 pub fn pinch_pose(scene: &Scene, width: f64, guess: &[f64; 8]) -> Result<[f64; 8], SimError> {

@@ -77,7 +77,7 @@ pub struct SimEvalArgs {
     /// shares) at every replanning step, into the summary.
     #[arg(long)]
     pub attention: bool,
-    /// Per-episode results as JSON Lines (default: runs/eval-<task>-<seed>.jsonl).
+    /// Per-episode results as JSON Lines (default: `runs/eval-<task>-<seed>.jsonl`).
     #[arg(long, value_name = "FILE.jsonl")]
     pub out: Option<PathBuf>,
     /// Also write the summary (success rate, interval, attention, timing) as one JSON file.

@@ -691,7 +691,7 @@ pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Res
                 }
             }
         }
-        if ticks % 5 != 0 {
+        if !ticks.is_multiple_of(5) {
             continue;
         }
         for (i, name) in sensing.module_names().iter().enumerate() {

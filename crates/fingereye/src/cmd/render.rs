@@ -378,6 +378,10 @@ pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
             med(&|t| t.host_compose_s)
         );
     }
+    let plate_ms = tag_plate_reference_ms(args.frames.min(10))?;
+    outln!(
+        "tag-plate reference renderer (fingereye-tags on the CPU, one 640 × 480 tip view at 4× supersampling, one thread): {plate_ms:.1} ms per frame"
+    );
     let anchor = mujoco_anchor(&scene, &rig, &args.python, args.frames)?;
     let base = rows.first().map_or(0.0, |r| r.1);
     match anchor {
@@ -399,11 +403,37 @@ pub fn bench(args: &BenchRenderArgs) -> Result<ExitCode> {
                 "adapter": adapter,
                 "sets_per_s": rows.iter().map(|(e, s)| serde_json::json!({"envs": e, "sets_per_s": s})).collect::<Vec<_>>(),
                 "mujoco_sets_per_s": anchor,
+                "tag_plate_reference_ms": plate_ms,
                 "ratio_vs_mujoco": anchor.map(|a| base / a),
             })
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Median time of the CPU reference renderer of `fingereye-tags` (the images of the sensing tests and the
+/// simulated calibration) on the simulated tip camera, ms per frame.
+fn tag_plate_reference_ms(frames: u32) -> Result<f64> {
+    use fingereye_tags::render::{render_plate, RenderOptions};
+    let cam = fingereye_sense::CameraModel::simulated_tip();
+    let layout = fingereye_tags::BoardLayout::fingereye_default();
+    let family = fingereye_tags::TagFamily::tag25h9();
+    let pose = nalgebra::Isometry3::translation(0.0, 0.0, 10e-3);
+    let mut times = Vec::with_capacity(frames as usize);
+    for seed in 0..=u64::from(frames) {
+        let opts = RenderOptions {
+            seed,
+            ..RenderOptions::default()
+        };
+        let t = Instant::now();
+        render_plate(&cam, &pose, &layout, &family, &opts)?;
+        // The first frame warms caches and is not counted.
+        if seed > 0 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2] * 1e3)
 }
 
 /// Five 256 × 192 views per set through MuJoCo's renderer in Python (`bench/mujoco_render.py`), on

@@ -356,10 +356,14 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
     let summary: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
             .expect("json");
+    // The known answer is the rendered truth. The demo's own sanity bound (20 µm) only catches a
+    // broken pipeline; here the bound is what the product needs: half the thinnest onset threshold of
+    // the presets (0.01 mm), so that a median error cannot move an onset by a whole threshold.
+    // A working pipeline sits well inside it (jitter σ ≈ 0.15 µm plus the blur's bias).
     assert!(
         summary["summary"]["press_error_um"]["median"]
             .as_f64()
-            .is_some_and(|v| v < 20.0),
+            .is_some_and(|v| v < 5.0),
         "{summary}"
     );
     assert_eq!(summary["frames"].as_array().map(Vec::len), Some(30));
