@@ -224,7 +224,18 @@ fn read_names(src: &Path, store: &Store, path: &str) -> Option<Vec<String>> {
     }
     let r = [0..n];
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        a.retrieve_array_subset::<Vec<String>>(&r).ok()
+        a.retrieve_array_subset::<Vec<String>>(&r).ok().or_else(|| {
+            // The authors' converter stores the lists as numpy str arrays (`<U…`): fixed-length
+            // UTF-32, padded with NULs.
+            a.retrieve_array_subset::<Vec<Vec<char>>>(&r)
+                .ok()
+                .map(|names| {
+                    names
+                        .into_iter()
+                        .map(|c| c.into_iter().take_while(|&ch| ch != '\0').collect())
+                        .collect()
+                })
+        })
     }))
     .ok()
     .flatten()
@@ -246,7 +257,8 @@ fn uncompressed_vlen_chunks_are_framed(dir: &Path) -> bool {
     ) else {
         return true;
     };
-    if !meta["compressor"].is_null() || c == 0 {
+    // Only object arrays (`|O`, vlen-utf8) have the framing; numpy str arrays are fixed-length.
+    if meta["dtype"].as_str() != Some("|O") || !meta["compressor"].is_null() || c == 0 {
         return true;
     }
     (0..n.div_ceil(c)).all(|i| match std::fs::read(dir.join(i.to_string())) {
