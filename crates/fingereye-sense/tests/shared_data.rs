@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use fingereye_sense::{CameraModel, PlateSensor, SensorConfig, TareReference};
-use fingereye_tags::{BoardLayout, TagFamily};
+use fingereye_tags::{BoardLayout, Detector, Lens, TagFamily};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 fn data_dir() -> Option<PathBuf> {
@@ -224,21 +224,71 @@ fn default_layout_matches_the_sticker_artwork() {
     let mut cfg = SensorConfig::default();
     cfg.detector.max_tag_px = 400.0; // 2 mm at 35 px/mm
     let layout = BoardLayout::fingereye_default();
-    let mut sensor = PlateSensor::new(camera, layout.clone(), TagFamily::tag25h9(), cfg).unwrap();
+    // Every tag of the artwork decodes, through the camera model and in plain pixels (libapriltag finds
+    // all 35 too). In pixels the upright tags used to be lost (17 of 35): a side's edge samples share
+    // one x to the last bit and the line fit's eigenvector came out tilted (`refine::fit_line`).
+    for lens in [Some(&camera as &dyn Lens), None] {
+        let mut det = Detector::new(TagFamily::tag25h9(), cfg.detector.clone()).unwrap();
+        let mut found = Vec::new();
+        det.detect(&img, lens, &mut found);
+        let mut ids: Vec<u32> = found.iter().map(|d| d.id).collect();
+        ids.sort_unstable();
+        assert_eq!(
+            ids,
+            (0..35).collect::<Vec<u32>>(),
+            "lens: {}",
+            lens.is_some()
+        );
+    }
+    let detector_cfg = cfg.detector.clone();
+    let mut sensor =
+        PlateSensor::new(camera.clone(), layout.clone(), TagFamily::tag25h9(), cfg).unwrap();
     let rep = sensor.process(&img).unwrap();
     assert!(rep.valid, "{:?}", rep.invalid_reason);
     let pose = rep.pose.as_ref().unwrap();
+    // Same handedness and orientation: the artwork is drawn upright, as the camera sees the plate.
+    let angle = pose.camera_from_plate.rotation.angle();
+    assert!(angle < 1e-3, "plate turned by {angle} rad");
+    // The virtual camera looks at the artwork's centre, the layout's origin; its scale, about
+    // 35.4 px/mm (3 × 11.8) at f = 1000 px, puts the plate at about 28.2 mm.
+    let t = pose.camera_from_plate.translation.vector;
     assert!(
-        pose.tags_used >= 30,
-        "only {} of 35 tags fit the layout",
-        pose.tags_used
+        t.x.abs() < 0.05e-3 && t.y.abs() < 0.05e-3,
+        "plate off centre by {:?} mm",
+        t * 1e3
     );
-    // Same handedness and orientation: the artwork is drawn as the camera sees the plate.
+    assert!((t.z - 28.2e-3).abs() < 0.3e-3, "plate at {} mm", t.z * 1e3);
+    // Artwork positions agree with the layout to about 0.03 mm (the reprojection RMS at ~35 px/mm)...
+    assert!(pose.rms_px < 1.0, "reprojection RMS {:.2} px", pose.rms_px);
+    // ... except tag 2's: the artwork draws it at (−4.56, −3.82) mm, 0.18 mm below where the layout
+    // (the authors' base_settings.yaml: (−4.5, −4.0)) puts it, 6.5 px here. It does not fit the
+    // board, so the pose leaves it out, and only it: every other tag sits within 3 px, one pixel of
+    // the original 11.8 px/mm artwork (0.085 mm), of the pose's projection of its layout position.
+    let centre_px = |id: u32| {
+        let tag = layout.tag(id).unwrap();
+        let p = pose.camera_from_plate * nalgebra::Point3::new(tag.x, tag.y, 0.0);
+        camera.normalized_to_pixel(Vector2::new(p.x / p.z, p.y / p.z))
+    };
+    let mut used: Vec<u32> = rep.tags.iter().map(|t| t.id).collect();
+    used.sort_unstable();
+    assert_eq!(used, (0..35).filter(|&i| i != 2).collect::<Vec<u32>>());
+    assert_eq!(pose.tags_used, 34);
+    for tag in &rep.tags {
+        let seen = tag.corners.iter().sum::<Vector2<f64>>() / 4.0;
+        let off = (seen - centre_px(tag.id)).norm();
+        assert!(
+            off < 3.0,
+            "tag {} is {off:.2} px from its layout position",
+            tag.id
+        );
+    }
+    let mut det = Detector::new(TagFamily::tag25h9(), detector_cfg).unwrap();
+    let mut found = Vec::new();
+    det.detect(&img, Some(&camera), &mut found);
+    let two = found.iter().find(|d| d.id == 2).unwrap();
+    let off = two.corners.iter().sum::<Vector2<f64>>() / 4.0 - centre_px(2);
     assert!(
-        pose.camera_from_plate.rotation.angle() < 0.01,
-        "plate turned by {} rad",
-        pose.camera_from_plate.rotation.angle()
+        off.y > 4.5 && off.y < 9.0 && off.x.abs() < 4.0,
+        "tag 2 is off its layout position by {off:?} px"
     );
-    // Artwork positions agree with the layout to about 0.1 mm (the reprojection RMS at ~35 px/mm).
-    assert!(pose.rms_px < 1.5, "reprojection RMS {:.2} px", pose.rms_px);
 }

@@ -415,17 +415,26 @@ pub fn fit_line(points: &[Vector2<f64>], weights: &[f64], keep: &[bool]) -> Opti
             syy += w * d.y * d.y;
         }
     }
-    // Normal = eigenvector of the scatter matrix with the smaller eigenvalue.
+    // Normal = eigenvector of the scatter matrix with the smaller eigenvalue. The smaller eigenvalue
+    // comes from det / λmax (0.5·tr − disc cancels when the points are nearly collinear), and of the
+    // two equivalent eigenvector forms (sxy, λ − sxx) and (λ − syy, sxy) the longer is taken: for a
+    // nearly axis-aligned line one of them is rounding error only (an upright tag's side whose
+    // samples share one x gave a normal tilted by 0.13 rad and lost the tag).
     let tr = sxx + syy;
     let det = sxx * syy - sxy * sxy;
     let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
-    let lmin = 0.5 * tr - disc;
-    let n = if sxy.abs() > 1e-300 {
-        Vector2::new(sxy, lmin - sxx)
-    } else if sxx < syy {
-        Vector2::new(1.0, 0.0)
+    let lmax = 0.5 * tr + disc;
+    let lmin = if lmax > 0.0 {
+        (det / lmax).max(0.0)
     } else {
-        Vector2::new(0.0, 1.0)
+        0.0
+    };
+    let a = Vector2::new(sxy, lmin - sxx);
+    let b = Vector2::new(lmin - syy, sxy);
+    let n = if a.norm_squared() >= b.norm_squared() {
+        a
+    } else {
+        b
     };
     let norm = n.norm();
     if !(norm > 0.0) {
@@ -684,6 +693,7 @@ pub fn refine_quad(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::FRAC_PI_2;
 
     #[test]
     fn fast_log_matches_the_library() {
@@ -717,6 +727,42 @@ mod tests {
         let s = line.normal.dot(&normal).signum();
         assert!((line.normal * s - normal).norm() < 1e-12);
         assert!((line.c * s - c).abs() < 1e-12);
+    }
+
+    #[test]
+    fn exactly_collinear_points_give_their_line_at_any_angle() {
+        // The edge samples of an upright tag's side in the sticker artwork: one x, to the last bit.
+        let x = 134.4968606317806;
+        let pts: Vec<_> = [86.0, 93.0, 99.0, 105.0, 111.0, 118.0, 124.0, 130.0]
+            .iter()
+            .map(|&y| Vector2::new(x, y))
+            .collect();
+        // Profile strengths as weights: the weighted mean differs from x by rounding.
+        let w = [37.1, 191.3, 73.9, 120.7, 88.3, 161.9, 49.7, 142.1];
+        let line = fit_line(&pts, &w, &[true; 8]).unwrap();
+        assert!(line.normal.y.abs() < 1e-12, "normal {:?}", line.normal);
+        assert!(
+            (line.c / line.normal.x - x).abs() < 1e-9,
+            "offset {}",
+            line.c
+        );
+        // The same at angles near and at the axes, far from the origin (as pixel coordinates are).
+        for angle in [0.0, 1e-12, 1e-7, 0.3, 1.0, FRAC_PI_2 - 1e-9, FRAC_PI_2, 2.5] {
+            let dir = Vector2::new(f64::cos(angle), f64::sin(angle));
+            let base = Vector2::new(812.25, 433.75);
+            let pts: Vec<_> = (0..10).map(|i| base + dir * (7.0 * i as f64)).collect();
+            let w: Vec<f64> = (0..10).map(|i| 10.0 + 7.3 * f64::from(i)).collect();
+            let line = fit_line(&pts, &w, &[true; 10]).unwrap();
+            assert!(
+                line.normal.dot(&dir).abs() < 1e-9,
+                "angle {angle}: normal {:?}",
+                line.normal
+            );
+            assert!(
+                pts.iter().all(|p| line.distance(*p).abs() < 1e-9),
+                "angle {angle}"
+            );
+        }
     }
 
     #[test]
