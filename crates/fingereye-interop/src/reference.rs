@@ -298,6 +298,15 @@ struct Camera {
     spec: CameraSpec,
 }
 
+/// The authors' calibration of their index-finger tip eye (640 × 480) scaled to `w`×`h` when the aspect
+/// matches (`true`), otherwise the nominal 120° view of [`intrinsics`] (`false`): the camera to assume
+/// for tip-eye images that come without one.
+pub fn reference_tip_eye(w: u32, h: u32) -> (Intrinsics, bool) {
+    let i = intrinsics("i_tip", w, h);
+    let calibrated = i.distortion != [0.0; 5];
+    (i, calibrated)
+}
+
 /// Nominal intrinsics at `w`×`h`: the tip eyes' calibrations of the reference config (640×480, scaled),
 /// otherwise a 120° horizontal field of view centred, no distortion.
 fn intrinsics(name: &str, w: u32, h: u32) -> Intrinsics {

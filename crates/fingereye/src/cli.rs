@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-/// FingerEye: plate pose and deformation from a fingertip camera's tag array.
+/// FingerEye: vision-tactile fingertip sensing (plate pose, deformation and wrench from the tag array),
+/// the digital twin, demonstrations, policies and the real rig.
 #[derive(Debug, Parser)]
 #[command(name = "fingereye", version)]
 pub struct Cli {
@@ -24,15 +25,18 @@ pub enum Command {
     Bench(BenchArgs),
     /// Wrench model: fit it to wrench–deformation pairs, simulate pairs, or analyse its sensitivity.
     Calibrate(CalibrateArgs),
-    /// The digital twin: run a task's episodes in parallel and report the success rate.
+    /// The digital twin: run experts, collect demonstrations, evaluate trained policies, render cameras.
     Sim(SimArgs),
     /// Episode datasets: summarise, validate, export (LeRobot v3) or import (reference zarr).
     Dataset(DatasetArgs),
     /// Frozen-backbone summaries of every camera's images, stored in the dataset (resumable).
     Cache(crate::cmd::cache::CacheArgs),
-    /// Simulated delicate grasp: close until each FingerEye detects contact onset, then lift.
+    /// Delicate grasp: close until each FingerEye detects contact onset, then lift (simulated hand, or a
+    /// rig with --config).
     Grasp(crate::cmd::grasp::GraspArgs),
-    /// Simulate a pressed plate, run the pipeline on it and report true vs estimated deformation.
+    /// Every capability on the built-in simulated default, one numbered section each (sensing, wrench
+    /// calibration, delicate grasp, twin, cameras, demonstrations, policy, rig on fakes); pictures go to
+    /// the run folder it prints first.
     Demo(DemoArgs),
     /// Train the FingerEye policy on a dataset's cached summaries (resumable; checkpoints, loss curve).
     Train(crate::cmd::train::TrainArgs),
@@ -75,11 +79,13 @@ pub struct SenseArgs {
     /// `rerun` viewer) or a `.rrd` file path. Needs a build with `--features viz`.
     #[arg(long, requires = "live", value_name = "viewer|FILE.rrd")]
     pub viz: Option<String>,
-    /// Camera model TOML (width, height, fx, fy, cx, cy, distortion = [k1, k2, p1, p2, k3]).
-    #[arg(long, value_name = "CAMERA.toml", required_unless_present = "live")]
+    /// Camera model TOML (width, height, fx, fy, cx, cy, distortion = [k1, k2, p1, p2, k3]). Default:
+    /// the authors' index tip-eye calibration (640 × 480), scaled to the first image's size.
+    #[arg(long, value_name = "CAMERA.toml")]
     pub camera: Option<PathBuf>,
-    /// Board layout TOML (family, tag_size_mm, `[[tags]]` id, x_mm, y_mm, theta_rad).
-    #[arg(long, value_name = "LAYOUT.toml", required_unless_present = "live")]
+    /// Board layout TOML (family, tag_size_mm, `[[tags]]` id, x_mm, y_mm, theta_rad). Default: the
+    /// built-in 35-tag FingerEye layout (`fingereye layout --default`).
+    #[arg(long, value_name = "LAYOUT.toml")]
     pub layout: Option<PathBuf>,
     /// Sensor configuration TOML (detector, tracker, pnp, quality); defaults when absent. With
     /// `--live`: the rig configuration (RIG.toml).

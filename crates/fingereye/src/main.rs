@@ -23,8 +23,12 @@ fn main() -> ExitCode {
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
-        // Colour codes only on a terminal: a log file or CI output gets plain text.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // Colour codes only on a terminal, and not when NO_COLOR is set (no-color.org): a log file
+        // or CI output gets plain text.
+        .with_ansi(
+            std::io::IsTerminal::is_terminal(&std::io::stderr())
+                && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty()),
+        )
         .init();
     let cli = fingereye::cli::Cli::parse();
     match fingereye::cmd::run(cli) {

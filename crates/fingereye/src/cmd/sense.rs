@@ -15,11 +15,19 @@ use crate::sensing::Session;
 
 /// Runs `fingereye sense`. Exit code 1 when some image could not be read or processed.
 pub fn run(args: &SenseArgs) -> Result<ExitCode> {
-    let (Some(camera), Some(layout)) = (&args.camera, &args.layout) else {
-        anyhow::bail!("--camera and --layout are required (or --live --config RIG.toml)");
+    let camera = match &args.camera {
+        Some(path) => load::load_camera(path)?,
+        None => default_camera(args)?,
     };
-    let camera = load::load_camera(camera)?;
-    let board = load::load_board(layout)?;
+    let board = match &args.layout {
+        Some(path) => load::load_board(path)?,
+        None => {
+            eprintln!(
+                "note: no --layout: the built-in FingerEye layout (fingereye layout --default)"
+            );
+            crate::load::Board::fingereye_default()?
+        }
+    };
     let config = load::load_sensor_config(args.config.as_deref())?;
     let mut session = Session::new(camera, &board, config)?;
 
@@ -94,6 +102,38 @@ pub fn run(args: &SenseArgs) -> Result<ExitCode> {
 }
 
 /// Loads and processes one image: its JSON line, its text line, the processing time (s) and mode.
+/// The camera to assume without `--camera`: the authors' index tip eye at the first image's size.
+fn default_camera(args: &SenseArgs) -> Result<fingereye_sense::CameraModel> {
+    let first = args
+        .tare
+        .first()
+        .or(args.images.first())
+        .context("no image given")?;
+    let (width, height) = image::image_dimensions(first)
+        .with_context(|| format!("reading the size of {}", first.display()))?;
+    let (i, calibrated) = fingereye_interop::reference::reference_tip_eye(width, height);
+    if calibrated {
+        eprintln!(
+            "note: no --camera: the authors' index tip-eye calibration, scaled to {width}×{height}"
+        );
+    } else {
+        eprintln!(
+            "note: no --camera: {width}×{height} is not the tip eye's 4:3, so a nominal 120° pinhole without distortion; pass --camera for your module's calibration"
+        );
+    }
+    let camera = fingereye_sense::CameraModel {
+        width,
+        height,
+        fx: i.fx,
+        fy: i.fy,
+        cx: i.cx,
+        cy: i.cy,
+        distortion: i.distortion,
+    };
+    camera.validate()?;
+    Ok(camera)
+}
+
 fn process_one(
     session: &mut Session,
     path: &Path,

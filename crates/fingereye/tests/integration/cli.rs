@@ -256,6 +256,62 @@ fn sense_with_tare_reports_deformation_and_continues_past_bad_files() {
 }
 
 #[test]
+fn sense_without_camera_and_layout_takes_the_tip_eye_and_the_built_in_layout_and_says_so() {
+    // A plate rendered through the authors' index tip-eye calibration at a known pose: with the
+    // defaults the pose comes back; the notes on stderr name what was assumed.
+    let (i, calibrated) = fingereye_interop::reference::reference_tip_eye(640, 480);
+    assert!(calibrated);
+    let camera = fingereye_sense::CameraModel {
+        width: 640,
+        height: 480,
+        fx: i.fx,
+        fy: i.fy,
+        cx: i.cx,
+        cy: i.cy,
+        distortion: i.distortion,
+    };
+    let truth = nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(0.3e-3, -0.2e-3, 10e-3),
+        nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.02, 0.05)),
+    );
+    let img = fingereye_tags::render::render_plate(
+        &camera,
+        &truth,
+        &BoardLayout::fingereye_default(),
+        &fingereye_tags::TagFamily::tag25h9(),
+        &fingereye_tags::render::RenderOptions::default(),
+    )
+    .expect("render");
+    let dir = scratch("sense-defaults");
+    let frame = dir.join("frame.png");
+    img.save(&frame).expect("png");
+    let o = run(&["sense", "--json", frame.to_str().expect("utf-8")]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("no --camera: the authors' index tip-eye calibration")
+            && err.contains("no --layout: the built-in FingerEye layout"),
+        "{err}"
+    );
+    let line: Value = serde_json::from_str(stdout(&o).trim()).expect("one JSON line");
+    assert_eq!(line["valid"], true, "{line}");
+    let t: Vec<f64> = line["pose"]["tvec_mm"]
+        .as_array()
+        .expect("tvec_mm")
+        .iter()
+        .filter_map(Value::as_f64)
+        .collect();
+    let want = truth.translation.vector * 1e3;
+    for k in 0..3 {
+        // The demo's pipeline on a rendered plate is good to about a micrometre; 10 µm here.
+        assert!(
+            (t[k] - want[k]).abs() < 0.01,
+            "t = {t:?} mm, truth {want:?} mm"
+        );
+    }
+}
+
+#[test]
 fn sense_text_mode_prints_a_line_per_image_and_timing() {
     let Some(data) = data_dir() else { return };
     let p = |f: &str| data.join(f).to_string_lossy().into_owned();

@@ -25,22 +25,33 @@ fn a_collection_replays_through_sim_eval_and_the_expert_matches_sim_run() {
     let dir = scratch("eval");
     let ds = dir.join("demos.zarr");
     let ds_s = ds.to_str().expect("utf-8 path");
-    let o = run(&[
-        "sim",
-        "collect",
-        "--task",
-        "coin",
-        "--episodes",
-        "2",
-        "--seed",
-        "4",
-        "--envs",
-        "2",
-        "--out",
-        ds_s,
-        "--json",
-    ]);
+    // With info logs on and stderr a pipe, as in `... 2> log`: log lines, and no colour codes in them.
+    let o = crate::cli::fingereye()
+        .args([
+            "sim",
+            "collect",
+            "--task",
+            "coin",
+            "--episodes",
+            "2",
+            "--seed",
+            "4",
+            "--envs",
+            "2",
+            "--out",
+            ds_s,
+            "--json",
+        ])
+        .env("RUST_LOG", "info")
+        .output()
+        .expect("fingereye runs");
     assert!(o.status.success(), "collect: {}", stderr(&o));
+    let log = stderr(&o);
+    assert!(log.contains("INFO"), "no log lines: {log}");
+    assert!(
+        !log.contains('\u{1b}'),
+        "escape codes in a piped log: {log:?}"
+    );
     let collected = last_json(&o);
     assert_eq!(collected["kept"], 2);
 
