@@ -10,7 +10,9 @@
 //!                                                 the images are `image` features in the data file
 //! ```
 //!
-//! Feature names: `action` → `action`, `obs/proprio` → `observation.state`, `obs/<camera>/rgb` →
+//! Feature names: `action` → `action`, `obs/proprio` → `observation.state` (without one,
+//! `observation.state` is `obs/joint_pos` then `obs/wrist_pos`, side by side, with their component
+//! names: what the twin and the rig record), `obs/<camera>/rgb` →
 //! `observation.images.<camera>`, any other `obs/a/b` → `observation.a.b`, other keys with `/` → `.`.
 //! Our recorded `timestamp_ns` (monotonic, ns) is exported as the feature `timestamp_ns`; LeRobot's
 //! `timestamp` is `frame_index / fps` (what its video decoding expects). Arrays of more than one
@@ -109,6 +111,8 @@ enum Kind {
 #[derive(Debug, Clone)]
 struct Feature {
     key: String,
+    /// Further keys whose values follow `key`'s in each frame (a feature composed of several arrays).
+    more: Vec<String>,
     name: String,
     kind: Kind,
     dtype: Dtype,
@@ -166,6 +170,122 @@ pub fn feature_name(key: &str) -> String {
         return format!("observation.{}", rest.replace('/', "."));
     }
     key.replace('/', ".")
+}
+
+/// The proprioception of the twin and the rig, in this order, as LeRobot's `observation.state` when the
+/// dataset has no `obs/proprio`: LeRobot's policies (ACT, diffusion) need that feature.
+const STATE_PARTS: [&str; 2] = [
+    fingereye_data::keys::JOINT_POS,
+    fingereye_data::keys::WRIST_POS,
+];
+
+/// `observation.state` composed of the [`STATE_PARTS`] the dataset records, one vector per frame
+/// with their component names; `None` when the dataset has its own `obs/proprio` or none of them.
+fn composed_state(
+    spec: &fingereye_data::DatasetSpec,
+    features: &[Feature],
+    notes: &mut Vec<String>,
+) -> Option<Feature> {
+    if features.iter().any(|f| f.name == "observation.state") {
+        return None;
+    }
+    let parts: Vec<&fingereye_data::ArraySpec> = STATE_PARTS
+        .iter()
+        .filter_map(|k| spec.arrays.iter().find(|a| a.key == *k))
+        .collect();
+    let first = parts.first()?;
+    if parts.iter().any(|a| a.dtype != first.dtype) {
+        notes.push(format!(
+            "observation.state not written: {} have different dtypes",
+            parts
+                .iter()
+                .map(|a| a.key.as_str())
+                .collect::<Vec<_>>()
+                .join(" and ")
+        ));
+        return None;
+    }
+    let len: u64 = parts.iter().map(|a| a.frame_len()).sum();
+    let names = parts
+        .iter()
+        .flat_map(|a| {
+            let n = a.frame_len() as usize;
+            if a.names.len() == n {
+                a.names.clone()
+            } else {
+                (0..n).map(|i| format!("{}_{i}", a.key)).collect()
+            }
+        })
+        .collect();
+    notes.push(format!(
+        "observation.state = {} (no obs/proprio; LeRobot's policies read observation.state)",
+        parts
+            .iter()
+            .map(|a| a.key.as_str())
+            .collect::<Vec<_>>()
+            .join(" + ")
+    ));
+    Some(Feature {
+        key: first.key.clone(),
+        more: parts[1..].iter().map(|a| a.key.clone()).collect(),
+        name: "observation.state".into(),
+        kind: Kind::Numeric,
+        dtype: first.dtype,
+        shape: vec![len],
+        names,
+    })
+}
+
+/// Frames `r` of feature `f`: its array, or its arrays side by side per frame.
+fn read_feature(
+    ds: &Dataset,
+    f: &Feature,
+    r: std::ops::Range<u64>,
+) -> Result<fingereye_data::ArrayData, InteropError> {
+    let first = ds.read_array(&f.key, r.clone())?;
+    if f.more.is_empty() {
+        return Ok(first);
+    }
+    let n = (r.end - r.start) as usize;
+    let mut parts = vec![first.values];
+    for k in &f.more {
+        parts.push(ds.read_array(k, r.clone())?.values);
+    }
+    let widths: Vec<usize> = parts.iter().map(|p| p.len() / n.max(1)).collect();
+    let mixed = || InteropError::Source {
+        path: ds.path().to_path_buf(),
+        reason: format!("the arrays of {} have different dtypes", f.name),
+    };
+    // Each frame's values of every part, in part order.
+    macro_rules! side_by_side {
+        ($variant:ident) => {{
+            let mut out = Vec::with_capacity(n * f.frame_len());
+            let slices = parts
+                .iter()
+                .map(|p| match p {
+                    Values::$variant(v) => Ok(v.as_slice()),
+                    _ => Err(mixed()),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            for i in 0..n {
+                for (s, &w) in slices.iter().zip(&widths) {
+                    out.extend_from_slice(&s[i * w..(i + 1) * w]);
+                }
+            }
+            Values::$variant(out)
+        }};
+    }
+    let values = match f.dtype {
+        Dtype::U8 => side_by_side!(U8),
+        Dtype::U16 => side_by_side!(U16),
+        Dtype::I64 => side_by_side!(I64),
+        Dtype::F32 => side_by_side!(F32),
+        Dtype::F64 => side_by_side!(F64),
+    };
+    Ok(fingereye_data::ArrayData {
+        shape: vec![n as u64, f.frame_len() as u64],
+        values,
+    })
 }
 
 fn ffmpeg_codec(ffmpeg: &Path) -> Option<(&'static str, &'static str)> {
@@ -548,6 +668,7 @@ pub fn export_lerobot(
         }
         features.push(Feature {
             key: a.key.clone(),
+            more: Vec::new(),
             name: feature_name(&a.key),
             kind,
             dtype: a.dtype,
@@ -569,12 +690,16 @@ pub fn export_lerobot(
             features.push(Feature {
                 name: feature_name(&key),
                 key,
+                more: Vec::new(),
                 kind: Kind::Numeric,
                 dtype: probe.values.dtype(),
                 shape: probe.shape[1..].to_vec(),
                 names: Vec::new(),
             });
         }
+    }
+    if let Some(state) = composed_state(spec, &features, &mut notes) {
+        features.push(state);
     }
     let mut seen = std::collections::BTreeSet::new();
     for f in &features {
@@ -661,7 +786,7 @@ pub fn export_lerobot(
         ];
         let mut this_ep: BTreeMap<String, BTreeMap<&'static str, Value>> = BTreeMap::new();
         for f in &features {
-            let data = ds.read_array(&f.key, r.clone())?;
+            let data = read_feature(ds, f, r.clone())?;
             match f.kind {
                 Kind::Video | Kind::Image => {
                     let Values::U8(px) = &data.values else {

@@ -420,3 +420,90 @@ fn cameras_become_mp4_when_ffmpeg_is_installed() {
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn without_obs_proprio_the_state_is_the_joints_then_the_wrist() {
+    // What the twin and the rig record: joints and wrist, no obs/proprio.
+    let dir = scratch("state");
+    let spec = DatasetSpec {
+        format_version: FORMAT_VERSION,
+        task: "coin_standing".into(),
+        robot: "xarm7+leap_hand".into(),
+        record_rate_hz: 10.0,
+        control_rate_hz: 10.0,
+        software_version: "test".into(),
+        cameras: vec![],
+        arrays: vec![
+            ArraySpec::vector("obs/joint_pos", Dtype::F32, &["j0", "j1", "j2"], "rad"),
+            ArraySpec::vector("obs/wrist_pos", Dtype::F32, &["x", "y"], "m"),
+            ArraySpec::vector("action", Dtype::F32, &["a0"], "rad"),
+        ],
+    };
+    let mut ds = Dataset::create(&dir, &spec).unwrap();
+    let joints = |g: u64| {
+        (0..3)
+            .map(|k| g as f32 + 0.25 * k as f32)
+            .collect::<Vec<f32>>()
+    };
+    let wrist = |g: u64| vec![-(g as f32), 100.0 + g as f32];
+    let mut g = 0u64;
+    for len in [3u64, 4] {
+        let mut wr = ds.begin_episode().unwrap();
+        for _ in 0..len {
+            let f = Frame::new(1_000 + g as i64 * 100_000_000)
+                .with("obs/joint_pos", Values::F32(joints(g)))
+                .with("obs/wrist_pos", Values::F32(wrist(g)))
+                .with("action", Values::F32(vec![g as f32]));
+            wr.append(&f).unwrap();
+            g += 1;
+        }
+        wr.commit().unwrap();
+    }
+    let out = dir.with_extension("lerobot");
+    let _ = std::fs::remove_dir_all(&out);
+    let report = export_lerobot(&ds, &out, &ExportOptions::default()).unwrap();
+    assert!(
+        report
+            .notes
+            .iter()
+            .any(|n| n.contains("observation.state = obs/joint_pos + obs/wrist_pos")),
+        "{:?}",
+        report.notes
+    );
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(out.join("meta/info.json")).unwrap()).unwrap();
+    let state = &info["features"]["observation.state"];
+    assert_eq!(state["dtype"], "float32");
+    assert_eq!(state["shape"], serde_json::json!([5]));
+    assert_eq!(
+        state["names"],
+        serde_json::json!(["j0", "j1", "j2", "x", "y"])
+    );
+    // The parquet column holds each frame's joints, then its wrist.
+    let (_, batches, _) = read_parquet(&out.join("data/chunk-000/file-000.parquet"));
+    let got: Vec<f32> = batches
+        .iter()
+        .flat_map(|b| {
+            let col = b.column_by_name("observation.state").unwrap();
+            let list = col.as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+            let v = list
+                .values()
+                .as_any()
+                .downcast_ref::<Float32Array>()
+                .unwrap();
+            v.values().to_vec()
+        })
+        .collect();
+    let want: Vec<f32> = (0..7)
+        .flat_map(|g| [joints(g), wrist(g)].concat())
+        .collect();
+    assert_eq!(got, want);
+    // Its statistics are those of the composed vector: component 3 is −g over g = 0..6.
+    let stats: Value =
+        serde_json::from_slice(&std::fs::read(out.join("meta/stats.json")).unwrap()).unwrap();
+    assert_eq!(stats["observation.state"]["min"][3], -6.0);
+    assert_eq!(stats["observation.state"]["max"][4], 106.0);
+    drop(ds);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&out);
+}
