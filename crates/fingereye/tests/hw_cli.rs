@@ -5,7 +5,16 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::Mutex;
 use std::time::Duration;
+
+/// Each test drives the fake rig in real time (10 Hz ticks, 30 fps cameras, 5 ms arm reports): side by
+/// side on a 2-core machine they starve each other's deadlines, so they take turns.
+static ONE_RIG_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn take_turn() -> std::sync::MutexGuard<'static, ()> {
+    ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 fn fake_rig() -> PathBuf {
     Path::new(
@@ -46,6 +55,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 
 #[test]
 fn record_train_and_deploy_on_the_fake_rig() {
+    let _turn = take_turn();
     let dir = temp_dir("pipeline");
     let rig = fake_rig();
     let rig = rig.to_str().expect("utf-8 path");
@@ -78,7 +88,14 @@ fn record_train_and_deploy_on_the_fake_rig() {
     let report = fingereye_data::validate(&ds);
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     assert_eq!(report.episodes, 2);
-    assert!(report.frames >= 20, "{} frames", report.frames);
+    // Two 2 s episodes at 10 Hz are 40 ticks (41 with a tick at both ends of one). Taking turns, the
+    // recorder keeps nearly all of them; 90 % is the floor, and more than 42 would mean the loop ran
+    // faster than its clock.
+    assert!(
+        (36..=42).contains(&report.frames),
+        "{} frames recorded of 40 ticks",
+        report.frames
+    );
     let v = run(&["dataset", "validate", ds_s]);
     assert!(String::from_utf8_lossy(&v.stdout).contains("valid"));
 
@@ -113,12 +130,19 @@ fn record_train_and_deploy_on_the_fake_rig() {
     let report = fingereye_data::validate(&rollout);
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     assert_eq!(report.episodes, 1);
-    assert!(report.frames >= 5, "{text}");
+    // 2 s at 10 Hz are 20 ticks; replanning overruns the tick on this CPU now and then (README:
+    // `deploy`), so 80 % is the floor.
+    assert!(
+        (16..=21).contains(&report.frames),
+        "{} frames of 20 ticks: {text}",
+        report.frames
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn teleop_leader_answers_the_authors_request_and_live_sensing_reports() {
+    let _turn = take_turn();
     let endpoint = free_endpoint();
     let rig = fake_rig();
     let mut leader = Command::new(env!("CARGO_BIN_EXE_fingereye"))
@@ -166,6 +190,7 @@ fn teleop_leader_answers_the_authors_request_and_live_sensing_reports() {
 
 #[test]
 fn sigterm_sigint_and_sighup_during_a_recording_save_the_episode_and_leave_the_fake_rig_safe() {
+    let _turn = take_turn();
     // What a service manager (TERM), a terminal's Ctrl-C (INT) and a closed terminal (HUP) send.
     for (signal, code) in [("TERM", 143), ("INT", 130), ("HUP", 129)] {
         signal_during_a_recording(signal, code);
@@ -306,6 +331,7 @@ fn signal_during_a_recording(signal: &str, code: i32) {
 
 #[test]
 fn sigterm_during_a_grasp_on_the_fake_rig_stops_the_arm_and_holds_the_hand() {
+    let _turn = take_turn();
     let rig = fake_rig();
     // Half a second into the hand's move to the initial pose: the hand is moving, the arm is ready.
     let Signalled {
@@ -332,6 +358,7 @@ fn sigterm_during_a_grasp_on_the_fake_rig_stops_the_arm_and_holds_the_hand() {
 
 #[test]
 fn a_grasp_on_the_fake_rig_that_ends_normally_leaves_the_arm_stopped_too() {
+    let _turn = take_turn();
     let o = Command::new(env!("CARGO_BIN_EXE_fingereye"))
         .args(["grasp", "--config"])
         .arg(fake_rig())
@@ -351,6 +378,7 @@ fn a_grasp_on_the_fake_rig_that_ends_normally_leaves_the_arm_stopped_too() {
 
 #[test]
 fn sigterm_ends_a_serving_teleop_leader_with_its_counters() {
+    let _turn = take_turn();
     let endpoint = free_endpoint();
     let rig = fake_rig();
     let Signalled {
@@ -380,6 +408,7 @@ fn sigterm_ends_a_serving_teleop_leader_with_its_counters() {
 
 #[test]
 fn sigint_during_the_tare_ends_a_recording_with_130_and_no_episode() {
+    let _turn = take_turn();
     let dir = temp_dir("sigtare");
     let ds = dir.join("rec.zarr");
     let rig = fake_rig();
