@@ -784,58 +784,29 @@ fn responses_in_the_sdk_layout_decode() {
     );
 }
 
+/// Every port's frame parses to the fields it was written with; only the normal and rich frames carry
+/// codes. Vendor layout of the real port (report.py: `_Report30003DataStructure`, base.py:
+/// `__handle_report_real`): after the torques come the force-torque sensor's external force at
+/// 87..111 and raw force at 111..135, so bytes 89 and 90 of a 135-byte frame are the upper half of the
+/// external force x (1.5 N: `00 00 C0 3F`), not codes.
 #[test]
-fn old_real_report_frame_parses_every_field() {
-    let frame = real_frame_87();
-    let r = parse_report(&frame).expect("a valid frame");
-    assert_common_fields(&r, 87, "real 87");
-    assert_eq!(
-        (r.error_code, r.warn_code),
-        (None, None),
-        "real 87: no codes"
-    );
-}
-
-/// Vendor layout (report.py: `_Report30003DataStructure`, base.py: `__handle_report_real`): a
-/// real-port frame goes on after the torques with the force-torque sensor's external force at
-/// 87..111 and raw force at 111..135, and carries no error or warning codes. Bytes 89 and 90 are
-/// the upper half of the external force x (1.5 N: `00 00 C0 3F`), not codes.
-#[test]
-fn real_report_with_the_force_torque_tail_carries_no_codes() {
-    let frame = real_frame_135();
-    let r = parse_report(&frame).expect("a valid frame");
-    assert_common_fields(&r, 135, "real 135");
-    assert_eq!(
-        (r.error_code, r.warn_code),
-        (None, None),
-        "real 135: bytes 89/90 ({:#04X}, {:#04X}) are ft_ext_force[0], not codes",
-        frame[89],
-        frame[90]
-    );
-}
-
-#[test]
-fn normal_report_frame_parses_every_field() {
-    let frame = normal_frame_145();
-    let r = parse_report(&frame).expect("a valid frame");
-    assert_common_fields(&r, 145, "normal 145");
-    assert_eq!(
-        (r.error_code, r.warn_code),
-        (Some(22), Some(11)),
-        "normal 145: codes at 89/90"
-    );
-}
-
-#[test]
-fn rich_report_frame_parses_every_field() {
-    let frame = rich_frame_587();
-    let r = parse_report(&frame).expect("a valid frame");
-    assert_common_fields(&r, 587, "rich 587");
-    assert_eq!(
-        (r.error_code, r.warn_code),
-        (Some(22), Some(11)),
-        "rich 587: codes at 89/90"
-    );
+fn report_frames_parse_every_field_and_codes_only_where_the_port_has_them() {
+    for (what, frame, codes) in [
+        ("real 87", real_frame_87(), (None, None)),
+        ("real 135", real_frame_135(), (None, None)),
+        ("normal 145", normal_frame_145(), (Some(22), Some(11))),
+        ("rich 587", rich_frame_587(), (Some(22), Some(11))),
+    ] {
+        let r = parse_report(&frame).expect("a valid frame");
+        assert_common_fields(&r, frame.len(), what);
+        assert_eq!(
+            (r.error_code, r.warn_code),
+            codes,
+            "{what}: bytes 89/90 are {:#04X}, {:#04X}",
+            frame[89],
+            frame[90]
+        );
+    }
 }
 
 #[test]

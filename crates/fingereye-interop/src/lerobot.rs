@@ -194,14 +194,17 @@ fn composed_state(
         .filter_map(|k| spec.arrays.iter().find(|a| a.key == *k))
         .collect();
     let first = parts.first()?;
+    let keys = |sep: &str| {
+        parts
+            .iter()
+            .map(|a| a.key.as_str())
+            .collect::<Vec<_>>()
+            .join(sep)
+    };
     if parts.iter().any(|a| a.dtype != first.dtype) {
         notes.push(format!(
             "observation.state not written: {} have different dtypes",
-            parts
-                .iter()
-                .map(|a| a.key.as_str())
-                .collect::<Vec<_>>()
-                .join(" and ")
+            keys(" and ")
         ));
         return None;
     }
@@ -219,11 +222,7 @@ fn composed_state(
         .collect();
     notes.push(format!(
         "observation.state = {} (no obs/proprio; LeRobot's policies read observation.state)",
-        parts
-            .iter()
-            .map(|a| a.key.as_str())
-            .collect::<Vec<_>>()
-            .join(" + ")
+        keys(" + ")
     ));
     Some(Feature {
         key: first.key.clone(),
