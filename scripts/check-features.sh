@@ -3,19 +3,21 @@
 # none of them rots between releases. Run before each release (a cold run takes long: rerun and the GPU
 # backends are large), or with one feature after touching its code.
 #
-#   scripts/check-features.sh                 apriltag, viz, policy-wgpu, policy-cuda
-#   scripts/check-features.sh policy-wgpu     just the named features, one check each
+#   scripts/check-features.sh                 apriltag, viz, policy-wgpu
+#   scripts/check-features.sh policy-cuda     just the named features, one check each
 #
-# Needs: scripts/setup.sh --apriltag (libapriltag-dev) for `apriltag`. `policy-cuda` checks without a CUDA
-# toolkit (cubecl loads the driver at run time). `policy-tch` is not checked here: torch-sys downloads
-# libtorch in its build script unless LIBTORCH points at an installed one; set LIBTORCH and name it.
+# Needs: scripts/setup.sh --apriltag (libapriltag-dev) for `apriltag`. Two features download at build
+# time, so they are checked only when named, on a machine with network access: `policy-cuda` (burn's
+# CUDA backend pulls tracel-llvm-bundler, whose build script fetches an LLVM bundle: on the project's
+# offline machines it fails with "failed to lookup address information") and `policy-tch` (torch-sys
+# fetches libtorch unless LIBTORCH points at an installed one).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/fingereye-target}"
 
 features=("$@")
 if ((${#features[@]} == 0)); then
-    features=(apriltag viz policy-wgpu policy-cuda)
+    features=(apriltag viz policy-wgpu)
 fi
 failed=()
 for f in "${features[@]}"; do
