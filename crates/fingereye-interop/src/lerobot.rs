@@ -909,20 +909,10 @@ pub fn export_lerobot(
     std::fs::create_dir_all(&meta).map_err(io_err(&meta))?;
     write_json(&meta.join("stats.json"), &Value::Object(stats))?;
 
-    // meta/tasks.parquet: the pandas index `task` → task_index.
-    let tasks_schema = Arc::new(Schema::new(vec![
-        Field::new("task_index", DataType::Int64, true),
-        Field::new("task", DataType::Utf8, true),
-    ]));
-    let tasks_path = meta.join("tasks.parquet");
-    let tasks = RecordBatch::try_new(
-        tasks_schema,
-        vec![
-            Arc::new(Int64Array::from(vec![0i64])),
-            Arc::new(StringArray::from(vec![spec.task.as_str()])),
-        ],
-    )
-    .map_err(arrow_err(&tasks_path))?;
+    // meta/tasks.parquet: the pandas index `task` → task_index. The pandas metadata goes on the Arrow
+    // schema, so that it is inside the embedded `ARROW:schema`, which is where pyarrow (and so LeRobot's
+    // `pd.read_parquet`) looks; in the file's key/value metadata alone it is ignored and the tasks come
+    // back numbered, `item["task"]` an int.
     let pandas = json!({
         "index_columns": ["task"],
         "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode",
@@ -936,11 +926,23 @@ pub fn export_lerobot(
         "creator": {"library": "fingereye", "version": env!("CARGO_PKG_VERSION")},
         "pandas_version": "2.2.3"
     });
-    write_parquet(
-        &tasks_path,
-        &tasks,
-        vec![("pandas".into(), pandas.to_string())],
-    )?;
+    let tasks_schema = Arc::new(Schema::new_with_metadata(
+        vec![
+            Field::new("task_index", DataType::Int64, true),
+            Field::new("task", DataType::Utf8, true),
+        ],
+        std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())]),
+    ));
+    let tasks_path = meta.join("tasks.parquet");
+    let tasks = RecordBatch::try_new(
+        tasks_schema,
+        vec![
+            Arc::new(Int64Array::from(vec![0i64])),
+            Arc::new(StringArray::from(vec![spec.task.as_str()])),
+        ],
+    )
+    .map_err(arrow_err(&tasks_path))?;
+    write_parquet(&tasks_path, &tasks, Vec::new())?;
 
     // meta/episodes/chunk-000/file-000.parquet
     let ep_path = meta.join("episodes").join(format!("{FILE_000}.parquet"));

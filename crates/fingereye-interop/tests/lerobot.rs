@@ -130,6 +130,26 @@ fn read_parquet(
     (schema, batches, kv)
 }
 
+/// Standard base64 (with padding), as parquet writers store `ARROW:schema`.
+fn base64_decode(s: &str) -> Vec<u8> {
+    let value = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    };
+    let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=').collect();
+    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
+    for chunk in bytes.chunks(4) {
+        let v: Vec<u32> = chunk.iter().map(|&c| u32::from(value(c))).collect();
+        let n = v.iter().fold(0u32, |acc, &x| (acc << 6) | x) << (6 * (4 - v.len()));
+        out.extend(&n.to_be_bytes()[1..v.len()]);
+    }
+    out
+}
+
 fn concat_i64(batches: &[RecordBatch], col: &str) -> Vec<i64> {
     batches
         .iter()
@@ -342,8 +362,22 @@ fn export_matches_the_v3_layout() {
         t.as_any().downcast_ref::<StringArray>().unwrap().value(0),
         "coin_standing"
     );
-    let pandas = kv.iter().find(|(k, _)| k == "pandas").unwrap();
-    let pandas: Value = serde_json::from_str(&pandas.1).unwrap();
+    // The pandas index must be in the Arrow schema embedded in the file (`ARROW:schema`, base64 of an
+    // IPC message whose metadata strings are plain UTF-8): pyarrow reads it from there, and LeRobot's
+    // `item["task"]` comes from that index. (The `parquet` crate's reader also merges the file's
+    // key/value metadata into the schema, so reading it back through the crate cannot tell.)
+    let embedded = kv
+        .iter()
+        .find(|(k, _)| k == "ARROW:schema")
+        .map(|(_, v)| base64_decode(v))
+        .expect("an embedded Arrow schema");
+    let text = String::from_utf8_lossy(&embedded);
+    let at = text
+        .find("{\"index_columns\"")
+        .expect("pandas metadata in ARROW:schema");
+    let json_end = at + text[at..].find("\"pandas_version\"").unwrap();
+    let json_end = json_end + text[json_end..].find('}').unwrap() + 1;
+    let pandas: Value = serde_json::from_str(&text[at..json_end]).unwrap();
     assert_eq!(pandas["index_columns"], serde_json::json!(["task"]));
 
     // meta/stats.json
