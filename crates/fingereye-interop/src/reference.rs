@@ -299,7 +299,7 @@ struct Camera {
 }
 
 /// The authors' calibration of their index-finger tip eye (640 × 480) scaled to `w`×`h` when the aspect
-/// matches (`true`), otherwise the nominal 120° view of [`intrinsics`] (`false`): the camera to assume
+/// matches (`true`), otherwise the nominal 120° pinhole view without distortion (`false`): the camera to assume
 /// for tip-eye images that come without one.
 pub fn reference_tip_eye(w: u32, h: u32) -> (Intrinsics, bool) {
     let i = intrinsics("i_tip", w, h);
