@@ -758,6 +758,7 @@ pub fn export_lerobot(
     let mut columns: BTreeMap<String, Column> = BTreeMap::new();
     let mut hists: BTreeMap<String, [[u64; 256]; 3]> = BTreeMap::new();
     let mut ep_stats: Vec<BTreeMap<String, BTreeMap<&'static str, Value>>> = Vec::new();
+    let mut all_ts: Vec<f64> = Vec::new();
     let episodes = ds.episodes();
     for (e, r) in episodes.iter().enumerate() {
         let n = (r.end - r.start) as usize;
@@ -781,7 +782,7 @@ pub fn export_lerobot(
                 (r.start..r.end).map(|i| i as i64),
             )),
             Arc::new(Int64Array::from(vec![0i64; n])),
-            Arc::new(Int64Array::from(ts)),
+            Arc::new(Int64Array::from(ts.clone())),
         ];
         let mut this_ep: BTreeMap<String, BTreeMap<&'static str, Value>> = BTreeMap::new();
         for f in &features {
@@ -861,6 +862,10 @@ pub fn export_lerobot(
         this_ep.insert("frame_index".into(), stats_of(std::slice::from_ref(&fi)));
         this_ep.insert("episode_index".into(), stats_of(&[vec![e as f64; n]]));
         this_ep.insert("index".into(), stats_of(&[idx]));
+        // LeRobot keeps statistics of every numeric feature, our recorded clock included.
+        let ts_f: Vec<f64> = ts.iter().map(|&t| t as f64).collect();
+        this_ep.insert("timestamp_ns".into(), stats_of(std::slice::from_ref(&ts_f)));
+        all_ts.extend(ts_f);
         this_ep.insert("task_index".into(), stats_of(&[vec![0.0; n]]));
         ep_stats.push(this_ep);
         let batch = RecordBatch::try_new(schema.clone(), cols).map_err(arrow_err(&data_path))?;
@@ -891,6 +896,7 @@ pub fn export_lerobot(
     stats.insert("frame_index".into(), to_obj(stats_of(&[all_fi])));
     stats.insert("episode_index".into(), to_obj(stats_of(&[all_ep])));
     stats.insert("index".into(), to_obj(stats_of(&[all_idx])));
+    stats.insert("timestamp_ns".into(), to_obj(stats_of(&[all_ts])));
     stats.insert(
         "task_index".into(),
         to_obj(stats_of(&[vec![0.0; n_total as usize]])),
@@ -1031,6 +1037,7 @@ pub fn export_lerobot(
         "episode_index",
         "index",
         "task_index",
+        "timestamp_ns",
     ]
     .iter()
     .map(|s| s.to_string())

@@ -395,6 +395,11 @@ fn export_matches_the_v3_layout() {
     assert_eq!(stats["action"]["min"][0], -14.0);
     assert_eq!(stats["action"]["count"][0], 15);
     assert_eq!(stats["index"]["max"][0], 14.0);
+    // Our recorded clock has statistics too (LeRobot keeps them for every numeric feature): frame g
+    // was stamped 1,000 + g·0.1 s.
+    assert_eq!(stats["timestamp_ns"]["min"][0], 1_000.0);
+    assert_eq!(stats["timestamp_ns"]["max"][0], 1_000.0 + 14.0 * 1e8);
+    assert_eq!(stats["timestamp_ns"]["count"][0], 15);
     let m = &stats["observation.images.tip"]["mean"];
     assert_eq!(m.as_array().unwrap().len(), 3);
     assert!(m[0][0][0].as_f64().unwrap() > 0.0 && m[0][0][0].as_f64().unwrap() < 1.0);
