@@ -11,6 +11,7 @@ use zarrs::array::codec::ZstdCodec;
 use zarrs::array::{data_type, Array, ArrayBuilder, CodecOptions};
 use zarrs::group::{Group, GroupBuilder};
 
+use crate::crash_points::{self, CommitStage};
 use crate::spec::{ArraySpec, DatasetSpec, Dtype, SpecError, TIMESTAMP_KEY};
 use crate::store::{write_atomic, AtomicStore, TMP_SUFFIX};
 use crate::values::{ArrayData, Frame, Values};
@@ -1192,13 +1193,16 @@ impl EpisodeWriter<'_> {
         for i in 0..self.ds.slots.len() {
             self.flush(i)?;
         }
+        crash_points::reached(CommitStage::ChunksFlushed);
         let end = self.start + self.frames;
-        for s in &self.ds.slots {
+        for (i, s) in self.ds.slots.iter().enumerate() {
             s.array
                 .store_metadata()
                 .map_err(zerr(format!("committing data/{}", s.spec.key)))?;
+            crash_points::reached(CommitStage::ShapeStored(i));
         }
         self.ds.store.sync_pending().map_err(ioerr(&self.ds.root))?;
+        crash_points::reached(CommitStage::ShapesSynced);
         let meta = EpisodeMeta {
             index: self.ds.log.episode_ends.len(),
             start: self.start,
@@ -1216,10 +1220,13 @@ impl EpisodeWriter<'_> {
         log.episode_ends.push(end);
         log.episodes.push(meta.clone());
         write_json(&self.ds.root.join(COMMIT_FILE), &log)?;
+        crash_points::reached(CommitStage::CommitPointWritten);
         self.finished = true;
         self.ds.log = log;
         store_ends(&mut self.ds.ends_array, &self.ds.log.episode_ends)?;
+        crash_points::reached(CommitStage::EndsWritten);
         remove_if_exists(&self.ds.root.join(WAL_FILE))?;
+        crash_points::reached(CommitStage::LogRemoved);
         let p = self.ds.root.join(OPEN_FILE);
         std::fs::remove_file(&p).map_err(ioerr(&p))?;
         if meta.drop_events > 0 || meta.late_frames > 0 {

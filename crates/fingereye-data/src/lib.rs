@@ -10,6 +10,7 @@
 //! Training data access ([`sampler`]): episode train/validation split, normalisers fitted on the training
 //! split, and (observation at t, action chunk t..t+T_p−1) windows padded by repeating the last action.
 
+pub mod crash_points;
 pub mod dataset;
 pub mod derived;
 pub mod keys;

@@ -10,10 +10,15 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
+use fingereye_data::crash_points::{self, CommitStage};
 use fingereye_data::{validate, Dataset, OpenEpisode};
 
 const CHILD_DIR: &str = "FE_DATA_CRASH_DIR";
 const CHILD_MODE: &str = "FE_DATA_CRASH_MODE";
+const CHILD_STAGE: &str = "FE_DATA_CRASH_STAGE";
+
+/// Frames of the episode whose commit the `commit-at` child is killed inside.
+const KILLED_COMMIT_LEN: u64 = 7;
 
 /// Episode `ep`'s length in the child (short after the third, so that kills often land inside commits).
 fn len_of(ep: u64) -> u64 {
@@ -28,6 +33,8 @@ fn len_of(ep: u64) -> u64 {
 /// Mode `open`: 3 committed episodes, then one open episode appended to forever, each appended frame's
 /// count published (atomically) in `<dir>.progress` once `append` returned.
 /// Mode `commits`: commits episodes back to back forever.
+/// Mode `commit-at`: 3 committed episodes, then SIGKILL to itself at the stage `FE_DATA_CRASH_STAGE`
+/// names inside the fourth episode's commit.
 #[test]
 fn crash_child() {
     let (Ok(dir), Ok(mode)) = (std::env::var(CHILD_DIR), std::env::var(CHILD_MODE)) else {
@@ -36,6 +43,17 @@ fn crash_child() {
     let dir = PathBuf::from(dir);
     let s = spec();
     let mut ds = Dataset::create(&dir, &s).unwrap();
+    if mode == "commit-at" {
+        let stage = std::env::var(CHILD_STAGE).unwrap();
+        KILL_AT.set(parse_stage(&stage)).unwrap();
+        assert!(crash_points::install(kill_self_at_armed_stage));
+        for ep in 0..3 {
+            record(&mut ds, ep, len_of(ep));
+        }
+        ARMED.store(true, std::sync::atomic::Ordering::SeqCst);
+        record(&mut ds, 3, KILLED_COMMIT_LEN);
+        panic!("the commit passed stage {stage} without being killed");
+    }
     let ready = dir.with_extension("ready");
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut ep = 0;
@@ -60,6 +78,37 @@ fn crash_child() {
         ep += 1;
         if mode == "commits" && ep == 3 {
             std::fs::write(&ready, b"").unwrap();
+        }
+    }
+}
+
+static KILL_AT: std::sync::OnceLock<CommitStage> = std::sync::OnceLock::new();
+static ARMED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// `chunks`, `shape:<i>`, `synced`, `commit-point`, `ends`, `log-removed`.
+fn parse_stage(s: &str) -> CommitStage {
+    match s.split_once(':') {
+        Some(("shape", i)) => CommitStage::ShapeStored(i.parse().unwrap()),
+        _ => match s {
+            "chunks" => CommitStage::ChunksFlushed,
+            "synced" => CommitStage::ShapesSynced,
+            "commit-point" => CommitStage::CommitPointWritten,
+            "ends" => CommitStage::EndsWritten,
+            "log-removed" => CommitStage::LogRemoved,
+            other => panic!("unknown stage {other}"),
+        },
+    }
+}
+
+/// The child's commit hook: a real SIGKILL (no destructor, no flush runs) at the chosen stage of the
+/// armed commit.
+fn kill_self_at_armed_stage(stage: CommitStage) {
+    if ARMED.load(std::sync::atomic::Ordering::SeqCst) && KILL_AT.get() == Some(&stage) {
+        let _ = Command::new("kill")
+            .args(["-KILL", &std::process::id().to_string()])
+            .status();
+        loop {
+            std::thread::sleep(Duration::from_secs(1));
         }
     }
 }
@@ -271,4 +320,88 @@ fn a_second_writer_is_refused_while_the_first_lives_and_admitted_once_it_is_kill
     Dataset::open(&dir).expect("released on drop");
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_file(dir.with_extension("ready"));
+}
+
+/// What a kill at each stage of a commit leaves, made deterministic by the commit's crash points: the
+/// committed episodes are untouched; before the commit point the episode comes back from its log (every
+/// appended frame, marked recovered); from the commit point on it is a committed episode. `validate`
+/// before the reopen reports the interrupted commit as a note, never as corruption.
+#[test]
+fn sigkill_at_every_stage_of_a_commit_keeps_or_recovers_the_episode() {
+    let arrays = spec().arrays.len() + 1; // the spec's arrays and timestamp_ns
+    let mut stages: Vec<(String, bool, Option<&str>)> = vec![("chunks".into(), true, None)];
+    for i in [0, arrays / 2, arrays - 2] {
+        stages.push((
+            format!("shape:{i}"),
+            true,
+            Some("interrupted while the arrays' lengths were being stored"),
+        ));
+    }
+    stages.push((format!("shape:{}", arrays - 1), true, None));
+    stages.push(("synced".into(), true, None));
+    stages.push((
+        "commit-point".into(),
+        false,
+        Some("interrupted after its commit point"),
+    ));
+    stages.push(("ends".into(), false, None));
+    stages.push(("log-removed".into(), false, None));
+    for (stage, recovers, note) in stages {
+        let dir = scratch(&format!("kill-commit-{}", stage.replace(':', "-")));
+        let status = Command::new(std::env::current_exe().unwrap())
+            .args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
+            .env(CHILD_DIR, &dir)
+            .env(CHILD_MODE, "commit-at")
+            .env(CHILD_STAGE, &stage)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .unwrap();
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(
+            status.signal(),
+            Some(9),
+            "{stage}: the child must die by SIGKILL"
+        );
+        let report = validate(&dir);
+        assert!(report.is_ok(), "{stage}, before reopen: {report}");
+        if let Some(note) = note {
+            assert!(
+                report.notes.iter().any(|n| n.contains(note)),
+                "{stage}: expected a note with {note:?}: {report}"
+            );
+        }
+        let ds = Dataset::open(&dir).unwrap();
+        assert_eq!(ds.num_episodes(), 4, "{stage}: {:?}", ds.recovery());
+        for i in 0..3 {
+            assert_eq!(
+                ds.episodes()[i].end - ds.episodes()[i].start,
+                len_of(i as u64)
+            );
+            assert!(!recovered(&ds, i));
+            assert_episode(&ds, i, i as u64);
+        }
+        let last = &ds.episodes()[3];
+        assert_eq!(last.end - last.start, KILLED_COMMIT_LEN, "{stage}");
+        assert_eq!(recovered(&ds, 3), recovers, "{stage}: {:?}", ds.recovery());
+        assert_eq!(
+            ds.recovery().recovered_episode.is_some(),
+            recovers,
+            "{stage}"
+        );
+        assert_episode(&ds, 3, 3);
+        drop(ds);
+        let report = validate(&dir);
+        assert!(
+            report.is_ok() && report.notes.is_empty(),
+            "{stage}, after reopen: {report}"
+        );
+        let mut ds = Dataset::open(&dir).unwrap();
+        assert!(ds.recovery().is_clean(), "{stage}");
+        record(&mut ds, 100, 6);
+        assert_episode(&ds, 4, 100);
+        drop(ds);
+        assert!(validate(&dir).is_ok(), "{stage}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -12,6 +12,8 @@ use fingereye_episode::rig::{
     rig_dataset_spec as dataset_spec, run_realtime, LeaderSource, LoopCommand, LoopSummary,
     RigDevices, RigEnv,
 };
+use fingereye_episode::source::EpisodeStart;
+use fingereye_episode::{ActionSource, Env, Needs};
 use fingereye_hw::fake_rig::{FakeRig, FakeRigOptions};
 use fingereye_hw::record::LoopConfig;
 
@@ -250,20 +252,70 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Runs one episode on the fake rig (Start at 100–200 ms, then `script`), calling `fault` from
-/// another thread after `fault_after`; returns the loop's summary.
-fn episode_with_fault(
-    rig: &FakeRig,
-    ds: &mut Dataset,
-    script_steps: Vec<(Duration, LoopCommand)>,
-    fault_after: Duration,
-    fault: impl FnOnce() + Send,
-) -> LoopSummary {
+/// What happens at a tick of an episode in [`episode_with_fault`].
+enum At<'a> {
+    /// A command to the loop (read at the next tick).
+    Send(LoopCommand),
+    /// A fault injected into the rig.
+    Fault(Box<dyn FnOnce() + Send + 'a>),
+}
+
+/// The leader's actions, with events at given ticks of the episode (counted in the loop's own `act`
+/// calls since the episode began, so that a loaded machine changes when they happen in wall time, never
+/// how many frames come before them).
+struct Scripted<'a> {
+    inner: LeaderSource,
+    acts: u64,
+    events: Vec<(u64, At<'a>)>,
+    commands: Sender<LoopCommand>,
+}
+
+impl ActionSource for Scripted<'_> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+    fn begin(
+        &mut self,
+        envs: &dyn Env,
+        env: usize,
+        start: EpisodeStart,
+    ) -> fingereye_episode::Result<()> {
+        self.acts = 0;
+        self.inner.begin(envs, env, start)
+    }
+    fn needs(&self, env: usize) -> Needs {
+        self.inner.needs(env)
+    }
+    fn act(
+        &mut self,
+        envs: &dyn Env,
+        ids: &[usize],
+        actions: &mut [Vec<f32>],
+    ) -> fingereye_episode::Result<()> {
+        self.acts += 1;
+        while self.events.first().is_some_and(|(at, _)| *at <= self.acts) {
+            match self.events.remove(0).1 {
+                At::Send(cmd) => self.commands.send(cmd).expect("the loop listens"),
+                At::Fault(fault) => fault(),
+            }
+        }
+        self.inner.act(envs, ids, actions)
+    }
+}
+
+/// Runs one episode on the fake rig: Start at once, then `events` at their ticks of the episode;
+/// returns the loop's summary.
+fn episode_with_fault(rig: &FakeRig, ds: &mut Dataset, events: Vec<(u64, At<'_>)>) -> LoopSummary {
     let mut hand = rig.follower_hand().expect("hand");
     let mut arm = rig.follower_arm().expect("arm").expect("arm");
-    let actions = rig.teleop_actions().expect("teleop");
     let (tx, rx) = channel();
-    let cmds = script(tx, script_steps);
+    tx.send(LoopCommand::Start).expect("queued");
+    let mut source = Scripted {
+        inner: LeaderSource(rig.teleop_actions().expect("teleop")),
+        acts: 0,
+        events,
+        commands: tx,
+    };
     let mut env = RigEnv::new(
         "coin_standing",
         LoopConfig::default(),
@@ -275,22 +327,7 @@ fn episode_with_fault(
         },
     )
     .expect("rig");
-    let summary = std::thread::scope(|sc| {
-        sc.spawn(move || {
-            std::thread::sleep(fault_after);
-            fault();
-        });
-        run_realtime(
-            &mut env,
-            &mut LeaderSource(actions),
-            Some(ds),
-            &rx,
-            Some(100),
-        )
-        .expect("runs")
-    });
-    cmds.join().expect("script");
-    summary
+    run_realtime(&mut env, &mut source, Some(ds), &rx, Some(100)).expect("runs")
 }
 
 #[test]
@@ -321,12 +358,13 @@ fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
         &rig,
         &mut ds,
         vec![
-            (Duration::from_millis(200), LoopCommand::Start),
-            (Duration::from_millis(2500), LoopCommand::Save),
-            (Duration::from_millis(100), LoopCommand::Stop),
+            (
+                6,
+                At::Fault(Box::new(move || cam.unplug_now(Duration::from_millis(600)))),
+            ),
+            (30, At::Send(LoopCommand::Save)),
+            (30, At::Send(LoopCommand::Stop)),
         ],
-        Duration::from_millis(800),
-        move || cam.unplug_now(Duration::from_millis(600)),
     );
     print_summary("camera unplug", &summary);
     assert_eq!(summary.ended_by, None);
@@ -359,11 +397,12 @@ fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
     let summary = episode_with_fault(
         &rig,
         &mut ds,
-        vec![(Duration::from_millis(100), LoopCommand::Start)],
-        Duration::from_millis(1200),
-        move || {
-            bus.state().silent.insert(3);
-        },
+        vec![(
+            10,
+            At::Fault(Box::new(move || {
+                bus.state().silent.insert(3);
+            })),
+        )],
     );
     print_summary("silent servo", &summary);
     let why = summary.ended_by.clone().expect("the loop stopped");
@@ -385,9 +424,7 @@ fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
     let summary = episode_with_fault(
         &rig,
         &mut ds,
-        vec![(Duration::from_millis(100), LoopCommand::Start)],
-        Duration::from_millis(1000),
-        || fake.inject_codes(22, 0),
+        vec![(10, At::Fault(Box::new(|| fake.inject_codes(22, 0))))],
     );
     print_summary("xArm error", &summary);
     let why = summary.ended_by.clone().expect("the loop stopped");

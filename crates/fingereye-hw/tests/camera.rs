@@ -294,16 +294,29 @@ fn queue_depth_makes_a_slow_reader_lose_the_oldest_frames() {
         .unwrap()
         .queue_depth(2);
     let mut source = fake.open().unwrap();
-    assert_eq!(source.next_frame().unwrap().seq, 0);
-    std::thread::sleep(Duration::from_millis(100));
+    let first = source.next_frame().unwrap();
+    assert_eq!(first.seq, 0);
+    let period = fake.period_ns();
+    // Stall until at least 10 more frames are due (however long the machine takes), then read: of the
+    // frames due by then only the newest 2 are still queued, so the read returns the older of those two.
+    let due = |t: u64| (t - first.timestamp_ns) / period;
+    while due(fingereye_hw::time::monotonic_ns()) < 10 {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let before = fingereye_hw::time::monotonic_ns();
     let late = source.next_frame().unwrap();
-    // About 10 frames were due; only the newest 2 were still queued.
+    let after = fingereye_hw::time::monotonic_ns();
     assert!(
-        late.seq >= 8,
-        "after a 100 ms stall the next frame is {}",
+        (due(before) - 1..=due(after) - 1).contains(&late.seq),
+        "frames due {}..{} at the read, depth 2: the next frame is {}",
+        due(before),
+        due(after),
         late.seq
     );
+    assert_eq!(late.timestamp_ns, first.timestamp_ns + late.seq * period);
     assert_eq!(code_of(&late.image), late.seq % 10);
+    // The other queued frame follows without a gap.
+    assert_eq!(source.next_frame().unwrap().seq, late.seq + 1);
     // The configured size is enforced: a 40×30 JPEG is refused.
     let wrong = encode_jpeg(&coded_image(0, 40, 30), 90).unwrap();
     let mut fake = FakeCamera::from_config(&config, vec![wrong]).unwrap();
