@@ -1137,6 +1137,14 @@ pub fn export_lerobot(
         feats.insert(f.name.clone(), v);
     }
     let has_video = features.iter().any(|f| f.kind == Kind::Video);
+    // Our spec and which feature holds which array, so that `import_lerobot` gives the dataset back
+    // with its own keys, units and calibrations (LeRobot ignores keys of info.json it does not know).
+    let keys: serde_json::Map<String, Value> = features
+        .iter()
+        .filter(|f| f.more.is_empty() && spec.arrays.iter().any(|a| a.key == f.key))
+        .map(|f| (f.name.clone(), json!(f.key)))
+        .collect();
+    let fingereye = json!({"spec": spec, "keys": keys});
     let info = json!({
         "codebase_version": CODEBASE_VERSION,
         "robot_type": spec.robot,
@@ -1151,6 +1159,7 @@ pub fn export_lerobot(
         "data_path": DATA_PATH,
         "video_path": if has_video { json!(VIDEO_PATH) } else { Value::Null },
         "features": Value::Object(feats),
+        "fingereye": fingereye,
     });
     write_json(&meta.join("info.json"), &info)?;
     let report_features = std::iter::once(("timestamp".to_string(), "float32".to_string()))

@@ -1,8 +1,9 @@
-//! Dataset interop for FingerEye: export to LeRobot v3.0 ([`lerobot`]) and import of the reference
+//! Dataset interop for FingerEye: export to LeRobot v3.0 ([`lerobot`]), import from it ([`lerobot_import`]), and import of the reference
 //! implementation's zarr layout ([`reference`](mod@reference)). In a crate of its own so that the parquet build only
 //! lands where it is used.
 
 pub mod lerobot;
+pub mod lerobot_import;
 pub mod reference;
 
 use std::path::PathBuf;

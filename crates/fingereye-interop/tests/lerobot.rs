@@ -16,6 +16,7 @@ use fingereye_data::{
     Values, FORMAT_VERSION,
 };
 use fingereye_interop::lerobot::{export_lerobot, ExportOptions, VideoMode};
+use fingereye_interop::lerobot_import::{import_lerobot, LeRobotImportOptions};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 
@@ -545,4 +546,199 @@ fn without_obs_proprio_the_state_is_the_joints_then_the_wrist() {
     drop(ds);
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Every array of every episode of `a` and `b`, bit for bit (`skip`: keys compared elsewhere).
+fn assert_same_arrays(a: &Dataset, b: &Dataset, skip: &[&str]) {
+    assert_eq!(a.episodes(), b.episodes());
+    for key in a.array_keys() {
+        if skip.contains(&key) {
+            continue;
+        }
+        for e in 0..a.num_episodes() {
+            let (x, y) = (
+                a.read_episode(key, e).unwrap(),
+                b.read_episode(key, e).unwrap(),
+            );
+            assert_eq!(x.shape, y.shape, "{key} episode {e}");
+            assert!(x.values == y.values, "{key} episode {e} differs");
+        }
+    }
+}
+
+#[test]
+fn ours_to_lerobot_to_ours_gives_identical_arrays() {
+    let (dir, ds) = make_dataset("roundtrip-images", 16, 12);
+    let out = dir.with_extension("lerobot");
+    let back = dir.with_extension("back");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let opts = ExportOptions {
+        video: VideoMode::Images,
+        ..ExportOptions::default()
+    };
+    export_lerobot(&ds, &out, &opts).unwrap();
+    let report = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap();
+    assert_eq!((report.episodes, report.frames), (3, 15));
+    let got = Dataset::open_read_only(&back).unwrap();
+    // The spec comes back whole (keys, dtypes, units, names, camera calibration), and every array,
+    // timestamps included, is bit-identical.
+    assert_eq!(got.spec().arrays, ds.spec().arrays);
+    assert_eq!(got.spec().cameras, ds.spec().cameras);
+    assert_eq!(got.spec().task, "coin_standing");
+    assert_same_arrays(&ds, &got, &[]);
+    assert!(got.array_keys().contains(&"timestamp_ns"));
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_video_export_comes_back_frame_aligned_within_the_codec_error() {
+    let ok = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "ffmpeg is not on PATH (scripts/setup.sh installs it)"
+        );
+        eprintln!("ffmpeg is not on PATH: the video import is not tested here");
+        return;
+    }
+    let (dir, ds) = make_dataset("roundtrip-video", 64, 64);
+    let out = dir.with_extension("lerobot");
+    let back = dir.with_extension("back");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let report = export_lerobot(&ds, &out, &ExportOptions::default()).unwrap();
+    assert!(report.video_codec.is_some(), "{:?}", report.notes);
+    let report = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap();
+    assert!(
+        report.notes.iter().any(|n| n.contains("lossy")),
+        "{:?}",
+        report.notes
+    );
+    let got = Dataset::open_read_only(&back).unwrap();
+    assert_same_arrays(&ds, &got, &["obs/tip/rgb"]);
+    // Frame alignment: every decoded frame is nearest to the frame recorded at its index (the test
+    // pattern differs by 37 DN per frame), and within the codec's error of it.
+    let want = ds.read_array("obs/tip/rgb", 0..15).unwrap();
+    let have = got.read_array("obs/tip/rgb", 0..15).unwrap();
+    let (Values::U8(want), Values::U8(have)) = (want.values, have.values) else {
+        panic!("u8 images");
+    };
+    let n = 64 * 64 * 3;
+    let mae = |a: &[u8], b: &[u8]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs())
+            .sum::<f64>()
+            / a.len() as f64
+    };
+    let mut worst: f64 = 0.0;
+    for g in 0..15 {
+        let frame = &have[g * n..(g + 1) * n];
+        let errors: Vec<f64> = (0..15)
+            .map(|k| mae(frame, &want[k * n..(k + 1) * n]))
+            .collect();
+        let nearest = (0..15)
+            .min_by(|&a, &b| errors[a].total_cmp(&errors[b]))
+            .unwrap();
+        assert_eq!(
+            nearest, g,
+            "decoded frame {g}: errors against each recorded frame {errors:?}"
+        );
+        worst = worst.max(errors[g]);
+    }
+    println!("video round trip: worst per-frame mean absolute error {worst:.2} DN");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_dataset_we_did_not_write_is_mapped_by_its_feature_names() {
+    let (dir, ds) = make_dataset("foreign", 16, 12);
+    let out = dir.with_extension("lerobot");
+    let back = dir.with_extension("back");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let opts = ExportOptions {
+        video: VideoMode::Images,
+        include_derived: false,
+        ..ExportOptions::default()
+    };
+    export_lerobot(&ds, &out, &opts).unwrap();
+    // As another LeRobot writer leaves it: no fingereye block, no timestamp_ns.
+    let info_path = out.join("meta/info.json");
+    let mut info: Value = serde_json::from_slice(&std::fs::read(&info_path).unwrap()).unwrap();
+    info.as_object_mut().unwrap().remove("fingereye");
+    info["features"]
+        .as_object_mut()
+        .unwrap()
+        .remove("timestamp_ns");
+    std::fs::write(&info_path, serde_json::to_vec(&info).unwrap()).unwrap();
+    let report = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap();
+    let got = Dataset::open_read_only(&back).unwrap();
+    let spec = got.spec();
+    assert_eq!(
+        spec.task, "coin_standing",
+        "the task comes from meta/tasks.parquet"
+    );
+    assert_eq!(spec.robot, "leap_hand");
+    assert_eq!(spec.record_rate_hz, 10.0);
+    let cam = &spec.cameras[0];
+    assert_eq!(
+        (cam.name.as_str(), cam.role, cam.width, cam.height),
+        ("tip", CameraRole::Other, 16, 12)
+    );
+    assert!(report
+        .notes
+        .iter()
+        .any(|n| n.contains("nominal intrinsics")));
+    let proprio = spec.arrays.iter().find(|a| a.key == "obs/proprio").unwrap();
+    assert_eq!(proprio.names, ["j0", "j1", "j2", "j3"]);
+    // The 2-D tactile map was flattened by the export: it comes back as a vector of 6.
+    let tactile = spec.arrays.iter().find(|a| a.key == "obs/tactile").unwrap();
+    assert_eq!(tactile.shape, vec![6]);
+    assert_same_arrays(&ds, &got, &["timestamp_ns", "obs/tactile"]);
+    // Without timestamp_ns the clock is index / fps.
+    let ts = got.read_array("timestamp_ns", 0..15).unwrap().values;
+    assert_eq!(ts, Values::I64((0..15).map(|i| i * 100_000_000).collect()));
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_older_or_broken_lerobot_dataset_is_refused_with_the_reason() {
+    let (dir, ds) = make_dataset("refused", 16, 12);
+    let out = dir.with_extension("lerobot");
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = ExportOptions {
+        video: VideoMode::Images,
+        ..ExportOptions::default()
+    };
+    export_lerobot(&ds, &out, &opts).unwrap();
+    let info_path = out.join("meta/info.json");
+    let good = std::fs::read(&info_path).unwrap();
+    let mut info: Value = serde_json::from_slice(&good).unwrap();
+    info["codebase_version"] = "v2.1".into();
+    std::fs::write(&info_path, serde_json::to_vec(&info).unwrap()).unwrap();
+    let back = dir.with_extension("back");
+    let err = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("only LeRobot v3.0"), "{err}");
+    // An episode whose frames are missing from the data file.
+    std::fs::write(&info_path, &good).unwrap();
+    let eps = out.join("meta/episodes/chunk-000/file-000.parquet");
+    let saved = std::fs::read(&eps).unwrap();
+    std::fs::remove_file(out.join("data/chunk-000/file-000.parquet")).unwrap();
+    let err = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("file-000.parquet"), "{err}");
+    assert_eq!(std::fs::read(&eps).unwrap(), saved);
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -499,7 +499,7 @@ pub enum DatasetAction {
     Validate(DatasetPathArgs),
     /// Export to another format (LeRobot v3.0).
     Export(crate::cmd::interop::ExportArgs),
-    /// Import another layout (the reference implementation's zarr) into a new dataset.
+    /// Import another layout (LeRobot v3.0, the reference implementation's zarr) into a new dataset.
     Import(crate::cmd::interop::ImportArgs),
     /// Settle an episode left open by a recorder that died: commit its logged frames as an episode
     /// marked `ended_by: "recovered"` (or drop them with --discard).

@@ -1,4 +1,4 @@
-//! `fingereye dataset export --format lerobot` and `fingereye dataset import --from reference-zarr`.
+//! `fingereye dataset export --format lerobot` and `fingereye dataset import --from reference-zarr|lerobot`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use fingereye_interop::lerobot::{export_lerobot, ExportOptions, VideoMode};
+use fingereye_interop::lerobot_import::{import_lerobot, LeRobotImportOptions};
 use fingereye_interop::reference::{import_reference_zarr, ImportOptions};
 
 /// Export formats.
@@ -21,6 +22,8 @@ pub enum ExportFormat {
 pub enum ImportFormat {
     /// The reference implementation's zarr v2 layout (`data/obs/rgb_images`, `meta/episode_ends`, ...).
     ReferenceZarr,
+    /// A LeRobot v3.0 dataset (parquet + MP4 or image cameras); ffmpeg decodes the videos.
+    Lerobot,
 }
 
 /// Arguments of `fingereye dataset export`.
@@ -55,16 +58,19 @@ pub struct ImportArgs {
     /// Output dataset folder (must not exist or be empty).
     #[arg(long, value_name = "DATASET")]
     pub out: PathBuf,
-    /// Rate (Hz) of the synthesized timestamps (the reference layout records none).
+    /// Rate (Hz) of the synthesized timestamps (reference-zarr, which records none; LeRobot has its fps).
     #[arg(long, default_value_t = 10.0)]
     pub rate_hz: f64,
-    /// Task name stored in the spec.
-    #[arg(long, default_value = "imported")]
-    pub task: String,
-    /// Robot description stored in the spec.
+    /// Task name stored in the spec (default: `imported`; from LeRobot: its first task).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Robot description stored in the spec (reference-zarr; LeRobot has its robot_type).
     #[arg(long, default_value = "xarm7+leap_hand")]
     pub robot: String,
-    /// The source store (a zarr v2 group).
+    /// The ffmpeg executable that decodes LeRobot's camera videos.
+    #[arg(long, default_value = "ffmpeg")]
+    pub ffmpeg: PathBuf,
+    /// The source: a zarr v2 group (reference-zarr) or a LeRobot dataset folder (lerobot).
     #[arg(value_name = "SRC")]
     pub src: PathBuf,
 }
@@ -107,15 +113,24 @@ pub fn export(args: &ExportArgs) -> Result<ExitCode> {
 
 /// Runs `fingereye dataset import`.
 pub fn import(args: &ImportArgs) -> Result<ExitCode> {
-    let opts = ImportOptions {
-        rate_hz: args.rate_hz,
-        task: args.task.clone(),
-        robot: args.robot.clone(),
-    };
     let r = match args.from {
-        ImportFormat::ReferenceZarr => import_reference_zarr(&args.src, &args.out, &opts)
-            .with_context(|| format!("importing {}", args.src.display()))?,
-    };
+        ImportFormat::ReferenceZarr => {
+            let opts = ImportOptions {
+                rate_hz: args.rate_hz,
+                task: args.task.clone().unwrap_or_else(|| "imported".into()),
+                robot: args.robot.clone(),
+            };
+            import_reference_zarr(&args.src, &args.out, &opts)
+        }
+        ImportFormat::Lerobot => {
+            let opts = LeRobotImportOptions {
+                ffmpeg: args.ffmpeg.clone(),
+                task: args.task.clone(),
+            };
+            import_lerobot(&args.src, &args.out, &opts)
+        }
+    }
+    .with_context(|| format!("importing {}", args.src.display()))?;
     outln!(
         "dataset {}: {} episodes, {} frames, cameras {:?}",
         args.out.display(),
