@@ -13,6 +13,11 @@
 #                    obs/joint_pos + obs/wrist_pos), decoded camera frames close to the recorded ones
 #   train-act        lerobot-train --policy.type=act, 20 steps on the CPU, no pretrained backbone
 #   train-diffusion  the same with --policy.type=diffusion
+#   lerobot-import   LeRobot itself writes a dataset (LeRobotDataset.create, 2 episodes, a wrist camera as
+#                    AV1 video, state and action); fingereye dataset import --from lerobot reads it back
+#                    (frame counts, state and action equal to what Python wrote, camera frames within the
+#                    codec's error); fingereye cache and fingereye train --preset quick train on
+#                    the imported copy
 #
 # Usage:
 #   scripts/check-interop.sh            work in a new temporary folder (kept; its path is printed)
@@ -437,6 +442,67 @@ for policy in $POLICIES; do
         skip "train-$policy" "no venv or no export"
     fi
 done
+
+# ---- a LeRobot-written dataset, imported and trained on ---------------------------------------------
+lerobot_import() {
+    "$VENV/bin/python" - "$work/native" <<'EOF' || return $?
+import sys, json
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+root = sys.argv[1]
+features = {
+    "observation.state": {"dtype": "float32", "shape": (4,), "names": ["j0", "j1", "j2", "j3"]},
+    "action": {"dtype": "float32", "shape": (3,), "names": ["a0", "a1", "a2"]},
+    "observation.images.wrist": {"dtype": "video", "shape": (64, 96, 3), "names": ["height", "width", "channels"]},
+}
+ds = LeRobotDataset.create("local/native", fps=10, features=features, root=root, robot_type="test_arm")
+truth = {"state": [], "action": [], "image": []}
+for ep, n in enumerate([23, 17]):
+    for i in range(n):
+        g = len(truth["state"])
+        state = (np.arange(4, dtype=np.float32) + g * 0.5).astype(np.float32)
+        action = (-np.arange(3, dtype=np.float32) - g).astype(np.float32)
+        yy, xx = np.mgrid[0:64, 0:96]
+        img = np.stack([(xx * 2 + g * 3) % 256, (yy * 3) % 256, np.full_like(xx, 40 + 4 * g)], -1).astype(np.uint8)
+        ds.add_frame({"observation.state": state, "action": action, "observation.images.wrist": img, "task": "push the block"})
+        truth["state"].append(state.tolist()); truth["action"].append(action.tolist()); truth["image"].append(img)
+    ds.save_episode()
+ds.finalize()
+np.save(root + "-images.npy", np.stack(truth["image"]))
+json.dump({"state": truth["state"], "action": truth["action"]}, open(root + "-truth.json", "w"))
+print("LeRobot wrote 40 frames in 2 episodes")
+EOF
+    "$FINGEREYE" dataset import --from lerobot --out "$work/imported.zarr" "$work/native" || return $?
+    "$VENV/bin/python" - "$work/native" "$work/imported.zarr" <<'EOF' || return $?
+import sys, json
+import numpy as np, zarr
+native, imported = sys.argv[1], sys.argv[2]
+truth = json.load(open(native + "-truth.json"))
+images = np.load(native + "-images.npy")
+g = zarr.open_group(imported, mode="r")
+ends = g["meta/episode_ends"][:].tolist()
+assert ends == [23, 40], ends
+spec = g.attrs["fingereye"]
+assert spec["task"] == "push the block", spec["task"]
+state = g["data/obs/proprio"][:]
+action = g["data/action"][:]
+assert np.array_equal(state, np.array(truth["state"], dtype=np.float32)), "state differs"
+assert np.array_equal(action, np.array(truth["action"], dtype=np.float32)), "action differs"
+rgb = g["data/obs/wrist/rgb"][:]
+assert rgb.shape == images.shape, (rgb.shape, images.shape)
+err = np.abs(rgb.astype(np.float64) - images.astype(np.float64)).mean(axis=(1, 2, 3))
+assert err.max() < 8.0, f"camera frames off by up to {err.max():.2f} DN (mean abs)"
+print(f"imported: episode_ends {ends}, state and action identical, camera mean abs error max {err.max():.2f} DN")
+EOF
+    "$FINGEREYE" cache --dataset "$work/imported.zarr" || return $?
+    "$FINGEREYE" train --preset quick --dataset "$work/imported.zarr" --out "$work/imported-run" --steps "$STEPS" || return $?
+    grep -E '^imported:' "$logs/lerobot-import.log" | sed 's/^imported: //' > "$logs/lerobot-import.detail" || true
+}
+if [[ "${status[venv]}" == ok ]]; then
+    run_check lerobot-import lerobot_import
+else
+    skip lerobot-import "no venv"
+fi
 
 # ---- summary ----------------------------------------------------------------------------------------
 echo

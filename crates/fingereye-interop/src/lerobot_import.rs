@@ -6,7 +6,7 @@
 //! units, names and camera calibrations, bit for bit but for the cameras of an MP4 export (lossy: the
 //! codec's error). Any other LeRobot dataset is mapped by name: `action` → `action`,
 //! `observation.state` → `obs/proprio`, `observation.images.<cam>` → camera `<cam>` (`obs/<cam>/rgb`,
-//! role `other`, nominal intrinsics: LeRobot stores none), `observation.a.b` → `obs/a/b`. LeRobot's
+//! role `wrist` when its name says so, else `other`; nominal intrinsics: LeRobot stores none), `observation.a.b` → `obs/a/b`. LeRobot's
 //! bookkeeping columns (`timestamp`, `frame_index`, `episode_index`, `index`, `task_index`) are not
 //! arrays of ours; frame times come from a `timestamp_ns` feature when there is one, else from
 //! `index / fps`.
@@ -355,9 +355,15 @@ fn foreign_spec(
                 u32::try_from(w).map_err(|_| source_err(src, format!("{name}: width {w}")))?,
                 u32::try_from(h).map_err(|_| source_err(src, format!("{name}: height {h}")))?,
             );
+            // A wrist camera by its name (what the training presets look for); any other is `other`.
+            let role = if cam.to_ascii_lowercase().contains("wrist") {
+                CameraRole::Wrist
+            } else {
+                CameraRole::Other
+            };
             cameras.push(CameraSpec {
                 name: cam.clone(),
-                role: CameraRole::Other,
+                role,
                 module: None,
                 width,
                 height,
@@ -370,7 +376,7 @@ fn foreign_spec(
                 },
             });
             notes.push(format!(
-                "camera {cam}: LeRobot stores no calibration; nominal intrinsics (fx = fy = width, centred, no distortion)"
+                "camera {cam} (role {role:?}): LeRobot stores no calibration; nominal intrinsics (fx = fy = width, centred, no distortion)"
             ));
             sources.push(Source {
                 feature: name.clone(),
@@ -855,12 +861,18 @@ fn first_task(src: &Path) -> Result<Option<String>, InteropError> {
     for batch in read_parquet(&path)? {
         let names = ["task", "__index_level_0__"];
         for n in names {
-            if let Some(c) = column(&batch, n) {
-                if let Some(s) = c.as_any().downcast_ref::<StringArray>() {
-                    if !s.is_empty() && !s.is_null(0) {
-                        return Ok(Some(s.value(0).to_string()));
-                    }
-                }
+            let Some(c) = column(&batch, n) else {
+                continue;
+            };
+            if c.is_empty() || c.is_null(0) {
+                continue;
+            }
+            // pandas writes the index as large_string; our export as string.
+            if let Some(s) = c.as_any().downcast_ref::<StringArray>() {
+                return Ok(Some(s.value(0).to_string()));
+            }
+            if let Some(s) = c.as_any().downcast_ref::<arrow_array::LargeStringArray>() {
+                return Ok(Some(s.value(0).to_string()));
             }
         }
     }
