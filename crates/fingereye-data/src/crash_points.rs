@@ -15,9 +15,9 @@ pub enum CommitStage {
     /// The shape of the stored array with this index (in [`Dataset::array_keys`](crate::Dataset::array_keys)
     /// order) has been stored; the arrays after it still have the committed length.
     ShapeStored(usize),
-    /// Every shape is stored and synced; `meta/commit.json` is still the old one.
+    /// Every shape is stored and synced; `meta/fingereye/commit.json` is still the old one.
     ShapesSynced,
-    /// `meta/commit.json` lists the new episode (the commit point); `meta/episode_ends` does not yet.
+    /// `meta/fingereye/commit.json` lists the new episode (the commit point); `meta/episode_ends` does not yet.
     CommitPointWritten,
     /// `meta/episode_ends` lists the new episode; the write-ahead log is still on disk.
     EndsWritten,

@@ -19,14 +19,83 @@ use crate::wal::{WalReader, WalWriter, WAL_FILE, WAL_RECOVERING};
 
 /// Root-group attribute holding the [`DatasetSpec`].
 pub const SPEC_ATTR: &str = "fingereye";
+/// The folder of our bookkeeping files (commit log, open-episode marker and log, writer lock,
+/// normalisers). It is an empty zarr array (shape `[0]`), so zarr readers take it for an array and never
+/// look at the other files in its folder; in a group folder they would warn about each one.
+pub const SIDECAR: &str = "meta/fingereye";
 /// The commit log (episode ends and per-episode metadata); the only commit point.
-pub const COMMIT_FILE: &str = "meta/commit.json";
+pub const COMMIT_FILE: &str = "meta/fingereye/commit.json";
 /// Marker of an open (uncommitted) episode.
-pub const OPEN_FILE: &str = "meta/open_episode.json";
+pub const OPEN_FILE: &str = "meta/fingereye/open_episode.json";
 /// The writer's lock file: a writable open holds an exclusive advisory lock (flock) on it (the kernel drops
 /// it when the process dies, however it dies), so a second recorder is refused instead of "recovering"
 /// the first one's open episode from under it.
-pub const LOCK_FILE: &str = "meta/writer.lock";
+pub const LOCK_FILE: &str = "meta/fingereye/writer.lock";
+/// Where datasets written before the sidecar kept the bookkeeping files (`meta/commit.json`, ...): read
+/// there, and moved into [`SIDECAR`] by the first writable open.
+const LEGACY_DIR: &str = "meta";
+
+/// The file `rel` (a path inside [`SIDECAR`]) for reading: there, or where an older dataset keeps it.
+pub(crate) fn bookkeeping(root: &Path, rel: &str) -> PathBuf {
+    let path = root.join(rel);
+    if path.exists() {
+        return path;
+    }
+    match legacy_of(rel) {
+        Some(old) if root.join(&old).exists() => root.join(old),
+        _ => path,
+    }
+}
+
+fn legacy_of(rel: &str) -> Option<String> {
+    rel.strip_prefix(SIDECAR)
+        .map(|name| format!("{LEGACY_DIR}{name}"))
+}
+
+/// Writes the sidecar's zarr node (an empty uint8 array) unless it is there.
+fn ensure_sidecar(store: &Arc<AtomicStore>, root: &Path) -> Result<()> {
+    if root.join(SIDECAR).join("zarr.json").is_file() {
+        return Ok(());
+    }
+    let ctx = "creating the bookkeeping node meta/fingereye";
+    let mut attrs = serde_json::Map::new();
+    attrs.insert(
+        "description".into(),
+        serde_json::json!(
+            "fingereye bookkeeping (commit log, open-episode log, writer lock); no array data"
+        ),
+    );
+    ArrayBuilder::new(vec![0], vec![1], data_type::uint8(), 0u8)
+        .attributes(attrs)
+        .build(store.clone(), &format!("/{SIDECAR}"))
+        .map_err(zerr(ctx))?
+        .store_metadata()
+        .map_err(zerr(ctx))?;
+    store.sync_pending().map_err(ioerr(root))
+}
+
+/// Moves the bookkeeping files of a dataset written before the sidecar into it (each by one rename, so a
+/// crash in between leaves every file readable at one of its two places).
+fn migrate_legacy(root: &Path) -> Result<()> {
+    for rel in [
+        COMMIT_FILE,
+        OPEN_FILE,
+        crate::wal::WAL_FILE,
+        crate::wal::WAL_RECOVERING,
+        crate::sampler::NORMALIZERS_FILE,
+    ] {
+        let Some(old) = legacy_of(rel) else { continue };
+        let (from, to) = (root.join(old), root.join(rel));
+        if from.exists() && !to.exists() {
+            std::fs::rename(&from, &to).map_err(ioerr(&to))?;
+            tracing::info!(from = %from.display(), to = %to.display(), "moved into the bookkeeping folder");
+        }
+    }
+    if let Some(old) = legacy_of(LOCK_FILE) {
+        remove_if_exists(&root.join(old))?;
+    }
+    Ok(())
+}
 /// Episodes per chunk of `meta/episode_ends`.
 const ENDS_CHUNK: u64 = 1024;
 /// zstd level of every chunk.
@@ -526,6 +595,7 @@ impl Dataset {
             .map_err(zerr("creating meta/episode_ends"))?;
         ends.store_metadata()
             .map_err(zerr("creating meta/episode_ends"))?;
+        ensure_sidecar(&store, root)?;
         write_json(&root.join(COMMIT_FILE), &CommitLog::default())?;
         Self::open_impl(root, false)
     }
@@ -606,19 +676,27 @@ impl Dataset {
         if !root.join("zarr.json").is_file() {
             return Err(not("no zarr.json".into()));
         }
+        let store = Arc::new(AtomicStore::new(root).map_err(not)?);
         // Before anything is repaired: a live recorder's open episode must not be "recovered".
         let writer_lock = if read_only {
             None
         } else {
-            Some(lock_writer(root)?)
+            if !root.join(COMMIT_FILE).exists()
+                && !root.join(LEGACY_DIR).join("commit.json").exists()
+            {
+                return Err(not(format!("no {COMMIT_FILE}")));
+            }
+            ensure_sidecar(&store, root)?;
+            let lock = lock_writer(root)?;
+            migrate_legacy(root)?;
+            Some(lock)
         };
-        let store = Arc::new(AtomicStore::new(root).map_err(not)?);
         let spec = read_spec(&store, root)?;
-        let log: CommitLog =
-            read_json(&root.join(COMMIT_FILE))?.ok_or_else(|| not(format!("no {COMMIT_FILE}")))?;
+        let log: CommitLog = read_json(&bookkeeping(root, COMMIT_FILE))?
+            .ok_or_else(|| not(format!("no {COMMIT_FILE}")))?;
         let end = log.end();
         let mut recovery = Recovery::default();
-        let marker: Option<OpenMarker> = read_json(&root.join(OPEN_FILE))?;
+        let marker: Option<OpenMarker> = read_json(&bookkeeping(root, OPEN_FILE))?;
         let crashed = marker.is_some();
         if let Some(m) = &marker {
             if m.start >= end {

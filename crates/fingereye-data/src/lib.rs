@@ -4,7 +4,7 @@
 //!
 //! Crash safety: every zarr value is written atomically (temp + fsync + rename); frames of an open episode
 //! go into chunks beyond the committed end while the stored array shapes stay at the committed end; commit
-//! stores the new shapes and then atomically replaces `meta/commit.json` (the commit point); open drops
+//! stores the new shapes and then atomically replaces `meta/fingereye/commit.json` (the commit point); open drops
 //! anything beyond it.
 //!
 //! Training data access ([`sampler`]): episode train/validation split, normalisers fitted on the training

@@ -13,7 +13,7 @@ use crate::store::write_atomic;
 use crate::values::Values;
 
 /// Where [`Normalizers::save_to_dataset`] stores the normalisers, relative to the dataset root.
-pub const NORMALIZERS_FILE: &str = "meta/normalizers.json";
+pub const NORMALIZERS_FILE: &str = "meta/fingereye/normalizers.json";
 /// Smallest standard deviation a z-score normaliser divides by.
 pub const MIN_STD: f64 = 1e-6;
 
@@ -339,9 +339,10 @@ impl Normalizers {
         n.apply(&mut w.actions)
     }
 
-    /// Default location in dataset `ds`: `<dataset>/meta/normalizers.json`.
+    /// Default location in dataset `ds`: `<dataset>/meta/fingereye/normalizers.json` (or where an older
+    /// dataset keeps it, `meta/fingereye/normalizers.json`, until its first writable open moves it).
     pub fn default_path(ds: &Dataset) -> PathBuf {
-        ds.path().join(NORMALIZERS_FILE)
+        crate::dataset::bookkeeping(ds.path(), NORMALIZERS_FILE)
     }
 
     /// Writes pretty JSON to `path` atomically (temp + fsync + rename).

@@ -6,8 +6,8 @@ use std::sync::Arc;
 use zarrs::array::{data_type, Array, ArrayBytes, DataType};
 
 use crate::dataset::{
-    all_arrays, read_json, read_spec, span, zarr_path, CommitLog, OpenMarker, COMMIT_FILE,
-    OPEN_FILE,
+    all_arrays, bookkeeping, read_json, read_spec, span, zarr_path, CommitLog, OpenMarker,
+    COMMIT_FILE, OPEN_FILE,
 };
 use crate::spec::{Dtype, TIMESTAMP_KEY};
 use crate::store::AtomicStore;
@@ -87,8 +87,8 @@ pub enum Problem {
         /// (zarr path, frames) of every array.
         lengths: Vec<(String, u64)>,
     },
-    /// `meta/episode_ends` and `meta/commit.json` disagree.
-    #[error("meta/episode_ends {stored:?} disagrees with meta/commit.json {committed:?}")]
+    /// `meta/episode_ends` and `meta/fingereye/commit.json` disagree.
+    #[error("meta/episode_ends {stored:?} disagrees with meta/fingereye/commit.json {committed:?}")]
     EndsDisagree {
         /// In the zarr array.
         stored: Vec<i64>,
@@ -184,7 +184,7 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
             return r;
         }
     };
-    let log: Option<CommitLog> = match read_json(&root.join(COMMIT_FILE)) {
+    let log: Option<CommitLog> = match read_json(&bookkeeping(root, COMMIT_FILE)) {
         Ok(Some(l)) => Some(l),
         Ok(None) => {
             r.problems
@@ -196,14 +196,14 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
             None
         }
     };
-    let marker = read_json::<OpenMarker>(&root.join(OPEN_FILE))
+    let marker = read_json::<OpenMarker>(&bookkeeping(root, OPEN_FILE))
         .ok()
         .flatten();
     if let Some(m) = &marker {
         let slots = all_arrays(&spec);
         let logged = [WAL_RECOVERING, WAL_FILE]
             .iter()
-            .find_map(|f| count_frames(&root.join(f), &slots).ok().flatten());
+            .find_map(|f| count_frames(&bookkeeping(root, f), &slots).ok().flatten());
         let committed_end = log.as_ref().map(CommitLog::end).unwrap_or(0);
         r.notes.push(match logged {
             Some((start, n)) if start == committed_end && n > 0 => format!(
@@ -261,7 +261,7 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
         let one_more = want.len() == ends.len() + 1 && want.starts_with(&ends);
         if want != ends && marker.is_some() && one_more {
             r.notes.push(format!(
-                "a commit was interrupted after its commit point: meta/commit.json has episode {} (ending at frame {}), which meta/episode_ends does not list yet; the next open adds it",
+                "a commit was interrupted after its commit point: meta/fingereye/commit.json has episode {} (ending at frame {}), which meta/episode_ends does not list yet; the next open adds it",
                 ends.len(),
                 want[want.len() - 1]
             ));
@@ -363,7 +363,7 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
         });
         if interrupted {
             r.notes.push(format!(
-                "a commit was interrupted while the arrays' lengths were being stored ({}); meta/commit.json still ends at frame {committed_end}, which the next open restores",
+                "a commit was interrupted while the arrays' lengths were being stored ({}); meta/fingereye/commit.json still ends at frame {committed_end}, which the next open restores",
                 lengths
                     .iter()
                     .filter(|(_, n)| *n != committed_end)

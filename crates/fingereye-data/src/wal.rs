@@ -1,4 +1,4 @@
-//! The open episode's write-ahead log (`meta/open_episode.wal`): every appended frame is written here, in
+//! The open episode's write-ahead log (`meta/fingereye/open_episode.wal`): every appended frame is written here, in
 //! full, before `append` returns, so a recorder killed at any moment leaves every frame it appended
 //! recoverable except, at most, the one it was writing. Chunks of the arrays are only written at chunk
 //! boundaries, so without this log the open episode's buffered frames would die with the process.
@@ -18,10 +18,10 @@ use crate::spec::{ArraySpec, Dtype, TIMESTAMP_KEY};
 use crate::values::{Frame, Values};
 
 /// The open episode's log.
-pub const WAL_FILE: &str = "meta/open_episode.wal";
+pub const WAL_FILE: &str = "meta/fingereye/open_episode.wal";
 /// The log while its frames are being recovered into a committed episode (a crash during recovery
 /// recovers from it again).
-pub const WAL_RECOVERING: &str = "meta/open_episode.wal.recovering";
+pub const WAL_RECOVERING: &str = "meta/fingereye/open_episode.wal.recovering";
 
 const MAGIC: &[u8; 8] = b"FEWAL001";
 /// Largest record accepted (a frame of many full-HD cameras is far below this); a larger length is a torn
@@ -234,7 +234,7 @@ mod tests {
     #[test]
     fn frames_round_trip_and_a_torn_or_damaged_record_ends_the_log() {
         let dir = std::env::temp_dir().join(format!("fe-wal-{}", std::process::id()));
-        std::fs::create_dir_all(dir.join("meta")).unwrap();
+        std::fs::create_dir_all(dir.join(crate::dataset::SIDECAR)).unwrap();
         let mut w = WalWriter::create(&dir, 7).unwrap();
         for i in 0..3 {
             w.append(specs().iter(), &frame(i)).unwrap();
