@@ -5,8 +5,8 @@
 #   collect          fingereye sim collect --task coin (2 episodes) into DIR/demos.zarr
 #   export           fingereye dataset export --format lerobot into DIR/lerobot
 #   zarr             zarr-python walks the whole hierarchy, reads every array (data/*, meta/episode_ends)
-#                    in full, checks frame counts against meta/episode_ends; its warnings are printed
-#                    (they do not fail the check)
+#                    in full, checks frame counts against meta/episode_ends; its warnings are printed, and
+#                    one about a file that is not a zarr node fails the check
 #   lerobot-dataset  LeRobotDataset loads the export from its local root and indexes every episode's first
 #                    and last frame (torchcodec and pyav video backends): episode/frame indices, timestamps,
 #                    the task string, numeric features equal to the zarr arrays (observation.state =
@@ -251,7 +251,9 @@ print(f"{sum(counts.values())} warnings from zarr-python ({len(counts)} distinct
 for msg, n in counts.items():
     print(f"  warning: {msg}" + (f" (x{n})" if n > 1 else ""))
 with open(detail_out, "w") as f:
-    f.write(f"{len(arrays)} arrays read; {len(counts)} distinct zarr warnings (not failures)\n")
+    f.write(f"{len(arrays)} arrays read, no zarr warnings\n" if not counts else f"{len(arrays)} arrays read; {len(counts)} distinct zarr warnings\n")
+# Nothing of ours may sit where zarr-python looks for hierarchy members: a warning about the hierarchy fails.
+fails += [f"zarr-python warns: {msg}" for msg in counts if "not recognized as a component" in msg]
 for f in fails:
     print("FAIL: " + f)
 sys.exit(1 if fails else 0)
@@ -513,7 +515,7 @@ for i in "${!names[@]}"; do
     [[ "${status[${names[$i]}]}" == ok ]] || failed=1
 done
 if [[ -s "$work/zarr-warnings.txt" ]]; then
-    echo "check-interop: zarr-python warnings (not failures):"
+    echo "check-interop: zarr-python warnings:"
     sed 's/^/  /' "$work/zarr-warnings.txt"
 fi
 exit "$failed"
