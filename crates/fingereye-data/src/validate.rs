@@ -88,7 +88,9 @@ pub enum Problem {
         lengths: Vec<(String, u64)>,
     },
     /// `meta/episode_ends` and `meta/fingereye/commit.json` disagree.
-    #[error("meta/episode_ends {stored:?} disagrees with meta/fingereye/commit.json {committed:?}")]
+    #[error(
+        "meta/episode_ends {stored:?} disagrees with meta/fingereye/commit.json {committed:?}"
+    )]
     EndsDisagree {
         /// In the zarr array.
         stored: Vec<i64>,

@@ -354,6 +354,69 @@ mod tests {
     }
 
     #[test]
+    fn every_instruction_byte_maps_back_and_unknown_ones_do_not() {
+        for inst in [
+            Instruction::Ping,
+            Instruction::Read,
+            Instruction::Write,
+            Instruction::Status,
+            Instruction::SyncRead,
+            Instruction::SyncWrite,
+        ] {
+            assert_eq!(Instruction::from_byte(inst.byte()), Some(inst));
+        }
+        assert_eq!(Instruction::from_byte(0x55), Some(Instruction::Status));
+        for b in [0x00, 0x04, 0x08, 0x54, 0x56, 0x84, 0xFF] {
+            assert_eq!(Instruction::from_byte(b), None, "{b:#04x}");
+        }
+    }
+
+    #[test]
+    fn error_byte_bits_and_texts() {
+        // Bit 7 is the hardware alert, bits 0-6 the processing error (Protocol 2.0 status packet).
+        let st = |error| StatusPacket {
+            id: 1,
+            error,
+            params: vec![],
+        };
+        assert!(
+            !st(0x00).hardware_alert() && !st(0x01).hardware_alert() && !st(0x7F).hardware_alert()
+        );
+        assert!(st(0x80).hardware_alert() && st(0x87).hardware_alert());
+        assert_eq!((st(0x87).error_code(), st(0x80).error_code()), (7, 0));
+        let texts: Vec<&str> = (1..=7).map(describe_error).collect();
+        for (k, t) in (1..=7).zip(&texts) {
+            assert!(t.ends_with(&format!("({k})")), "{t}");
+        }
+        assert_eq!(texts[2], "CRC error (3)");
+        assert_eq!(texts[6], "access error (7)");
+        assert_eq!(describe_error(0), "unknown processing error");
+        assert_eq!(describe_error(8), "unknown processing error");
+    }
+
+    #[test]
+    fn a_status_without_its_error_byte_is_a_length_error() {
+        // Length field 3: the instruction byte and the CRC, no error byte.
+        let pkt = encode(1, Instruction::Status.byte(), &[]);
+        assert_eq!(decode_status(&pkt), Err(PacketError::Length(3)));
+    }
+
+    #[test]
+    fn only_a_stuffing_byte_after_the_header_pattern_is_dropped() {
+        // FF FF FD inside a body is followed by the stuffing byte FD, which unstuffing drops; any other
+        // byte after the pattern (no encoder writes that) is kept as it is.
+        assert_eq!(
+            unstuff(&[1, 0xFF, 0xFF, 0xFD, 0xFD, 2]),
+            [1, 0xFF, 0xFF, 0xFD, 2]
+        );
+        assert_eq!(unstuff(&[0xFF, 0xFF, 0xFD, 0x07]), [0xFF, 0xFF, 0xFD, 0x07]);
+        assert_eq!(
+            unstuff(&stuff(&[0xFF, 0xFF, 0xFD, 0xFF, 0xFF, 0xFD])),
+            [0xFF, 0xFF, 0xFD, 0xFF, 0xFF, 0xFD]
+        );
+    }
+
+    #[test]
     fn fuzz_decode_never_panics() {
         // A deterministic xorshift stream of random buffers, some seeded with a header.
         let mut s: u64 = 0x9E37_79B9_7F4A_7C15;
