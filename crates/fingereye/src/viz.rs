@@ -1,5 +1,5 @@
-//! Live view of the sensing service in rerun (`--features viz`): per module the tip-eye image with
-//! its accepted tag corners, the plate pose as a 3-D transform, ΔL and wrench as time series; the
+//! Live view of the sensing service in rerun (`--features viz`): per module the camera's JPEG as it
+//! arrived with the accepted tag corners, the plate pose as a 3-D transform, ΔL and wrench as time series; the
 //! hand's joints as time series. To a viewer over gRPC or into an `.rrd` file.
 
 use std::path::Path;
@@ -59,21 +59,38 @@ impl LiveViz {
             self.last_seq[i] = Some(r.seq);
             self.rec
                 .set_duration_secs("capture", r.capture_ns as f64 * 1e-9);
-            if split
+            // The camera's frame as it arrived (its JPEG, not re-encoded: raw RGB came to ~15 MB/s per
+            // module) with the accepted tag corners mapped from the tip eye into it.
+            let (w, h) = frame.image.dimensions();
+            if !frame.jpeg.is_empty() {
+                self.rec.log(
+                    format!("{name}/camera"),
+                    &rerun::EncodedImage::new(frame.jpeg.clone())
+                        .with_media_type(rerun::components::MediaType::jpeg()),
+                )?;
+            } else if split
                 .eye_into(&frame.image, Eye::Tip, &mut self.tip)
                 .is_ok()
             {
+                // A source without the compressed frame (none today): the decoded tip eye.
                 self.rec.log(
-                    format!("{name}/tip"),
+                    format!("{name}/camera"),
                     &rerun::Image::from_rgb24(
                         self.tip.as_raw().clone(),
                         [self.tip.width(), self.tip.height()],
                     ),
                 )?;
-                let pts: Vec<[f32; 2]> = corners.clone();
-                self.rec
-                    .log(format!("{name}/tip/corners"), &rerun::Points2D::new(pts))?;
             }
+            let pts: Vec<[f32; 2]> = if frame.jpeg.is_empty() {
+                corners.clone()
+            } else {
+                corners
+                    .iter()
+                    .map(|&p| split.eye_to_frame(Eye::Tip, w, h, p))
+                    .collect()
+            };
+            self.rec
+                .log(format!("{name}/camera/corners"), &rerun::Points2D::new(pts))?;
             if let Some(p) = r.camera_from_plate {
                 let t = p.translation.vector;
                 let q = p.rotation.coords;

@@ -330,6 +330,8 @@ impl FrameSource for FakeSource {
                 seq: k,
                 reason,
             })?;
+        frame.jpeg.clear();
+        frame.jpeg.extend_from_slice(jpeg);
         frame.seq = k;
         frame.timestamp_ns = timestamp_ns;
         frame.dropped_before = 0;

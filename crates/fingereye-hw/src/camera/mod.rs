@@ -42,6 +42,9 @@ pub struct Frame {
     pub dropped_before: u64,
     /// The decoded image, 8-bit RGB.
     pub image: image::RgbImage,
+    /// The frame as the device sent it (MJPEG), so that a recording can keep it without re-encoding;
+    /// refilled in place, so its buffer is reused from frame to frame.
+    pub jpeg: Vec<u8>,
 }
 
 impl Frame {
@@ -52,6 +55,7 @@ impl Frame {
             timestamp_ns: 0,
             dropped_before: 0,
             image: image::RgbImage::new(0, 0),
+            jpeg: Vec::new(),
         }
     }
 }

@@ -92,10 +92,64 @@ impl StereoSplit {
         Ok((tip, root))
     }
 
+    /// Where point `p` of `eye`'s image (pixel centres at integers) lies in the whole side-by-side
+    /// frame of `frame_width`×`frame_height`: the inverse of [`StereoSplit::eye_into`].
+    pub fn eye_to_frame(
+        &self,
+        eye: Eye,
+        frame_width: u32,
+        frame_height: u32,
+        p: [f32; 2],
+    ) -> [f32; 2] {
+        let half = (frame_width / 2) as f32;
+        let (x, y) = if self.rotates(eye) {
+            (half - 1.0 - p[0], frame_height as f32 - 1.0 - p[1])
+        } else {
+            (p[0], p[1])
+        };
+        let offset = if eye == self.left { 0.0 } else { half };
+        [x + offset, y]
+    }
+
     fn rotates(&self, eye: Eye) -> bool {
         match eye {
             Eye::Tip => self.rotate_tip,
             Eye::Root => self.rotate_root,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eye_points_map_back_to_the_pixels_they_were_cut_from() {
+        let (w, h) = (10u32, 4u32);
+        // Every pixel of the frame carries its own coordinates.
+        let frame = RgbImage::from_fn(w, h, |x, y| image::Rgb([x as u8, y as u8, 7]));
+        for left in [Eye::Tip, Eye::Root] {
+            for (rotate_tip, rotate_root) in
+                [(false, false), (true, false), (false, true), (true, true)]
+            {
+                let split = StereoSplit {
+                    left,
+                    rotate_tip,
+                    rotate_root,
+                };
+                for eye in [Eye::Tip, Eye::Root] {
+                    let mut out = RgbImage::new(0, 0);
+                    split.eye_into(&frame, eye, &mut out).unwrap();
+                    for (x, y, px) in out.enumerate_pixels() {
+                        let back = split.eye_to_frame(eye, w, h, [x as f32, y as f32]);
+                        assert_eq!(
+                            back,
+                            [f32::from(px[0]), f32::from(px[1])],
+                            "{split:?} {eye:?} eye pixel ({x}, {y})"
+                        );
+                    }
+                }
+            }
         }
     }
 }

@@ -186,6 +186,8 @@ impl FrameSource for UvcSource {
                 seq,
                 reason,
             })?;
+        frame.jpeg.clear();
+        frame.jpeg.extend_from_slice(&buf[..used]);
         frame.seq = seq;
         frame.timestamp_ns = timestamp_ns;
         frame.dropped_before = 0;
