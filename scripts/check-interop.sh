@@ -18,13 +18,17 @@
 #                    (frame counts, state and action equal to what Python wrote, camera frames within the
 #                    codec's error); fingereye cache and fingereye train --preset quick train on
 #                    the imported copy
+#   rerun            sense --live --viz FILE.rrd on the fake rig for 5 s (a binary built with --features viz),
+#                    then rerun's own CLI of the same version (rerun-sdk from PyPI, in a venv of its own:
+#                    lerobot pins an older rerun-sdk) verifies the file; cameras must be JPEG-encoded
 #
 # Usage:
 #   scripts/check-interop.sh            work in a new temporary folder (kept; its path is printed)
 #   scripts/check-interop.sh DIR        work in DIR (must not exist or be empty)
 #
 # Environment: FINGEREYE (the binary; default $CARGO_TARGET_DIR/release/fingereye, built beforehand with
-# `cargo build --release -p fingereye`), FINGEREYE_INTEROP_VENV (default ~/.cache/fingereye-interop-venv,
+# `cargo build --release -p fingereye`), FINGEREYE_VIZ (a copy of the binary built with `--features viz`, for
+# the rerun check; unset: that check is skipped), FINGEREYE_RERUN_VENV (default ~/.cache/fingereye-rerun-venv), FINGEREYE_INTEROP_VENV (default ~/.cache/fingereye-interop-venv,
 # reused when it already has lerobot 0.4.4 and zarr 3), PYTHON (for a new venv; default python3.11),
 # FINGEREYE_INTEROP_TORCH_CPU=1 (add the PyTorch CPU index, download.pytorch.org, up front: a CPU-only torch
 # instead of PyPI's CUDA build, whose venv is ~8 GB; without it that index is tried only when plain PyPI
@@ -47,6 +51,8 @@ STEPS="${INTEROP_STEPS:-20}"
 NUM_WORKERS="${INTEROP_NUM_WORKERS:-0}"
 POLICIES="${INTEROP_POLICIES-act diffusion}"
 LEROBOT_VERSION="0.4.4"
+RERUN_VERSION="0.36.3"
+FINGEREYE_VIZ="${FINGEREYE_VIZ:-}"
 REPO_ID="local/fingereye"
 
 if (($# > 1)); then
@@ -504,6 +510,39 @@ if [[ "${status[venv]}" == ok ]]; then
     run_check lerobot-import lerobot_import
 else
     skip lerobot-import "no venv"
+fi
+
+# ---- rerun: a live recording on the fake rig, verified by rerun's own CLI ----------------------------
+rerun_check() {
+    local rvenv="${FINGEREYE_RERUN_VENV:-$HOME/.cache/fingereye-rerun-venv}"
+    if ! "$rvenv/bin/rerun" --version 2>/dev/null | grep -q "rerun-cli $RERUN_VERSION "; then
+        "$PYTHON" -m venv "$rvenv" && "$rvenv/bin/pip" install --quiet "rerun-sdk==$RERUN_VERSION" || return $?
+    fi
+    "$rvenv/bin/rerun" analytics disable > /dev/null 2>&1 || true
+    local rrd="$work/live.rrd" seconds=5
+    "$FINGEREYE_VIZ" sense --live --config crates/fingereye-hw/presets/rig-fake.toml --seconds "$seconds" --viz "$rrd" || return $?
+    "$rvenv/bin/rerun" rrd verify "$rrd" || return $?
+    "$rvenv/bin/rerun" rrd stats "$rrd" > "$work/live.stats.txt" 2>&1 || true
+    local bytes mb_per_hour images
+    bytes=$(stat -c %s "$rrd")
+    mb_per_hour=$(awk -v b="$bytes" -v s="$seconds" 'BEGIN { printf "%.0f", b / 1e6 / s * 3600 }')
+    # Every camera frame as an encoded JPEG, none as raw pixels.
+    images=$("$rvenv/bin/rerun" rrd print --verbose "$rrd" 2>/dev/null | grep -c "image/jpeg" || true)
+    echo "live.rrd: $bytes bytes in $seconds s ($mb_per_hour MB per hour), $images mentions of image/jpeg"
+    if ((images == 0)); then
+        echo "FAIL: no JPEG-encoded images in the recording"
+        return 1
+    fi
+    if ((bytes > 20000000)); then
+        echo "FAIL: $bytes bytes in $seconds s (raw images would be ~73 MB; JPEGs a few MB)"
+        return 1
+    fi
+    echo "rerun rrd verify ok; $((bytes / 1000)) kB per $seconds s, ~$mb_per_hour MB per hour, cameras as JPEG" > "$logs/rerun.detail"
+}
+if [[ -x "$FINGEREYE_VIZ" ]]; then
+    run_check rerun rerun_check
+else
+    skip rerun "no viz build at $FINGEREYE_VIZ (cargo build --release -p fingereye --features viz, then set FINGEREYE_VIZ)"
 fi
 
 # ---- summary ----------------------------------------------------------------------------------------
