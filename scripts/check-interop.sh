@@ -526,11 +526,14 @@ rerun_check() {
     local bytes mb_per_hour images
     bytes=$(stat -c %s "$rrd")
     mb_per_hour=$(awk -v b="$bytes" -v s="$seconds" 'BEGIN { printf "%.0f", b / 1e6 / s * 3600 }')
-    # Every camera frame as an encoded JPEG, none as raw pixels.
-    images=$("$rvenv/bin/rerun" rrd print --verbose "$rrd" 2>/dev/null | grep -c "image/jpeg" || true)
-    echo "live.rrd: $bytes bytes in $seconds s ($mb_per_hour MB per hour), $images mentions of image/jpeg"
-    if ((images == 0)); then
-        echo "FAIL: no JPEG-encoded images in the recording"
+    # Every camera frame as an encoded image (the camera's JPEG), none as raw pixels.
+    local chunks="$work/live.chunks.txt" images raw
+    "$rvenv/bin/rerun" rrd print --verbose "$rrd" > "$chunks" 2>/dev/null || true
+    images=$(grep -c "/camera@EncodedImage:blob" "$chunks" || true)
+    raw=$(grep -c "@Image:buffer" "$chunks" || true)
+    echo "live.rrd: $bytes bytes in $seconds s ($mb_per_hour MB per hour), $images chunks of encoded camera images, $raw of raw images"
+    if ((images == 0 || raw > 0)); then
+        echo "FAIL: cameras must be logged as encoded images only"
         return 1
     fi
     if ((bytes > 20000000)); then
