@@ -65,7 +65,7 @@ for t in "${targets[@]}"; do
         dxl) sel=(-f crates/fingereye-hw/src/dxl/packet.rs)
              tests=(-- --lib --test dxl_pty --test leap --test fuzz_parsers --test grasp_on_fakes) ;;
         xarm) sel=(-f 'crates/fingereye-hw/src/xarm/*.rs' -e crates/fingereye-hw/src/xarm/fake.rs)
-              tests=(-- --lib --test xarm --test xarm_vendor_frames --test fuzz_parsers) ;;
+              tests=(-- --lib --test xarm --test xarm_scripted --test xarm_vendor_frames --test fuzz_parsers) ;;
         *) echo "mutants: unknown target '$t' (tags, sense, data, dxl, xarm)" >&2; exit 2 ;;
     esac
     mkdir -p "$out_root/$t"

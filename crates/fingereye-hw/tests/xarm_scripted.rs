@@ -7,7 +7,9 @@ use std::net::TcpListener;
 use std::sync::{Arc, Mutex};
 
 use fingereye_hw::xarm::client::ArmState;
-use fingereye_hw::xarm::protocol::{decode_request, encode_response, put_f32s, reg, state_flag, Request};
+use fingereye_hw::xarm::protocol::{
+    decode_request, encode_response, put_f32s, reg, state_flag, Request,
+};
 use fingereye_hw::xarm::{XArm, XArmConfig, XArmError};
 
 type Script = Box<dyn FnMut(&Request) -> Vec<u8> + Send>;
@@ -20,7 +22,9 @@ fn scripted(script: Script) -> (XArmConfig, Arc<Mutex<Vec<Request>>>) {
     let log = Arc::clone(&seen);
     std::thread::spawn(move || {
         let mut script = script;
-        let Ok((mut s, _)) = listener.accept() else { return };
+        let Ok((mut s, _)) = listener.accept() else {
+            return;
+        };
         let mut buf = Vec::new();
         let mut chunk = [0u8; 512];
         loop {
@@ -61,8 +65,18 @@ fn a_late_answer_to_an_earlier_request_is_skipped() {
     let q = [0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7];
     let (cfg, _) = scripted(Box::new(move |r| {
         // The answer to the previous transaction arrives first, then this one's.
-        let mut out = encode_response(r.transaction_id.wrapping_sub(1), r.register, 0, &joints_data([9.0; 7]));
-        out.extend(encode_response(r.transaction_id, r.register, 0, &joints_data(q)));
+        let mut out = encode_response(
+            r.transaction_id.wrapping_sub(1),
+            r.register,
+            0,
+            &joints_data([9.0; 7]),
+        );
+        out.extend(encode_response(
+            r.transaction_id,
+            r.register,
+            0,
+            &joints_data(q),
+        ));
         out
     }));
     let mut arm = XArm::connect(cfg.clone()).expect("connect");
@@ -81,14 +95,31 @@ fn an_answer_from_the_future_or_for_another_register_is_a_mismatch() {
     let mut arm = XArm::connect(cfg).expect("connect");
     let e = arm.get_state().expect_err("a later transaction id");
     assert!(
-        matches!(e, XArmError::Mismatch { register: reg::GET_STATE, tid: 1, got_tid: 6, .. }),
+        matches!(
+            e,
+            XArmError::Mismatch {
+                register: reg::GET_STATE,
+                tid: 1,
+                got_tid: 6,
+                ..
+            }
+        ),
         "{e}"
     );
-    let (cfg, _) = scripted(Box::new(|r| encode_response(r.transaction_id, reg::GET_ERROR, 0, &[0, 0])));
+    let (cfg, _) = scripted(Box::new(|r| {
+        encode_response(r.transaction_id, reg::GET_ERROR, 0, &[0, 0])
+    }));
     let mut arm = XArm::connect(cfg).expect("connect");
     let e = arm.get_state().expect_err("another register");
     assert!(
-        matches!(e, XArmError::Mismatch { register: reg::GET_STATE, got_register: reg::GET_ERROR, .. }),
+        matches!(
+            e,
+            XArmError::Mismatch {
+                register: reg::GET_STATE,
+                got_register: reg::GET_ERROR,
+                ..
+            }
+        ),
         "{e}"
     );
 }
@@ -123,7 +154,9 @@ fn error_and_warning_flags_stop_the_arm_except_on_recovery_requests() {
     for flag in [state_flag::ERROR, state_flag::WARNING] {
         let (cfg, seen) = scripted(Box::new(move |r| match r.register {
             reg::GET_ERROR => encode_response(r.transaction_id, r.register, flag, &[31, 9]),
-            reg::GET_JOINT_POS => encode_response(r.transaction_id, r.register, flag, &joints_data([0.0; 7])),
+            reg::GET_JOINT_POS => {
+                encode_response(r.transaction_id, r.register, flag, &joints_data([0.0; 7]))
+            }
             _ => encode_response(r.transaction_id, r.register, flag, &[4]),
         }));
         let mut arm = XArm::connect(cfg).expect("connect");
@@ -135,7 +168,9 @@ fn error_and_warning_flags_stop_the_arm_except_on_recovery_requests() {
         arm.clean_warn().expect("CLEAN_WAR too");
         arm.set_state(ArmState::Stop).expect("SET_STATE stop too");
         // Anything else faults: the codes are read, a stop is sent, the error names the request.
-        let e = arm.set_state(ArmState::Start).expect_err("SET_STATE start is not recovery");
+        let e = arm
+            .set_state(ArmState::Start)
+            .expect_err("SET_STATE start is not recovery");
         assert!(
             matches!(&e, XArmError::Controller { error_code: 31, warn_code: 9, seen_on, stop_sent: true } if seen_on == "SET_STATE"),
             "{e}"
@@ -145,7 +180,12 @@ fn error_and_warning_flags_stop_the_arm_except_on_recovery_requests() {
             matches!(&e, XArmError::Controller { seen_on, .. } if seen_on == "GET_JOINT_POS"),
             "{e}"
         );
-        let regs: Vec<u8> = seen.lock().expect("log").iter().map(|r| r.register).collect();
+        let regs: Vec<u8> = seen
+            .lock()
+            .expect("log")
+            .iter()
+            .map(|r| r.register)
+            .collect();
         let n = regs.len();
         assert_eq!(
             regs[n - 3..],
@@ -159,11 +199,20 @@ fn error_and_warning_flags_stop_the_arm_except_on_recovery_requests() {
 
 #[test]
 fn a_short_answer_is_short_data() {
-    let (cfg, _) = scripted(Box::new(|r| encode_response(r.transaction_id, r.register, 0, &[0; 4])));
+    let (cfg, _) = scripted(Box::new(|r| {
+        encode_response(r.transaction_id, r.register, 0, &[0; 4])
+    }));
     let mut arm = XArm::connect(cfg).expect("connect");
     let e = arm.joint_positions().expect_err("4 of 28 bytes");
     assert!(
-        matches!(e, XArmError::ShortData { register: reg::GET_JOINT_POS, expected: 28, got: 4 }),
+        matches!(
+            e,
+            XArmError::ShortData {
+                register: reg::GET_JOINT_POS,
+                expected: 28,
+                got: 4
+            }
+        ),
         "{e}"
     );
 }
