@@ -216,3 +216,157 @@ fn a_short_answer_is_short_data() {
         "{e}"
     );
 }
+
+/// A controller that accepts everything: joints at `q`, the TCP at `tcp_mm` (mm, as the controller
+/// reports it), state 0.
+fn accepting(q: [f32; 7], tcp_mm: [f32; 3]) -> (XArmConfig, Arc<Mutex<Vec<Request>>>) {
+    scripted(Box::new(move |r| match r.register {
+        reg::GET_JOINT_POS => encode_response(r.transaction_id, r.register, 0, &joints_data(q)),
+        reg::GET_TCP_POSE => {
+            let mut d = Vec::new();
+            put_f32s(&mut d, &[tcp_mm[0], tcp_mm[1], tcp_mm[2], 0.0, 0.0, 0.0]);
+            encode_response(r.transaction_id, r.register, 0, &d)
+        }
+        _ => encode_response(r.transaction_id, r.register, 0, &[4]),
+    }))
+}
+
+fn f32s_of(params: &[u8]) -> Vec<f32> {
+    params
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+#[test]
+fn go_safe_sends_a_zero_velocity_then_the_controller_stop() {
+    use fingereye_control::Arm;
+    let (cfg, seen) = accepting([0.0; 7], [400.0, 0.0, 300.0]);
+    let mut arm = XArm::connect(cfg).expect("connect");
+    arm.go_safe().expect("safe");
+    let log = seen.lock().expect("log");
+    let regs: Vec<u8> = log.iter().map(|r| r.register).collect();
+    assert_eq!(regs, [reg::VC_SET_CARTV, reg::SET_STATE]);
+    assert_eq!(f32s_of(&log[0].params[..24]), [0.0; 6]);
+    assert_eq!(log[1].params, [ArmState::Stop as u8]);
+}
+
+#[test]
+fn limits_are_inclusive_at_their_bounds_and_refuse_beyond() {
+    let (cfg, seen) = accepting([0.0; 7], [400.0, 0.0, 300.0]);
+    let (lo, hi) = (cfg.joint_lower_rad.clone(), cfg.joint_upper_rad.clone());
+    let (vmax, amax) = (cfg.max_joint_speed_rad_s, cfg.max_joint_acc_rad_s2);
+    let mut arm = XArm::connect(cfg.clone()).expect("connect");
+    let lower: [f64; 7] = lo.clone().try_into().expect("7");
+    let upper: [f64; 7] = hi.clone().try_into().expect("7");
+    arm.move_joints(&lower, vmax, amax)
+        .expect("the lower limits and the maximum speed and acceleration are allowed");
+    arm.move_joints(&upper, vmax, amax)
+        .expect("the upper limits too");
+    let sent = seen.lock().expect("log").len();
+    for (target, speed, acc, what) in [
+        (
+            {
+                let mut t = lower;
+                t[2] = lo[2] - 1e-9;
+                t
+            },
+            vmax,
+            amax,
+            "below a lower limit",
+        ),
+        (
+            {
+                let mut t = upper;
+                t[6] = hi[6] + 1e-9;
+                t
+            },
+            vmax,
+            amax,
+            "above an upper limit",
+        ),
+        (lower, 0.0, amax, "zero speed"),
+        (lower, vmax * (1.0 + 1e-12), amax, "speed over the maximum"),
+        (lower, vmax, 0.0, "zero acceleration"),
+        (lower, vmax, -1.0, "negative acceleration"),
+        (
+            lower,
+            vmax,
+            amax * (1.0 + 1e-12),
+            "acceleration over the maximum",
+        ),
+    ] {
+        let e = arm.move_joints(&target, speed, acc).expect_err(what);
+        assert!(matches!(e, XArmError::Limit(_)), "{what}: {e}");
+    }
+    assert_eq!(
+        seen.lock().expect("log").len(),
+        sent,
+        "nothing refused was sent"
+    );
+    // A servo step of exactly the maximum is allowed; a hair more is not.
+    let (cfg, _) = accepting([0.0; 7], [400.0, 0.0, 300.0]);
+    let step = cfg.max_servo_step_rad;
+    let mut arm = XArm::connect(cfg).expect("connect");
+    arm.servo_joints(&[step, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        .expect("a full step");
+    let e = arm
+        .servo_joints(&[step, step * (2.0 + 1e-9), 0.0, 0.0, 0.0, 0.0, 0.0])
+        .expect_err("over a step");
+    assert!(matches!(e, XArmError::Limit(_)), "{e}");
+}
+
+#[test]
+fn cartesian_velocity_is_sent_in_mm_per_s_and_kept_inside_the_workspace() {
+    let base = XArmConfig {
+        max_cartesian_speed_m_s: 0.25,
+        velocity_duration_s: 0.5,
+        ..XArmConfig::default()
+    };
+    // At exactly the speed limit: allowed, and sent in mm/s (linear) and rad/s (angular).
+    let (cfg, seen) = accepting([0.0; 7], [400.0, 0.0, 300.0]);
+    let cfg = XArmConfig {
+        command_port: cfg.command_port,
+        host: cfg.host,
+        ..base.clone()
+    };
+    let vmax = cfg.max_cartesian_speed_m_s;
+    let mut arm = XArm::connect(cfg).expect("connect");
+    arm.cartesian_velocity([0.0, vmax, 0.0], [0.0, 0.0, 0.1])
+        .expect("at the limit");
+    let log = seen.lock().expect("log");
+    let sent = log
+        .iter()
+        .find(|r| r.register == reg::VC_SET_CARTV)
+        .expect("sent");
+    assert_eq!(
+        f32s_of(&sent.params[..24]),
+        [0.0, (vmax * 1e3) as f32, 0.0, 0.0, 0.0, 0.1]
+    );
+    drop(log);
+    // Near each upper face of the box (x 0.7, y 0.4, z 0.6 m), 0.5 s at +0.08 m/s stays inside,
+    // at +0.2 m/s it would leave; moving back in is allowed.
+    let max = base.workspace_max_m;
+    for k in 0..3 {
+        let mut tcp = [0.4f32, 0.0, 0.3];
+        tcp[k] = (max[k] - 0.05) as f32;
+        let tcp_mm = [tcp[0] * 1e3, tcp[1] * 1e3, tcp[2] * 1e3];
+        for (speed, allowed) in [(0.08, true), (0.2, false), (-0.2, true)] {
+            let (cfg, _) = accepting([0.0; 7], tcp_mm);
+            let cfg = XArmConfig {
+                command_port: cfg.command_port,
+                host: cfg.host,
+                ..base.clone()
+            };
+            let mut arm = XArm::connect(cfg).expect("connect");
+            let mut v = [0.0; 3];
+            v[k] = speed;
+            let r = arm.cartesian_velocity(v, [0.0; 3]);
+            assert_eq!(
+                r.is_ok(),
+                allowed,
+                "axis {k}, {speed} m/s from {tcp:?}: {r:?}"
+            );
+        }
+    }
+}

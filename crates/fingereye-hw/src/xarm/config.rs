@@ -202,6 +202,60 @@ mod tests {
     use super::*;
 
     #[test]
+    fn every_bound_of_validate_is_checked_at_its_edge() {
+        let ok = XArmConfig::default();
+        let bad = |edit: &dyn Fn(&mut XArmConfig), field: &str| {
+            let mut c = ok.clone();
+            edit(&mut c);
+            let e = c.validate().expect_err(field);
+            assert!(e.field.contains(field), "{field}: {e:?}");
+        };
+        // A joint interval must be proper on both ends, and finite.
+        bad(
+            &|c| c.joint_upper_rad[3] = c.joint_lower_rad[3],
+            "joint_lower_rad",
+        );
+        bad(&|c| c.joint_lower_rad[0] = f64::NAN, "joint_lower_rad");
+        bad(&|c| c.joint_upper_rad[6] = f64::INFINITY, "joint_lower_rad");
+        // The workspace box likewise, per axis.
+        bad(
+            &|c| c.workspace_max_m[2] = c.workspace_min_m[2],
+            "workspace_min_m",
+        );
+        bad(
+            &|c| c.workspace_min_m[1] = f64::NEG_INFINITY,
+            "workspace_min_m",
+        );
+        bad(&|c| c.workspace_max_m[0] = f64::NAN, "workspace_min_m");
+        // Speeds: the xArm7's 3.14 rad/s and 1 m/s are allowed, beyond them not.
+        let mut c = ok.clone();
+        c.max_joint_speed_rad_s = std::f64::consts::PI;
+        c.max_cartesian_speed_m_s = 1.0;
+        c.validate()
+            .expect("the hardware maxima themselves are valid");
+        bad(
+            &|c| c.max_joint_speed_rad_s = std::f64::consts::PI * (1.0 + 1e-12),
+            "max_joint_speed_rad_s",
+        );
+        bad(
+            &|c| c.max_cartesian_speed_m_s = 1.0 + 1e-12,
+            "max_cartesian_speed_m_s",
+        );
+        bad(&|c| c.velocity_duration_s = 0.0, "velocity_duration_s");
+    }
+
+    #[test]
+    fn workspace_distance_is_the_euclidean_distance_to_the_box() {
+        let c = XArmConfig::default(); // x [0.15, 0.7], y [-0.4, 0.4], z [0.05, 0.6]
+        assert_eq!(c.workspace_distance(&[0.4, 0.0, 0.3]), 0.0);
+        assert!((c.workspace_distance(&[0.8, 0.0, 0.3]) - 0.1).abs() < 1e-12);
+        assert!((c.workspace_distance(&[0.4, -0.7, 0.3]) - 0.3).abs() < 1e-12);
+        // Beyond a corner: both excesses, as a Euclidean norm (0.3, 0.4 → 0.5).
+        assert!((c.workspace_distance(&[1.0, 0.8, 0.3]) - 0.5).abs() < 1e-12);
+        assert!((c.workspace_distance(&[0.05, 0.0, -0.05]) - (0.02f64).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
     fn default_is_valid_and_toml_round_trips() {
         let c = XArmConfig::default();
         c.validate().expect("default valid");
