@@ -275,6 +275,19 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_that_arrives_exactly_whole_is_parsed_at_once() {
+        // The controller sends one frame per period: with nothing after it in the buffer it must
+        // still come out, not wait for the next period's bytes.
+        let b = encode_report(NORMAL_LEN, &sample());
+        let mut sp = ReportSplitter::default();
+        sp.push(&b[..b.len() - 1]);
+        assert!(sp.next_report().is_none());
+        sp.push(&b[b.len() - 1..]);
+        assert!(matches!(sp.next_report(), Some(Ok(_))));
+        assert!(sp.next_report().is_none());
+    }
+
+    #[test]
     fn splitter_handles_fragments_and_bad_sizes() {
         let b = encode_report(NORMAL_LEN, &sample());
         let mut sp = ReportSplitter::default();
