@@ -285,6 +285,12 @@ mod tests {
         sp.push(&b[b.len() - 1..]);
         assert!(matches!(sp.next_report(), Some(Ok(_))));
         assert!(sp.next_report().is_none());
+        // A bad size field is reported as soon as its 4 bytes are in.
+        let mut sp = ReportSplitter::default();
+        sp.push(&[0, 0, 0]);
+        assert!(sp.next_report().is_none());
+        sp.push(&[7]);
+        assert!(matches!(sp.next_report(), Some(Err(ReportError::Size(7)))));
     }
 
     #[test]
