@@ -133,7 +133,8 @@ impl Feature {
     }
 }
 
-fn dtype_name(d: Dtype) -> &'static str {
+/// LeRobot's (numpy's) name of our dtype.
+pub(crate) fn dtype_name(d: Dtype) -> &'static str {
     match d {
         Dtype::U8 => "uint8",
         Dtype::U16 => "uint16",

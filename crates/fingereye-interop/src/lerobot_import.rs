@@ -398,8 +398,11 @@ fn foreign_spec(
         spec.shape = vec![len];
         spec.names = names_of(f.get("names").unwrap_or(&Value::Null), len);
         spec.chunk_frames = 256;
-        if dtype != dtype_name_of(d) {
-            notes.push(format!("{name}: {dtype} stored as {}", dtype_name_of(d)));
+        if dtype != crate::lerobot::dtype_name(d) {
+            notes.push(format!(
+                "{name}: {dtype} stored as {}",
+                crate::lerobot::dtype_name(d)
+            ));
         }
         sources.push(Source {
             feature: name.clone(),
@@ -425,16 +428,6 @@ fn foreign_spec(
         arrays: sources.iter().map(|s| s.spec.clone()).collect(),
     };
     Ok((spec, sources))
-}
-
-fn dtype_name_of(d: Dtype) -> &'static str {
-    match d {
-        Dtype::U8 => "uint8",
-        Dtype::U16 => "uint16",
-        Dtype::I64 => "int64",
-        Dtype::F32 => "float32",
-        Dtype::F64 => "float64",
-    }
 }
 
 /// The spec and sources of a dataset our export wrote (its `fingereye` block).
@@ -612,7 +605,7 @@ fn numeric_at(col: &ArrayRef, row: usize, len: usize, dtype: Dtype) -> Result<Va
         format!(
             "{} values where {} was expected",
             items.data_type(),
-            dtype_name_of(dtype)
+            crate::lerobot::dtype_name(dtype)
         )
     })
 }

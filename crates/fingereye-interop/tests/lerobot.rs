@@ -28,6 +28,23 @@ fn scratch(name: &str) -> PathBuf {
 
 const LENS: [u64; 3] = [4, 6, 5];
 
+/// Whether ffmpeg is on PATH. scripts/setup.sh installs it: in CI a missing ffmpeg is a failure, not a
+/// skip; elsewhere the test says what it leaves out.
+fn ffmpeg_available(what: &str) -> bool {
+    let ok = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "ffmpeg is not on PATH (scripts/setup.sh installs it)"
+        );
+        eprintln!("ffmpeg is not on PATH: {what} is not tested here");
+    }
+    ok
+}
+
 fn pixel(g: u64, i: usize) -> u8 {
     ((g * 37 + i as u64 * 11) % 251) as u8
 }
@@ -415,17 +432,7 @@ fn export_matches_the_v3_layout() {
 
 #[test]
 fn cameras_become_mp4_when_ffmpeg_is_installed() {
-    let ok = std::process::Command::new("ffmpeg")
-        .arg("-version")
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        // scripts/setup.sh installs it: in CI a missing ffmpeg is a failure, not a skip.
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "ffmpeg is not on PATH (scripts/setup.sh installs it)"
-        );
-        eprintln!("ffmpeg is not on PATH: the video export is not tested here");
+    if !ffmpeg_available("the video export") {
         return;
     }
     let (dir, ds) = make_dataset("lerobot-video", 64, 64);
@@ -595,16 +602,7 @@ fn ours_to_lerobot_to_ours_gives_identical_arrays() {
 
 #[test]
 fn a_video_export_comes_back_frame_aligned_within_the_codec_error() {
-    let ok = std::process::Command::new("ffmpeg")
-        .arg("-version")
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "ffmpeg is not on PATH (scripts/setup.sh installs it)"
-        );
-        eprintln!("ffmpeg is not on PATH: the video import is not tested here");
+    if !ffmpeg_available("the video import") {
         return;
     }
     let (dir, ds) = make_dataset("roundtrip-video", 64, 64);
