@@ -653,6 +653,54 @@ fn image_at(col: &ArrayRef, row: usize, src: &Path, w: u64, h: u64) -> Result<Ve
     Ok(rgb.into_raw())
 }
 
+/// One data file's record batches, each with the columns the import reads, and where each episode's
+/// rows are (found once per file, not once per episode).
+struct DataFile {
+    batches: Vec<IndexedBatch>,
+    /// Episode index → (batch, row) of its frames, in file order.
+    rows: BTreeMap<i64, Vec<(usize, usize)>>,
+}
+
+struct IndexedBatch {
+    /// Per source, in `sources` order: its column, if the file has one.
+    columns: Vec<Option<ArrayRef>>,
+    index: Option<ArrayRef>,
+    clock: Option<ArrayRef>,
+}
+
+impl DataFile {
+    fn index(
+        src: &Path,
+        batches: Vec<RecordBatch>,
+        sources: &[Source],
+        has_clock: bool,
+    ) -> Result<Self, InteropError> {
+        let mut rows: BTreeMap<i64, Vec<(usize, usize)>> = BTreeMap::new();
+        let mut indexed = Vec::with_capacity(batches.len());
+        for (b, batch) in batches.iter().enumerate() {
+            let ep_col = column(batch, "episode_index")
+                .ok_or_else(|| source_err(src, "a data file has no episode_index column"))?;
+            for row in 0..batch.num_rows() {
+                if let Some(e) = i64_at(ep_col, row) {
+                    rows.entry(e).or_default().push((b, row));
+                }
+            }
+            indexed.push(IndexedBatch {
+                columns: sources
+                    .iter()
+                    .map(|s| column(batch, &s.feature).cloned())
+                    .collect(),
+                index: column(batch, "index").cloned(),
+                clock: column(batch, TIMESTAMP_NS).filter(|_| has_clock).cloned(),
+            });
+        }
+        Ok(Self {
+            batches: indexed,
+            rows,
+        })
+    }
+}
+
 /// Imports the LeRobot v3.0 dataset `src` into a new dataset at `out` (which must not exist or be empty).
 pub fn import_lerobot(
     src: &Path,
@@ -726,7 +774,7 @@ pub fn import_lerobot(
     let mut ds = Dataset::create(out, &spec)?;
     let period_ns = 1e9 / fps;
     let mut readers: BTreeMap<String, VideoReader> = BTreeMap::new();
-    let mut data_file: Option<((i64, i64), Vec<RecordBatch>)> = None;
+    let mut data_file: Option<((i64, i64), DataFile)> = None;
     let mut frames_total = 0u64;
     let mut frame = Frame::new(0);
     let mut pixels = Vec::new();
@@ -734,80 +782,90 @@ pub fn import_lerobot(
         if data_file.as_ref().map(|(k, _)| *k) != Some(ep.data_file) {
             let rel = expand(&data_template, "", ep.data_file.0, ep.data_file.1)
                 .map_err(|e| source_err(src, e))?;
-            data_file = Some((ep.data_file, read_parquet(&src.join(rel))?));
+            let batches = read_parquet(&src.join(rel))?;
+            data_file = Some((
+                ep.data_file,
+                DataFile::index(src, batches, &sources, has_clock)?,
+            ));
         }
-        let batches = data_file.as_ref().map(|(_, b)| b.as_slice()).unwrap_or(&[]);
+        let Some((_, file)) = data_file.as_ref() else {
+            continue;
+        };
+        // Per video feature: its file and the episode's first frame in it.
+        let mut video_at: Vec<Option<(PathBuf, u64)>> = Vec::with_capacity(sources.len());
+        for s in &sources {
+            video_at.push(match (s.kind, ep.videos.get(&s.feature)) {
+                (SourceKind::Video, Some(&(chunk, f, from))) => {
+                    let rel = expand(
+                        video_template.as_deref().unwrap_or(""),
+                        &s.feature,
+                        chunk,
+                        f,
+                    )
+                    .map_err(|e| source_err(src, e))?;
+                    Some((src.join(rel), (from * fps).round() as u64))
+                }
+                _ => None,
+            });
+        }
         let mut w = ds.begin_episode()?;
         let mut i = 0u64;
-        for batch in batches {
-            let ep_col = column(batch, "episode_index")
-                .ok_or_else(|| source_err(src, "a data file has no episode_index column"))?;
-            let index_col = column(batch, "index");
-            let ts_col = column(batch, TIMESTAMP_NS).filter(|_| has_clock);
-            let cols: Vec<Option<&ArrayRef>> =
-                sources.iter().map(|s| column(batch, &s.feature)).collect();
-            for row in 0..batch.num_rows() {
-                if i64_at(ep_col, row) != Some(ep.index) {
-                    continue;
+        for &(b, row) in file.rows.get(&ep.index).map_or(&[][..], Vec::as_slice) {
+            let batch = &file.batches[b];
+            frame.timestamp_ns = match batch.clock.as_ref().and_then(|c| i64_at(c, row)) {
+                Some(t) => t,
+                None => {
+                    let index = batch
+                        .index
+                        .as_ref()
+                        .and_then(|c| i64_at(c, row))
+                        .unwrap_or(0);
+                    (index as f64 * period_ns).round() as i64
                 }
-                let ts = match ts_col.and_then(|c| i64_at(c, row)) {
-                    Some(t) => t,
-                    None => {
-                        let index = index_col.and_then(|c| i64_at(c, row)).unwrap_or(0);
-                        (index as f64 * period_ns).round() as i64
+            };
+            for ((s, col), video) in sources.iter().zip(&batch.columns).zip(&video_at) {
+                let bad = |why: String| {
+                    source_err(src, format!("episode {}, {}: {why}", ep.index, s.feature))
+                };
+                let (h, wd) = (
+                    s.spec.shape.first().copied().unwrap_or(0),
+                    s.spec.shape.get(1).copied().unwrap_or(0),
+                );
+                let values = match (s.kind, video) {
+                    (SourceKind::Video, Some((path, first))) => {
+                        let k = first + i;
+                        let reopen = readers
+                            .get(&s.feature)
+                            .is_none_or(|r| &r.path != path || r.next > k);
+                        if reopen {
+                            readers.insert(
+                                s.feature.clone(),
+                                VideoReader::open(&opts.ffmpeg, path, wd, h)?,
+                            );
+                        }
+                        let reader = readers
+                            .get_mut(&s.feature)
+                            .ok_or_else(|| bad("no decoder".into()))?;
+                        reader.read(k, &mut pixels)?;
+                        Values::U8(pixels.clone())
+                    }
+                    (SourceKind::Video, None) => {
+                        return Err(bad("no video span in meta/episodes".into()))
+                    }
+                    (SourceKind::Numeric, _) => {
+                        let col = col.as_ref().ok_or_else(|| bad("no such column".into()))?;
+                        numeric_at(col, row, s.spec.frame_len() as usize, s.spec.dtype)
+                            .map_err(bad)?
+                    }
+                    (SourceKind::Image, _) => {
+                        let col = col.as_ref().ok_or_else(|| bad("no such column".into()))?;
+                        Values::U8(image_at(col, row, src, wd, h).map_err(bad)?)
                     }
                 };
-                frame.timestamp_ns = ts;
-                for (s, col) in sources.iter().zip(&cols) {
-                    let bad = |why: String| {
-                        source_err(src, format!("episode {}, {}: {why}", ep.index, s.feature))
-                    };
-                    let (h, wd) = (
-                        s.spec.shape.first().copied().unwrap_or(0),
-                        s.spec.shape.get(1).copied().unwrap_or(0),
-                    );
-                    let values = match s.kind {
-                        SourceKind::Numeric => {
-                            let col = col.ok_or_else(|| bad("no such column".into()))?;
-                            numeric_at(col, row, s.spec.frame_len() as usize, s.spec.dtype)
-                                .map_err(bad)?
-                        }
-                        SourceKind::Image => {
-                            let col = col.ok_or_else(|| bad("no such column".into()))?;
-                            Values::U8(image_at(col, row, src, wd, h).map_err(bad)?)
-                        }
-                        SourceKind::Video => {
-                            let (chunk, file, from) = ep.videos[&s.feature];
-                            let rel = expand(
-                                video_template.as_deref().unwrap_or(""),
-                                &s.feature,
-                                chunk,
-                                file,
-                            )
-                            .map_err(|e| source_err(src, e))?;
-                            let path = src.join(rel);
-                            let k = (from * fps).round() as u64 + i;
-                            let reopen = readers
-                                .get(&s.feature)
-                                .is_none_or(|r| r.path != path || r.next > k);
-                            if reopen {
-                                readers.insert(
-                                    s.feature.clone(),
-                                    VideoReader::open(&opts.ffmpeg, &path, wd, h)?,
-                                );
-                            }
-                            let reader = readers
-                                .get_mut(&s.feature)
-                                .ok_or_else(|| bad("no decoder".into()))?;
-                            reader.read(k, &mut pixels)?;
-                            Values::U8(pixels.clone())
-                        }
-                    };
-                    frame.insert(s.spec.key.clone(), values);
-                }
-                w.append(&frame)?;
-                i += 1;
+                frame.insert(s.spec.key.clone(), values);
             }
+            w.append(&frame)?;
+            i += 1;
         }
         if i != ep.length {
             return Err(source_err(
