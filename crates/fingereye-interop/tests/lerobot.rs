@@ -555,6 +555,19 @@ fn without_obs_proprio_the_state_is_the_joints_then_the_wrist() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The export and re-import folders beside `dir`, removed if left over.
+fn fresh_outputs(dir: &Path) -> (PathBuf, PathBuf) {
+    let (out, back) = (dir.with_extension("lerobot"), dir.with_extension("back"));
+    remove_all(&[&out, &back]);
+    (out, back)
+}
+
+fn remove_all(dirs: &[&Path]) {
+    for d in dirs {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
 /// Every array of every episode of `a` and `b`, bit for bit (`skip`: keys compared elsewhere).
 fn assert_same_arrays(a: &Dataset, b: &Dataset, skip: &[&str]) {
     assert_eq!(a.episodes(), b.episodes());
@@ -576,10 +589,7 @@ fn assert_same_arrays(a: &Dataset, b: &Dataset, skip: &[&str]) {
 #[test]
 fn ours_to_lerobot_to_ours_gives_identical_arrays() {
     let (dir, ds) = make_dataset("roundtrip-images", 16, 12);
-    let out = dir.with_extension("lerobot");
-    let back = dir.with_extension("back");
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
+    let (out, back) = fresh_outputs(&dir);
     let opts = ExportOptions {
         video: VideoMode::Images,
         ..ExportOptions::default()
@@ -595,9 +605,7 @@ fn ours_to_lerobot_to_ours_gives_identical_arrays() {
     assert_eq!(got.spec().task, "coin_standing");
     assert_same_arrays(&ds, &got, &[]);
     assert!(got.array_keys().contains(&"timestamp_ns"));
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
-    let _ = std::fs::remove_dir_all(&dir);
+    remove_all(&[&out, &back, &dir]);
 }
 
 #[test]
@@ -606,10 +614,7 @@ fn a_video_export_comes_back_frame_aligned_within_the_codec_error() {
         return;
     }
     let (dir, ds) = make_dataset("roundtrip-video", 64, 64);
-    let out = dir.with_extension("lerobot");
-    let back = dir.with_extension("back");
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
+    let (out, back) = fresh_outputs(&dir);
     let report = export_lerobot(&ds, &out, &ExportOptions::default()).unwrap();
     assert!(report.video_codec.is_some(), "{:?}", report.notes);
     let report = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap();
@@ -651,18 +656,13 @@ fn a_video_export_comes_back_frame_aligned_within_the_codec_error() {
         worst = worst.max(errors[g]);
     }
     println!("video round trip: worst per-frame mean absolute error {worst:.2} DN");
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
-    let _ = std::fs::remove_dir_all(&dir);
+    remove_all(&[&out, &back, &dir]);
 }
 
 #[test]
 fn a_dataset_we_did_not_write_is_mapped_by_its_feature_names() {
     let (dir, ds) = make_dataset("foreign", 16, 12);
-    let out = dir.with_extension("lerobot");
-    let back = dir.with_extension("back");
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
+    let (out, back) = fresh_outputs(&dir);
     let opts = ExportOptions {
         video: VideoMode::Images,
         include_derived: false,
@@ -705,9 +705,7 @@ fn a_dataset_we_did_not_write_is_mapped_by_its_feature_names() {
     // Without timestamp_ns the clock is index / fps.
     let ts = got.read_array("timestamp_ns", 0..15).unwrap().values;
     assert_eq!(ts, Values::I64((0..15).map(|i| i * 100_000_000).collect()));
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
-    let _ = std::fs::remove_dir_all(&dir);
+    remove_all(&[&out, &back, &dir]);
 }
 
 #[test]
@@ -736,7 +734,5 @@ fn an_older_or_broken_lerobot_dataset_is_refused_with_the_reason() {
     let err = import_lerobot(&out, &back, &LeRobotImportOptions::default()).unwrap_err();
     assert!(err.to_string().contains("file-000.parquet"), "{err}");
     assert_eq!(std::fs::read(&eps).unwrap(), saved);
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&back);
-    let _ = std::fs::remove_dir_all(&dir);
+    remove_all(&[&out, &back, &dir]);
 }
