@@ -681,9 +681,8 @@ impl Dataset {
         let writer_lock = if read_only {
             None
         } else {
-            if !root.join(COMMIT_FILE).exists()
-                && !root.join(LEGACY_DIR).join("commit.json").exists()
-            {
+            // Not a dataset (or not one of ours): nothing is written into it.
+            if !bookkeeping(root, COMMIT_FILE).exists() {
                 return Err(not(format!("no {COMMIT_FILE}")));
             }
             ensure_sidecar(&store, root)?;
