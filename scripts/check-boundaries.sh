@@ -22,6 +22,8 @@ rules=(
     "fingereye-sim: v4l burn fingereye-hw"
     "fingereye-hw: wgpu mujoco-rs burn fingereye-render fingereye-sim"
     "fingereye-experiment: wgpu v4l mujoco-rs fingereye-render fingereye-sim fingereye-hw"
+    # The Python wheel carries sensing and dataset reading only: no GPU, camera, physics or learning stack.
+    "fingereye-py: $heavy fingereye-render fingereye-sim fingereye-policy fingereye-hw fingereye-backbone"
 )
 
 failed=0

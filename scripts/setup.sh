@@ -4,6 +4,10 @@
 #   scripts/setup.sh              the default build: a C linker, pkg-config, Vulkan (lavapipe), the MuJoCo library
 #   scripts/setup.sh --apriltag   also libapriltag-dev, for `--features apriltag` (the bench anchor)
 #   scripts/setup.sh --python     also MuJoCo's Python bindings (same version), for `fingereye bench sim`
+#   scripts/setup.sh --python-bindings
+#                                 also builds fingereye's own Python package (crates/fingereye-py, an abi3
+#                                 wheel through maturin) and installs it with numpy, pytest and zarr into a venv,
+#                                 $FINGEREYE_PY_VENV (default ~/.cache/fingereye-py-venv)
 #
 # Uses apt-get and pip (cargo fetches crates from crates.io during the build). A Rust toolchain
 # (cargo, rustc >= 1.95) and python3 with pip must already be installed.
@@ -22,11 +26,17 @@ set -euo pipefail
 want=(pkg-config mesa-vulkan-drivers libvulkan1 libclang-dev ffmpeg)
 command -v cc >/dev/null 2>&1 || want+=(gcc libc6-dev)
 command -v c++ >/dev/null 2>&1 || want+=(g++)
-python_bindings=0
+mujoco_python=0
+fingereye_python=0
 for arg in "$@"; do
     case "$arg" in
         --apriltag) want+=(libapriltag-dev) ;;
-        --python) python_bindings=1 ;;
+        --python) mujoco_python=1 ;;
+        --python-bindings)
+            fingereye_python=1
+            # Debian's python3 keeps venv (and its pip) in a package of its own.
+            python3 -c "import ensurepip, venv" 2>/dev/null || want+=(python3-venv)
+            ;;
         *) echo "setup: unknown option $arg" >&2; exit 2 ;;
     esac
 done
@@ -68,7 +78,7 @@ with zipfile.ZipFile(wheel) as z:
 PY
     ln -sf "libmujoco.so.$MUJOCO_VERSION" "$lib_dir/libmujoco.so"
 fi
-if ((python_bindings)); then
+if ((mujoco_python)); then
     if ! python3 -c "import mujoco, sys; sys.exit(mujoco.__version__ != '$MUJOCO_VERSION')" 2>/dev/null; then
         echo "setup: installing MuJoCo $MUJOCO_VERSION Python bindings"
         python3 -m pip install -q "mujoco==$MUJOCO_VERSION"
@@ -79,4 +89,20 @@ if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found: install a Rust toolchain (rustc >= 1.95) first" >&2
     exit 1
 fi
+
+if ((fingereye_python)); then
+    venv="${FINGEREYE_PY_VENV:-$HOME/.cache/fingereye-py-venv}"
+    [[ -x "$venv/bin/python" ]] || python3 -m venv "$venv"
+    # zarr: the package's tests compare its dataset reads with zarr-python's.
+    "$venv/bin/python" -m pip install -q "maturin>=1.9,<2" "numpy>=1.21" "pytest>=7" "zarr>=3,<4"
+    wheel_dir="$(mktemp -d)"
+    echo "setup: building the fingereye Python wheel (crates/fingereye-py)"
+    # The same target folder as cargo's (CARGO_TARGET_DIR when set), so the libraries are not rebuilt.
+    "$venv/bin/maturin" build --release --quiet -m "$root/crates/fingereye-py/Cargo.toml" \
+        -i "$venv/bin/python" --out "$wheel_dir"
+    "$venv/bin/python" -m pip install -q --force-reinstall --no-deps "$wheel_dir"/fingereye-*.whl
+    rm -rf "$wheel_dir"
+    echo "setup: the fingereye Python package is in $venv (pytest crates/fingereye-py/tests with $venv/bin/python)"
+fi
+
 echo "setup: ok ($(cargo --version); MuJoCo $MUJOCO_VERSION in third_party/mujoco/lib)"

@@ -341,6 +341,29 @@ impl PlateSensor {
         self.reference = None;
     }
 
+    /// Tares over no-contact frames: processes them in order from a fresh tracking state, averages the
+    /// valid poses into the reference ([`TareReference::from_poses`]), sets it and resets tracking for the
+    /// frames that follow. Fails with [`SenseError::EmptyTare`] when no frame gives a valid pose (the old
+    /// reference is then kept).
+    pub fn tare(&mut self, images: &[GrayImage]) -> Result<&TareReference, SenseError> {
+        self.reset_tracking();
+        let mut poses = Vec::with_capacity(images.len());
+        for image in images {
+            let report = self.process(image)?;
+            if let (true, Some(p)) = (report.valid, &report.pose) {
+                poses.push(p.camera_from_plate);
+            }
+        }
+        self.reset_tracking();
+        if poses.is_empty() {
+            return Err(SenseError::EmptyTare {
+                valid: 0,
+                total: images.len(),
+            });
+        }
+        Ok(self.reference.insert(TareReference::from_poses(&poses)?))
+    }
+
     /// The current tare reference, if any.
     pub fn reference(&self) -> Option<&TareReference> {
         self.reference.as_ref()

@@ -70,19 +70,16 @@ impl Session {
         })
     }
 
-    /// Tares over in-memory frames (the valid poses of `images`, processed in order from a fresh state).
+    /// Tares over in-memory frames (the valid poses of `images`, processed in order from a fresh state;
+    /// [`PlateSensor::tare`]).
     pub fn tare(&mut self, images: &[GrayImage]) -> Result<TareSummary> {
-        self.begin_tare();
-        let mut poses = Vec::with_capacity(images.len());
-        for (i, img) in images.iter().enumerate() {
-            let report = self
-                .process(img)
-                .with_context(|| format!("tare frame {i}"))?;
-            if let (true, Some(p)) = (report.valid, &report.pose) {
-                poses.push(p.camera_from_plate);
-            }
-        }
-        self.finish_tare(&poses, images.len())
+        let reference = self.sensor.tare(images).context("tare")?;
+        let valid = reference.frames;
+        self.tared = true;
+        Ok(TareSummary {
+            frames: images.len(),
+            valid,
+        })
     }
 
     /// Whether a tare reference is set (so deformation is reported).
