@@ -241,6 +241,53 @@ fn deformation_against_a_tare_recovers_a_known_press() {
     );
 }
 
+/// `PlateSensor::tare` (what the CLI session and the Python bindings call): frames without a plate are
+/// left out, the reference is the rendered rest pose, and a tare over nothing keeps the old reference.
+#[test]
+fn tare_over_frames_skips_invalid_ones_and_sets_the_rest_pose() {
+    let cam = camera();
+    let layout = ring_layout();
+    let family = TagFamily::tag25h9();
+    let mut sensor = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .unwrap();
+    let rest = pose(-0.02, 0.04, 0.1, [-0.2e-3, 0.1e-3, 10e-3]);
+    let blank = image::GrayImage::from_pixel(cam.width, cam.height, image::Luma([128]));
+    let mut frames = vec![blank.clone()];
+    for k in 0..4 {
+        frames.push(render_plate(&cam, &rest, &layout, &family, &opts(400 + k)).unwrap());
+    }
+    frames.push(blank.clone());
+    let reference = sensor.tare(&frames).unwrap().clone();
+    assert_eq!(reference.frames, 4, "the two blank frames are left out");
+    let dt = (reference.camera_from_plate.translation.vector - rest.translation.vector).norm();
+    let dr = (reference.camera_from_plate.rotation.inverse() * rest.rotation).angle();
+    assert!(dt < 5e-6, "reference {dt} m from the rendered rest pose");
+    assert!(dr < 1e-3, "reference {dr} rad from the rendered rest pose");
+    // Tracking starts afresh after the tare, and ΔL of the rest pose is about zero.
+    let rep = sensor.process(&frames[1]).unwrap();
+    assert_eq!(rep.mode, TrackMode::Acquire);
+    assert!(rep.deformation.expect("tared").press_depth().abs() < 3e-6);
+
+    let err = sensor.tare(&[blank.clone(), blank]).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            fingereye_sense::SenseError::EmptyTare { valid: 0, total: 2 }
+        ),
+        "{err}"
+    );
+    assert_eq!(
+        sensor.reference(),
+        Some(&reference),
+        "the old reference stays"
+    );
+}
+
 /// Over-exposure clips the white quiet zones at 255 and pulls every edge toward the dark side; the
 /// per-tag size correction against the board pose takes that shrinkage out again.
 #[test]
