@@ -11,6 +11,9 @@
 #                    and last frame (torchcodec and pyav video backends): episode/frame indices, timestamps,
 #                    the task string, numeric features equal to the zarr arrays (observation.state =
 #                    obs/joint_pos + obs/wrist_pos), decoded camera frames close to the recorded ones
+#   lerobot-stats    LeRobot's own compute_stats (per episode) and aggregate_stats on the same data match the
+#                    export's meta/stats.json: counts exactly, min/max/mean/std to 1e-5, quantiles to two of
+#                    its histogram bins
 #   train-act        lerobot-train --policy.type=act, 20 steps on the CPU, no pretrained backbone
 #   train-diffusion  the same with --policy.type=diffusion
 #   lerobot-import   LeRobot itself writes a dataset (LeRobotDataset.create, 2 episodes, a wrist camera as
@@ -423,6 +426,114 @@ if [[ "${status[venv]}" == ok && "${status[export]:-}" == ok ]]; then
     run_check lerobot-dataset lerobot_check
 else
     skip lerobot-dataset "no venv or no export"
+fi
+
+# ---- lerobot-stats -------------------------------------------------------------------------------------
+# LeRobot's own statistics code (compute_stats: get_feature_stats per episode, aggregate_stats over them) on
+# the exported data (numeric columns from the parquet file; camera frames from the zarr store, which is
+# what LeRobot's writer sees before it encodes video) against the export's meta/stats.json.
+lerobot_stats() {
+    "$PY" - "$work/lerobot" "$work/demos.zarr" "$REPO_ID" "$logs/lerobot-stats.detail" <<'EOF'
+import sys, warnings
+
+warnings.simplefilter("ignore")
+import numpy as np
+import pyarrow.parquet as pq
+import zarr
+from lerobot.datasets.compute_stats import aggregate_stats, get_feature_stats
+from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+root, zpath, repo_id, detail_out = sys.argv[1:5]
+meta = LeRobotDatasetMetadata(repo_id, root=root)
+ours = meta.stats
+table = pq.read_table(f"{root}/data/chunk-000/file-000.parquet")
+z = zarr.open_group(zpath, mode="r")
+fails = []
+
+
+def column(name):
+    col = table.column(name).to_pylist()
+    return np.asarray(col, dtype=np.float64).reshape(len(col), -1)
+
+
+def camera_frames(name):
+    # observation.images.<cam> is data/obs/<cam>/rgb (HWC uint8); LeRobot's image stats take NCHW.
+    cam = name.split(".", 2)[2]
+    return z[f"data/obs/{cam}/rgb"][...].transpose(0, 3, 1, 2)
+
+
+per_episode = []
+for e in range(meta.total_episodes):
+    ep = meta.episodes[e]
+    a, b = int(ep["dataset_from_index"]), int(ep["dataset_to_index"])
+    stats = {}
+    for name, f in meta.features.items():
+        if f["dtype"] == "string":
+            continue
+        if f["dtype"] in ("video", "image"):
+            # What compute_episode_stats does with the sampled images (for episodes under 100 frames of
+            # under 300 px, every frame at full size), but in floats: 0.4.4 squares the uint8 pixels in
+            # place, which overflows and gives a std near 0 (lerobot issue 3682, fixed upstream after
+            # 0.4.4 by promoting to float first); our export stores the true std.
+            frames = camera_frames(name)[a:b].astype(np.float64)
+            s = get_feature_stats(frames, axis=(0, 2, 3), keepdims=True)
+            stats[name] = {k: v if k == "count" else np.squeeze(v / 255.0, axis=0) for k, v in s.items()}
+        else:
+            values = column(name)[a:b]
+            if list(f["shape"]) == [1]:
+                values = values.reshape(-1)
+            stats[name] = get_feature_stats(values, axis=0, keepdims=values.ndim == 1)
+    per_episode.append(stats)
+theirs = aggregate_stats(per_episode)
+
+worst = {}
+for name, want in sorted(theirs.items()):
+    if name not in ours:
+        fails.append(f"{name}: not in meta/stats.json")
+        continue
+    got = ours[name]
+    lo = np.asarray(want["min"], dtype=np.float64)
+    hi = np.asarray(want["max"], dtype=np.float64)
+    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    # A LeRobot quantile is read off a 5,000-bin histogram between an episode's min and max.
+    qtol = 2 * (hi - lo) / 5000 + 1e-6 * scale
+    for stat, w in want.items():
+        if stat not in got:
+            fails.append(f"{name}: no {stat} in meta/stats.json")
+            continue
+        g = np.asarray(got[stat], dtype=np.float64)
+        w = np.asarray(w, dtype=np.float64)
+        if g.shape != w.shape:
+            fails.append(f"{name}.{stat}: shape {g.shape}, LeRobot's {w.shape}")
+            continue
+        if stat == "count":
+            if not np.array_equal(g, w):
+                fails.append(f"{name}.count: {g.tolist()}, LeRobot's {w.tolist()}")
+            continue
+        tol = np.broadcast_to(qtol if stat.startswith("q") else 1e-5 * scale, w.shape)
+        dev = float(np.max(np.abs(g - w) / tol))
+        kind = "quantiles" if stat.startswith("q") else "min/max/mean/std"
+        worst[kind] = max(worst.get(kind, 0.0), dev)
+        if not dev <= 1.0:
+            fails.append(f"{name}.{stat}: {g.ravel()[:4].tolist()} vs LeRobot's {w.ravel()[:4].tolist()}")
+extra = sorted(set(ours) - set(theirs))
+if extra:
+    fails.append(f"meta/stats.json has features LeRobot computes none for: {extra}")
+summary = ", ".join(f"{k} {v:.3f}" for k, v in worst.items())
+print(f"{len(theirs)} features compared over {meta.total_episodes} episodes; worst deviation in units of "
+      f"the tolerance (min/max/mean/std: 1e-5 of the scale; quantiles: 2 histogram bins): {summary}")
+with open(detail_out, "w") as f:
+    f.write(f"{len(theirs)} features equal LeRobot's compute_stats + aggregate_stats; worst {summary} "
+            "of the tolerance\n")
+for msg in fails:
+    print("FAIL: " + msg)
+sys.exit(1 if fails else 0)
+EOF
+}
+if [[ "${status[venv]}" == ok && "${status[export]:-}" == ok ]]; then
+    run_check lerobot-stats lerobot_stats
+else
+    skip lerobot-stats "no venv or no export"
 fi
 
 # ---- lerobot-train ------------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
 use serde_json::{json, Value};
 
+use crate::lerobot_stats::{self, FeatureStats};
 use crate::{fresh_dir, io_err, InteropError};
 
 /// LeRobot's codebase version written to `meta/info.json`.
@@ -309,134 +310,6 @@ fn ffmpeg_codec(ffmpeg: &Path) -> Option<(&'static str, &'static str)> {
     } else {
         None
     }
-}
-
-/// Per-element running values of one numeric feature (all frames kept, for exact quantiles).
-#[derive(Debug, Default)]
-struct Column {
-    /// values[element][frame]
-    values: Vec<Vec<f64>>,
-}
-
-fn stats_of(values: &[Vec<f64>]) -> BTreeMap<&'static str, Value> {
-    let mut min = Vec::new();
-    let mut max = Vec::new();
-    let mut mean = Vec::new();
-    let mut std = Vec::new();
-    let mut count = Vec::new();
-    let mut qs: [Vec<f64>; 5] = Default::default();
-    for col in values {
-        let mut v: Vec<f64> = col.iter().copied().filter(|x| x.is_finite()).collect();
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        count.push(json!(n));
-        if n == 0 {
-            for s in [&mut min, &mut max, &mut mean, &mut std] {
-                s.push(f64::NAN);
-            }
-            for q in qs.iter_mut() {
-                q.push(f64::NAN);
-            }
-            continue;
-        }
-        let m = v.iter().sum::<f64>() / n as f64;
-        let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
-        min.push(v[0]);
-        max.push(v[n - 1]);
-        mean.push(m);
-        std.push(var.sqrt());
-        for (q, p) in qs.iter_mut().zip(QUANTILES) {
-            let pos = p * (n - 1) as f64;
-            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-            q.push(v[lo] + (v[hi] - v[lo]) * (pos - lo as f64));
-        }
-    }
-    let j = |v: Vec<f64>| json!(v.into_iter().map(json_f64).collect::<Vec<_>>());
-    let mut out = BTreeMap::new();
-    out.insert("min", j(min));
-    out.insert("max", j(max));
-    out.insert("mean", j(mean));
-    out.insert("std", j(std));
-    out.insert("count", json!(count));
-    for (q, name) in qs.into_iter().zip(QUANTILE_NAMES) {
-        out.insert(name, j(q));
-    }
-    out
-}
-
-const QUANTILES: [f64; 5] = [0.01, 0.10, 0.50, 0.90, 0.99];
-const QUANTILE_NAMES: [&str; 5] = ["q01", "q10", "q50", "q90", "q99"];
-
-fn json_f64(x: f64) -> Value {
-    serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
-}
-
-/// Image stats as LeRobot stores them: per channel, shape `[3, 1, 1]`, values in [0, 1].
-fn image_stats(hist: &[[u64; 256]; 3]) -> BTreeMap<&'static str, Value> {
-    let nest = |v: [f64; 3]| {
-        json!(v
-            .iter()
-            .map(|x| json!([[json_f64(*x)]]))
-            .collect::<Vec<_>>())
-    };
-    let mut min = [0.0; 3];
-    let mut max = [0.0; 3];
-    let mut mean = [0.0; 3];
-    let mut std = [0.0; 3];
-    let mut qv = [[0.0; 3]; 5];
-    let mut count = 0;
-    for c in 0..3 {
-        let h = &hist[c];
-        let n: u64 = h.iter().sum();
-        count = n;
-        if n == 0 {
-            continue;
-        }
-        let first = h.iter().position(|&k| k > 0).unwrap_or(0);
-        let last = h.iter().rposition(|&k| k > 0).unwrap_or(255);
-        let m = h
-            .iter()
-            .enumerate()
-            .map(|(i, &k)| i as f64 * k as f64)
-            .sum::<f64>()
-            / n as f64;
-        let var = h
-            .iter()
-            .enumerate()
-            .map(|(i, &k)| (i as f64 - m).powi(2) * k as f64)
-            .sum::<f64>()
-            / n as f64;
-        let at = |rank: u64| -> f64 {
-            let mut acc = 0;
-            for (i, &k) in h.iter().enumerate() {
-                acc += k;
-                if acc > rank {
-                    return i as f64;
-                }
-            }
-            255.0
-        };
-        min[c] = first as f64 / 255.0;
-        max[c] = last as f64 / 255.0;
-        mean[c] = m / 255.0;
-        std[c] = var.sqrt() / 255.0;
-        for (qi, p) in QUANTILES.iter().enumerate() {
-            let pos = p * (n - 1) as f64;
-            let (lo, hi) = (pos.floor() as u64, pos.ceil() as u64);
-            let (a, b) = (at(lo), at(hi));
-            qv[qi][c] = (a + (b - a) * (pos - lo as f64)) / 255.0;
-        }
-    }
-    let mut out = BTreeMap::new();
-    out.insert("min", nest(min));
-    out.insert("max", nest(max));
-    out.insert("mean", nest(mean));
-    out.insert("std", nest(std));
-    out.insert("count", json!([count / 3]));
-    for (q, name) in qv.into_iter().zip(QUANTILE_NAMES) {
-        out.insert(name, nest(q));
-    }
-    out
 }
 
 fn values_to_f64(v: &Values) -> Vec<f64> {
@@ -756,10 +629,7 @@ pub fn export_lerobot(
     let mut writer = ArrowWriter::try_new(file, schema.clone(), Some(writer_props(Vec::new())))
         .map_err(parquet_err(&data_path))?;
 
-    let mut columns: BTreeMap<String, Column> = BTreeMap::new();
-    let mut hists: BTreeMap<String, [[u64; 256]; 3]> = BTreeMap::new();
-    let mut ep_stats: Vec<BTreeMap<String, BTreeMap<&'static str, Value>>> = Vec::new();
-    let mut all_ts: Vec<f64> = Vec::new();
+    let mut ep_stats: Vec<BTreeMap<String, FeatureStats>> = Vec::new();
     let episodes = ds.episodes();
     for (e, r) in episodes.iter().enumerate() {
         let n = (r.end - r.start) as usize;
@@ -785,7 +655,7 @@ pub fn export_lerobot(
             Arc::new(Int64Array::from(vec![0i64; n])),
             Arc::new(Int64Array::from(ts.clone())),
         ];
-        let mut this_ep: BTreeMap<String, BTreeMap<&'static str, Value>> = BTreeMap::new();
+        let mut this_ep: BTreeMap<String, FeatureStats> = BTreeMap::new();
         for f in &features {
             let data = read_feature(ds, f, r.clone())?;
             match f.kind {
@@ -793,10 +663,11 @@ pub fn export_lerobot(
                     let Values::U8(px) = &data.values else {
                         continue;
                     };
-                    let h = hists.entry(f.name.clone()).or_insert([[0; 256]; 3]);
+                    let mut h = [[0u64; 256]; 3];
                     for (i, &b) in px.iter().enumerate() {
                         h[i % 3][b as usize] += 1;
                     }
+                    this_ep.insert(f.name.clone(), FeatureStats::of_histograms(&h, n as u64));
                     if f.kind == Kind::Video {
                         if let Some(v) = videos.get_mut(&f.name) {
                             v.write(px)?;
@@ -832,14 +703,7 @@ pub fn export_lerobot(
                     for (i, v) in flat.iter().enumerate() {
                         per_elem[i % len].push(*v);
                     }
-                    this_ep.insert(f.name.clone(), stats_of(&per_elem));
-                    let col = columns.entry(f.name.clone()).or_default();
-                    if col.values.is_empty() {
-                        col.values = vec![Vec::new(); len];
-                    }
-                    for (c, v) in col.values.iter_mut().zip(per_elem) {
-                        c.extend(v);
-                    }
+                    this_ep.insert(f.name.clone(), FeatureStats::of_columns(&per_elem));
                     let prim = primitive(data.values);
                     if len == 1 {
                         cols.push(prim);
@@ -856,18 +720,33 @@ pub fn export_lerobot(
         // Stats of the default features, per episode.
         let idx: Vec<f64> = (r.start..r.end).map(|i| i as f64).collect();
         let fi: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        // The timestamp as stored (f32), so that its statistics are those of the column.
         this_ep.insert(
             "timestamp".into(),
-            stats_of(&[fi.iter().map(|i| i / fps as f64).collect()]),
+            FeatureStats::of_columns(&[fi
+                .iter()
+                .map(|i| (i / fps as f64) as f32 as f64)
+                .collect()]),
         );
-        this_ep.insert("frame_index".into(), stats_of(std::slice::from_ref(&fi)));
-        this_ep.insert("episode_index".into(), stats_of(&[vec![e as f64; n]]));
-        this_ep.insert("index".into(), stats_of(&[idx]));
+        this_ep.insert(
+            "frame_index".into(),
+            FeatureStats::of_columns(std::slice::from_ref(&fi)),
+        );
+        this_ep.insert(
+            "episode_index".into(),
+            FeatureStats::of_columns(&[vec![e as f64; n]]),
+        );
+        this_ep.insert("index".into(), FeatureStats::of_columns(&[idx]));
         // LeRobot keeps statistics of every numeric feature, our recorded clock included.
         let ts_f: Vec<f64> = ts.iter().map(|&t| t as f64).collect();
-        this_ep.insert("timestamp_ns".into(), stats_of(std::slice::from_ref(&ts_f)));
-        all_ts.extend(ts_f);
-        this_ep.insert("task_index".into(), stats_of(&[vec![0.0; n]]));
+        this_ep.insert(
+            "timestamp_ns".into(),
+            FeatureStats::of_columns(std::slice::from_ref(&ts_f)),
+        );
+        this_ep.insert(
+            "task_index".into(),
+            FeatureStats::of_columns(&[vec![0.0; n]]),
+        );
         ep_stats.push(this_ep);
         let batch = RecordBatch::try_new(schema.clone(), cols).map_err(arrow_err(&data_path))?;
         writer.write(&batch).map_err(parquet_err(&data_path))?;
@@ -877,41 +756,12 @@ pub fn export_lerobot(
         v.wait()?;
     }
 
-    // meta/stats.json: every feature over all frames.
     let n_total = ds.num_frames();
-    let mut stats = serde_json::Map::new();
-    let all_idx: Vec<f64> = (0..n_total).map(|i| i as f64).collect();
-    let mut all_fi = Vec::new();
-    let mut all_ep = Vec::new();
-    for (e, r) in episodes.iter().enumerate() {
-        all_fi.extend((0..r.end - r.start).map(|i| i as f64));
-        all_ep.extend(std::iter::repeat_n(e as f64, (r.end - r.start) as usize));
-    }
-    let to_obj = |m: BTreeMap<&'static str, Value>| {
-        Value::Object(m.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
-    };
-    stats.insert(
-        "timestamp".into(),
-        to_obj(stats_of(&[all_fi.iter().map(|i| i / fps as f64).collect()])),
-    );
-    stats.insert("frame_index".into(), to_obj(stats_of(&[all_fi])));
-    stats.insert("episode_index".into(), to_obj(stats_of(&[all_ep])));
-    stats.insert("index".into(), to_obj(stats_of(&[all_idx])));
-    stats.insert("timestamp_ns".into(), to_obj(stats_of(&[all_ts])));
-    stats.insert(
-        "task_index".into(),
-        to_obj(stats_of(&[vec![0.0; n_total as usize]])),
-    );
-    for f in &features {
-        let s = match f.kind {
-            Kind::Numeric => columns
-                .get(&f.name)
-                .map(|c| stats_of(&c.values))
-                .unwrap_or_default(),
-            Kind::Image | Kind::Video => hists.get(&f.name).map(image_stats).unwrap_or_default(),
-        };
-        stats.insert(f.name.clone(), to_obj(s));
-    }
+    // meta/stats.json: every feature over all episodes, combined as LeRobot combines episodes.
+    let stats: serde_json::Map<String, Value> = lerobot_stats::aggregate_all(&ep_stats)
+        .into_iter()
+        .map(|(name, st)| (name, st.to_json()))
+        .collect();
     let meta = out.join("meta");
     std::fs::create_dir_all(&meta).map_err(io_err(&meta))?;
     write_json(&meta.join("stats.json"), &Value::Object(stats))?;
@@ -1050,7 +900,11 @@ pub fn export_lerobot(
     )
     .collect();
     for name in &stat_features {
-        for stat in ["min", "max", "mean", "std", "count"] {
+        let quantile_names = lerobot_stats::QUANTILES.map(|(_, n)| n);
+        for stat in ["min", "max", "mean", "std", "count"]
+            .into_iter()
+            .chain(quantile_names)
+        {
             let is_count = stat == "count";
             let item = if is_count {
                 DataType::Int64
@@ -1062,26 +916,23 @@ pub fn export_lerobot(
                 DataType::List(Arc::new(Field::new("item", item.clone(), true))),
                 true,
             ));
-            let mut values_i: Vec<Option<Vec<Option<i64>>>> = Vec::new();
-            let mut values_f: Vec<Option<Vec<Option<f64>>>> = Vec::new();
-            for s in &ep_stats {
-                let list = s
-                    .get(name)
-                    .and_then(|m| m.get(stat))
-                    .and_then(Value::as_array);
-                if is_count {
-                    values_i.push(list.map(|l| l.iter().map(Value::as_i64).collect()));
-                } else {
-                    values_f.push(list.map(|l| l.iter().map(Value::as_f64).collect()));
-                }
-            }
+            let lists = ep_stats
+                .iter()
+                .map(|s| s.get(name).and_then(|st| st.stat(stat)));
             if is_count {
+                // Counts are frame counts: whole numbers well inside f64's exact range.
+                let values_i: Vec<Option<Vec<Option<i64>>>> = lists
+                    .map(|l| l.map(|l| l.iter().map(|&c| Some(c as i64)).collect()))
+                    .collect();
                 ep_cols.push(Arc::new(arrow_array::ListArray::from_iter_primitive::<
                     arrow_array::types::Int64Type,
                     _,
                     _,
                 >(values_i)));
             } else {
+                let values_f: Vec<Option<Vec<Option<f64>>>> = lists
+                    .map(|l| l.map(|l| l.iter().map(|&v| v.is_finite().then_some(v)).collect()))
+                    .collect();
                 ep_cols.push(Arc::new(arrow_array::ListArray::from_iter_primitive::<
                     arrow_array::types::Float64Type,
                     _,

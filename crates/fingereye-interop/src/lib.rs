@@ -4,6 +4,7 @@
 
 pub mod lerobot;
 pub mod lerobot_import;
+mod lerobot_stats;
 pub mod reference;
 
 use std::path::PathBuf;

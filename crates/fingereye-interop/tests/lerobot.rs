@@ -401,8 +401,9 @@ fn export_matches_the_v3_layout() {
     // meta/stats.json
     let stats: Value =
         serde_json::from_slice(&std::fs::read(out.join("meta/stats.json")).unwrap()).unwrap();
+    // LeRobot's shapes: one value per element, `count` one number (frames).
     for k in [
-        "min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99",
+        "min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99",
     ] {
         assert_eq!(
             stats["action"][k].as_array().unwrap().len(),
@@ -410,15 +411,27 @@ fn export_matches_the_v3_layout() {
             "action {k}"
         );
     }
+    assert_eq!(stats["action"]["count"], serde_json::json!([15]));
     assert_eq!(stats["action"]["min"][0], -14.0);
-    assert_eq!(stats["action"]["count"][0], 15);
     assert_eq!(stats["index"]["max"][0], 14.0);
+    // Quantiles as LeRobot aggregates them: the count-weighted mean of each episode's quantile. action[0]
+    // is −g over episodes g = 0..3, 4..9, 10..14, whose medians (order statistic ⌈n/2⌉) are −2, −7, −12:
+    // (4·(−2) + 6·(−7) + 5·(−12)) / 15 = −110/15 (the median of all 15 frames would be −7).
+    let q50 = stats["action"]["q50"][0].as_f64().unwrap();
+    assert!((q50 - (-110.0 / 15.0)).abs() < 1e-12, "q50 {q50}");
+    // Mean and std equal those of all frames: mean of −g over 0..14 is −7, population variance 280/15.
+    let mean = stats["action"]["mean"][0].as_f64().unwrap();
+    let std = stats["action"]["std"][0].as_f64().unwrap();
+    assert!((mean + 7.0).abs() < 1e-12 && (std - (280.0f64 / 15.0).sqrt()).abs() < 1e-12);
     // Our recorded clock has statistics too (LeRobot keeps them for every numeric feature): frame g
     // was stamped 1,000 + g·0.1 s.
     assert_eq!(stats["timestamp_ns"]["min"][0], 1_000.0);
     assert_eq!(stats["timestamp_ns"]["max"][0], 1_000.0 + 14.0 * 1e8);
-    assert_eq!(stats["timestamp_ns"]["count"][0], 15);
-    let m = &stats["observation.images.tip"]["mean"];
+    assert_eq!(stats["timestamp_ns"]["count"], serde_json::json!([15]));
+    // Images: per channel as [[x]], in [0, 1], counted in frames.
+    let img = &stats["observation.images.tip"];
+    assert_eq!(img["count"], serde_json::json!([15]));
+    let m = &img["mean"];
     assert_eq!(m.as_array().unwrap().len(), 3);
     assert!(m[0][0][0].as_f64().unwrap() > 0.0 && m[0][0][0].as_f64().unwrap() < 1.0);
 
