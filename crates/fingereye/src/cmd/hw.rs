@@ -985,19 +985,34 @@ pub fn demo_section(out: &Path) -> Result<serde_json::Value> {
             format!("{} problem(s)", report.problems.len())
         }
     );
-    // One recorded step's images, side by side.
+    // One recorded step's images, side by side, each captioned with its camera (the labelled contact
+    // sheet the twin's views use).
     let ds = Dataset::open_read_only(&ds_path)?;
     let cams: Vec<String> = ds.spec().cameras.iter().map(|c| c.name.clone()).collect();
     let (w, h) = cfg.record.image_size;
-    let mut sheet = image::RgbImage::new(w * cams.len() as u32, h);
-    for (i, c) in cams.iter().enumerate() {
+    let mut images = Vec::with_capacity(cams.len());
+    for c in &cams {
         let a = ds.read_array(&fingereye_data::keys::rgb(c), 0..1)?;
         if let fingereye_data::Values::U8(px) = a.values {
             if let Some(img) = image::RgbImage::from_raw(w, h, px) {
-                image::imageops::replace(&mut sheet, &img, i64::from(w) * i as i64, 0);
+                images.push((c.clone(), img));
             }
         }
     }
+    let tiles: Vec<crate::cmd::render::Tile<'_>> = images
+        .iter()
+        .map(|(c, img)| crate::cmd::render::Tile {
+            label: format!("{c} ({w}×{h})"),
+            image: img,
+        })
+        .collect();
+    let sheet = crate::cmd::render::contact_sheet(
+        &tiles,
+        tiles.len().max(1),
+        w.max(1),
+        "fake rig: the first recorded step of episode 0, every camera",
+        None,
+    )?;
     let png = out.join("rig_step.png");
     sheet
         .save(&png)
