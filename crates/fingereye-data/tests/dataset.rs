@@ -384,3 +384,108 @@ fn dropped_and_late_frames_are_counted() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// One vector array in 4-frame chunks: small enough to know every chunk file a recording leaves.
+fn chunked_spec() -> fingereye_data::DatasetSpec {
+    let mut s = spec();
+    s.cameras.clear();
+    let mut x = fingereye_data::ArraySpec::vector("obs/x", Dtype::F32, &["a", "b"], "m");
+    x.chunk_frames = 4;
+    s.arrays = vec![x];
+    s
+}
+
+fn x_frame(g: u64, value: f32) -> Frame {
+    Frame::new(1_000 + g as i64 * PERIOD_NS).with("obs/x", Values::F32(vec![value, -value]))
+}
+
+/// A recorder that died with an episode open: the reopen removes exactly the chunk files beyond the
+/// committed end (and leftover temporary files), bounds the lost frames from those chunks, and says it
+/// was not clean. Known answer from the layout: 6 frames committed in 4-frame chunks (chunk 1 straddles
+/// the end), 7 more appended, so chunks 1 (frames 4–7) and 2 (8–11) were flushed and frame 12 was only
+/// buffered and logged; chunk 2 is the one beyond the end, and it proves frames up to 2·4 + 1 − 6 = 3
+/// past the end (its first frame) — the progress note, written every 10 frames at 10 Hz, says 0.
+#[test]
+fn a_dead_recorders_tail_is_removed_and_counted() {
+    let dir = scratch("dead-tail");
+    let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
+    let mut w = ds.begin_episode().unwrap();
+    for g in 0..6 {
+        w.append(&x_frame(g, g as f32 + 1.0)).unwrap();
+    }
+    w.commit().unwrap();
+    let mut w = ds.begin_episode().unwrap();
+    for g in 6..13 {
+        w.append(&x_frame(g, g as f32 + 1.0)).unwrap();
+    }
+    std::mem::forget(w);
+    std::mem::forget(ds);
+    // The forgotten writer still holds its lock (it would die with a real process): unlink the file, so
+    // the reopen locks a fresh one.
+    std::fs::remove_file(dir.join("meta/fingereye/writer.lock")).unwrap();
+    let chunks = dir.join("data/obs/x/c");
+    assert!(chunks.join("2").is_dir() && !chunks.join("3").exists());
+    // Leftovers of interrupted atomic writes: one in the straddling chunk, one beside the metadata.
+    std::fs::write(chunks.join("1").join("0.tmp"), b"partial").unwrap();
+    std::fs::write(dir.join("data/obs/x/zarr.json.tmp"), b"{").unwrap();
+
+    let ds = Dataset::open_with(&dir, fingereye_data::OpenEpisode::Discard).unwrap();
+    let rec = ds.recovery().clone();
+    assert!(!rec.is_clean(), "{rec:?}");
+    assert_eq!(
+        rec.removed_files, 3,
+        "chunk 2, chunk 1's temp file, the metadata temp file"
+    );
+    let dropped = rec.dropped_episode.expect("the open episode is reported");
+    assert_eq!(dropped.start_frame, 6);
+    assert_eq!(dropped.frames_at_least, 3);
+    assert!(!chunks.join("2").exists());
+    assert!(!chunks.join("1").join("0.tmp").exists());
+    assert!(!dir.join("data/obs/x/zarr.json.tmp").exists());
+    // The committed frames are untouched, chunk 1's included.
+    let x = ds.read_array("obs/x", 0..6).unwrap();
+    let want: Vec<f32> = (0..6)
+        .flat_map(|g| [g as f32 + 1.0, -(g as f32 + 1.0)])
+        .collect();
+    assert_eq!(x.values, Values::F32(want));
+    drop(ds);
+    // And a clean reopen is clean.
+    assert!(Dataset::open(&dir).unwrap().recovery().is_clean());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every chunk of a committed episode is on disk even when it holds only the fill value (zeros): the
+/// validator counts a missing chunk as corruption, and zarr would otherwise skip storing it.
+#[test]
+fn all_zero_chunks_are_stored_and_the_commit_is_stamped_with_the_wall_clock() {
+    let dir = scratch("zero-chunks");
+    let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
+    let before = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as u64;
+    let mut w = ds.begin_episode().unwrap();
+    for g in 0..8 {
+        w.append(&x_frame(g, 0.0)).unwrap();
+    }
+    let meta = w.commit().unwrap();
+    let after = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as u64;
+    assert!(
+        (before..=after).contains(&meta.committed_unix_ms),
+        "committed at {} ms, between {before} and {after} expected",
+        meta.committed_unix_ms
+    );
+    drop(ds);
+    for c in ["0", "1"] {
+        assert!(
+            dir.join("data/obs/x/c").join(c).join("0").is_file(),
+            "chunk {c}"
+        );
+    }
+    let report = validate(&dir);
+    assert!(report.is_ok(), "{report}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
