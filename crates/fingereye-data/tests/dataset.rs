@@ -466,7 +466,10 @@ fn all_zero_chunks_are_stored_and_the_commit_is_stamped_with_the_wall_clock() {
         .as_millis() as u64;
     let mut w = ds.begin_episode().unwrap();
     for g in 0..8 {
-        w.append(&x_frame(g, 0.0)).unwrap();
+        // +0.0 in both elements: the fill value bit for bit (−0.0 would not be).
+        let zero =
+            Frame::new(1_000 + g as i64 * PERIOD_NS).with("obs/x", Values::F32(vec![0.0; 2]));
+        w.append(&zero).unwrap();
     }
     let meta = w.commit().unwrap();
     let after = std::time::SystemTime::now()

@@ -319,16 +319,9 @@ impl PlateStream for SensingService {
     }
 }
 
-/// ITU-R BT.601 luma into a reused grey buffer (the pipeline works on grey).
-pub fn rgb_to_gray_into(rgb: &RgbImage, gray: &mut GrayImage) {
-    if gray.dimensions() != rgb.dimensions() {
-        *gray = GrayImage::new(rgb.width(), rgb.height());
-    }
-    for (g, p) in gray.iter_mut().zip(rgb.as_raw().chunks_exact(3)) {
-        let y = 77 * u32::from(p[0]) + 150 * u32::from(p[1]) + 29 * u32::from(p[2]);
-        *g = ((y + 128) >> 8) as u8;
-    }
-}
+/// BT.601 luma into a reused grey buffer (the pipeline works on grey): the sensing crate's one rule,
+/// which the twin and the CLI use too.
+pub use fingereye_sense::rgb_to_gray_into;
 
 fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &AtomicU64) {
     let (w, h) = m.eye_size;

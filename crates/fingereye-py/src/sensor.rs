@@ -5,7 +5,7 @@ use std::sync::Mutex;
 
 use fingereye_sense::{CameraModel, FrameReport, PlateSensor, SensorConfig, TrackMode};
 use fingereye_tags::{BoardLayout, TagFamily};
-use image::{DynamicImage, GrayImage, RgbImage};
+use image::{GrayImage, RgbImage};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -297,7 +297,7 @@ impl PyReading {
 }
 
 /// Reads an image file as 8-bit grey, exactly as the CLI does (any format the `image` crate decodes;
-/// colour converted with its luma rule); shape (H, W), uint8.
+/// colour by the sensor's BT.601 rule); shape (H, W), uint8.
 #[pyfunction]
 pub(crate) fn load_gray(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<u8>>> {
     let img = image::ImageReader::open(&path)
@@ -309,15 +309,16 @@ pub(crate) fn load_gray(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyA
             })
         })?
         .decode()
-        .map_err(|e| to_py(&e))?
-        .to_luma8();
+        .map_err(|e| to_py(&e))?;
+    let img = fingereye_sense::gray_from_dynamic(&img);
     let (w, h) = img.dimensions();
     let a = Array2::from_shape_vec((h as usize, w as usize), img.into_raw())
         .map_err(|e| invalid(format!("decoded image of {w}×{h}: {e}")))?;
     Ok(a.into_pyarray(py))
 }
 
-/// An `(H, W)` grey or `(H, W, 3)` RGB uint8 array as a grey image (RGB through the CLI's luma rule).
+/// An `(H, W)` grey or `(H, W, 3)` RGB uint8 array as a grey image (RGB by the sensor's BT.601 rule, as
+/// the CLI, the rig and the twin convert).
 fn gray_from_array(a: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<GrayImage> {
     let view = a.as_array();
     let shape = view.shape().to_vec();
@@ -340,7 +341,7 @@ fn gray_from_array(a: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<GrayImage> {
             let (w, h) = size(*h, *w)?;
             let rgb = RgbImage::from_raw(w, h, pixels)
                 .ok_or_else(|| invalid(format!("image of shape {shape:?}")))?;
-            Ok(DynamicImage::ImageRgb8(rgb).to_luma8())
+            Ok(fingereye_sense::rgb_to_gray(&rgb))
         }
         _ => Err(invalid(format!(
             "an image is a (H, W) grey or (H, W, 3) RGB uint8 array; got shape {shape:?}"

@@ -96,6 +96,16 @@ def test_rgb_input_reads_as_its_grey(tags_dir):
     rb = b.process(np.repeat(grey[:, :, None], 3, axis=2))
     assert ra.corners.tolist() == rb.corners.tolist()
     assert ra.tvec.tolist() == rb.tvec.tolist()
+    # Colour goes through BT.601 luma rounded to nearest (the rig's and the twin's rule): a tinted copy
+    # reads exactly as its grey computed here.
+    rng = np.random.default_rng(5)
+    tint = np.stack([grey, np.clip(grey.astype(int) + rng.integers(-9, 10, grey.shape), 0, 255), grey // 2], axis=2)
+    tint = tint.astype(np.uint8)
+    luma = ((299 * tint[..., 0].astype(np.int64) + 587 * tint[..., 1] + 114 * tint[..., 2] + 500) // 1000)
+    rt = sensor(tags_dir).process(tint)
+    rl = sensor(tags_dir).process(luma.astype(np.uint8))
+    assert rt.corners.tolist() == rl.corners.tolist()
+    assert rt.tvec.tolist() == rl.tvec.tolist()
     # Non-contiguous views are read in their logical order.
     rc = sensor(tags_dir).process(np.ascontiguousarray(grey.T).T)
     assert rc.corners.tolist() == ra.corners.tolist()

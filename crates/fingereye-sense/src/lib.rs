@@ -1,6 +1,7 @@
 //! Plate pose and deformation from a FingerEye tip camera image.
 //!
-//! Input: 8-bit grey frames of the tag-array plate, a [`CameraModel`] (pinhole + OpenCV plumb-bob
+//! Input: 8-bit grey frames of the tag-array plate (colour frames through [`gray`], one BT.601 rule for
+//! the rig, the twin and the CLI), a [`CameraModel`] (pinhole + OpenCV plumb-bob
 //! distortion) and a [`fingereye_tags::BoardLayout`]. Output: per frame the tag corners (pixels, OpenCV
 //! convention), the plate pose `camera_from_plate` (X_cam = R·X_plate + t, metres) from one pooled robust
 //! PnP over every accepted corner, its quality figures, and the deformation ΔL against an explicit tare
@@ -15,6 +16,7 @@ pub mod camera;
 pub mod deformation;
 pub mod edge_model;
 pub mod error;
+pub mod gray;
 pub mod onset;
 pub mod pipeline;
 pub mod pnp;
@@ -24,6 +26,7 @@ pub mod wrench;
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareReference};
 pub use error::SenseError;
+pub use gray::{gray_from_dynamic, luma, rgb_to_gray, rgb_to_gray_into};
 pub use onset::{
     ObjectPreset, Onset, OnsetConfig, OnsetDetector, OnsetError, OnsetEvent, OnsetPresets,
 };

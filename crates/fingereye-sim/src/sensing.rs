@@ -70,18 +70,6 @@ pub struct LoopSensing {
     gray: GrayImage,
 }
 
-fn to_gray(rgb: &RgbImage, out: &mut GrayImage) {
-    if out.dimensions() != rgb.dimensions() {
-        *out = GrayImage::new(rgb.width(), rgb.height());
-    }
-    for (g, p) in out.pixels_mut().zip(rgb.pixels()) {
-        let [r, gr, b] = p.0;
-        // ITU-R BT.601 luma, as the UVC cameras' Y channel.
-        let y = 0.299 * f32::from(r) + 0.587 * f32::from(gr) + 0.114 * f32::from(b);
-        g.0 = [y.round().clamp(0.0, 255.0) as u8];
-    }
-}
-
 fn pose6(p: &Isometry3<f64>) -> [f64; 6] {
     let t = p.translation.vector;
     let r = p.rotation.scaled_axis();
@@ -146,7 +134,7 @@ impl LoopSensing {
         for m in &mut self.modules {
             m.sensor.reset_tracking();
             cameras.image_into(env, m.slot, &mut self.rgb)?;
-            to_gray(&self.rgb, &mut self.gray);
+            fingereye_sense::rgb_to_gray_into(&self.rgb, &mut self.gray);
             let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {
                 field: "sensor",
                 message: e.to_string(),
@@ -186,7 +174,7 @@ impl LoopSensing {
         let mut out = Vec::with_capacity(self.modules.len());
         for m in &mut self.modules {
             cameras.image_into(env, m.slot, &mut self.rgb)?;
-            to_gray(&self.rgb, &mut self.gray);
+            fingereye_sense::rgb_to_gray_into(&self.rgb, &mut self.gray);
             let truth = true_camera_from_plate(cameras, scene, state, m.slot, m.plate);
             let reference = m.true_ref.unwrap_or(truth);
             let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {

@@ -116,13 +116,14 @@ pub fn load_sensor_config(path: Option<&Path>) -> Result<SensorConfig> {
     }
 }
 
-/// Decodes an encoded image (PNG) and converts it to 8-bit grey.
+/// Decodes an encoded image (PNG) and converts it to 8-bit grey (colour by the sensor's BT.601 rule,
+/// as the rig and the twin convert theirs).
 pub fn gray_from_bytes(bytes: &[u8]) -> Result<GrayImage> {
     let img = image::load_from_memory(bytes).context("decoding image")?;
-    Ok(img.to_luma8())
+    Ok(fingereye_sense::gray_from_dynamic(&img))
 }
 
-/// Reads an image file and converts it to 8-bit grey.
+/// Reads an image file and converts it to 8-bit grey (colour by the sensor's BT.601 rule).
 pub fn load_gray(path: &Path) -> Result<GrayImage> {
     let img = image::ImageReader::open(path)
         .with_context(|| format!("opening {}", path.display()))?
@@ -130,7 +131,7 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
         .with_context(|| format!("reading {}", path.display()))?
         .decode()
         .with_context(|| format!("decoding {}", path.display()))?;
-    Ok(img.to_luma8())
+    Ok(fingereye_sense::gray_from_dynamic(&img))
 }
 
 /// The whole file as text, with the file named in the error.
