@@ -428,6 +428,7 @@ mod tests {
         rgb.put_pixel(2, 0, image::Rgb([0, 0, 0]));
         let mut g = GrayImage::new(3, 1);
         rgb_to_gray_into(&rgb, &mut g);
-        assert_eq!(g.as_raw(), &vec![255, 77, 0]);
+        // BT.601: 0.299·255 = 76.245 → 76 (the old 77/256 approximation gave 77, one level off the twin).
+        assert_eq!(g.as_raw(), &vec![255, 76, 0]);
     }
 }
