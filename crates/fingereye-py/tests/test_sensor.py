@@ -101,7 +101,8 @@ def test_rgb_input_reads_as_its_grey(tags_dir):
     rng = np.random.default_rng(5)
     tint = np.stack([grey, np.clip(grey.astype(int) + rng.integers(-9, 10, grey.shape), 0, 255), grey // 2], axis=2)
     tint = tint.astype(np.uint8)
-    luma = ((299 * tint[..., 0].astype(np.int64) + 587 * tint[..., 1] + 114 * tint[..., 2] + 500) // 1000)
+    r, g, b = (tint[..., k].astype(np.int64) for k in range(3))
+    luma = (299 * r + 587 * g + 114 * b + 500) // 1000
     rt = sensor(tags_dir).process(tint)
     rl = sensor(tags_dir).process(luma.astype(np.uint8))
     assert rt.corners.tolist() == rl.corners.tolist()
