@@ -37,6 +37,21 @@ fn ring_layout() -> BoardLayout {
     BoardLayout::from_toml_str(&text).expect("ring layout")
 }
 
+/// The simulated tip camera, the ring board, tag25h9 and a default sensor on them.
+fn ring_sensor() -> (CameraModel, BoardLayout, TagFamily, PlateSensor) {
+    let cam = camera();
+    let layout = ring_layout();
+    let family = TagFamily::tag25h9();
+    let sensor = PlateSensor::new(
+        cam.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .expect("a default sensor on the ring board");
+    (cam, layout, family, sensor)
+}
+
 fn pose(rx: f64, ry: f64, rz: f64, t: [f64; 3]) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(t[0], t[1], t[2]),
@@ -96,16 +111,7 @@ fn detector_finds_every_tag_in_every_orientation_with_ordered_corners() {
 
 #[test]
 fn tracker_follows_synthetic_motion_with_subpixel_corners() {
-    let cam = camera();
-    let layout = ring_layout();
-    let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(
-        cam.clone(),
-        layout.clone(),
-        family.clone(),
-        SensorConfig::default(),
-    )
-    .unwrap();
+    let (cam, layout, family, mut sensor) = ring_sensor();
     let mut tracked = 0;
     for f in 0..12 {
         let s = f as f64 / 11.0;
@@ -144,16 +150,7 @@ fn tracker_follows_synthetic_motion_with_subpixel_corners() {
 
 #[test]
 fn partly_hidden_tags_are_kept_and_a_lost_track_reacquires() {
-    let cam = camera();
-    let layout = ring_layout();
-    let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(
-        cam.clone(),
-        layout.clone(),
-        family.clone(),
-        SensorConfig::default(),
-    )
-    .unwrap();
+    let (cam, layout, family, mut sensor) = ring_sensor();
     let p = pose(0.02, 0.01, 0.1, [0.0, 0.0, 10e-3]);
     let clean = render_plate(&cam, &p, &layout, &family, &opts(7)).unwrap();
     assert!(sensor.process(&clean).unwrap().valid);
@@ -197,16 +194,7 @@ fn partly_hidden_tags_are_kept_and_a_lost_track_reacquires() {
 
 #[test]
 fn deformation_against_a_tare_recovers_a_known_press() {
-    let cam = camera();
-    let layout = ring_layout();
-    let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(
-        cam.clone(),
-        layout.clone(),
-        family.clone(),
-        SensorConfig::default(),
-    )
-    .unwrap();
+    let (cam, layout, family, mut sensor) = ring_sensor();
     let reference = pose(0.03, -0.02, 0.05, [0.1e-3, 0.2e-3, 10e-3]);
     let mut poses = Vec::new();
     for k in 0..5 {
@@ -245,16 +233,7 @@ fn deformation_against_a_tare_recovers_a_known_press() {
 /// left out, the reference is the rendered rest pose, and a tare over nothing keeps the old reference.
 #[test]
 fn tare_over_frames_skips_invalid_ones_and_sets_the_rest_pose() {
-    let cam = camera();
-    let layout = ring_layout();
-    let family = TagFamily::tag25h9();
-    let mut sensor = PlateSensor::new(
-        cam.clone(),
-        layout.clone(),
-        family.clone(),
-        SensorConfig::default(),
-    )
-    .unwrap();
+    let (cam, layout, family, mut sensor) = ring_sensor();
     let rest = pose(-0.02, 0.04, 0.1, [-0.2e-3, 0.1e-3, 10e-3]);
     let blank = image::GrayImage::from_pixel(cam.width, cam.height, image::Luma([128]));
     let mut frames = vec![blank.clone()];
