@@ -502,6 +502,7 @@ impl Detector {
             || max_side > self.cfg.max_tag_px
             || max_side > 3.0 * min_side
         {
+            self.stats.bad_shape += 1;
             return None;
         }
         // Every hull vertex must lie near the quad's outline (rejects blobs that are not quadrilaterals).
@@ -820,6 +821,28 @@ mod tests {
             let q = h * Vector3::new(src[i].x, src[i].y, 1.0);
             assert!((Vector2::new(q.x / q.z, q.y / q.z) - dst[i]).norm() < 1e-9);
         }
+    }
+
+    #[test]
+    fn an_elongated_dark_bar_is_counted_as_a_bad_shape() {
+        // 80 × 20 px: large and dark enough to be a candidate, but a side ratio of 4 (> 3) is no tag.
+        let img = GrayImage::from_fn(200, 120, |x, y| {
+            image::Luma([if (40..120).contains(&x) && (40..60).contains(&y) {
+                20
+            } else {
+                230
+            }])
+        });
+        let mut det = Detector::new(TagFamily::tag25h9(), DetectorConfig::default()).unwrap();
+        let mut out = Vec::new();
+        det.detect(&img, None, &mut out);
+        assert!(out.is_empty());
+        let stats = det.stats();
+        assert_eq!(
+            (stats.candidates, stats.bad_shape, stats.decoded),
+            (1, 1, 0),
+            "{stats:?}"
+        );
     }
 
     #[test]
