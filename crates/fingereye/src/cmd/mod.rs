@@ -41,7 +41,6 @@ pub mod grasp;
 pub mod hw;
 pub mod interop;
 pub mod layout;
-#[path = "../policy_bench.rs"]
 pub mod policy_bench;
 pub mod render;
 pub mod rollout_bench;
