@@ -13,9 +13,10 @@ use crate::physics::State;
 use crate::scene::Scene;
 use crate::SimError;
 
-/// One module's reading for one step.
+/// What the sensing pipeline read from one module's rendered tip view in one step (beside the twin's true
+/// ΔL); the control loops' per-frame reading is `fingereye_control::PlateReading`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct PlateReading {
+pub struct SensedPlate {
     /// Module name.
     pub module: String,
     /// Whether the pipeline's pose passed its quality gate.
@@ -43,7 +44,7 @@ fn norms(a: &[f64; 6], b: &[f64; 6]) -> (f64, f64) {
     )
 }
 
-impl PlateReading {
+impl SensedPlate {
     /// Pose error against the truth: (translation m, rotation rad), when the reading is valid.
     pub fn pose_error(&self) -> Option<(f64, f64)> {
         self.pose.map(|p| norms(&p, &self.pose_true))
@@ -170,7 +171,7 @@ impl LoopSensing {
         scene: &Scene,
         state: &State,
         env: usize,
-    ) -> Result<Vec<PlateReading>, SimError> {
+    ) -> Result<Vec<SensedPlate>, SimError> {
         let mut out = Vec::with_capacity(self.modules.len());
         for m in &mut self.modules {
             cameras.image_into(env, m.slot, &mut self.rgb)?;
@@ -193,7 +194,7 @@ impl LoopSensing {
                     d.rotation.z,
                 ]
             });
-            out.push(PlateReading {
+            out.push(SensedPlate {
                 module: m.module.clone(),
                 valid: rep.valid,
                 invalid_reason: rep.invalid_reason.as_ref().map(|r| format!("{r:?}")),

@@ -10,7 +10,7 @@ use fingereye_sense::SensorConfig;
 use fingereye_sim::cameras::{
     CameraRigConfig, CameraSelection, Randomization, StageTimes, TwinCameras,
 };
-use fingereye_sim::sensing::{LoopSensing, PlateReading};
+use fingereye_sim::sensing::{LoopSensing, SensedPlate};
 use fingereye_sim::tactile::TactileSensor;
 use fingereye_sim::task::substeps;
 use fingereye_sim::{Scene, State, Task};
@@ -124,7 +124,7 @@ pub struct StepViews {
     /// Tactile maps (index, thumb).
     pub tactile: Vec<fingereye_sim::tactile::TactileMap>,
     /// Sensing pipeline readings per module, against the twin's truth.
-    pub readings: Vec<PlateReading>,
+    pub readings: Vec<SensedPlate>,
     /// Task verdict at this step.
     pub success: bool,
     /// Control steps run.
@@ -228,7 +228,7 @@ pub fn write_views(v: &StepViews, out: &Path, title: &str) -> Result<Vec<PathBuf
 }
 
 /// Prints the sensing readings against the truth.
-pub fn print_readings(readings: &[PlateReading]) -> Result<()> {
+pub fn print_readings(readings: &[SensedPlate]) -> Result<()> {
     for r in readings {
         let e = r.delta_l_true;
         match r.delta_l {
