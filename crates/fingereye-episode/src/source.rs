@@ -69,7 +69,7 @@ pub trait ActionSource {
 /// observation at all).
 #[derive(Default)]
 pub struct ExpertSource {
-    experts: Vec<Option<Box<dyn fingereye_sim::Policy>>>,
+    experts: Vec<Option<Box<dyn fingereye_sim::Actor>>>,
     time_s: f64,
 }
 

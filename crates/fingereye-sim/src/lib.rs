@@ -19,8 +19,8 @@ pub use hand::{HandConfig, PlateSpring, HAND_JOINTS, MODULES};
 pub use physics::{check_library, Model, State, MUJOCO_VERSION};
 pub use scene::{Plate, Scene, SceneConfig};
 pub use task::{
-    build_scene, rollout_expert, run_episode, wilson_ci95, Episode, EpisodeResult, Evaluation,
-    Policy, Task,
+    build_scene, rollout_expert, run_episode, wilson_ci95, Actor, Episode, EpisodeResult,
+    Evaluation, Task,
 };
 
 /// Anything that can go wrong building or running the twin.

@@ -41,8 +41,9 @@ pub struct Evaluation {
     pub progress: f64,
 }
 
-/// Something that acts: an expert, a learned policy, a replay.
-pub trait Policy: Send {
+/// Something that acts in the twin step by step: a scripted expert, a replay (a learned policy acts
+/// through `fingereye-episode`'s action sources; the network itself is `fingereye_policy::Policy`).
+pub trait Actor: Send {
     /// The action for control step `step` (the task's action layout).
     fn act(&mut self, scene: &Scene, state: &State, episode: &Episode, step: usize) -> Vec<f64>;
 }
@@ -72,7 +73,7 @@ pub trait Task: Send + Sync {
     /// The success test and progress of the current state.
     fn evaluate(&self, scene: &Scene, state: &State, episode: &Episode) -> Evaluation;
     /// The scripted expert for an episode (privileged state allowed).
-    fn expert(&self, episode: &Episode) -> Box<dyn Policy>;
+    fn expert(&self, episode: &Episode) -> Box<dyn Actor>;
 }
 
 /// The 8-D hand action of the tasks (index leap_1, leap_0, leap_2, leap_3 and thumb
@@ -133,7 +134,7 @@ pub fn run_episode(
     task: &dyn Task,
     scene: &Scene,
     state: &mut State,
-    policy: Option<Box<dyn Policy>>,
+    policy: Option<Box<dyn Actor>>,
     seed: u64,
     index: usize,
     randomize: bool,

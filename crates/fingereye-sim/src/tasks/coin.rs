@@ -36,7 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::hand::HandConfig;
 use crate::physics::State;
 use crate::scene::{Scene, SceneConfig};
-use crate::task::{hand_targets, Episode, Evaluation, Policy, Task};
+use crate::task::{hand_targets, Actor, Episode, Evaluation, Task};
 use crate::SimError;
 
 /// The coin-standing task.
@@ -265,7 +265,7 @@ impl Task for CoinTask {
         Evaluation { success, progress }
     }
 
-    fn expert(&self, _episode: &Episode) -> Box<dyn Policy> {
+    fn expert(&self, _episode: &Episode) -> Box<dyn Actor> {
         Box::new(Expert {
             task: self.clone(),
             scratch: None,
@@ -417,7 +417,7 @@ struct Expert {
     q: [f64; 4],
 }
 
-impl Policy for Expert {
+impl Actor for Expert {
     fn act(&mut self, scene: &Scene, _state: &State, episode: &Episode, step: usize) -> Vec<f64> {
         let scratch = self.scratch.get_or_insert_with(|| scene.model.make_data());
         let (x0, y) = match episode.params[..] {

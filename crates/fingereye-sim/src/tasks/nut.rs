@@ -36,7 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::hand::HandConfig;
 use crate::physics::State;
 use crate::scene::{Scene, SceneConfig};
-use crate::task::{hand_targets, Episode, Evaluation, Policy, Task};
+use crate::task::{hand_targets, Actor, Episode, Evaluation, Task};
 use crate::{SimError, HAND_JOINTS};
 
 /// The plate's outer contact-face centre in the plate link frame, m.
@@ -424,7 +424,7 @@ impl Task for NutTask {
         })
     }
 
-    fn expert(&self, episode: &Episode) -> Box<dyn Policy> {
+    fn expert(&self, episode: &Episode) -> Box<dyn Actor> {
         Box::new(NutExpert {
             task: self.clone(),
             wrist0: episode.init_wrist,
@@ -478,7 +478,7 @@ impl NutExpert {
     }
 }
 
-impl Policy for NutExpert {
+impl Actor for NutExpert {
     fn act(&mut self, scene: &Scene, state: &State, _episode: &Episode, step: usize) -> Vec<f64> {
         if self.poses.is_empty() {
             let mut guess = PINCH_GUESS;

@@ -24,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::hand::HandConfig;
 use crate::physics::State;
 use crate::scene::{Scene, SceneConfig};
-use crate::task::{hand_action, hand_targets, Episode, Evaluation, Policy, Task};
+use crate::task::{hand_action, hand_targets, Actor, Episode, Evaluation, Task};
 use crate::SimError;
 
 /// The peg-in-hole pushing task.
@@ -545,7 +545,7 @@ impl Task for PegTask {
         }
     }
 
-    fn expert(&self, episode: &Episode) -> Box<dyn Policy> {
+    fn expert(&self, episode: &Episode) -> Box<dyn Actor> {
         Box::new(Expert {
             task: self.clone(),
             scratch: None,
@@ -602,7 +602,7 @@ fn approach(from: Vector3<f64>, to: Vector3<f64>, step: f64) -> Vector3<f64> {
     }
 }
 
-impl Policy for Expert {
+impl Actor for Expert {
     fn act(&mut self, scene: &Scene, state: &State, episode: &Episode, _step: usize) -> Vec<f64> {
         let t = &self.task;
         let scratch = self.scratch.get_or_insert_with(|| scene.model.make_data());
