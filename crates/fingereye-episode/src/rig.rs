@@ -22,13 +22,13 @@ use fingereye_data::keys::specs;
 use fingereye_data::{
     CameraRole, CameraSpec, Dataset, DatasetSpec, EpisodeMeta, Frame, Intrinsics,
 };
+use fingereye_hw::clock::monotonic_ns;
 use fingereye_hw::record::{
     CameraFeed, FeedKind, FollowerArm, LoopConfig, OpenEpisode, RecordError, TeleopActions,
 };
 use fingereye_hw::resize::AreaResizer;
-use fingereye_hw::service::SensingService;
+use fingereye_hw::sensing_service::SensingService;
 use fingereye_hw::teleop::{ARM_JOINTS, LEAP_JOINTS};
-use fingereye_hw::time::monotonic_ns;
 use fingereye_sim::Evaluation;
 use image::RgbImage;
 use serde::Serialize;

@@ -25,7 +25,7 @@ use crate::camera::{encode_jpeg, CameraStream, Eye, StereoConfig, StereoSplit, S
 use crate::dxl::fake::{addr, FakeBus};
 use crate::dxl::leap::{LeapConfig, LeapHand};
 use crate::record::{CameraFeed, FeedKind, TeleopActions};
-use crate::service::{ModuleSetup, ModuleStats, SensingService};
+use crate::sensing_service::{ModuleSetup, ModuleStats, SensingService};
 use crate::teleop::{
     LeaderClient, LeaderDevices, LeaderServer, LeaderStats, TeleopConfig, TeleopError,
 };

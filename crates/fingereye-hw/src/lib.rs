@@ -14,23 +14,23 @@
 //!   [`dxl::leap::LeapHand`] over either, and emulated servos in process ([`dxl::fake::FakeBus`]) or
 //!   on a pseudo-terminal ([`dxl::pty::PtyFakeBus`]) with injectable faults.
 //! - [`teleop`]: the authors' ZeroMQ leader–follower protocol, both ends, validated.
-//! - [`service`]: the live sensing service (one pipeline thread per module).
+//! - [`sensing_service`]: the live sensing service (one pipeline thread per module).
 //! - [`record`]: the deadline-scheduled 10 Hz loop shared by recording and deployment.
 //! - [`rig`]: the rig file (`RIG.toml`) and [`fake_rig`], the whole rig made of fakes.
 //!
 //! The drivers implement the control crate's traits: [`fingereye_control::Hand`] for the LEAP Hand
 //! and [`fingereye_control::Arm`] for the xArm. SI units inside (rad, m, m/s, A); the xArm's wire
 //! millimetres and the servos' ticks are converted at the protocol edge. Every stream is stamped on
-//! `CLOCK_MONOTONIC` ([`time`]).
+//! `CLOCK_MONOTONIC` ([`clock`]).
 
 pub mod camera;
+pub mod clock;
 pub mod dxl;
 pub mod fake_rig;
 pub mod record;
 pub mod resize;
 pub mod rig;
 pub mod safety;
-pub mod service;
+pub mod sensing_service;
 pub mod teleop;
-pub mod time;
 pub mod xarm;

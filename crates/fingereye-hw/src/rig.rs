@@ -38,7 +38,7 @@ use crate::camera::{CameraConfig, CameraStream, StereoSplit, StreamConfig};
 use crate::dxl::leap::LeapConfig;
 use crate::fake_rig::{intrinsics_of, FakeRig, FakeRigOptions};
 use crate::record::{CameraFeed, FeedKind, LoopConfig};
-use crate::service::{ModuleSetup, SensingService};
+use crate::sensing_service::{ModuleSetup, SensingService};
 use crate::teleop::TeleopConfig;
 use crate::xarm::XArmConfig;
 

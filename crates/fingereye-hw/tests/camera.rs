@@ -100,7 +100,7 @@ fn frames_arrive_in_order_paced_at_the_set_rate() {
         elapsed >= Duration::from_millis(24 * 20 * 9 / 10),
         "25 frames in {elapsed:?}"
     );
-    let now = fingereye_hw::time::monotonic_ns();
+    let now = fingereye_hw::clock::monotonic_ns();
     assert!(
         frames[24].timestamp_ns <= now,
         "stamps are on CLOCK_MONOTONIC, not in the future"
@@ -300,12 +300,12 @@ fn queue_depth_makes_a_slow_reader_lose_the_oldest_frames() {
     // Stall until at least 10 more frames are due (however long the machine takes), then read: of the
     // frames due by then only the newest 2 are still queued, so the read returns the older of those two.
     let due = |t: u64| (t - first.timestamp_ns) / period;
-    while due(fingereye_hw::time::monotonic_ns()) < 10 {
+    while due(fingereye_hw::clock::monotonic_ns()) < 10 {
         std::thread::sleep(Duration::from_millis(5));
     }
-    let before = fingereye_hw::time::monotonic_ns();
+    let before = fingereye_hw::clock::monotonic_ns();
     let late = source.next_frame().unwrap();
-    let after = fingereye_hw::time::monotonic_ns();
+    let after = fingereye_hw::clock::monotonic_ns();
     assert!(
         (due(before) - 1..=due(after) - 1).contains(&late.seq),
         "frames due {}..{} at the read, depth 2: the next frame is {}",
@@ -531,7 +531,7 @@ fn real_camera_streams_with_driver_stamps() {
     for pair in frames.windows(2) {
         assert!(pair[1].seq > pair[0].seq && pair[1].timestamp_ns > pair[0].timestamp_ns);
     }
-    let now = fingereye_hw::time::monotonic_ns();
+    let now = fingereye_hw::clock::monotonic_ns();
     let age_s = (now - frames[49].timestamp_ns) as f64 * 1e-9;
     assert!(
         age_s < 1.0,

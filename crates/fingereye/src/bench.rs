@@ -24,9 +24,9 @@ use image::GrayImage;
 use nalgebra::{Isometry3, Vector2};
 
 use crate::groundtruth::{pose_error, GroundTruth, ScoreByKind};
-use crate::load::{self, Board};
+use crate::input_files::{self, Board};
 use crate::report::{median, quantile};
-use crate::sensing::Session;
+use crate::sense_session::Session;
 
 /// Kinds of frames counted as "clean + lighting" for the corner RMS column.
 pub const EASY_KINDS: [&str; 2] = ["clean", "light"];
@@ -56,8 +56,8 @@ pub fn default_data_dir() -> Option<PathBuf> {
 impl BenchInput {
     /// Loads every PNG of `dir` that `gt.json` describes, with `camera.toml` and `layout.toml`.
     pub fn load(dir: &Path) -> Result<Self> {
-        let camera = load::load_camera(&dir.join("camera.toml"))?;
-        let board = load::load_board(&dir.join("layout.toml"))?;
+        let camera = input_files::load_camera(&dir.join("camera.toml"))?;
+        let board = input_files::load_board(&dir.join("layout.toml"))?;
         let truth = GroundTruth::load(&dir.join("gt.json"))?;
         let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
             .with_context(|| format!("listing {}", dir.display()))?
@@ -67,12 +67,12 @@ impl BenchInput {
         files.sort();
         let mut frames = Vec::new();
         for path in files {
-            let name = load::basename(&path);
+            let name = input_files::basename(&path);
             let Some(k) = truth.frames.iter().position(|f| f.file == name) else {
                 tracing::info!(file = %name, "no ground truth; skipped");
                 continue;
             };
-            frames.push((k, load::load_gray(&path)?));
+            frames.push((k, input_files::load_gray(&path)?));
         }
         if frames.is_empty() {
             bail!("{} holds no PNG frame described by gt.json", dir.display());

@@ -21,9 +21,9 @@ use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
 use crate::demo::{demo_camera, nearest_distance, nominal_pose};
-use crate::load::Board;
+use crate::input_files::Board;
 use crate::report::median;
-use crate::sensing::Session;
+use crate::sense_session::Session;
 
 /// What the simulated calibration does.
 #[derive(Clone, Debug, PartialEq, Serialize)]

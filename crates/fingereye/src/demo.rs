@@ -16,9 +16,9 @@ use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::Serialize;
 
-use crate::load::Board;
+use crate::input_files::Board;
 use crate::report::{median, mode_name};
-use crate::sensing::Session;
+use crate::sense_session::Session;
 
 /// The demo camera model: the simulated FingerEye tip camera (see [`CameraModel::simulated_tip`]).
 pub fn demo_camera() -> Result<CameraModel> {

@@ -12,14 +12,14 @@ pub mod calibsim;
 pub mod cli;
 pub mod cmd;
 
+pub mod allocator;
 pub mod cputime;
 pub mod demo;
 pub mod groundtruth;
-pub mod load;
-pub mod memory;
+pub mod input_files;
 pub mod plot;
 pub mod report;
-pub mod sensing;
+pub mod sense_session;
 #[cfg(feature = "viz")]
 pub mod viz;
 

@@ -7,7 +7,7 @@ use clap::Parser;
 use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
-    fingereye::memory::keep_freed_memory();
+    fingereye::allocator::keep_freed_memory();
     // Mesa's Vulkan driver probes Wayland at start-up and prints an "error" when XDG_RUNTIME_DIR is
     // unset (headless machines, CI); a private runtime folder keeps that noise out of the output.
     // Set before any thread starts.

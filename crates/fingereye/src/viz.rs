@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use fingereye_hw::camera::Eye;
-use fingereye_hw::service::SensingService;
+use fingereye_hw::sensing_service::SensingService;
 use image::RgbImage;
 
 /// Where the live view goes.

@@ -13,7 +13,7 @@
 use super::{
     read_mjpeg_file, CameraConfig, CameraError, Frame, FrameSource, MjpegDecoder, SourceOpener,
 };
-use crate::time::monotonic_ns;
+use crate::clock::monotonic_ns;
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};

@@ -6,7 +6,7 @@
 //! [`fake`]) and returns a [`FrameSource`]. [`CameraStream`] runs it on its own thread: it reads
 //! decoded [`Frame`]s, publishes the newest one, and on any error reports it, retries every
 //! `retry_interval` and rejoins. Frames carry the driver's `CLOCK_MONOTONIC` capture stamp (the
-//! clock of [`crate::time::monotonic_ns`]) and a per-stream sequence number that also counts the
+//! clock of [`crate::clock::monotonic_ns`]) and a per-stream sequence number that also counts the
 //! frames that never arrived; those are listed in [`CameraStatus::gaps`] and never filled in.
 //! [`StereoSplit`] cuts a module's 1280×480 side-by-side frame into its tip and root eyes.
 //!

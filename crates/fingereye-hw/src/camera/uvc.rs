@@ -6,7 +6,7 @@
 
 use super::sysfs::{list_video_nodes, select_nodes, VideoNode};
 use super::{CameraConfig, CameraError, Frame, FrameSource, MjpegDecoder, SourceOpener};
-use crate::time::{monotonic_ns, timeval_ns};
+use crate::clock::{monotonic_ns, timeval_ns};
 use std::path::PathBuf;
 use v4l::buffer::Flags as BufferFlags;
 use v4l::io::traits::CaptureStream;

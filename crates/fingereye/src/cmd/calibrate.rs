@@ -15,9 +15,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::calibration::{self, FitJson, SensitivityReport};
 use crate::calibsim::{self, CalibSimConfig};
 use crate::cli::{CalibrateFitArgs, CalibrateSensitivityArgs, CalibrateSimulateArgs};
-use crate::load;
+use crate::input_files;
 use crate::report::utc_rfc3339;
-use crate::sensing::Session;
+use crate::sense_session::Session;
 
 /// Software name and version written into model metadata.
 fn software() -> String {
@@ -215,20 +215,20 @@ fn real_static_deformations(args: &CalibrateSensitivityArgs) -> Result<Vec<[f64;
             args.tare
         );
     }
-    let board = load::load_board(layout)?;
+    let board = input_files::load_board(layout)?;
     let mut session = Session::new(
-        load::load_camera(camera)?,
+        input_files::load_camera(camera)?,
         &board,
-        load::load_sensor_config(args.config.as_deref())?,
+        input_files::load_sensor_config(args.config.as_deref())?,
     )?;
     let tare: Vec<_> = args.images[..args.tare]
         .iter()
-        .map(|p| load::load_gray(p))
+        .map(|p| input_files::load_gray(p))
         .collect::<Result<_>>()?;
     session.tare(&tare)?;
     let mut out = Vec::new();
     for p in &args.images[args.tare..] {
-        let img = load::load_gray(p)?;
+        let img = input_files::load_gray(p)?;
         let r = session
             .process(&img)
             .with_context(|| format!("sensing {}", p.display()))?;

@@ -22,7 +22,7 @@ use fingereye_hw::dxl::leap::{LeapConfig, LeapHand};
 use fingereye_hw::fake_rig::FakeRigOptions;
 use fingereye_hw::record::{FollowerArm, TeleopActions};
 use fingereye_hw::rig::{RigConfig, RigStreams};
-use fingereye_hw::service::{ModuleStats, SensingService};
+use fingereye_hw::sensing_service::{ModuleStats, SensingService};
 use fingereye_hw::teleop::{LeaderClient, LeaderDevices, LeaderServer, TeleopConfig};
 use fingereye_hw::xarm::client::Mode;
 use fingereye_hw::xarm::XArm;
@@ -687,7 +687,7 @@ pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Res
             v.log_sensing(sensing)?;
             if let Some(h) = viz_hand.as_mut() {
                 if h.read_positions(&mut viz_q).is_ok() {
-                    v.log_joints(fingereye_hw::time::monotonic_ns(), &viz_q)?;
+                    v.log_joints(fingereye_hw::clock::monotonic_ns(), &viz_q)?;
                 }
             }
         }

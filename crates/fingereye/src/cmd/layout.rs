@@ -7,12 +7,12 @@ use anyhow::{Context, Result};
 use fingereye_tags::BoardLayout;
 
 use crate::cli::LayoutArgs;
-use crate::load;
+use crate::input_files;
 
 /// Runs `fingereye layout --default` or `fingereye layout --check FILE`.
 pub fn run(args: &LayoutArgs) -> Result<ExitCode> {
     if let Some(path) = &args.check {
-        let board = load::load_board(path)?;
+        let board = input_files::load_board(path)?;
         outln!("{}: ok: {}", path.display(), board.summary());
     } else {
         let text = BoardLayout::fingereye_default().to_toml_string();

@@ -9,33 +9,33 @@ use fingereye_sense::TrackMode;
 use image::GrayImage;
 
 use crate::cli::SenseArgs;
-use crate::load;
+use crate::input_files;
 use crate::report::{human_line, mode_name, ErrorLine, SenseLine, Timing};
-use crate::sensing::Session;
+use crate::sense_session::Session;
 
 /// Runs `fingereye sense`. Exit code 1 when some image could not be read or processed.
 pub fn run(args: &SenseArgs) -> Result<ExitCode> {
     let camera = match &args.camera {
-        Some(path) => load::load_camera(path)?,
+        Some(path) => input_files::load_camera(path)?,
         None => default_camera(args)?,
     };
     let board = match &args.layout {
-        Some(path) => load::load_board(path)?,
+        Some(path) => input_files::load_board(path)?,
         None => {
             eprintln!(
                 "note: no --layout: the built-in FingerEye layout (fingereye layout --default)"
             );
-            crate::load::Board::fingereye_default()?
+            crate::input_files::Board::fingereye_default()?
         }
     };
-    let config = load::load_sensor_config(args.config.as_deref())?;
+    let config = input_files::load_sensor_config(args.config.as_deref())?;
     let mut session = Session::new(camera, &board, config)?;
 
     if !args.tare.is_empty() {
         session.begin_tare();
         let mut poses = Vec::with_capacity(args.tare.len());
         for path in &args.tare {
-            let img = load::load_gray(path).context("tare image")?;
+            let img = input_files::load_gray(path).context("tare image")?;
             let report = session
                 .process(&img)
                 .with_context(|| format!("tare image {}", path.display()))?;
@@ -57,7 +57,7 @@ pub fn run(args: &SenseArgs) -> Result<ExitCode> {
     let mut failed = 0usize;
     let mut times: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     for path in &args.images {
-        let file = load::basename(path);
+        let file = input_files::basename(path);
         match process_one(&mut session, path, &file) {
             Ok((line, text, elapsed_s, mode)) => {
                 times[usize::from(mode == TrackMode::Track)].push(elapsed_s);
@@ -139,7 +139,7 @@ fn process_one(
     path: &Path,
     file: &str,
 ) -> Result<(SenseLine, String, f64, TrackMode)> {
-    let img: GrayImage = load::load_gray(path)?;
+    let img: GrayImage = input_files::load_gray(path)?;
     let tared = session.is_tared();
     let report = session
         .process(&img)

@@ -2,8 +2,8 @@
 //! encoded and decoded images. Every input gives `Ok` or an `Err` with a message, never a panic; a
 //! targeted mutation of a valid file gives an error naming the mutated field.
 
-use fingereye::load::{self, Board};
-use fingereye::sensing::Session;
+use fingereye::input_files::{self, Board};
+use fingereye::sense_session::Session;
 use fingereye_sense::SensorConfig;
 use fingereye_tags::BoardLayout;
 use image::{GrayImage, ImageEncoder};
@@ -154,7 +154,7 @@ fn sensor_toml() -> impl Strategy<Value = String> {
 }
 
 fn small_session() -> Session {
-    let camera = load::camera_from_str(SMALL_CAMERA).expect("valid camera");
+    let camera = input_files::camera_from_str(SMALL_CAMERA).expect("valid camera");
     let board = Board::fingereye_default().expect("default board");
     Session::new(camera, &board, SensorConfig::default()).expect("session")
 }
@@ -164,23 +164,23 @@ proptest! {
 
     #[test]
     fn camera_toml_never_panics(text in camera_toml()) {
-        if let Err(e) = load::camera_from_str(&text) { message(&e); }
+        if let Err(e) = input_files::camera_from_str(&text) { message(&e); }
     }
 
     #[test]
     fn arbitrary_text_never_panics(text in "\\PC{0,200}") {
-        if let Err(e) = load::camera_from_str(&text) { message(&e); }
-        if let Err(e) = load::board_from_str(&text) { message(&e); }
-        if let Err(e) = load::sensor_config_from_str(&text) { message(&e); }
+        if let Err(e) = input_files::camera_from_str(&text) { message(&e); }
+        if let Err(e) = input_files::board_from_str(&text) { message(&e); }
+        if let Err(e) = input_files::sensor_config_from_str(&text) { message(&e); }
     }
 
     #[test]
     fn layout_toml_never_panics(text in layout_toml()) {
-        match load::board_from_str(&text) {
+        match input_files::board_from_str(&text) {
             Ok(board) => {
                 prop_assert!(!board.layout.tags.is_empty());
                 // A valid layout round-trips through its own file format.
-                let again = load::board_from_str(&board.layout.to_toml_string()).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
+                let again = input_files::board_from_str(&board.layout.to_toml_string()).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
                 prop_assert_eq!(again.layout, board.layout);
             }
             Err(e) => { message(&e); }
@@ -189,10 +189,10 @@ proptest! {
 
     #[test]
     fn sensor_config_never_panics(text in sensor_toml()) {
-        match load::sensor_config_from_str(&text) {
+        match input_files::sensor_config_from_str(&text) {
             Ok(cfg) => {
                 // A config that validates also builds a sensor.
-                let camera = load::camera_from_str(SMALL_CAMERA).expect("valid camera");
+                let camera = input_files::camera_from_str(SMALL_CAMERA).expect("valid camera");
                 let board = Board::fingereye_default().expect("default board");
                 if let Err(e) = Session::new(camera, &board, cfg) { message(&e); }
             }
@@ -207,7 +207,7 @@ proptest! {
     ) {
         let text = format!("width = {w}\nheight = {h}\nfx = {fx}\nfy = {fx}\ncx = {}\ncy = {}\ndistortion = [{k1}, 0.0, 0.0, 0.0, 0.0]\n", f64::from(w) / 2.0, f64::from(h) / 2.0);
         let board = Board::fingereye_default().expect("default board");
-        let Ok(camera) = load::camera_from_str(&text) else { return Ok(()) };
+        let Ok(camera) = input_files::camera_from_str(&text) else { return Ok(()) };
         let mut session = match Session::new(camera, &board, SensorConfig::default()) {
             Ok(s) => s,
             Err(e) => { message(&e); return Ok(()); }
@@ -244,7 +244,7 @@ proptest! {
     fn random_bytes_as_images_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..300), png_header in any::<bool>()) {
         let mut data = if png_header { b"\x89PNG\r\n\x1a\n".to_vec() } else { Vec::new() };
         data.extend(bytes);
-        if let Err(e) = load::gray_from_bytes(&data) { message(&e); }
+        if let Err(e) = input_files::gray_from_bytes(&data) { message(&e); }
     }
 
     #[test]
@@ -254,7 +254,7 @@ proptest! {
         let (color, channels) = [(image::ExtendedColorType::L8, 1), (image::ExtendedColorType::Rgb8, 3), (image::ExtendedColorType::Rgba8, 4)][kind];
         let raw = vec![fill; (w * h * channels) as usize];
         enc.write_image(&raw, w, h, color).map_err(|e| TestCaseError::fail(e.to_string()))?;
-        let g = load::gray_from_bytes(&png).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
+        let g = input_files::gray_from_bytes(&png).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
         prop_assert_eq!(g.dimensions(), (w, h));
     }
 }
@@ -267,7 +267,7 @@ fn mutate(text: &str, from: &str, to: &str) -> String {
 
 #[test]
 fn camera_mutations_name_the_field() {
-    assert!(load::camera_from_str(CAMERA).is_ok());
+    assert!(input_files::camera_from_str(CAMERA).is_ok());
     for (from, to, field) in [
         ("fx = 190.0", "fx = \"a\"", "fx"),
         ("cy = 239.5\n", "", "cy"),
@@ -282,7 +282,7 @@ fn camera_mutations_name_the_field() {
         ("cx = 319.5", "cx = nan", "cx"),
     ] {
         let text = mutate(CAMERA, from, to);
-        let err = load::camera_from_str(&text).expect_err(&format!("{to:?} must fail"));
+        let err = input_files::camera_from_str(&text).expect_err(&format!("{to:?} must fail"));
         let m = message(&err);
         assert!(
             m.contains(field),
@@ -294,7 +294,7 @@ fn camera_mutations_name_the_field() {
 #[test]
 fn layout_mutations_name_the_field() {
     let valid = BoardLayout::fingereye_default().to_toml_string();
-    assert!(load::board_from_str(&valid).is_ok());
+    assert!(input_files::board_from_str(&valid).is_ok());
     for (from, to, field) in [
         ("tag_size_mm = 2", "tag_size_mm = \"big\"", "tag_size_mm"),
         ("tag_size_mm = 2", "tag_size_mm = -2", "tag_size_mm"),
@@ -306,7 +306,7 @@ fn layout_mutations_name_the_field() {
         ("theta_rad = 0.0\n", "theta_rad = nan\n", "theta_rad"),
     ] {
         let text = mutate(&valid, from, to);
-        let err = load::board_from_str(&text).expect_err(&format!("{to:?} must fail"));
+        let err = input_files::board_from_str(&text).expect_err(&format!("{to:?} must fail"));
         let m = message(&err);
         assert!(
             m.contains(field),
@@ -317,7 +317,7 @@ fn layout_mutations_name_the_field() {
 
 #[test]
 fn sensor_config_mutations_name_the_field() {
-    assert!(load::sensor_config_from_str("").is_ok());
+    assert!(input_files::sensor_config_from_str("").is_ok());
     for (text, field) in [
         ("[tracker]\nsearch_px = -1.0\n", "search_px"),
         ("[quality]\nmax_rms_px = 0.0\n", "max_rms_px"),
@@ -325,7 +325,8 @@ fn sensor_config_mutations_name_the_field() {
         ("[tracker]\nno_such_key = 1\n", "no_such_key"),
         ("[quality]\nmax_rms_px = \"a\"\n", "max_rms_px"),
     ] {
-        let err = load::sensor_config_from_str(text).expect_err(&format!("{text:?} must fail"));
+        let err =
+            input_files::sensor_config_from_str(text).expect_err(&format!("{text:?} must fail"));
         let m = message(&err);
         assert!(
             m.contains(field),

@@ -6,7 +6,7 @@ use fingereye_sense::{CameraModel, FrameReport, PlateSensor, SensorConfig, TareR
 use image::GrayImage;
 use nalgebra::Isometry3;
 
-use crate::load::Board;
+use crate::input_files::Board;
 use crate::report::SenseLine;
 
 /// One sensing session: a camera, a board and one sensor whose tracking state runs from frame to frame.

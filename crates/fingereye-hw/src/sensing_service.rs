@@ -20,7 +20,7 @@ use image::{GrayImage, RgbImage};
 use nalgebra::Isometry3;
 
 use crate::camera::{CameraStream, Eye, StereoSplit};
-use crate::time::monotonic_ns;
+use crate::clock::monotonic_ns;
 
 /// One FingerEye module as the service runs it.
 pub struct ModuleSetup {
