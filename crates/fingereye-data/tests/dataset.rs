@@ -400,7 +400,7 @@ fn x_frame(g: u64, value: f32) -> Frame {
 }
 
 /// A recorder that died with an episode open: the reopen removes exactly the chunk files beyond the
-/// committed end (and leftover temporary files), bounds the lost frames from those chunks, and says it
+/// committed end (and leftover temporary files, each counted), bounds the lost frames from those chunks, and says it
 /// was not clean. Known answer from the layout: 6 frames committed in 4-frame chunks (chunk 1 straddles
 /// the end), 7 more appended, so chunks 1 (frames 4–7) and 2 (8–11) were flushed and frame 12 was only
 /// buffered and logged; chunk 2 is the one beyond the end, and it proves frames up to 2·4 + 1 − 6 = 3
@@ -425,16 +425,18 @@ fn a_dead_recorders_tail_is_removed_and_counted() {
     std::fs::remove_file(dir.join("meta/fingereye/writer.lock")).unwrap();
     let chunks = dir.join("data/obs/x/c");
     assert!(chunks.join("2").is_dir() && !chunks.join("3").exists());
-    // Leftovers of interrupted atomic writes: one in the straddling chunk, one beside the metadata.
+    // Leftovers of interrupted atomic writes: one in the straddling chunk, one in the chunk beyond the
+    // end (removed with it, and counted), one beside the metadata.
     std::fs::write(chunks.join("1").join("0.tmp"), b"partial").unwrap();
+    std::fs::write(chunks.join("2").join("0.tmp"), b"partial").unwrap();
     std::fs::write(dir.join("data/obs/x/zarr.json.tmp"), b"{").unwrap();
 
     let ds = Dataset::open_with(&dir, fingereye_data::OpenEpisode::Discard).unwrap();
     let rec = ds.recovery().clone();
     assert!(!rec.is_clean(), "{rec:?}");
     assert_eq!(
-        rec.removed_files, 3,
-        "chunk 2, chunk 1's temp file, the metadata temp file"
+        rec.removed_files, 4,
+        "chunk 2 with its temp file, chunk 1's temp file, the metadata temp file"
     );
     let dropped = rec.dropped_episode.expect("the open episode is reported");
     assert_eq!(dropped.start_frame, 6);
