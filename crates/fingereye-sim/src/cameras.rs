@@ -569,12 +569,7 @@ impl TwinCameras {
         }
         let layout = BoardLayout::fingereye_default();
         let family = TagFamily::tag25h9();
-        let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6).map_err(|e| {
-            SimError::Config {
-                field: "plate art",
-                message: e.to_string(),
-            }
-        })?;
+        let art = PlateArt::new(&layout, &family, &PrintStyle::default(), 10e-6)?;
         let holder_from_tag: Vec<Isometry3<f64>> = scene
             .plates
             .iter()
@@ -656,8 +651,7 @@ impl TwinCameras {
             plates: vec![art],
             views,
             background: [0.62, 0.66, 0.72],
-        })
-        .map_err(|e| SimError::Render(e.to_string()))?;
+        })?;
         Ok(Self {
             renderer,
             slots,
@@ -728,7 +722,7 @@ impl TwinCameras {
         self.frame_inputs(scene, states)?;
         self.renderer
             .render(&self.instances, &self.lights, &self.poses)
-            .map_err(|e| SimError::Render(e.to_string()))
+            .map_err(SimError::from)
     }
 
     /// Renders like [`TwinCameras::render`], one submit per stage, and reports each stage's time.
@@ -736,7 +730,7 @@ impl TwinCameras {
         self.frame_inputs(scene, states)?;
         self.renderer
             .profile(&self.instances, &self.lights, &self.poses)
-            .map_err(|e| SimError::Render(e.to_string()))
+            .map_err(SimError::from)
     }
 
     /// This frame's instances, lights and view poses from the environments' states.
@@ -817,12 +811,11 @@ impl TwinCameras {
         }
         let i = env * self.slots.len() + slot;
         let mut buf = std::mem::take(out).into_raw();
-        let [w, h] = self
-            .renderer
-            .view_into(i, &mut buf)
-            .map_err(|e| SimError::Render(e.to_string()))?;
-        *out = RgbImage::from_raw(w, h, buf).ok_or_else(|| {
-            SimError::Render(format!("view {i}: {w}×{h} does not match its buffer"))
+        let [w, h] = self.renderer.view_into(i, &mut buf)?;
+        *out = RgbImage::from_raw(w, h, buf).ok_or(SimError::ViewSize {
+            view: i,
+            width: w,
+            height: h,
         })?;
         let kind = self.slots[slot].kind;
         if let (Some(noise), true) = (

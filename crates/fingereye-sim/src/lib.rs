@@ -49,8 +49,21 @@ pub enum SimError {
         name: String,
     },
     /// The camera renderer failed.
-    #[error("rendering: {0}")]
-    Render(String),
+    #[error(transparent)]
+    Render(#[from] fingereye_render::RenderError),
+    /// A rendered view came back in a size its image buffer does not hold.
+    #[error("rendered view {view} is {width}×{height}, which does not fit its image buffer")]
+    ViewSize {
+        /// The view's index in the batch.
+        view: usize,
+        /// Its width, px.
+        width: u32,
+        /// Its height, px.
+        height: u32,
+    },
+    /// The sensing pipeline in the loop failed (its error, with its cause).
+    #[error(transparent)]
+    Sense(#[from] fingereye_sense::SenseError),
     /// A configuration value is out of range.
     #[error("invalid simulation setting `{field}`: {message}")]
     Config {

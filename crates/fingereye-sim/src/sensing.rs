@@ -97,11 +97,7 @@ impl LoopSensing {
                 layout.clone(),
                 family.clone(),
                 config.clone(),
-            )
-            .map_err(|e| SimError::Config {
-                field: "sensor",
-                message: e.to_string(),
-            })?;
+            )?;
             modules.push(ModuleSensor {
                 module,
                 plate,
@@ -136,10 +132,7 @@ impl LoopSensing {
             m.sensor.reset_tracking();
             cameras.image_into(env, m.slot, &mut self.rgb)?;
             fingereye_sense::rgb_to_gray_into(&self.rgb, &mut self.gray);
-            let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {
-                field: "sensor",
-                message: e.to_string(),
-            })?;
+            let rep = m.sensor.process(&self.gray)?;
             let pose = rep
                 .pose
                 .as_ref()
@@ -152,10 +145,7 @@ impl LoopSensing {
                         m.module, rep.invalid_reason
                     ),
                 })?;
-            let reference = TareReference::from_poses(&[pose]).map_err(|e| SimError::Config {
-                field: "tare",
-                message: e.to_string(),
-            })?;
+            let reference = TareReference::from_poses(&[pose])?;
             m.sensor.set_reference(reference);
             m.true_ref = Some(true_camera_from_plate(
                 cameras, scene, state, m.slot, m.plate,
@@ -178,10 +168,7 @@ impl LoopSensing {
             fingereye_sense::rgb_to_gray_into(&self.rgb, &mut self.gray);
             let truth = true_camera_from_plate(cameras, scene, state, m.slot, m.plate);
             let reference = m.true_ref.unwrap_or(truth);
-            let rep = m.sensor.process(&self.gray).map_err(|e| SimError::Config {
-                field: "sensor",
-                message: e.to_string(),
-            })?;
+            let rep = m.sensor.process(&self.gray)?;
             let delta_true = pose6(&(reference.inverse() * truth));
             let pose = rep.pose.as_ref().map(|p| pose6(&p.camera_from_plate));
             let delta_l = rep.deformation.as_ref().filter(|_| rep.valid).map(|d| {
