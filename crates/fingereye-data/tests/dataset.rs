@@ -429,14 +429,16 @@ fn a_dead_recorders_tail_is_removed_and_counted() {
     // end (removed with it, and counted), one beside the metadata.
     std::fs::write(chunks.join("1").join("0.tmp"), b"partial").unwrap();
     std::fs::write(chunks.join("2").join("0.tmp"), b"partial").unwrap();
+    // And one of the bookkeeping files' own (an interrupted write of the commit log, below `meta/`).
+    std::fs::write(dir.join("meta/fingereye/commit.json.tmp"), b"{").unwrap();
     std::fs::write(dir.join("data/obs/x/zarr.json.tmp"), b"{").unwrap();
 
     let ds = Dataset::open_with(&dir, fingereye_data::OpenEpisode::Discard).unwrap();
     let rec = ds.recovery().clone();
     assert!(!rec.is_clean(), "{rec:?}");
     assert_eq!(
-        rec.removed_files, 4,
-        "chunk 2 with its temp file, chunk 1's temp file, the metadata temp file"
+        rec.removed_files, 5,
+        "chunk 2 with its temp file, chunk 1's temp file, the metadata and the commit log temp files"
     );
     let dropped = rec.dropped_episode.expect("the open episode is reported");
     assert_eq!(dropped.start_frame, 6);
@@ -444,6 +446,7 @@ fn a_dead_recorders_tail_is_removed_and_counted() {
     assert!(!chunks.join("2").exists());
     assert!(!chunks.join("1").join("0.tmp").exists());
     assert!(!dir.join("data/obs/x/zarr.json.tmp").exists());
+    assert!(!dir.join("meta/fingereye/commit.json.tmp").exists());
     // The committed frames are untouched, chunk 1's included.
     let x = ds.read_array("obs/x", 0..6).unwrap();
     let want: Vec<f32> = (0..6)
