@@ -22,6 +22,10 @@ repo=$(pwd)
 out_root="${MUTANTS_OUT:-$HOME/.cache/fingereye-mutants}"
 tree="${MUTANTS_TREE:-$repo/../fingereye-mutants-tree}"
 export CARGO_TARGET_DIR="${MUTANTS_TARGET_DIR:-$HOME/.cache/fingereye-mutants-target}"
+# No incremental compilation: the release profile's incremental caches, reused across hundreds of mutated
+# rebuilds, once left fingereye-data's test binaries failing to link ("undefined hidden symbol ...llvm.N"),
+# which cargo-mutants counts as unviable — 101 mutants in a row, none of them really unbuildable.
+export CARGO_INCREMENTAL=0
 
 in_diff=""
 shard=()
