@@ -497,3 +497,88 @@ fn all_zero_chunks_are_stored_and_the_commit_is_stamped_with_the_wall_clock() {
     assert!(report.is_ok(), "{report}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A commit log that exists but cannot be read is an I/O error naming it, not "not a dataset" (only a
+/// missing file means absent); the dataset's Debug form names its folder and size.
+#[test]
+fn an_unreadable_commit_log_is_an_io_error_and_debug_names_the_dataset() {
+    let dir = scratch("unreadable-log");
+    let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
+    let mut w = ds.begin_episode().unwrap();
+    for g in 0..3 {
+        w.append(&x_frame(g, 1.0)).unwrap();
+    }
+    w.commit().unwrap();
+    let shown = format!("{ds:?}");
+    assert!(
+        shown.contains(&dir.display().to_string()) && shown.contains("frames: 3"),
+        "{shown}"
+    );
+    drop(ds);
+    // A directory where the log file should be: reading it fails with EISDIR, not NotFound.
+    let log = dir.join("meta/fingereye/commit.json");
+    std::fs::remove_file(&log).unwrap();
+    std::fs::create_dir(&log).unwrap();
+    match Dataset::open_read_only(&dir) {
+        Err(DataError::Io { path, .. }) => assert_eq!(path, log),
+        other => panic!("expected an I/O error on {}, got {other:?}", log.display()),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A shared buffer that `tracing` writes its lines into.
+#[derive(Clone, Default)]
+struct Captured(Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for Captured {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Captured {
+    type Writer = Captured;
+    fn make_writer(&'a self) -> Self::Writer {
+        self.clone()
+    }
+}
+
+/// Opening a dataset that needed recovery says so in a warning (and a clean one stays silent).
+#[test]
+fn a_recovered_open_warns_and_a_clean_one_does_not() {
+    let dir = scratch("recovery-warning");
+    let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
+    let mut w = ds.begin_episode().unwrap();
+    for g in 0..5 {
+        w.append(&x_frame(g, 2.0)).unwrap();
+    }
+    std::mem::forget(w);
+    std::mem::forget(ds);
+    std::fs::remove_file(dir.join("meta/fingereye/writer.lock")).unwrap();
+    let open = |mode| {
+        let out = Captured::default();
+        let sub = tracing_subscriber::fmt()
+            .with_writer(out.clone())
+            .with_ansi(false)
+            .finish();
+        let ds = tracing::subscriber::with_default(sub, || Dataset::open_with(&dir, mode).unwrap());
+        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+        (ds, text)
+    };
+    let (ds, text) = open(fingereye_data::OpenEpisode::Recover);
+    assert!(!ds.recovery().is_clean());
+    assert!(
+        text.contains("WARN") && text.contains("recovered dataset"),
+        "{text:?}"
+    );
+    drop(ds);
+    let (ds, text) = open(fingereye_data::OpenEpisode::Recover);
+    assert!(ds.recovery().is_clean());
+    assert!(!text.contains("recovered dataset"), "{text:?}");
+    drop(ds);
+    let _ = std::fs::remove_dir_all(&dir);
+}
