@@ -399,6 +399,33 @@ fn x_frame(g: u64, value: f32) -> Frame {
     Frame::new(1_000 + g as i64 * PERIOD_NS).with("obs/x", Values::F32(vec![value, -value]))
 }
 
+/// Records frames `frames` of the one-array spec (`obs/x` = (v(g), −v(g))) as one committed episode.
+fn commit_x(ds: &mut Dataset, frames: std::ops::Range<u64>, v: impl Fn(u64) -> f32) {
+    let mut w = ds.begin_episode().unwrap();
+    for g in frames {
+        w.append(&x_frame(g, v(g))).unwrap();
+    }
+    w.commit().unwrap();
+}
+
+/// Appends `frames` and leaves the episode open as a recorder that died would: neither the writer nor
+/// the dataset is dropped, and the lock file is unlinked (a dead process's lock goes with it; the
+/// forgotten one would still hold it).
+fn die_with_open_x(
+    mut ds: Dataset,
+    dir: &Path,
+    frames: std::ops::Range<u64>,
+    v: impl Fn(u64) -> f32,
+) {
+    let mut w = ds.begin_episode().unwrap();
+    for g in frames {
+        w.append(&x_frame(g, v(g))).unwrap();
+    }
+    std::mem::forget(w);
+    std::mem::forget(ds);
+    std::fs::remove_file(dir.join("meta/fingereye/writer.lock")).unwrap();
+}
+
 /// A recorder that died with an episode open: the reopen removes exactly the chunk files beyond the
 /// committed end (and leftover temporary files, each counted), bounds the lost frames from those chunks, and says it
 /// was not clean. Known answer from the layout: 6 frames committed in 4-frame chunks (chunk 1 straddles
@@ -409,20 +436,8 @@ fn x_frame(g: u64, value: f32) -> Frame {
 fn a_dead_recorders_tail_is_removed_and_counted() {
     let dir = scratch("dead-tail");
     let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
-    let mut w = ds.begin_episode().unwrap();
-    for g in 0..6 {
-        w.append(&x_frame(g, g as f32 + 1.0)).unwrap();
-    }
-    w.commit().unwrap();
-    let mut w = ds.begin_episode().unwrap();
-    for g in 6..13 {
-        w.append(&x_frame(g, g as f32 + 1.0)).unwrap();
-    }
-    std::mem::forget(w);
-    std::mem::forget(ds);
-    // The forgotten writer still holds its lock (it would die with a real process): unlink the file, so
-    // the reopen locks a fresh one.
-    std::fs::remove_file(dir.join("meta/fingereye/writer.lock")).unwrap();
+    commit_x(&mut ds, 0..6, |g| g as f32 + 1.0);
+    die_with_open_x(ds, &dir, 6..13, |g| g as f32 + 1.0);
     let chunks = dir.join("data/obs/x/c");
     assert!(chunks.join("2").is_dir() && !chunks.join("3").exists());
     // Leftovers of interrupted atomic writes: one in the straddling chunk, one in the chunk beyond the
@@ -504,11 +519,7 @@ fn all_zero_chunks_are_stored_and_the_commit_is_stamped_with_the_wall_clock() {
 fn an_unreadable_commit_log_is_an_io_error_and_debug_names_the_dataset() {
     let dir = scratch("unreadable-log");
     let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
-    let mut w = ds.begin_episode().unwrap();
-    for g in 0..3 {
-        w.append(&x_frame(g, 1.0)).unwrap();
-    }
-    w.commit().unwrap();
+    commit_x(&mut ds, 0..3, |_| 1.0);
     let shown = format!("{ds:?}");
     assert!(
         shown.contains(&dir.display().to_string()) && shown.contains("frames: 3"),
@@ -551,14 +562,8 @@ impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Captured {
 #[test]
 fn a_recovered_open_warns_and_a_clean_one_does_not() {
     let dir = scratch("recovery-warning");
-    let mut ds = Dataset::create(&dir, &chunked_spec()).unwrap();
-    let mut w = ds.begin_episode().unwrap();
-    for g in 0..5 {
-        w.append(&x_frame(g, 2.0)).unwrap();
-    }
-    std::mem::forget(w);
-    std::mem::forget(ds);
-    std::fs::remove_file(dir.join("meta/fingereye/writer.lock")).unwrap();
+    let ds = Dataset::create(&dir, &chunked_spec()).unwrap();
+    die_with_open_x(ds, &dir, 0..5, |_| 2.0);
     let open = |mode| {
         let out = Captured::default();
         let sub = tracing_subscriber::fmt()
