@@ -558,32 +558,50 @@ impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Captured {
     }
 }
 
-/// Opening a dataset that needed recovery says so in a warning (and a clean one stays silent).
-#[test]
-fn a_recovered_open_warns_and_a_clean_one_does_not() {
-    let dir = scratch("recovery-warning");
-    let ds = Dataset::create(&dir, &chunked_spec()).unwrap();
-    die_with_open_x(ds, &dir, 0..5, |_| 2.0);
-    let open = |mode| {
+/// What `tracing` has written in this test binary so far. A global subscriber, not a scoped one:
+/// `tracing` caches each call site's interest across threads, so a thread-local subscriber can miss an event
+/// while the parallel tests, with no subscriber, hit the same call site (it did, once, in CI).
+fn captured_log() -> String {
+    static LOG: std::sync::OnceLock<Captured> = std::sync::OnceLock::new();
+    let out = LOG.get_or_init(|| {
         let out = Captured::default();
         let sub = tracing_subscriber::fmt()
             .with_writer(out.clone())
             .with_ansi(false)
             .finish();
-        let ds = tracing::subscriber::with_default(sub, || Dataset::open_with(&dir, mode).unwrap());
-        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
-        (ds, text)
+        tracing::subscriber::set_global_default(sub).expect("the first global subscriber");
+        out
+    });
+    String::from_utf8_lossy(&out.0.lock().unwrap()).into_owned()
+}
+
+/// Opening a dataset that needed recovery says so in a warning naming it (and a clean one stays silent).
+#[test]
+fn a_recovered_open_warns_and_a_clean_one_does_not() {
+    let dir = scratch("recovery-warning");
+    let ds = Dataset::create(&dir, &chunked_spec()).unwrap();
+    die_with_open_x(ds, &dir, 0..5, |_| 2.0);
+    let mine = |log: &str| {
+        log.lines()
+            .filter(|l| l.contains("recovered dataset") && l.contains(&dir.display().to_string()))
+            .count()
     };
-    let (ds, text) = open(fingereye_data::OpenEpisode::Recover);
+    let before = mine(&captured_log());
+    let ds = Dataset::open_with(&dir, fingereye_data::OpenEpisode::Recover).unwrap();
     assert!(!ds.recovery().is_clean());
-    assert!(
-        text.contains("WARN") && text.contains("recovered dataset"),
-        "{text:?}"
-    );
+    let log = captured_log();
+    assert_eq!(mine(&log), before + 1, "{log}");
+    assert!(log
+        .lines()
+        .any(|l| l.contains("WARN") && l.contains("recovered dataset")));
     drop(ds);
-    let (ds, text) = open(fingereye_data::OpenEpisode::Recover);
+    let ds = Dataset::open_with(&dir, fingereye_data::OpenEpisode::Recover).unwrap();
     assert!(ds.recovery().is_clean());
-    assert!(!text.contains("recovered dataset"), "{text:?}");
+    assert_eq!(
+        mine(&captured_log()),
+        before + 1,
+        "a clean open adds no warning"
+    );
     drop(ds);
     let _ = std::fs::remove_dir_all(&dir);
 }
