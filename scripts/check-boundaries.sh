@@ -11,6 +11,8 @@ cd "$(dirname "$0")/.."
 # crate: the packages it must not depend on (normal and build dependencies, transitively).
 heavy="wgpu v4l mujoco-rs burn"
 rules=(
+    # The camera model sits at the bottom: nothing of ours, no heavy stack.
+    "fingereye-camera: $heavy image fingereye-tags fingereye-sense fingereye-data"
     "fingereye-tags: $heavy fingereye-sense fingereye-render fingereye-sim fingereye-policy fingereye-hw"
     "fingereye-sense: $heavy fingereye-render fingereye-sim fingereye-policy fingereye-hw"
     "fingereye-data: $heavy fingereye-tags fingereye-sense fingereye-policy"
@@ -18,7 +20,7 @@ rules=(
     "fingereye-backbone: $heavy fingereye-render fingereye-sim fingereye-hw"
     "fingereye-interop: $heavy fingereye-render fingereye-sim fingereye-hw"
     "fingereye-policy: wgpu v4l mujoco-rs fingereye-render fingereye-sim fingereye-hw"
-    "fingereye-render: v4l mujoco-rs burn fingereye-sim fingereye-hw"
+    "fingereye-render: v4l mujoco-rs burn fingereye-sense fingereye-sim fingereye-hw"
     "fingereye-sim: v4l burn fingereye-hw"
     "fingereye-hw: wgpu mujoco-rs burn fingereye-render fingereye-sim"
     "fingereye-experiment: wgpu v4l mujoco-rs fingereye-render fingereye-sim fingereye-hw"

@@ -320,7 +320,13 @@ print(f"[slurm-local] {len(files) - len(bad)} of {len(files)} per-episode result
 sys.exit(1 if bad else 0)
 PY
     if (( ok )); then
-        log "smoke OK: local ${t_local}s, Slurm ${t_slurm}s; folders in $root"
+        if [[ ${SLURM_SMOKE_KEEP:-0} == 1 ]]; then
+            log "smoke OK: local ${t_local}s, Slurm ${t_slurm}s; folders in $root"
+        else
+            # ~260 MB a run; a failed run keeps its folders for the logs.
+            rm -rf "$root"
+            log "smoke OK: local ${t_local}s, Slurm ${t_slurm}s (folders removed; SLURM_SMOKE_KEEP=1 keeps them)"
+        fi
     else
         die "smoke FAILED: local and Slurm results differ ($root)"
     fi

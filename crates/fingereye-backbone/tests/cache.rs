@@ -11,7 +11,7 @@ use fingereye_backbone::cache::{
 };
 use fingereye_backbone::{Backbone, BackboneError, OnnxBackbone, RgbImage};
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, Values,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Values,
     FORMAT_VERSION,
 };
 
@@ -26,9 +26,9 @@ fn camera(name: &str, w: u32, h: u32) -> CameraSpec {
         name: name.into(),
         role: CameraRole::FingertipTip,
         module: Some("index".into()),
-        width: w,
-        height: h,
-        intrinsics: Intrinsics {
+        camera: CameraModel {
+            width: w,
+            height: h,
             fx: 100.0,
             fy: 100.0,
             cx: w as f64 / 2.0,

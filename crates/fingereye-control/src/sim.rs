@@ -438,7 +438,11 @@ impl Hand for SimHand {
     fn command_positions(&mut self, positions: &[f64]) -> Result<(), DeviceError> {
         let mut s = self.0.borrow_mut();
         if positions.len() != s.q.len() {
-            return Err(format!("{} positions for {} joints", positions.len(), s.q.len()).into());
+            return Err(DeviceError::bad_request(format!(
+                "{} positions for {} joints",
+                positions.len(),
+                s.q.len()
+            )));
         }
         s.q.copy_from_slice(positions);
         s.commands += 1;
@@ -449,7 +453,11 @@ impl Hand for SimHand {
     fn read_positions(&mut self, out: &mut [f64]) -> Result<(), DeviceError> {
         let s = self.0.borrow();
         if out.len() != s.q.len() {
-            return Err(format!("{} slots for {} joints", out.len(), s.q.len()).into());
+            return Err(DeviceError::bad_request(format!(
+                "{} slots for {} joints",
+                out.len(),
+                s.q.len()
+            )));
         }
         out.copy_from_slice(&s.q);
         Ok(())
@@ -490,7 +498,7 @@ impl PlateStream for SimStream {
         s.capture_frames();
         let keep = s.cfg.latency_frames as usize + 1;
         match s.captures.get(module) {
-            None => Err(format!("no module {module}").into()),
+            None => Err(DeviceError::bad_request(format!("no module {module}"))),
             Some(ring) if ring.len() == keep => Ok(ring.front().copied()),
             Some(_) => Ok(None),
         }

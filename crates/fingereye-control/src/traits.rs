@@ -8,8 +8,81 @@ use std::time::{Duration, Instant};
 use fingereye_sense::OnsetError;
 use nalgebra::Vector3;
 
-/// What a device implementation reports when a call fails (the driver's own error).
-pub type DeviceError = Box<dyn std::error::Error + Send + Sync>;
+/// The driver's own error under a [`DeviceError`].
+pub type DeviceCause = Box<dyn std::error::Error + Send + Sync>;
+
+/// What a device call failed with, sorted by what the caller can do about it; the driver's own error is
+/// the source.
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    /// The device did not answer in time (a retry, a longer timeout or a slower rate may help).
+    #[error("timed out: {0}")]
+    Timeout(#[source] DeviceCause),
+    /// The device answered with something malformed or unexpected (wiring, noise, firmware).
+    #[error("protocol error: {0}")]
+    Protocol(#[source] DeviceCause),
+    /// The device stopped or refused for safety: a controller fault, a limit, a hardware error, an
+    /// operator's stop. Do not retry blindly.
+    #[error("safety stop: {0}")]
+    SafetyStop(#[source] DeviceCause),
+    /// The call itself was wrong (a bad length, a non-finite value, a bad configuration).
+    #[error("bad request: {0}")]
+    BadRequest(#[source] DeviceCause),
+    /// The connection or port is gone.
+    #[error("disconnected: {0}")]
+    Disconnected(#[source] DeviceCause),
+    /// Anything else the driver reports.
+    #[error(transparent)]
+    Other(DeviceCause),
+}
+
+impl DeviceError {
+    /// A [`DeviceError::BadRequest`] with a message.
+    pub fn bad_request(message: impl Into<String>) -> Self {
+        Self::BadRequest(message.into().into())
+    }
+
+    /// A [`DeviceError::SafetyStop`] with a message.
+    pub fn safety_stop(message: impl Into<String>) -> Self {
+        Self::SafetyStop(message.into().into())
+    }
+
+    /// The driver's own error (downcast it to the driver's type for its details).
+    pub fn cause(&self) -> &(dyn std::error::Error + Send + Sync + 'static) {
+        match self {
+            Self::Timeout(c)
+            | Self::Protocol(c)
+            | Self::SafetyStop(c)
+            | Self::BadRequest(c)
+            | Self::Disconnected(c)
+            | Self::Other(c) => c.as_ref(),
+        }
+    }
+
+    /// Whether the device did not answer in time.
+    pub fn is_timeout(&self) -> bool {
+        matches!(self, Self::Timeout(_))
+    }
+
+    /// Whether the device stopped or refused for safety.
+    pub fn is_safety_stop(&self) -> bool {
+        matches!(self, Self::SafetyStop(_))
+    }
+}
+
+/// A driver message that fits none of the kinds.
+impl From<String> for DeviceError {
+    fn from(message: String) -> Self {
+        Self::Other(message.into())
+    }
+}
+
+/// A driver message that fits none of the kinds.
+impl From<&str> for DeviceError {
+    fn from(message: &str) -> Self {
+        Self::Other(message.into())
+    }
+}
 
 /// A position-controlled multi-joint hand. Joint positions in radians.
 pub trait Hand {

@@ -907,11 +907,11 @@ impl Dataset {
             s.task, s.robot, s.record_rate_hz, s.control_rate_hz, s.software_version
         );
         for c in &s.cameras {
-            let k = &c.intrinsics;
+            let k = &c.camera;
             let _ = writeln!(
                 out,
                 "  camera {:?} ({:?}, module {:?}) {}x{} fx {} fy {} cx {} cy {}",
-                c.name, c.role, c.module, c.width, c.height, k.fx, k.fy, k.cx, k.cy
+                c.name, c.role, c.module, k.width, k.height, k.fx, k.fy, k.cx, k.cy
             );
         }
         for slot in &self.slots {

@@ -1,5 +1,6 @@
 //! Dataset description: arrays, cameras, rates, and their validation.
 
+use fingereye_camera::CameraModel;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 
@@ -101,37 +102,83 @@ pub enum CameraRole {
     Other,
 }
 
-/// Pinhole + plumb-bob intrinsics (OpenCV conventions, pixels).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Intrinsics {
-    /// Focal length x (px).
-    pub fx: f64,
-    /// Focal length y (px).
-    pub fy: f64,
-    /// Principal point x (px).
-    pub cx: f64,
-    /// Principal point y (px).
-    pub cy: f64,
-    /// Plumb-bob distortion [k1, k2, p1, p2, k3].
-    pub distortion: [f64; 5],
-}
-
 /// A camera whose images are recorded (`obs/<name>/rgb` by convention).
+///
+/// Stored in the spec as `name`, `role`, `module`, `width`, `height` and `intrinsics = {fx, fy, cx, cy,
+/// distortion}` (the layout of format version 1, unchanged), held in memory as one [`CameraModel`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "StoredCamera", into = "StoredCamera")]
 pub struct CameraSpec {
     /// Unique camera name (the `<name>` in `obs/<name>/rgb`).
     pub name: String,
     /// Mounting role.
     pub role: CameraRole,
     /// FingerEye module (finger) it belongs to, if any.
-    #[serde(default)]
     pub module: Option<String>,
-    /// Image width (px) as recorded.
-    pub width: u32,
-    /// Image height (px) as recorded.
-    pub height: u32,
-    /// Intrinsics at the recorded resolution.
-    pub intrinsics: Intrinsics,
+    /// The lens at the recorded resolution (its `width` × `height` is the recorded image size).
+    pub camera: CameraModel,
+}
+
+/// [`CameraSpec`] as the spec stores it.
+#[derive(Serialize, Deserialize)]
+struct StoredCamera {
+    name: String,
+    role: CameraRole,
+    #[serde(default)]
+    module: Option<String>,
+    width: u32,
+    height: u32,
+    intrinsics: StoredIntrinsics,
+}
+
+/// The pinhole + plumb-bob part of [`StoredCamera`] (OpenCV conventions, pixels).
+#[derive(Serialize, Deserialize)]
+struct StoredIntrinsics {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    distortion: [f64; 5],
+}
+
+impl From<StoredCamera> for CameraSpec {
+    fn from(c: StoredCamera) -> Self {
+        let k = c.intrinsics;
+        Self {
+            name: c.name,
+            role: c.role,
+            module: c.module,
+            camera: CameraModel {
+                width: c.width,
+                height: c.height,
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+                distortion: k.distortion,
+            },
+        }
+    }
+}
+
+impl From<CameraSpec> for StoredCamera {
+    fn from(c: CameraSpec) -> Self {
+        let k = c.camera;
+        Self {
+            name: c.name,
+            role: c.role,
+            module: c.module,
+            width: k.width,
+            height: k.height,
+            intrinsics: StoredIntrinsics {
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+                distortion: k.distortion,
+            },
+        }
+    }
 }
 
 /// Everything that describes a dataset; stored in the root group attributes under `fingereye`.
@@ -317,10 +364,10 @@ impl DatasetSpec {
                 name: c.name.clone(),
                 reason: reason.to_string(),
             };
-            if c.width == 0 || c.height == 0 {
+            let k = &c.camera;
+            if k.width == 0 || k.height == 0 {
                 return Err(bad("width and height must be positive"));
             }
-            let k = &c.intrinsics;
             if !(k.fx > 0.0) || !(k.fy > 0.0) || !k.fx.is_finite() || !k.fy.is_finite() {
                 return Err(bad("fx and fy must be positive and finite"));
             }
@@ -330,7 +377,7 @@ impl DatasetSpec {
             }
             let key = crate::keys::rgb(&c.name);
             if let Some(a) = self.arrays.iter().find(|a| a.key == key) {
-                let expected = vec![u64::from(c.height), u64::from(c.width), 3];
+                let expected = vec![u64::from(k.height), u64::from(k.width), 3];
                 if a.shape != expected || a.dtype != Dtype::U8 {
                     return Err(SpecError::CameraShape {
                         key,

@@ -313,11 +313,11 @@ fn spec_errors_are_precise() {
         SpecError::BadKey { .. }
     ));
     assert!(matches!(
-        check(&|s| s.cameras[0].width = 31),
+        check(&|s| s.cameras[0].camera.width = 31),
         SpecError::CameraShape { .. }
     ));
     assert!(matches!(
-        check(&|s| s.cameras[1].intrinsics.fx = f64::NAN),
+        check(&|s| s.cameras[1].camera.fx = f64::NAN),
         SpecError::BadCamera { .. }
     ));
     assert!(matches!(

@@ -5,6 +5,7 @@
 
 use fingereye_data::keys::Key;
 use fingereye_data::{ArraySpec, CameraRole, Frame, Values};
+use fingereye_sense::Deformation;
 use image::RgbImage;
 
 use crate::{EpisodeError, Result};
@@ -72,10 +73,10 @@ pub struct CameraFrame {
 pub struct ModuleFrame {
     /// Module name.
     pub module: String,
-    /// Sensed ΔL (m, rad) when the pipeline's pose passed its gate.
-    pub delta_l: Option<[f64; 6]>,
+    /// Sensed ΔL when the pipeline's pose passed its gate.
+    pub delta_l: Option<Deformation>,
     /// The twin's true ΔL against the tare (twin only).
-    pub delta_l_true: Option<[f64; 6]>,
+    pub delta_l_true: Option<Deformation>,
     /// Wrench from the plate's calibrated model (rig), when ΔL exists.
     pub wrench: Option<[f64; 6]>,
     /// Capture stamp of the frame the reading came from, ns.
@@ -160,11 +161,11 @@ impl Observation {
                 None => return false,
             },
             Key::DeltaL(m) => match self.module(m) {
-                Some(r) => six(r.delta_l, out),
+                Some(r) => six(r.delta_l.map(|d| d.as_array()), out),
                 None => return false,
             },
             Key::DeltaLTrue(m) => match self.module(m).and_then(|r| r.delta_l_true) {
-                Some(d) => six(Some(d), out),
+                Some(d) => six(Some(d.as_array()), out),
                 None => return false,
             },
             Key::DeltaLValid(m) => match self.module(m) {
@@ -276,7 +277,7 @@ mod tests {
             modules: vec![ModuleFrame {
                 module: "index".into(),
                 delta_l: None,
-                delta_l_true: Some([1e-4, 0.0, -2e-4, 0.0, 0.0, 1e-3]),
+                delta_l_true: Some(Deformation::from_array([1e-4, 0.0, -2e-4, 0.0, 0.0, 1e-3])),
                 wrench: None,
                 capture_ns: 5,
                 fresh: true,

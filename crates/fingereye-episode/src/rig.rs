@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use fingereye_control::{DeviceError, Hand};
 use fingereye_data::keys::specs;
 use fingereye_data::{
-    CameraRole, CameraSpec, Dataset, DatasetSpec, EpisodeMeta, Frame, Intrinsics,
+    CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, EpisodeMeta, Frame,
 };
 use fingereye_hw::clock::monotonic_ns;
 use fingereye_hw::record::{
@@ -55,28 +55,30 @@ pub fn rig_dataset_spec(
     let mut add_camera = |name: String,
                           role: CameraRole,
                           module: Option<String>,
-                          full: (u32, u32),
-                          k: &Intrinsics| {
-        let sx = f64::from(w) / f64::from(full.0);
-        let sy = f64::from(h) / f64::from(full.1);
+                          captured: (u32, u32),
+                          k: &CameraModel|
+     -> Result<(), RecordError> {
+        // The lens must describe the images the stream delivers, or the recorded calibration is wrong.
+        if (k.width, k.height) != captured {
+            return Err(RecordError::Camera {
+                camera: name,
+                message: format!(
+                    "its camera model is for {}×{} images but the stream delivers {}×{}",
+                    k.width, k.height, captured.0, captured.1
+                ),
+            });
+        }
         cameras.push(CameraSpec {
             name: name.clone(),
             role,
             module,
-            width: w,
-            height: h,
-            // Area resampling maps pixel centres (x + ½)·s − ½.
-            intrinsics: Intrinsics {
-                fx: k.fx * sx,
-                fy: k.fy * sy,
-                cx: (k.cx + 0.5) * sx - 0.5,
-                cy: (k.cy + 0.5) * sy - 0.5,
-                distortion: k.distortion,
-            },
+            // Area resampling to the recorded size keeps the lens on the same part of the sensor.
+            camera: k.scaled(w, h),
         });
         arrays.push(specs::rgb(&name, h, w));
         arrays.push(specs::capture_ns(&name));
         arrays.push(specs::seq(&name));
+        Ok(())
     };
     for f in feeds {
         match &f.kind {
@@ -96,21 +98,21 @@ pub fn rig_dataset_spec(
                     Some(module.clone()),
                     *eye_size,
                     &f.intrinsics[0],
-                );
+                )?;
                 add_camera(
                     format!("{module}_root"),
                     CameraRole::FingertipRoot,
                     Some(module.clone()),
                     *eye_size,
                     &f.intrinsics[1],
-                );
+                )?;
             }
             FeedKind::Mono { name, role, size } => {
                 let k = f.intrinsics.first().ok_or_else(|| RecordError::Camera {
                     camera: name.clone(),
                     message: "no intrinsics".into(),
                 })?;
-                add_camera(name.clone(), *role, None, *size, k);
+                add_camera(name.clone(), *role, None, *size, k)?;
             }
         }
     }

@@ -14,8 +14,8 @@
 use std::time::Instant;
 
 use fingereye_data::keys::specs;
-use fingereye_data::{CameraRole, CameraSpec, DatasetSpec, Intrinsics, FORMAT_VERSION};
-use fingereye_sense::SensorConfig;
+use fingereye_data::{CameraRole, CameraSpec, DatasetSpec, FORMAT_VERSION};
+use fingereye_sense::{Deformation, SensorConfig};
 use fingereye_sim::cameras::{
     link_from_tag, CameraKind, CameraRigConfig, CameraSelection, Randomization, TwinCameras,
 };
@@ -143,13 +143,6 @@ pub fn appearance_seed(seed: u64, variant: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^ (z >> 31)
-}
-
-/// Translation and rotation vector of a pose.
-fn pose6(p: &Isometry3<f64>) -> [f64; 6] {
-    let t = p.translation.vector;
-    let r = p.rotation.scaled_axis();
-    [t.x, t.y, t.z, r.x, r.y, r.z]
 }
 
 /// The tag frame of plate `plate` in its holder's frame.
@@ -339,7 +332,6 @@ impl Env for TwinEnv<'_> {
                     continue;
                 }
                 let s = &c.slots()[slot];
-                let m = s.lens.camera();
                 let role = match kind {
                     CameraKind::Tip => CameraRole::FingertipTip,
                     CameraKind::Root => CameraRole::FingertipRoot,
@@ -349,17 +341,9 @@ impl Env for TwinEnv<'_> {
                     name: s.name.clone(),
                     role,
                     module: s.module.clone(),
-                    width: m.width,
-                    height: m.height,
-                    intrinsics: Intrinsics {
-                        fx: m.fx,
-                        fy: m.fy,
-                        cx: m.cx,
-                        cy: m.cy,
-                        distortion: m.distortion,
-                    },
+                    camera: s.lens.clone(),
                 });
-                arrays.push(specs::rgb(&s.name, m.height, m.width));
+                arrays.push(specs::rgb(&s.name, s.lens.height, s.lens.width));
             }
         }
         let joints = hand_action_names();
@@ -510,7 +494,9 @@ impl Env for TwinEnv<'_> {
                 o.wrist_pos = Some(w);
                 for pi in 0..plates {
                     let now = tag_on_holder(scene, &slot.state, pi);
-                    o.modules[pi].delta_l_true = Some(pose6(&(slot.truth_ref[pi].inverse() * now)));
+                    o.modules[pi].delta_l_true = Some(Deformation::from_relative_pose(
+                        &(slot.truth_ref[pi].inverse() * now),
+                    ));
                 }
                 for c in &mut o.cameras {
                     c.fresh = false;

@@ -162,7 +162,7 @@ fn a_collection_replays_its_successes_and_evaluation_sees_what_collection_record
                     let Values::U8(px) = rec.values else {
                         panic!("images are u8")
                     };
-                    let n = (cam.width * cam.height * 3) as usize;
+                    let n = (cam.camera.width * cam.camera.height * 3) as usize;
                     let recorded = &px[step * n..(step + 1) * n];
                     let built = obs.camera(&cam.name).unwrap();
                     assert!(built.fresh);

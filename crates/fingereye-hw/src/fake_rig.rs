@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use fingereye_data::{CameraRole, Intrinsics};
+use fingereye_data::CameraRole;
 use fingereye_sense::{CameraModel, PlateSensor, SensorConfig};
 use fingereye_tags::render::{render_plate, RenderOptions};
 use fingereye_tags::{BoardLayout, TagFamily};
@@ -79,17 +79,23 @@ impl Default for FakeRigOptions {
 #[derive(Debug, thiserror::Error)]
 pub enum FakeRigError {
     /// A part would not start.
-    #[error("fake rig: {what}: {message}")]
+    #[error("fake rig: {what}: {source}")]
     Start {
         /// Which part.
         what: &'static str,
         /// Why.
-        message: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
 }
 
-fn start_err(what: &'static str) -> impl FnOnce(String) -> FakeRigError {
-    move |message| FakeRigError::Start { what, message }
+fn start_err<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
+    what: &'static str,
+) -> impl FnOnce(E) -> FakeRigError {
+    move |e| FakeRigError::Start {
+        what,
+        source: e.into(),
+    }
 }
 
 /// The running fake rig.
@@ -155,17 +161,6 @@ fn compose_stereo(cfg: &StereoConfig, tip: RgbImage, root: RgbImage) -> RgbImage
     out
 }
 
-/// The simulated tip camera's intrinsics in the dataset's form.
-pub fn intrinsics_of(c: &CameraModel) -> Intrinsics {
-    Intrinsics {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        distortion: c.distortion,
-    }
-}
-
 /// The nearest plate distance at which every tag stays 8 px inside the image under the press cycle.
 fn plate_distance(camera: &CameraModel, layout: &BoardLayout) -> f64 {
     let (w, h) = (f64::from(camera.width), f64::from(camera.height));
@@ -210,7 +205,7 @@ impl FakeRig {
                 ..RenderOptions::default()
             };
             let img = render_plate(&camera, &pose, &layout, &family, &opts)
-                .map_err(|e| start_err("rendering the tag plate")(e.to_string()))?;
+                .map_err(start_err("rendering the tag plate"))?;
             tips.push(gray_to_rgb(&img));
         }
         let period = Duration::from_secs_f64(1.0 / opts.fps);
@@ -226,9 +221,9 @@ impl FakeRig {
                     encode_jpeg(&compose_stereo(stereo, tip.clone(), root), 90)
                 })
                 .collect();
-            let jpegs = jpegs.map_err(|e| start_err("encoding JPEG")(e.to_string()))?;
-            let fake = FakeCamera::from_jpegs(name, jpegs, opts.fps)
-                .map_err(|e| start_err("fake camera")(e.to_string()))?;
+            let jpegs = jpegs.map_err(start_err("encoding JPEG"))?;
+            let fake =
+                FakeCamera::from_jpegs(name, jpegs, opts.fps).map_err(start_err("fake camera"))?;
             cameras.push(fake.clone());
             streams.push(Arc::new(CameraStream::spawn(
                 name,
@@ -243,9 +238,9 @@ impl FakeRig {
         let wrist: Result<Vec<Vec<u8>>, _> = (0..n)
             .map(|k| encode_jpeg(&scene_image(w, h, k as f64 * 0.3), 85))
             .collect();
-        let wrist = wrist.map_err(|e| start_err("encoding JPEG")(e.to_string()))?;
-        let fake = FakeCamera::from_jpegs("wrist", wrist, opts.fps)
-            .map_err(|e| start_err("fake camera")(e.to_string()))?;
+        let wrist = wrist.map_err(start_err("encoding JPEG"))?;
+        let fake =
+            FakeCamera::from_jpegs("wrist", wrist, opts.fps).map_err(start_err("fake camera"))?;
         cameras.push(fake.clone());
         streams.push(Arc::new(CameraStream::spawn(
             "wrist",
@@ -264,7 +259,7 @@ impl FakeRig {
                 family.clone(),
                 SensorConfig::default(),
             )
-            .map_err(|e| start_err("sensing pipeline")(e.to_string()))?;
+            .map_err(start_err("sensing pipeline"))?;
             setups.push(ModuleSetup {
                 name: name.clone(),
                 camera: stream.clone(),
@@ -284,21 +279,21 @@ impl FakeRig {
             ..LeapConfig::default()
         };
         let mut leader_hand = LeapHand::new(leader_bus.clone(), leap_cfg.clone())
-            .map_err(|e| start_err("leader hand")(e.to_string()))?;
+            .map_err(start_err("leader hand"))?;
         leader_hand
             .set_torque(false)
-            .map_err(|e| start_err("leader hand")(e.to_string()))?;
+            .map_err(start_err("leader hand"))?;
         let arm_fake = if opts.with_arm {
             Some(
                 FakeXArm::start(NORMAL_LEN, Duration::from_millis(5))
-                    .map_err(|e| start_err("fake xArm")(e.to_string()))?,
+                    .map_err(start_err("fake xArm"))?,
             )
         } else {
             None
         };
         let leader_arm: Option<Box<dyn crate::teleop::JointSource>> = match &arm_fake {
             Some(f) => Some(Box::new(
-                XArm::connect(f.config()).map_err(|e| start_err("leader xArm")(e.to_string()))?,
+                XArm::connect(f.config()).map_err(start_err("leader xArm"))?,
             )),
             None => None,
         };
@@ -316,7 +311,7 @@ impl FakeRig {
                 on_init: None,
             },
         )
-        .map_err(|e| start_err("leader")(e.to_string()))?;
+        .map_err(start_err("leader"))?;
         let teleop = TeleopConfig {
             endpoint: server.endpoint().to_string(),
             timeout_ms: 500,
@@ -327,7 +322,7 @@ impl FakeRig {
         let leader_thread = std::thread::Builder::new()
             .name("fake-leader".into())
             .spawn(move || server.run(&flag))
-            .map_err(|e| start_err("leader thread")(e.to_string()))?;
+            .map_err(start_err("leader thread"))?;
 
         Ok(Self {
             ctx,
@@ -360,9 +355,8 @@ impl FakeRig {
                 ..LeapConfig::default()
             },
         )
-        .map_err(|e| start_err("follower hand")(e.to_string()))?;
-        hand.initialize()
-            .map_err(|e| start_err("follower hand")(e.to_string()))?;
+        .map_err(start_err("follower hand"))?;
+        hand.initialize().map_err(start_err("follower hand"))?;
         Ok(hand)
     }
 
@@ -370,10 +364,9 @@ impl FakeRig {
     pub fn follower_arm(&self) -> Result<Option<XArm>, FakeRigError> {
         match &self.arm_fake {
             Some(f) => {
-                let mut arm = XArm::connect(f.config())
-                    .map_err(|e| start_err("follower xArm")(e.to_string()))?;
+                let mut arm = XArm::connect(f.config()).map_err(start_err("follower xArm"))?;
                 arm.prepare(crate::xarm::client::Mode::Servo)
-                    .map_err(|e| start_err("follower xArm")(e.to_string()))?;
+                    .map_err(start_err("follower xArm"))?;
                 Ok(Some(arm))
             }
             None => Ok(None),
@@ -384,7 +377,7 @@ impl FakeRig {
     pub fn teleop_actions(&self) -> Result<TeleopActions, FakeRigError> {
         Ok(TeleopActions {
             client: LeaderClient::connect(&self.ctx, self.teleop.clone())
-                .map_err(|e| start_err("teleop client")(e.to_string()))?,
+                .map_err(start_err("teleop client"))?,
             with_arm: self.arm_fake.is_some(),
         })
     }
@@ -392,7 +385,7 @@ impl FakeRig {
     /// The camera feeds as the loop records them.
     pub fn feeds(&self) -> Vec<CameraFeed> {
         let (w, h) = (self.tip_camera.width, self.tip_camera.height);
-        let k = intrinsics_of(&self.tip_camera);
+        let k = self.tip_camera.clone();
         let mut feeds: Vec<CameraFeed> = self
             .modules
             .iter()
@@ -404,7 +397,7 @@ impl FakeRig {
                     split: *split,
                     eye_size: (w, h),
                 },
-                intrinsics: vec![k, k],
+                intrinsics: vec![k.clone(), k.clone()],
             })
             .collect();
         if let Some(wrist) = self.streams.last() {

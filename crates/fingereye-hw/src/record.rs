@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use fingereye_control::DeviceError;
-use fingereye_data::{CameraRole, Intrinsics};
+use fingereye_data::{CameraModel, CameraRole};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{CameraStream, StereoSplit};
@@ -114,8 +114,8 @@ pub struct CameraFeed {
     pub stream: Arc<CameraStream>,
     /// Side-by-side FingerEye module or a single camera.
     pub kind: FeedKind,
-    /// Intrinsics at the capture resolution of each eye (tip, root) or of the camera.
-    pub intrinsics: Vec<Intrinsics>,
+    /// The lens of each eye (tip, root) or of the camera, at the capture resolution.
+    pub intrinsics: Vec<CameraModel>,
 }
 
 /// How a feed's frames become recorded images.

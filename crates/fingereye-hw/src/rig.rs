@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera::uvc::UvcOpener;
 use crate::camera::{CameraConfig, CameraStream, StereoSplit, StreamConfig};
 use crate::dxl::leap::LeapConfig;
-use crate::fake_rig::{intrinsics_of, FakeRig, FakeRigOptions};
+use crate::fake_rig::{FakeRig, FakeRigOptions};
 use crate::record::{CameraFeed, FeedKind, LoopConfig};
 use crate::sensing_service::{ModuleSetup, SensingService};
 use crate::teleop::TeleopConfig;
@@ -159,12 +159,13 @@ pub enum RigError {
         message: String,
     },
     /// A device or service did not start.
-    #[error("rig: {what}: {message}")]
+    #[error("rig: {what}: {source}")]
     Start {
         /// Which part.
         what: String,
         /// Why.
-        message: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
 }
 
@@ -271,6 +272,19 @@ impl RigConfig {
                     ),
                 ));
             }
+            if let Some(root) = &m.root_intrinsics {
+                root.validate()
+                    .map_err(|e| (format!("{f}.root_intrinsics"), e.to_string()))?;
+                if (root.width, root.height) != (m.intrinsics.width, m.intrinsics.height) {
+                    return Err((
+                        format!("{f}.root_intrinsics"),
+                        format!(
+                            "a {}×{} root eye differs from the {}×{} tip eye of the same stereo frame",
+                            root.width, root.height, m.intrinsics.width, m.intrinsics.height
+                        ),
+                    ));
+                }
+            }
             if m.tare_frames == 0 {
                 return Err((format!("{f}.tare_frames"), "must be at least 1".into()));
             }
@@ -306,10 +320,14 @@ pub struct RigStreams {
 impl RigStreams {
     /// Starts the cameras and the sensing service of `cfg`.
     pub fn start(cfg: &RigConfig) -> Result<Self, RigError> {
-        let start_err = |what: &str, message: String| RigError::Start {
-            what: what.into(),
-            message,
-        };
+        fn start_err<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
+            what: &str,
+        ) -> impl FnOnce(E) -> RigError + '_ {
+            move |e| RigError::Start {
+                what: what.into(),
+                source: e.into(),
+            }
+        }
         if let Some(f) = &cfg.fake {
             let mut opts = FakeRigOptions {
                 with_arm: f.with_arm,
@@ -325,7 +343,7 @@ impl RigStreams {
                     .push(("ring".into(), opts.modules[1].1.clone()));
             }
             opts.modules.truncate(f.modules);
-            let rig = FakeRig::start(&opts).map_err(|e| start_err("fake rig", e.to_string()))?;
+            let rig = FakeRig::start(&opts).map_err(start_err("fake rig"))?;
             return Ok(Self {
                 feeds: rig.feeds(),
                 fake: Some(rig),
@@ -334,8 +352,7 @@ impl RigStreams {
         }
         let mut streams = std::collections::BTreeMap::new();
         for c in &cfg.cameras {
-            let opener =
-                UvcOpener::new(c.clone()).map_err(|e| start_err(&c.name, e.to_string()))?;
+            let opener = UvcOpener::new(c.clone()).map_err(start_err(&c.name))?;
             streams.insert(
                 c.name.clone(),
                 Arc::new(CameraStream::spawn(
@@ -352,24 +369,21 @@ impl RigStreams {
                 streams.get(&m.camera),
                 cfg.cameras.iter().find(|c| c.name == m.camera),
             ) else {
-                return Err(start_err(&m.name, format!("no camera {:?}", m.camera)));
+                return Err(start_err(&m.name)(format!("no camera {:?}", m.camera)));
             };
             let Some(split) = StereoSplit::from_camera(cam) else {
-                return Err(start_err(&m.name, "camera has no stereo split".into()));
+                return Err(start_err(&m.name)("camera has no stereo split"));
             };
             let layout = match &m.layout {
-                Some(p) => BoardLayout::load(p).map_err(|e| start_err(&m.name, e.to_string()))?,
+                Some(p) => BoardLayout::load(p).map_err(start_err(&m.name))?,
                 None => BoardLayout::fingereye_default(),
             };
-            let family =
-                TagFamily::by_name(&m.family).map_err(|e| start_err(&m.name, e.to_string()))?;
+            let family = TagFamily::by_name(&m.family).map_err(start_err(&m.name))?;
             let sensor =
                 PlateSensor::new(m.intrinsics.clone(), layout, family, cfg.sensing.clone())
-                    .map_err(|e| start_err(&m.name, e.to_string()))?;
+                    .map_err(start_err(&m.name))?;
             let wrench = match &m.wrench {
-                Some(p) => {
-                    Some(WrenchModel::load(p).map_err(|e| start_err(&m.name, e.to_string()))?)
-                }
+                Some(p) => Some(WrenchModel::load(p).map_err(start_err(&m.name))?),
                 None => None,
             };
             let eye = (m.intrinsics.width, m.intrinsics.height);
@@ -390,7 +404,7 @@ impl RigStreams {
                     split,
                     eye_size: eye,
                 },
-                intrinsics: vec![intrinsics_of(&m.intrinsics), intrinsics_of(root)],
+                intrinsics: vec![m.intrinsics.clone(), root.clone()],
             });
         }
         if let Some(w) = &cfg.wrist {
@@ -402,7 +416,7 @@ impl RigStreams {
                         role: CameraRole::Wrist,
                         size: (w.intrinsics.width, w.intrinsics.height),
                     },
-                    intrinsics: vec![intrinsics_of(&w.intrinsics)],
+                    intrinsics: vec![w.intrinsics.clone()],
                 });
             }
         }

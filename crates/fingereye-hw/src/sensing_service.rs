@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use fingereye_control::{DeviceError, PlateReading, PlateStream};
 use fingereye_sense::wrench::WrenchModel;
-use fingereye_sense::{PlateSensor, TareReference};
+use fingereye_sense::{Deformation, PlateSensor, TareAccumulator};
 use image::{GrayImage, RgbImage};
 use nalgebra::Isometry3;
 
@@ -57,8 +57,8 @@ pub struct ModuleReading {
     pub tared: bool,
     /// The plate pose, when one was computed (X_cam = R·X_plate + t, m).
     pub camera_from_plate: Option<Isometry3<f64>>,
-    /// ΔL [δx, δy, δz, δθx, δθy, δθz] against the tare (m, rad), when valid and tared.
-    pub delta_l: Option<[f64; 6]>,
+    /// ΔL against the tare, when valid and tared.
+    pub delta_l: Option<Deformation>,
     /// Wrench [Fx, Fy, Fz, Tx, Ty, Tz] (N, N·m) from the calibration, when ΔL exists.
     pub wrench: Option<[f64; 6]>,
     /// Tags the pose used.
@@ -246,7 +246,7 @@ impl SensingService {
         self.reading(i).map(|r| PlateReading {
             seq: r.seq,
             timestamp_ns: r.capture_ns,
-            press_depth_m: r.delta_l.map(|d| -d[2]),
+            press_depth_m: r.delta_l.map(|d| d.press_depth()),
         })
     }
 
@@ -327,7 +327,7 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
     let (w, h) = m.eye_size;
     let mut tip = RgbImage::new(w, h);
     let mut gray = GrayImage::new(w, h);
-    let mut tare_poses: Vec<Isometry3<f64>> = Vec::with_capacity(m.tare_frames.max(1));
+    let mut tare = TareAccumulator::new(m.tare_frames);
     let mut last_seq = None;
     while !stop.load(Ordering::Relaxed) {
         let Some(frame) = m.camera.wait_newer(last_seq, Duration::from_millis(100)) else {
@@ -335,7 +335,7 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
         };
         last_seq = Some(frame.seq);
         if s.retare.swap(false, Ordering::Relaxed) {
-            tare_poses.clear();
+            tare.clear();
             m.sensor.clear_reference();
         }
         if let Err(e) = m.split.eye_into(&frame.image, Eye::Tip, &mut tip) {
@@ -343,6 +343,7 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
             continue;
         }
         rgb_to_gray_into(&tip, &mut gray);
+        let tared_before = m.sensor.reference().is_some();
         let report = match m.sensor.process(&gray) {
             Ok(r) => r,
             Err(e) => {
@@ -363,13 +364,11 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
         let tags_used = report.pose.as_ref().map_or(0, |p| p.tags_used);
         let valid = report.valid;
         let processing_ns = u64::try_from(report.elapsed.as_nanos()).unwrap_or(u64::MAX);
-        let mut delta_l = report.deformation.map(|d| d.as_array());
-        if m.sensor.reference().is_none() && valid {
-            if let Some(p) = pose {
-                tare_poses.push(p);
-            }
-            if tare_poses.len() >= m.tare_frames.max(1) {
-                match TareReference::from_poses(&tare_poses) {
+        let mut delta_l = report.deformation;
+        if !tared_before && valid {
+            tare.offer(report);
+            if tare.is_ready() {
+                match tare.reference() {
                     Ok(r) => {
                         tracing::info!(
                             "module {:?}: tared on {} frames (σ_t {:.2} µm)",
@@ -377,7 +376,7 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
                             r.frames,
                             r.translation_std.norm() * 1e6
                         );
-                        let d = pose.map(|p| r.deformation(&p).as_array());
+                        let d = pose.map(|p| r.deformation(&p));
                         m.sensor.set_reference(r);
                         delta_l = d;
                     }
@@ -386,7 +385,7 @@ fn module_loop(mut m: ModuleSetup, s: &Shared, stop: &AtomicBool, published: &At
             }
         }
         let wrench = match (&m.wrench, &delta_l) {
-            (Some(model), Some(dl)) => Some(model.predict(dl)),
+            (Some(model), Some(dl)) => Some(model.wrench(dl)),
             _ => None,
         };
         let reading = ModuleReading {

@@ -165,6 +165,20 @@ pub enum TeleopError {
     },
 }
 
+/// Sorts teleoperation errors by what a control loop can do about them.
+impl From<TeleopError> for DeviceError {
+    fn from(e: TeleopError) -> Self {
+        match &e {
+            TeleopError::Timeout { .. } => Self::Timeout(Box::new(e)),
+            TeleopError::Invalid { .. } => Self::Protocol(Box::new(e)),
+            TeleopError::Config { .. } => Self::BadRequest(Box::new(e)),
+            TeleopError::Zmq { .. } | TeleopError::Leader(_) | TeleopError::Device { .. } => {
+                Self::Other(Box::new(e))
+            }
+        }
+    }
+}
+
 /// A request of the protocol.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Request {

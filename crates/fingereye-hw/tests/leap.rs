@@ -277,3 +277,41 @@ fn config_toml_is_validated_with_field_names() {
     let c = LeapConfig::from_toml("on_comm_failure = \"limp\"\nretries = 5").expect("parse");
     assert_eq!((c.on_comm_failure, c.retries), (FailurePolicy::Limp, 5));
 }
+
+#[test]
+fn a_control_loop_can_tell_a_timeout_from_a_protocol_error_from_a_safety_stop() {
+    // Through the hardware-neutral `Hand` trait, as the control loops see the driver.
+    use fingereye_control::DeviceError;
+    let mut q = vec![0.0; 16];
+
+    let (bus, mut h) = hand(cfg());
+    bus.state().silent.insert(5);
+    let e = Hand::read_positions(&mut h, &mut q).expect_err("servo 5 is silent");
+    assert!(matches!(e, DeviceError::Timeout(_)), "{e:?}");
+    assert!(e.is_timeout() && !e.is_safety_stop());
+    assert!(
+        matches!(
+            e.cause().downcast_ref::<LeapError>(),
+            Some(LeapError::Comm {
+                last: DxlError::Timeout { id: 5, .. },
+                ..
+            })
+        ),
+        "the driver's error is the cause: {e:?}"
+    );
+
+    let (bus, mut h) = hand(cfg());
+    bus.state().corrupt_next = 1000;
+    let e = Hand::read_positions(&mut h, &mut q).expect_err("every answer corrupt");
+    assert!(matches!(e, DeviceError::Protocol(_)), "{e:?}");
+
+    let (bus, mut h) = hand(cfg());
+    bus.state().inject_hardware_error(7, 0x20);
+    let e = Hand::read_positions(&mut h, &mut q).expect_err("overloaded servo");
+    assert!(e.is_safety_stop(), "{e:?}");
+    assert!(e.to_string().contains("servo 7: overload"), "{e}");
+
+    let (_bus, mut h) = hand(cfg());
+    let e = Hand::read_positions(&mut h, &mut [0.0; 3]).expect_err("3 slots for 16 joints");
+    assert!(matches!(e, DeviceError::BadRequest(_)), "{e:?}");
+}

@@ -147,7 +147,11 @@ fn injected_error_code_stops_the_arm() {
     let e = arm
         .command_velocity(nalgebra::Vector3::new(0.0, 0.01, 0.0))
         .expect_err("error code");
-    match e.downcast_ref::<XArmError>() {
+    assert!(
+        e.is_safety_stop(),
+        "a controller error is a safety stop: {e:?}"
+    );
+    match e.cause().downcast_ref::<XArmError>() {
         Some(XArmError::Controller {
             error_code,
             warn_code,

@@ -28,7 +28,7 @@ use arrow_array::{
     Int64Array, LargeBinaryArray, ListArray, PrimitiveArray, RecordBatch, StringArray, StructArray,
 };
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, Values,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Values,
     FORMAT_VERSION,
 };
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -365,9 +365,9 @@ fn foreign_spec(
                 name: cam.clone(),
                 role,
                 module: None,
-                width,
-                height,
-                intrinsics: Intrinsics {
+                camera: CameraModel {
+                    width,
+                    height,
                     fx: f64::from(width),
                     fy: f64::from(width),
                     cx: (f64::from(width) - 1.0) / 2.0,

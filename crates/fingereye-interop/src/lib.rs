@@ -1,6 +1,44 @@
 //! Dataset interop for FingerEye: export to LeRobot v3.0 ([`lerobot`]), import from it ([`lerobot_import`]), and import of the reference
 //! implementation's zarr layout ([`reference`](mod@reference)). In a crate of its own so that the parquet build only
 //! lands where it is used.
+//!
+//! # Quick start
+//!
+//! Export a two-episode dataset to LeRobot v3.0 and import it back, bit for bit:
+//!
+//! ```rust
+//! use fingereye_data::{ArraySpec, Dataset, DatasetSpec, Dtype, Frame, FORMAT_VERSION};
+//! use fingereye_interop::lerobot::{export_lerobot, ExportOptions};
+//! use fingereye_interop::lerobot_import::{import_lerobot, LeRobotImportOptions};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let dir = std::env::temp_dir().join(format!("fingereye-interop-doc-{}", std::process::id()));
+//! # let _ = std::fs::remove_dir_all(&dir);
+//! let spec = DatasetSpec {
+//!     format_version: FORMAT_VERSION, task: "coin_standing".into(), robot: "xarm7+leap_hand".into(),
+//!     record_rate_hz: 10.0, control_rate_hz: 10.0, software_version: "quick start".into(),
+//!     cameras: vec![], arrays: vec![ArraySpec::vector("action", Dtype::F32, &["x", "y"], "m")],
+//! };
+//! let mut ours = Dataset::create(dir.join("ours"), &spec)?;
+//! for episode in 0..2 {
+//!     let mut writer = ours.begin_episode()?;
+//!     for t in 0..3 {
+//!         writer.append(&Frame::new(t * 100_000_000).with("action", vec![episode as f32, t as f32]))?;
+//!     }
+//!     writer.commit()?;
+//! }
+//! let export = export_lerobot(&ours, &dir.join("lerobot"), &ExportOptions::default())?;
+//! assert_eq!((export.episodes, export.frames, export.fps), (2, 6, 10));
+//! import_lerobot(&dir.join("lerobot"), &dir.join("back"), &LeRobotImportOptions::default())?;
+//! let back = Dataset::open(dir.join("back"))?;
+//! assert_eq!(back.episodes(), ours.episodes());
+//! for key in ["action", "timestamp_ns"] {
+//!     assert_eq!(back.read_array(key, 0..6)?, ours.read_array(key, 0..6)?);
+//! }
+//! # drop((ours, back));
+//! std::fs::remove_dir_all(&dir)?;
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod lerobot;
 pub mod lerobot_import;

@@ -30,7 +30,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, Values,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Values,
     FORMAT_VERSION,
 };
 use zarrs::array::{data_type, Array, DataType};
@@ -301,7 +301,7 @@ struct Camera {
 /// The authors' calibration of their index-finger tip eye (640 × 480) scaled to `w`×`h` when the aspect
 /// matches (`true`), otherwise the nominal 120° pinhole view without distortion (`false`): the camera to assume
 /// for tip-eye images that come without one.
-pub fn reference_tip_eye(w: u32, h: u32) -> (Intrinsics, bool) {
+pub fn reference_tip_eye(w: u32, h: u32) -> (CameraModel, bool) {
     let i = intrinsics("i_tip", w, h);
     let calibrated = i.distortion != [0.0; 5];
     (i, calibrated)
@@ -309,7 +309,7 @@ pub fn reference_tip_eye(w: u32, h: u32) -> (Intrinsics, bool) {
 
 /// Nominal intrinsics at `w`×`h`: the tip eyes' calibrations of the reference config (640×480, scaled),
 /// otherwise a 120° horizontal field of view centred, no distortion.
-fn intrinsics(name: &str, w: u32, h: u32) -> Intrinsics {
+fn intrinsics(name: &str, w: u32, h: u32) -> CameraModel {
     let s = f64::from(w) / 640.0;
     let table = [
         (
@@ -339,17 +339,22 @@ fn intrinsics(name: &str, w: u32, h: u32) -> Intrinsics {
     ];
     if (f64::from(h) / 480.0 - s).abs() < 1e-9 {
         if let Some((_, fx, fy, cx, cy, d)) = table.iter().find(|t| t.0 == name) {
-            return Intrinsics {
-                fx: fx * s,
-                fy: fy * s,
-                cx: (cx + 0.5) * s - 0.5,
-                cy: (cy + 0.5) * s - 0.5,
+            let calibrated = CameraModel {
+                width: 640,
+                height: 480,
+                fx: *fx,
+                fy: *fy,
+                cx: *cx,
+                cy: *cy,
                 distortion: *d,
             };
+            return calibrated.scaled(w, h);
         }
     }
     let f = f64::from(w) / 2.0 / (60f64.to_radians()).tan();
-    Intrinsics {
+    CameraModel {
+        width: w,
+        height: h,
         fx: f,
         fy: f,
         cx: (f64::from(w) - 1.0) / 2.0,
@@ -522,9 +527,7 @@ pub fn import_reference_zarr(
                     name: name.clone(),
                     role,
                     module,
-                    width: w32,
-                    height: h32,
-                    intrinsics: intrinsics(&name, w32, h32),
+                    camera: intrinsics(&name, w32, h32),
                 };
                 let k = fingereye_data::keys::rgb(&name);
                 report
@@ -586,10 +589,7 @@ pub fn import_reference_zarr(
          cannot be recovered); each episode's source_episode attribute gives its index in the store"
             .into(),
     );
-    if cameras
-        .iter()
-        .any(|c| c.spec.intrinsics.distortion == [0.0; 5])
-    {
+    if cameras.iter().any(|c| c.spec.camera.distortion == [0.0; 5]) {
         report.notes.push(
             "intrinsics are nominal (120° field of view, no distortion) except the I/M/T tip eyes, whose \
              reference calibrations were scaled to the stored size"
@@ -640,7 +640,10 @@ pub fn import_reference_zarr(
                 let Some(Values::U8(px)) = &data[c.source] else {
                     continue;
                 };
-                let (h, w_) = (u64::from(c.spec.height), u64::from(c.spec.width));
+                let (h, w_) = (
+                    u64::from(c.spec.camera.height),
+                    u64::from(c.spec.camera.width),
+                );
                 let n_cam = sources[c.source].array.shape()[1];
                 let per = (h * w_ * 3) as usize;
                 let base = (f as u64 * n_cam + c.slot) as usize * per;

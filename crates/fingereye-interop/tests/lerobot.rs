@@ -12,8 +12,8 @@ use arrow_array::{
 };
 use arrow_schema::DataType;
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, DerivedSpec, Dtype, Frame, Intrinsics,
-    Values, FORMAT_VERSION,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, DerivedSpec, Dtype,
+    Frame, Values, FORMAT_VERSION,
 };
 use fingereye_interop::lerobot::{export_lerobot, ExportOptions, VideoMode};
 use fingereye_interop::lerobot_import::{import_lerobot, LeRobotImportOptions};
@@ -65,9 +65,9 @@ fn make_dataset(name: &str, w: u32, h: u32) -> (PathBuf, Dataset) {
             name: "tip".into(),
             role: CameraRole::FingertipTip,
             module: Some("index".into()),
-            width: w,
-            height: h,
-            intrinsics: Intrinsics {
+            camera: CameraModel {
+                width: w,
+                height: h,
                 fx: 50.0,
                 fy: 50.0,
                 cx: 8.0,
@@ -702,7 +702,12 @@ fn a_dataset_we_did_not_write_is_mapped_by_its_feature_names() {
     assert_eq!(spec.record_rate_hz, 10.0);
     let cam = &spec.cameras[0];
     assert_eq!(
-        (cam.name.as_str(), cam.role, cam.width, cam.height),
+        (
+            cam.name.as_str(),
+            cam.role,
+            cam.camera.width,
+            cam.camera.height
+        ),
         ("tip", CameraRole::Other, 16, 12)
     );
     assert!(report

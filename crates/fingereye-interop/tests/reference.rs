@@ -172,7 +172,7 @@ fn imports_the_reference_layout() {
     let cams = &ds.spec().cameras;
     assert_eq!(cams[0].role, CameraRole::FingertipTip);
     assert_eq!(cams[0].module.as_deref(), Some("index"));
-    assert!((cams[0].intrinsics.fx - 346.2013 * 8.0 / 640.0).abs() < 1e-9);
+    assert!((cams[0].camera.fx - 346.2013 * 8.0 / 640.0).abs() < 1e-9);
     assert_eq!(cams[1].role, CameraRole::FingertipRoot);
     assert_eq!(cams[1].module.as_deref(), Some("thumb"));
     // Images: CHW per camera → HWC.

@@ -181,8 +181,13 @@ fn imports_a_store_written_by_zarr_python_2() {
     );
     let f = (W as f64) / 2.0 / 60f64.to_radians().tan();
     for c in cams {
-        assert_eq!((c.width, c.height), (W as u32, H as u32), "{}", c.name);
-        let k = &c.intrinsics;
+        assert_eq!(
+            (c.camera.width, c.camera.height),
+            (W as u32, H as u32),
+            "{}",
+            c.name
+        );
+        let k = &c.camera;
         assert!(
             (k.fx - f).abs() < 1e-9 && (k.fy - f).abs() < 1e-9,
             "{}",

@@ -109,16 +109,16 @@ fn dataset_windows_become_normalised_samples() {
 
 #[test]
 fn presets_take_their_groups_from_the_dataset_spec() {
-    use fingereye_data::{CameraRole, CameraSpec, Intrinsics};
+    use fingereye_data::{CameraModel, CameraRole, CameraSpec};
     use fingereye_policy::config::GroupKind;
     use fingereye_policy::summary::dataset_groups;
     let cam = |name: &str, role| CameraSpec {
         name: name.into(),
         role,
         module: None,
-        width: 256,
-        height: 192,
-        intrinsics: Intrinsics {
+        camera: CameraModel {
+            width: 256,
+            height: 192,
             fx: 76.0,
             fy: 76.0,
             cx: 127.5,

@@ -9,8 +9,8 @@ use std::collections::BTreeMap;
 use burn::tensor::Device;
 use fingereye_data::keys::specs;
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, Normalizers,
-    SplitConfig, FORMAT_VERSION,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame,
+    Normalizers, SplitConfig, FORMAT_VERSION,
 };
 use fingereye_policy::config::{DecoderKind, EncoderKind, GroupConfig, GroupKind, PLATE_TOKEN_DIM};
 use fingereye_policy::data::{tokens_from_obs, SampleSource, WindowSource};
@@ -22,9 +22,9 @@ fn camera(name: &str, role: CameraRole, module: Option<&str>) -> CameraSpec {
         name: name.into(),
         role,
         module: module.map(str::to_string),
-        width: 256,
-        height: 192,
-        intrinsics: Intrinsics {
+        camera: CameraModel {
+            width: 256,
+            height: 192,
             fx: 200.0,
             fy: 200.0,
             cx: 127.5,

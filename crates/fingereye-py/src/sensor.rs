@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use fingereye_sense::{CameraModel, FrameReport, PlateSensor, SensorConfig, TrackMode};
+use fingereye_sense::{
+    CameraModel, Deformation, FrameReport, PlateSensor, SensorConfig, TrackMode,
+};
 use fingereye_tags::{BoardLayout, TagFamily};
 use image::{GrayImage, RgbImage};
 use numpy::ndarray::{Array1, Array2, Array3};
@@ -116,7 +118,7 @@ pub struct PyReading {
     valid: bool,
     invalid_reason: Option<String>,
     pose: Option<PoseParts>,
-    delta_l: Option<[f64; 6]>,
+    delta_l: Option<Deformation>,
     tag_ids: Vec<u32>,
     corners: Vec<[[f64; 2]; 4]>,
     tags_used: Vec<bool>,
@@ -163,7 +165,7 @@ impl PyReading {
             valid: r.valid,
             invalid_reason: r.invalid_reason.as_ref().map(|why| why.to_string()),
             pose,
-            delta_l: r.deformation.as_ref().map(|d| d.as_array()),
+            delta_l: r.deformation,
             tag_ids: r.tags.iter().map(|t| t.id).collect(),
             corners: r
                 .tags
@@ -242,13 +244,13 @@ impl PyReading {
     /// frame.
     #[getter]
     fn delta_l<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
-        self.delta_l.as_ref().map(|d| vector(py, d))
+        self.delta_l.map(|d| vector(py, &d.as_array()))
     }
 
     /// Press depth −δz, metres (positive into the camera); None when ΔL is.
     #[getter]
     fn press_depth(&self) -> Option<f64> {
-        self.delta_l.map(|d| -d[2])
+        self.delta_l.map(|d| d.press_depth())
     }
 
     /// Ids of the accepted tags, shape (N,).

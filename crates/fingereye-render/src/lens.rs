@@ -2,7 +2,7 @@
 //! CPU in f64 with the sensing pipeline's own camera model, and the pinhole the world pass renders
 //! with so that every ray of the view lands inside it.
 
-use fingereye_sense::CameraModel;
+use fingereye_camera::CameraModel;
 
 /// Undistorted normalised coordinates of each output pixel and the world pass that covers them.
 #[derive(Clone, Debug, PartialEq)]

@@ -5,12 +5,35 @@
 //! has the camera model of the sensing pipeline (pinhole + plumb-bob distortion, OpenCV pixel
 //! centres): a world pass rasterises the scene with a pinhole wide enough for the lens, and a compose
 //! pass maps every output pixel through a per-view lens table computed in f64 by the same
-//! [`fingereye_sense::CameraModel`] the sensing pipeline uses. FingerEye views look through their
+//! [`fingereye_camera::CameraModel`] the sensing pipeline uses. FingerEye views look through their
 //! transparent plate: the compose pass intersects sub-pixel rays with the plate plane and blends the
 //! printed tag array ([`PlateArt`]) over the world seen through it, so tag corners land exactly where
 //! the analytic projection of the layout puts them. On a CPU adapter the views that need no sub-rays
 //! (policy-size views, whose print the world pass draws, and plain cameras) are composed on the host
 //! from a readback of the world atlas instead, which is several times cheaper than rasterising it.
+//!
+//! # Quick start
+//!
+//! [`Renderer::new`] needs a Vulkan adapter (`tests/plate_view.rs` renders the tip view with one); the
+//! lens table that ties each view to its camera model is plain CPU work. Every output pixel's ray goes
+//! back through the lens onto that pixel, and lands inside the world pass's pinhole image:
+//!
+//! ```rust
+//! use fingereye_camera::CameraModel;
+//! use fingereye_render::LensTable;
+//! use nalgebra::Vector2;
+//!
+//! let camera = CameraModel::simulated_tip().scaled(64, 48);
+//! let table = LensTable::new(&camera, 1.0);
+//! let ([fx, fy, cx, cy], [world_w, world_h]) = (table.world_k, table.world_size);
+//! for (i, ray) in table.rays.chunks_exact(4).enumerate() {
+//!     let (xn, valid) = (Vector2::new(f64::from(ray[0]), f64::from(ray[1])), ray[2] == 1.0);
+//!     let pixel = Vector2::new((i % 64) as f64, (i / 64) as f64);
+//!     assert!(valid && (camera.normalized_to_pixel(xn) - pixel).norm() < 1e-3);
+//!     let (x, y) = (fx * xn.x + cx, fy * xn.y + cy);
+//!     assert!(x >= 0.0 && y >= 0.0 && x <= f64::from(world_w - 1) && y <= f64::from(world_h - 1));
+//! }
+//! ```
 
 pub mod augment;
 mod cpu_compose;

@@ -7,7 +7,7 @@
 use std::sync::mpsc;
 
 use bytemuck::{Pod, Zeroable};
-use fingereye_sense::CameraModel;
+use fingereye_camera::CameraModel;
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Matrix4};
 use wgpu::util::DeviceExt;

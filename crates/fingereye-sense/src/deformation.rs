@@ -33,6 +33,31 @@ fn serialize_vector3<S: serde::Serializer>(v: &Vector3<f64>, s: S) -> Result<S::
 }
 
 impl Deformation {
+    /// No deformation: the plate at its tared rest pose.
+    pub fn zero() -> Self {
+        Self {
+            translation: Vector3::zeros(),
+            rotation: Vector3::zeros(),
+        }
+    }
+
+    /// The deformation whose plate pose relative to the reference is `reference_from_plate`.
+    pub fn from_relative_pose(reference_from_plate: &Isometry3<f64>) -> Self {
+        Self {
+            translation: reference_from_plate.translation.vector,
+            rotation: reference_from_plate.rotation.scaled_axis(),
+        }
+    }
+
+    /// From `[δx, δy, δz, δθx, δθy, δθz]` (metres, radians), the order [`Self::as_array`] gives and
+    /// datasets store.
+    pub fn from_array(d: [f64; 6]) -> Self {
+        Self {
+            translation: Vector3::new(d[0], d[1], d[2]),
+            rotation: Vector3::new(d[3], d[4], d[5]),
+        }
+    }
+
     /// Press depth, metres: −δz, positive when the plate moves toward the camera.
     pub fn press_depth(&self) -> f64 {
         -self.translation.z
@@ -42,6 +67,14 @@ impl Deformation {
     pub fn as_array(&self) -> [f64; 6] {
         let (t, r) = (&self.translation, &self.rotation);
         [t.x, t.y, t.z, r.x, r.y, r.z]
+    }
+
+    /// Euclidean norms of the translation (metres) and rotation-vector (radians) parts of `self − other`.
+    pub fn distance(&self, other: &Self) -> (f64, f64) {
+        (
+            (self.translation - other.translation).norm(),
+            (self.rotation - other.rotation).norm(),
+        )
     }
 
     /// The plate pose `camera_from_plate` this deformation describes relative to `reference`.
@@ -126,11 +159,65 @@ impl TareReference {
 
     /// ΔL of the plate pose `camera_from_plate` against this reference.
     pub fn deformation(&self, camera_from_plate: &Isometry3<f64>) -> Deformation {
-        let rel = self.camera_from_plate.inverse() * camera_from_plate;
-        Deformation {
-            translation: rel.translation.vector,
-            rotation: rel.rotation.scaled_axis(),
+        Deformation::from_relative_pose(&(self.camera_from_plate.inverse() * camera_from_plate))
+    }
+}
+
+/// Collects the valid plate poses of consecutive frames until a tare reference can be made: the one
+/// tare rule of the batch tare ([`crate::PlateSensor::tare`]), the rig's streaming tare and the twin's
+/// reset tare. Invalid frames, and valid ones without a pose, do not count.
+#[derive(Clone, Debug)]
+pub struct TareAccumulator {
+    frames: usize,
+    poses: Vec<Isometry3<f64>>,
+    offered: usize,
+}
+
+impl TareAccumulator {
+    /// An accumulator that is ready after `frames` valid poses (at least one).
+    pub fn new(frames: usize) -> Self {
+        let frames = frames.max(1);
+        Self {
+            frames,
+            poses: Vec::with_capacity(frames),
+            offered: 0,
         }
+    }
+
+    /// Offers one frame's report; its pose counts when the report passed the quality gate.
+    pub fn offer(&mut self, report: &crate::FrameReport) {
+        self.offered += 1;
+        if let (true, Some(p)) = (report.valid, &report.pose) {
+            self.poses.push(p.camera_from_plate);
+        }
+    }
+
+    /// Whether the poses of enough frames are in.
+    pub fn is_ready(&self) -> bool {
+        self.poses.len() >= self.frames
+    }
+
+    /// Valid poses collected so far.
+    pub fn collected(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// The reference from the poses collected so far; [`SenseError::EmptyTare`] (with the number of
+    /// frames offered) when none was valid.
+    pub fn reference(&self) -> Result<TareReference, SenseError> {
+        if self.poses.is_empty() {
+            return Err(SenseError::EmptyTare {
+                valid: 0,
+                total: self.offered,
+            });
+        }
+        TareReference::from_poses(&self.poses)
+    }
+
+    /// Forgets every frame offered (a re-tare starts again).
+    pub fn clear(&mut self) {
+        self.poses.clear();
+        self.offered = 0;
     }
 }
 
@@ -285,5 +372,28 @@ mod tests {
             serde_json::to_string(&d).unwrap(),
             r#"{"translation":[1.0,2.0,3.0],"rotation":[4.0,5.0,6.0]}"#
         );
+    }
+
+    #[test]
+    fn the_array_form_round_trips_and_press_depth_is_minus_dz() {
+        let d = Deformation::from_array([1e-4, -2e-4, -3e-4, 1e-3, 2e-3, -3e-3]);
+        assert_eq!(d.as_array(), [1e-4, -2e-4, -3e-4, 1e-3, 2e-3, -3e-3]);
+        assert_eq!(d.press_depth(), 3e-4);
+        assert_eq!(Deformation::zero().as_array(), [0.0; 6]);
+        // 3-4-5 triangles in both parts.
+        let e = Deformation::from_array([4e-4, 2e-4, -3e-4, 1e-3, 2e-3 + 3e-3, -3e-3 + 4e-3]);
+        let (t, r) = e.distance(&d);
+        assert!(
+            (t - 5e-4).abs() < 1e-14 && (r - 5e-3).abs() < 1e-14,
+            "{t} {r}"
+        );
+        // A relative pose gives its translation and rotation vector.
+        let rel = Isometry3::from_parts(
+            Vector3::new(1e-4, 0.0, -2e-4).into(),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.01, 0.0)),
+        );
+        let p = Deformation::from_relative_pose(&rel);
+        assert_eq!(p.translation, Vector3::new(1e-4, 0.0, -2e-4));
+        assert!((p.rotation - Vector3::new(0.0, 0.01, 0.0)).norm() < 1e-15);
     }
 }

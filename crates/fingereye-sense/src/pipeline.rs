@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     camera::CameraModel,
-    deformation::{Deformation, TareReference},
+    deformation::{Deformation, TareAccumulator, TareReference},
     error::SenseError,
     pnp::{PnpConfig, PnpError, PnpSolver, PoseEstimate, TagCorrespondence},
     tracker::{Tracker, TrackerConfig},
@@ -347,21 +347,12 @@ impl PlateSensor {
     /// reference is then kept).
     pub fn tare(&mut self, images: &[GrayImage]) -> Result<&TareReference, SenseError> {
         self.reset_tracking();
-        let mut poses = Vec::with_capacity(images.len());
+        let mut tare = TareAccumulator::new(images.len());
         for image in images {
-            let report = self.process(image)?;
-            if let (true, Some(p)) = (report.valid, &report.pose) {
-                poses.push(p.camera_from_plate);
-            }
+            tare.offer(self.process(image)?);
         }
         self.reset_tracking();
-        if poses.is_empty() {
-            return Err(SenseError::EmptyTare {
-                valid: 0,
-                total: images.len(),
-            });
-        }
-        Ok(self.reference.insert(TareReference::from_poses(&poses)?))
+        Ok(self.reference.insert(tare.reference()?))
     }
 
     /// The current tare reference, if any.

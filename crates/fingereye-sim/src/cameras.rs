@@ -9,12 +9,12 @@
 
 use std::path::Path;
 
+use fingereye_camera::CameraModel;
 pub use fingereye_render::StageTimes;
 use fingereye_render::{
     augment, CameraNoise, Instance, Light, Mesh, PlateArt, PrintStyle, Renderer, RendererDesc,
     ViewPose, ViewSpec,
 };
-use fingereye_sense::CameraModel;
 use fingereye_tags::{BoardLayout, TagFamily};
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -85,64 +85,6 @@ fn look_at_rotation(eye: [f64; 3], target: [f64; 3], up: [f64; 3]) -> UnitQuater
     )))
 }
 
-/// Intrinsics of one camera at one resolution (OpenCV: pixel centres at integers).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Intrinsics {
-    /// Width (px).
-    pub width: u32,
-    /// Height (px).
-    pub height: u32,
-    /// Focal lengths [fx, fy] (px).
-    pub focal_px: [f64; 2],
-    /// Principal point [cx, cy] (px).
-    pub principal_px: [f64; 2],
-    /// Plumb-bob distortion [k1, k2, p1, p2, k3].
-    #[serde(default)]
-    pub distortion: [f64; 5],
-}
-
-impl Intrinsics {
-    /// The camera model.
-    pub fn camera(&self) -> CameraModel {
-        CameraModel {
-            width: self.width,
-            height: self.height,
-            fx: self.focal_px[0],
-            fy: self.focal_px[1],
-            cx: self.principal_px[0],
-            cy: self.principal_px[1],
-            distortion: self.distortion,
-        }
-    }
-
-    fn from_camera(c: &CameraModel) -> Self {
-        Self {
-            width: c.width,
-            height: c.height,
-            focal_px: [c.fx, c.fy],
-            principal_px: [c.cx, c.cy],
-            distortion: c.distortion,
-        }
-    }
-
-    /// The same lens at another resolution (pixel-centre convention kept exact).
-    pub fn scaled(&self, width: u32, height: u32) -> Self {
-        let sx = f64::from(width) / f64::from(self.width);
-        let sy = f64::from(height) / f64::from(self.height);
-        Self {
-            width,
-            height,
-            focal_px: [self.focal_px[0] * sx, self.focal_px[1] * sy],
-            principal_px: [
-                (self.principal_px[0] + 0.5) * sx - 0.5,
-                (self.principal_px[1] + 0.5) * sy - 0.5,
-            ],
-            distortion: self.distortion,
-        }
-    }
-}
-
 /// Where the twin's cameras are and what they are like.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -150,17 +92,17 @@ pub struct CameraRigConfig {
     /// Policy image size [width, height] of every camera (the authors': 256 × 192).
     pub policy_size: [u32; 2],
     /// FingerEye lens at the sensing resolution (640 × 480); policy images use it scaled.
-    pub fingereye_lens: Intrinsics,
+    pub fingereye_lens: CameraModel,
     /// Tip camera in the module's tag frame at rest.
     pub tip: Mount,
     /// Root camera in the module's tag frame at rest.
     pub root: Mount,
     /// Wrist camera lens at the policy size.
-    pub wrist_lens: Intrinsics,
+    pub wrist_lens: CameraModel,
     /// Wrist camera in the palm frame.
     pub wrist: Mount,
     /// Third-person camera lens (videos).
-    pub third_lens: Intrinsics,
+    pub third_lens: CameraModel,
     /// Third-person camera in the world.
     pub third: Mount,
     /// Sub-rays per pixel axis where the 640 × 480 sensing views sample the plate.
@@ -186,7 +128,7 @@ impl Default for CameraRigConfig {
         let tilt = 21.48f64.to_radians();
         Self {
             policy_size: [256, 192],
-            fingereye_lens: Intrinsics::from_camera(&CameraModel::simulated_tip()),
+            fingereye_lens: CameraModel::simulated_tip(),
             // 10 mm behind the tags, looking out along the plate normal.
             tip: Mount {
                 position_m: [0.0, 0.0, -0.010],
@@ -201,11 +143,13 @@ impl Default for CameraRigConfig {
                 look_at_m: None,
                 up: None,
             },
-            wrist_lens: Intrinsics {
+            wrist_lens: CameraModel {
                 width: 256,
                 height: 192,
-                focal_px: [128.0, 128.0],
-                principal_px: [127.5, 95.5],
+                fx: 128.0,
+                fy: 128.0,
+                cx: 127.5,
+                cy: 95.5,
                 distortion: [0.0; 5],
             },
             // Under the back of the palm (pad side), looking past the fingers at the workspace.
@@ -214,11 +158,13 @@ impl Default for CameraRigConfig {
                 [0.11, -0.03, -0.14],
                 [0.0, 0.0, 1.0],
             ),
-            third_lens: Intrinsics {
+            third_lens: CameraModel {
                 width: 640,
                 height: 480,
-                focal_px: [733.0, 733.0],
-                principal_px: [319.5, 239.5],
+                fx: 733.0,
+                fy: 733.0,
+                cx: 319.5,
+                cy: 239.5,
                 distortion: [0.0; 5],
             },
             third: look_at([0.40, 0.42, 0.30], [0.04, -0.02, 0.06], [0.0, 0.0, 1.0]),
@@ -256,7 +202,7 @@ impl CameraRigConfig {
             ("wrist_lens", &self.wrist_lens),
             ("third_lens", &self.third_lens),
         ] {
-            if let Err(e) = lens.camera().validate() {
+            if let Err(e) = lens.validate() {
                 return bad("cameras", format!("{name}: {e}"));
             }
         }
@@ -303,7 +249,7 @@ impl CameraRigConfig {
     }
 
     /// The FingerEye lens at the policy size.
-    pub fn fingereye_policy_lens(&self) -> Intrinsics {
+    pub fn fingereye_policy_lens(&self) -> CameraModel {
         self.fingereye_lens
             .scaled(self.policy_size[0], self.policy_size[1])
     }
@@ -335,7 +281,7 @@ pub struct CameraSlot {
     /// Module for FingerEye cameras.
     pub module: Option<String>,
     /// Lens.
-    pub lens: Intrinsics,
+    pub lens: CameraModel,
     /// `parent_from_camera`: the holder for FingerEye cameras, the palm for the wrist, the world.
     mount: Isometry3<f64>,
     /// Plate index in the scene for FingerEye cameras.
@@ -633,7 +579,7 @@ impl TwinCameras {
         let mut views = Vec::new();
         for env in 0..envs {
             for s in &slots {
-                let mut v = ViewSpec::new(format!("{}@{env}", s.name), s.lens.camera());
+                let mut v = ViewSpec::new(format!("{}@{env}", s.name), s.lens.clone());
                 v.env = env as u32;
                 v.plate = s.plate.map(|_| 0);
                 v.hidden_group = s.plate.map_or(0, module_group);

@@ -235,7 +235,7 @@ impl Rig {
                 let Ok(plate) = self.scene.plate(module) else {
                     continue;
                 };
-                let depth = -plate.deformation(&self.state)[2];
+                let depth = plate.deformation(&self.state).press_depth();
                 let noise: f64 = self.rng.sample(rand_distr::StandardNormal);
                 self.readings[m] = Some(PlateReading {
                     seq: frame,
@@ -259,7 +259,10 @@ impl Hand for Handle {
     fn command_positions(&mut self, positions: &[f64]) -> Result<(), DeviceError> {
         let mut r = self.0.borrow_mut();
         if positions.len() != 16 {
-            return Err(format!("expected 16 joint targets, got {}", positions.len()).into());
+            return Err(DeviceError::bad_request(format!(
+                "expected 16 joint targets, got {}",
+                positions.len()
+            )));
         }
         r.hand_cmd.copy_from_slice(positions);
         Ok(())

@@ -4,6 +4,35 @@
 //! [`physics`] wraps MuJoCo (through `mujoco-rs`, pinned with its library release); [`hand`] writes
 //! the hand as MJCF from the LEAP facts and a wrench model's plate stiffness; [`scene`] assembles a
 //! scene and reads the plates; [`task`] is the episode loop and rollouts; [`tasks`] the three tasks. SI units inside (m, rad, N, s).
+//!
+//! # Quick start
+//!
+//! Compiling and stepping a scene needs the pinned libmujoco (`scripts/setup.sh`; `tests/plate.rs` holds a
+//! wrench on a plate and reads it back as ΔL); building the model is plain Rust. A plate is a body on six
+//! joint springs taken from a wrench model's stiffness, and the scene's MJCF has the hand and its plates:
+//!
+//! ```rust
+//! use fingereye_sense::wrench::WrenchModel;
+//! use fingereye_sim::{HandConfig, PlateSpring, SceneConfig, HAND_JOINTS};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let spring = PlateSpring::from_model(&WrenchModel::reference())?;
+//! assert_eq!(spring.stiffness[..3], [320.0, 310.0, 740.0]); // the diagonal of K (N/m; then N·m/rad)
+//! // MuJoCo steps joint springs explicitly: each slide joint gets the armature that keeps ω·dt ≤ 1.
+//! let dt = 0.002;
+//! for (k, _damping, armature) in &spring.joint_params(dt)[..3] {
+//!     assert!((k / (spring.mass_kg + armature)).sqrt() * dt <= 1.0 + 1e-12);
+//! }
+//! let mjcf = SceneConfig::new(HandConfig::new(spring)).mjcf(); // what `Scene::new` compiles
+//! for joint in HAND_JOINTS {
+//!     assert!(mjcf.contains(&format!("<joint name=\"{joint}\"")), "{joint}");
+//! }
+//! for module in ["index", "thumb"] {
+//!     assert!(mjcf.contains(&format!("<body name=\"{module}_plate\"")), "{module}");
+//! }
+//! assert!(!mjcf.contains("middle_plate"), "the middle finger's module is off by default");
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod cameras;
 pub mod grasp;

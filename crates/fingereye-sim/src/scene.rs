@@ -1,6 +1,7 @@
 //! A scene: options, the table, task bodies and the hand in one MJCF document, compiled once; and
 //! the FingerEye plates read from a state as ΔL in our plate frame.
 
+use fingereye_sense::Deformation;
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::hand::{hand_mjcf, HandConfig, HAND_JOINTS};
@@ -89,9 +90,9 @@ pub struct Plate {
 }
 
 impl Plate {
-    /// ΔL = [δx, δy, δz, δθx, δθy, δθz] (m, rad; rotation vector) of the plate against its rest pose
-    /// on the holder, in our plate frame: the ground truth the simulated sensor is scored against.
-    pub fn deformation(&self, state: &State) -> [f64; 6] {
+    /// ΔL of the plate against its rest pose on the holder, in our plate frame: the ground truth the
+    /// simulated sensor is scored against.
+    pub fn deformation(&self, state: &State) -> Deformation {
         let holder = state.body_pose(self.holder_body);
         let plate = state.body_pose(self.plate_body);
         let rel = (holder * self.holder_from_rest).inverse() * plate;
@@ -100,8 +101,10 @@ impl Plate {
         // Conjugating the quaternion (not the matrix) keeps the rotation vector exact near identity,
         // where acos of a trace a hair above 3 would be NaN.
         let q_m = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
-        let rv = (q_m * rel.rotation * q_m.inverse()).scaled_axis();
-        [t.x, t.y, t.z, rv.x, rv.y, rv.z]
+        Deformation {
+            translation: t,
+            rotation: (q_m * rel.rotation * q_m.inverse()).scaled_axis(),
+        }
     }
 
     /// Applies a wrench given in our plate frame (N, N·m) at the plate origin (its centre of mass).

@@ -2,7 +2,7 @@
 //! tracking, pooled PnP and deformation against a tare taken at reset, so simulated plate readings are
 //! what the real sensor would report. The ground truth is kept beside each reading.
 
-use fingereye_sense::{PlateSensor, SensorConfig, TareReference};
+use fingereye_sense::{Deformation, PlateSensor, SensorConfig, TareAccumulator};
 use fingereye_tags::{BoardLayout, TagFamily};
 use image::{GrayImage, RgbImage};
 use nalgebra::Isometry3;
@@ -23,16 +23,30 @@ pub struct SensedPlate {
     pub valid: bool,
     /// Why not, when not.
     pub invalid_reason: Option<String>,
-    /// Estimated ΔL [δx, δy, δz, δθx, δθy, δθz] (m, rad) against the tare, when valid.
-    pub delta_l: Option<[f64; 6]>,
-    /// True ΔL of the tag frame against its tared pose (m, rad).
-    pub delta_l_true: [f64; 6],
+    /// Estimated ΔL against the tare, when valid (serialised as `[δx, δy, δz, δθx, δθy, δθz]`, m, rad).
+    #[serde(serialize_with = "serialize_delta_l_opt")]
+    pub delta_l: Option<Deformation>,
+    /// True ΔL of the tag frame against its tared pose (serialised as an array like `delta_l`).
+    #[serde(serialize_with = "serialize_delta_l")]
+    pub delta_l_true: Deformation,
     /// Estimated camera_from_plate translation (m) and rotation vector (rad), when valid.
     pub pose: Option<[f64; 6]>,
     /// True camera_from_plate translation and rotation vector.
     pub pose_true: [f64; 6],
     /// Tags used by the pose.
     pub tags_used: usize,
+}
+
+// The JSON form of ΔL here is the flat array datasets store.
+fn serialize_delta_l<S: serde::Serializer>(d: &Deformation, s: S) -> Result<S::Ok, S::Error> {
+    Serialize::serialize(&d.as_array(), s)
+}
+
+fn serialize_delta_l_opt<S: serde::Serializer>(
+    d: &Option<Deformation>,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    Serialize::serialize(&d.map(|d| d.as_array()), s)
 }
 
 /// Euclidean norms of the translation (m) and rotation-vector (rad) parts of `a − b`.
@@ -52,7 +66,7 @@ impl SensedPlate {
 
     /// ΔL error against the truth: (translation m, rotation rad), when the reading is valid.
     pub fn delta_l_error(&self) -> Option<(f64, f64)> {
-        self.delta_l.map(|d| norms(&d, &self.delta_l_true))
+        self.delta_l.map(|d| d.distance(&self.delta_l_true))
     }
 }
 
@@ -93,7 +107,7 @@ impl LoopSensing {
                 message: format!("sensing camera {} has no plate", s.name),
             })?;
             let sensor = PlateSensor::new(
-                s.lens.camera(),
+                s.lens.clone(),
                 layout.clone(),
                 family.clone(),
                 config.clone(),
@@ -132,20 +146,19 @@ impl LoopSensing {
             m.sensor.reset_tracking();
             cameras.image_into(env, m.slot, &mut self.rgb)?;
             fingereye_sense::rgb_to_gray_into(&self.rgb, &mut self.gray);
+            let mut tare = TareAccumulator::new(1);
             let rep = m.sensor.process(&self.gray)?;
-            let pose = rep
-                .pose
-                .as_ref()
-                .filter(|_| rep.valid)
-                .map(|p| p.camera_from_plate)
-                .ok_or_else(|| SimError::Config {
+            tare.offer(rep);
+            if !tare.is_ready() {
+                return Err(SimError::Config {
                     field: "tare",
                     message: format!(
                         "module {}: no valid plate pose at reset ({:?})",
                         m.module, rep.invalid_reason
                     ),
-                })?;
-            let reference = TareReference::from_poses(&[pose])?;
+                });
+            }
+            let reference = tare.reference()?;
             m.sensor.set_reference(reference);
             m.true_ref = Some(true_camera_from_plate(
                 cameras, scene, state, m.slot, m.plate,
@@ -169,18 +182,9 @@ impl LoopSensing {
             let truth = true_camera_from_plate(cameras, scene, state, m.slot, m.plate);
             let reference = m.true_ref.unwrap_or(truth);
             let rep = m.sensor.process(&self.gray)?;
-            let delta_true = pose6(&(reference.inverse() * truth));
+            let delta_true = Deformation::from_relative_pose(&(reference.inverse() * truth));
             let pose = rep.pose.as_ref().map(|p| pose6(&p.camera_from_plate));
-            let delta_l = rep.deformation.as_ref().filter(|_| rep.valid).map(|d| {
-                [
-                    d.translation.x,
-                    d.translation.y,
-                    d.translation.z,
-                    d.rotation.x,
-                    d.rotation.y,
-                    d.rotation.z,
-                ]
-            });
+            let delta_l = rep.deformation.filter(|_| rep.valid);
             out.push(SensedPlate {
                 module: m.module.clone(),
                 valid: rep.valid,

@@ -71,7 +71,7 @@ fn pipeline_on_rendered_tip_images_matches_the_twin_while_pressing() {
             dt.push(t);
             dr.push(q);
             if r.module == "index" {
-                deepest = deepest.min(r.delta_l_true[2]);
+                deepest = deepest.min(r.delta_l_true.translation.z);
             }
         }
     }

@@ -26,9 +26,9 @@ fn static_wrench_settles_at_f_over_k_on_every_axis() {
             let target = if axis < 3 { 0.3e-3 } else { 0.03 };
             let mut w = [0.0; 6];
             w[axis] = k * target;
-            let rest = plate.deformation(&state);
+            let rest = plate.deformation(&state).as_array();
             plate.hold_wrench(&mut state, &w, 400);
-            let d = plate.deformation(&state);
+            let d = plate.deformation(&state).as_array();
             let moved = d[axis] - rest[axis];
             assert!(
                 (moved / target - 1.0).abs() < 0.01,
@@ -46,11 +46,15 @@ fn unloaded_hand_and_plates_stay_still() {
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &[0.0; 16], [0.0; 3]);
     state.step(500);
-    let before: Vec<[f64; 6]> = scene.plates.iter().map(|p| p.deformation(&state)).collect();
+    let before: Vec<[f64; 6]> = scene
+        .plates
+        .iter()
+        .map(|p| p.deformation(&state).as_array())
+        .collect();
     let wrist0 = scene.plates[0].pose(&state).translation.vector;
     state.step(5000); // 10 s
     for (p, b) in scene.plates.iter().zip(&before) {
-        let d = p.deformation(&state);
+        let d = p.deformation(&state).as_array();
         for i in 0..3 {
             assert!(
                 (d[i] - b[i]).abs() < 1e-6,
@@ -80,7 +84,7 @@ fn simulated_calibration_recovers_the_plate_stiffness() {
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &[0.0; 16], [0.0; 3]);
     state.step(250);
-    let rest = plate.deformation(&state);
+    let rest = plate.deformation(&state).as_array();
     let per_axis = 200;
     let mut pairs = Vec::new();
     for (a, axis) in Axis::ALL.iter().enumerate() {
@@ -90,7 +94,7 @@ fn simulated_calibration_recovers_the_plate_stiffness() {
             let mut w = [0.0; 6];
             w[a] = full * (2.0 * std::f64::consts::PI * s).sin();
             plate.hold_wrench(&mut state, &w, 20);
-            let d = plate.deformation(&state);
+            let d = plate.deformation(&state).as_array();
             pairs.push(CalibrationPair {
                 axis: *axis,
                 deformation: std::array::from_fn(|j| d[j] - rest[j]),

@@ -104,7 +104,7 @@ impl LiveViz {
                     ),
                 )?;
             }
-            if let Some(d) = r.delta_l {
+            if let Some(d) = r.delta_l.map(|d| d.as_array()) {
                 for (k, axis) in ["dx_um", "dy_um", "dz_um"].iter().enumerate() {
                     self.rec.log(
                         format!("{name}/delta_l/{axis}"),

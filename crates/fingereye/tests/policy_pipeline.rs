@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame,
     FORMAT_VERSION,
 };
 use fingereye_policy::burn::tensor::Device;
@@ -89,9 +89,9 @@ fn camera(name: &str, role: CameraRole) -> CameraSpec {
         name: name.into(),
         role,
         module: None,
-        width: W,
-        height: H,
-        intrinsics: Intrinsics {
+        camera: CameraModel {
+            width: W,
+            height: H,
             fx: 76.0,
             fy: 76.0,
             cx: 127.5,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use fingereye_data::{
-    ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Intrinsics, Values,
+    ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Dtype, Frame, Values,
     FORMAT_VERSION,
 };
 
@@ -26,9 +26,9 @@ fn camera(name: &str, role: CameraRole, module: Option<&str>, w: u32, h: u32) ->
         name: name.into(),
         role,
         module: module.map(Into::into),
-        width: w,
-        height: h,
-        intrinsics: Intrinsics {
+        camera: CameraModel {
+            width: w,
+            height: h,
             fx: 200.0,
             fy: 201.0,
             cx: w as f64 / 2.0,

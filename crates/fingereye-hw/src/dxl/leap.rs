@@ -597,6 +597,32 @@ impl LeapHand<super::SerialBus> {
     }
 }
 
+/// Sorts the driver's errors by what a control loop can do about them.
+impl From<LeapError> for fingereye_control::DeviceError {
+    fn from(e: LeapError) -> Self {
+        use fingereye_control::DeviceError as D;
+        match &e {
+            LeapError::Comm { last, .. } => match last {
+                DxlError::Timeout { .. } => D::Timeout(Box::new(e)),
+                DxlError::Io(io)
+                    if matches!(
+                        io.kind(),
+                        std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                    ) =>
+                {
+                    D::Timeout(Box::new(e))
+                }
+                DxlError::Io(_) => D::Disconnected(Box::new(e)),
+                _ => D::Protocol(Box::new(e)),
+            },
+            LeapError::ShortReply { .. } => D::Protocol(Box::new(e)),
+            LeapError::Hardware(_) => D::SafetyStop(Box::new(e)),
+            LeapError::Open { .. } => D::Disconnected(Box::new(e)),
+            LeapError::Config(_) | LeapError::BadCommand(_) => D::BadRequest(Box::new(e)),
+        }
+    }
+}
+
 impl<T: IntoServoLink> fingereye_control::Hand for LeapHand<T> {
     fn joint_count(&self) -> usize {
         self.cfg.ids.len()
@@ -612,11 +638,12 @@ impl<T: IntoServoLink> fingereye_control::Hand for LeapHand<T> {
     fn read_positions(&mut self, out: &mut [f64]) -> Result<(), fingereye_control::DeviceError> {
         let st = self.read_state()?;
         if out.len() != st.positions.len() {
-            return Err(Box::new(LeapError::BadCommand(format!(
+            return Err(LeapError::BadCommand(format!(
                 "output has {} slots for {} joints",
                 out.len(),
                 st.positions.len()
-            ))));
+            ))
+            .into());
         }
         out.copy_from_slice(&st.positions);
         Ok(())

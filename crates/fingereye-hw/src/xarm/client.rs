@@ -575,6 +575,43 @@ impl XArm {
     }
 }
 
+/// Sorts the client's errors by what a control loop can do about them.
+impl From<XArmError> for fingereye_control::DeviceError {
+    fn from(e: XArmError) -> Self {
+        use fingereye_control::DeviceError as D;
+        match &e {
+            XArmError::Io { source, .. }
+                if matches!(
+                    source.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                ) =>
+            {
+                D::Timeout(Box::new(e))
+            }
+            XArmError::Io { source, .. }
+                if matches!(
+                    source.kind(),
+                    std::io::ErrorKind::ConnectionReset
+                        | std::io::ErrorKind::ConnectionAborted
+                        | std::io::ErrorKind::BrokenPipe
+                        | std::io::ErrorKind::NotConnected
+                        | std::io::ErrorKind::UnexpectedEof
+                ) =>
+            {
+                D::Disconnected(Box::new(e))
+            }
+            XArmError::Disconnected(_) => D::Disconnected(Box::new(e)),
+            XArmError::Frame(_)
+            | XArmError::Report(_)
+            | XArmError::Mismatch { .. }
+            | XArmError::ShortData { .. } => D::Protocol(Box::new(e)),
+            XArmError::Controller { .. } | XArmError::Limit(_) => D::SafetyStop(Box::new(e)),
+            XArmError::Config(_) | XArmError::Invalid(_) => D::BadRequest(Box::new(e)),
+            XArmError::Io { .. } => D::Other(Box::new(e)),
+        }
+    }
+}
+
 impl fingereye_control::Arm for XArm {
     fn command_velocity(
         &mut self,

@@ -272,7 +272,7 @@ pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
 /// Images per second of [`cache_summaries`] over a temporary dataset of `n` 640×480 frames.
 fn bench_full_cache(backbone: &OnnxBackbone, n: usize) -> Result<f64> {
     use fingereye_data::{
-        ArraySpec, CameraRole, CameraSpec, Dataset, DatasetSpec, Frame, Intrinsics, Values,
+        ArraySpec, CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, Frame, Values,
         FORMAT_VERSION,
     };
     let (w, h) = (640u32, 480u32);
@@ -290,9 +290,9 @@ fn bench_full_cache(backbone: &OnnxBackbone, n: usize) -> Result<f64> {
             name: "tip".into(),
             role: CameraRole::FingertipTip,
             module: None,
-            width: w,
-            height: h,
-            intrinsics: Intrinsics {
+            camera: CameraModel {
+                width: w,
+                height: h,
                 fx: 190.0,
                 fy: 190.0,
                 cx: 319.5,

@@ -180,9 +180,9 @@ fn twin_section(seed: u64) -> Result<serde_json::Value> {
         let target = if axis < 3 { 0.3e-3 } else { 0.03 };
         let mut w = [0.0; 6];
         w[axis] = spring.stiffness[axis] * target;
-        let rest = plate.deformation(&state);
+        let rest = plate.deformation(&state).as_array();
         plate.hold_wrench(&mut state, &w, 400);
-        settle.push((plate.deformation(&state)[axis] - rest[axis]) / target);
+        settle.push((plate.deformation(&state).as_array()[axis] - rest[axis]) / target);
         state.step(400);
     }
     outln!(

@@ -697,17 +697,20 @@ pub fn sense_live(config: &Path, seconds: Option<f64>, viz: Option<&str>) -> Res
         for (i, name) in sensing.module_names().iter().enumerate() {
             match sensing.reading(i) {
                 Some(r) => {
-                    let dl = r.delta_l.map_or("ΔL —".to_string(), |d| {
-                        format!(
-                            "ΔL [{:+.1} {:+.1} {:+.1}] µm [{:+.2} {:+.2} {:+.2}] mrad",
-                            d[0] * 1e6,
-                            d[1] * 1e6,
-                            d[2] * 1e6,
-                            d[3] * 1e3,
-                            d[4] * 1e3,
-                            d[5] * 1e3
-                        )
-                    });
+                    let dl = r
+                        .delta_l
+                        .map(|d| d.as_array())
+                        .map_or("ΔL —".to_string(), |d| {
+                            format!(
+                                "ΔL [{:+.1} {:+.1} {:+.1}] µm [{:+.2} {:+.2} {:+.2}] mrad",
+                                d[0] * 1e6,
+                                d[1] * 1e6,
+                                d[2] * 1e6,
+                                d[3] * 1e3,
+                                d[4] * 1e3,
+                                d[5] * 1e3
+                            )
+                        });
                     let w = r.wrench.map_or(String::new(), |w| {
                         format!(
                             " F [{:+.0} {:+.0} {:+.0}] mN",
@@ -915,7 +918,9 @@ impl fingereye_control::PlateStream for SensingStream<'_> {
         // The controller reads every tick: a stop signal or a panicked thread ends its run here, as a
         // device fault would, and the follower guard leaves the rig safe.
         if let Some(cause) = fingereye_hw::safety::stop_cause() {
-            return Err(format!("stop requested: {cause}").into());
+            return Err(fingereye_control::DeviceError::safety_stop(format!(
+                "stop requested: {cause}"
+            )));
         }
         Ok(self.0.plate_reading(module))
     }

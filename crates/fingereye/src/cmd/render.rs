@@ -230,8 +230,8 @@ pub fn write_views(v: &StepViews, out: &Path, title: &str) -> Result<Vec<PathBuf
 /// Prints the sensing readings against the truth.
 pub fn print_readings(readings: &[SensedPlate]) -> Result<()> {
     for r in readings {
-        let e = r.delta_l_true;
-        match r.delta_l {
+        let e = r.delta_l_true.as_array();
+        match r.delta_l.map(|d| d.as_array()) {
             Some(d) => outln!(
                 "  {:>6}: {} tags; ΔL estimated [{:+.4} {:+.4} {:+.4}] mm [{:+.3} {:+.3} {:+.3}] mrad, true [{:+.4} {:+.4} {:+.4}] mm [{:+.3} {:+.3} {:+.3}] mrad",
                 r.module, r.tags_used,
@@ -543,7 +543,7 @@ pub fn demo_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
                 et.push(t);
                 er.push(q);
                 if r.module == "index" {
-                    deepest = deepest.min(r.delta_l_true[2]);
+                    deepest = deepest.min(r.delta_l_true.translation.z);
                 }
             }
         }

@@ -111,7 +111,7 @@ fn default_camera(args: &SenseArgs) -> Result<fingereye_sense::CameraModel> {
         .context("no image given")?;
     let (width, height) = image::image_dimensions(first)
         .with_context(|| format!("reading the size of {}", first.display()))?;
-    let (i, calibrated) = fingereye_interop::reference::reference_tip_eye(width, height);
+    let (camera, calibrated) = fingereye_interop::reference::reference_tip_eye(width, height);
     if calibrated {
         eprintln!(
             "note: no --camera: the authors' index tip-eye calibration, scaled to {width}×{height}"
@@ -121,15 +121,6 @@ fn default_camera(args: &SenseArgs) -> Result<fingereye_sense::CameraModel> {
             "note: no --camera: {width}×{height} is not the tip eye's 4:3, so a nominal 120° pinhole without distortion; pass --camera for your module's calibration"
         );
     }
-    let camera = fingereye_sense::CameraModel {
-        width,
-        height,
-        fx: i.fx,
-        fy: i.fy,
-        cx: i.cx,
-        cy: i.cy,
-        distortion: i.distortion,
-    };
     camera.validate()?;
     Ok(camera)
 }

@@ -259,17 +259,8 @@ fn sense_with_tare_reports_deformation_and_continues_past_bad_files() {
 fn sense_without_camera_and_layout_takes_the_tip_eye_and_the_built_in_layout_and_says_so() {
     // A plate rendered through the authors' index tip-eye calibration at a known pose: with the
     // defaults the pose comes back; the notes on stderr name what was assumed.
-    let (i, calibrated) = fingereye_interop::reference::reference_tip_eye(640, 480);
+    let (camera, calibrated) = fingereye_interop::reference::reference_tip_eye(640, 480);
     assert!(calibrated);
-    let camera = fingereye_sense::CameraModel {
-        width: 640,
-        height: 480,
-        fx: i.fx,
-        fy: i.fy,
-        cx: i.cx,
-        cy: i.cy,
-        distortion: i.distortion,
-    };
     let truth = nalgebra::Isometry3::from_parts(
         nalgebra::Translation3::new(0.3e-3, -0.2e-3, 10e-3),
         nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.02, 0.05)),
