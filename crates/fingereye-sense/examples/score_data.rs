@@ -6,8 +6,9 @@
 use std::{collections::BTreeMap, path::PathBuf};
 
 use fingereye_sense::{CameraModel, PlateSensor, SensorConfig};
+use fingereye_tags::truth::{pose_error, GroundTruth, MATCH_PX};
 use fingereye_tags::{BoardLayout, TagFamily};
-use nalgebra::{Rotation3, Vector2, Vector3};
+use nalgebra::Vector2;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = PathBuf::from(
@@ -18,8 +19,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let track = std::env::args().nth(2).as_deref() == Some("track");
     let camera = CameraModel::load(&dir.join("camera.toml"))?;
     let layout = BoardLayout::load(&dir.join("layout.toml"))?;
-    let gt: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("gt.json"))?)?;
+    let gt = GroundTruth::load(&dir.join("gt.json"))?;
     let mut cfg = SensorConfig::default();
     if std::env::var("NOBLUR").is_ok() {
         cfg.tracker.blur_correction = false;
@@ -40,51 +40,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         errs: Vec<f64>,
     }
     let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
-    for f in gt["frames"].as_array().ok_or("frames")? {
-        let file = f["file"].as_str().ok_or("file")?;
-        let kind = f["kind"].as_str().unwrap_or("?").to_string();
+    for truth in &gt.frames {
+        let file = truth.file.as_str();
         let img = image::open(dir.join(file))?.to_luma8();
         sensor.reset_tracking();
         let mut rep = sensor.process(&img)?.clone();
         if track {
             rep = sensor.process(&img)?.clone();
         }
-        let a = acc.entry(kind).or_default();
+        let a = acc.entry(truth.kind.clone()).or_default();
         a.t.push(rep.elapsed.as_secs_f64() * 1e3);
-        let corners = f["corners"].as_array().ok_or("corners")?;
-        let c = |id: usize, k: usize| {
-            Vector2::new(
-                corners[id][k][0].as_f64().unwrap_or(0.0),
-                corners[id][k][1].as_f64().unwrap_or(0.0),
-            )
+        let c = |k: usize, corner: usize| truth.corners[k][corner];
+        let within = |corners: &[Vector2<f64>; 4], k: usize| {
+            (0..4).all(|i| (corners[i] - c(k, i)).norm() <= MATCH_PX)
         };
-        for id in 0..corners.len() {
-            let visible = f["in_image"][id].as_bool().unwrap_or(false)
-                && f["occluded_frac"][id].as_f64().unwrap_or(1.0) == 0.0;
+        for (k, &id) in gt.ids.iter().enumerate() {
+            let visible = truth.visible[k];
             let rep_t = rep
                 .tags
                 .iter()
-                .find(|t| t.id as usize == id && (t.used || !rep.valid));
+                .find(|t| t.id == id && (t.used || !rep.valid));
             if let Some(t) = rep_t {
-                let ok = (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0);
-                if !ok && id < corners.len() {
+                let ok = within(&t.corners, k);
+                if !ok {
                     a.bad += 1;
                 }
                 if ok && visible {
-                    let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0;
-                    for k in 0..4 {
-                        let e = t.corners[k] - c(id, k);
+                    let centre = (0..4).map(|i| c(k, i)).sum::<Vector2<f64>>() / 4.0;
+                    for i in 0..4 {
+                        let e = t.corners[i] - c(k, i);
                         a.se += e.norm_squared();
                         a.errs.push(e.norm());
                         a.bias += e;
-                        a.radial += e.dot(&(c(id, k) - centre).normalize());
+                        a.radial += e.dot(&(c(k, i) - centre).normalize());
                         a.n += 1;
                     }
                 }
             }
             if visible {
                 a.vis += 1;
-                if rep_t.is_some_and(|t| (0..4).all(|k| (t.corners[k] - c(id, k)).norm() < 3.0)) {
+                if rep_t.is_some_and(|t| within(&t.corners, k)) {
                     a.found += 1;
                 }
             }
@@ -92,31 +87,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if std::env::var("PERFRAME").is_ok() {
             let (mut s2, mut m, mut rad) = (0.0, 0, 0.0);
             for t in &rep.tags {
-                let id = t.id as usize;
-                if f["occluded_frac"][id].as_f64().unwrap_or(1.0) > 0.0 {
+                let Some(k) = gt.ids.iter().position(|&i| i == t.id) else {
+                    continue;
+                };
+                if !truth.visible[k] {
                     continue;
                 }
-                let centre = (0..4).map(|k| c(id, k)).sum::<Vector2<f64>>() / 4.0;
-                for k in 0..4 {
-                    let e = t.corners[k] - c(id, k);
-                    if e.norm() < 3.0 {
+                let centre = (0..4).map(|i| c(k, i)).sum::<Vector2<f64>>() / 4.0;
+                for i in 0..4 {
+                    let e = t.corners[i] - c(k, i);
+                    if e.norm() < MATCH_PX {
                         s2 += e.norm_squared();
                         m += 1;
-                        rad += e.dot(&(c(id, k) - centre).normalize());
+                        rad += e.dot(&(c(k, i) - centre).normalize());
                     }
                 }
             }
             if std::env::var("TAGS").as_deref() == Ok(file) {
                 for t in &rep.tags {
-                    let id = t.id as usize;
+                    let Some(k) = gt.ids.iter().position(|&i| i == t.id) else {
+                        continue;
+                    };
                     let errs: Vec<String> = (0..4)
-                        .map(|k| {
-                            let e = t.corners[k] - c(id, k);
+                        .map(|i| {
+                            let e = t.corners[i] - c(k, i);
                             format!("({:+.2},{:+.2})", e.x, e.y)
                         })
                         .collect();
                     println!(
-                        "  tag {id:2} edge_rms {:.3} {}",
+                        "  tag {:2} edge_rms {:.3} {}",
+                        t.id,
                         t.edge_rms_px,
                         errs.join(" ")
                     );
@@ -125,22 +125,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("{file}: rms {:.3} radial {:.3} tags {} σ {:.2} mode {:?} valid {} rms_px {:?} rejected {:?}", (s2 / m.max(1) as f64).sqrt(), rad / m.max(1) as f64, rep.tags.len(), sensor.blur_sigma_px(), rep.mode, rep.valid, rep.pose.as_ref().map(|p| p.rms_px), rep.pose.as_ref().map(|p| p.rejected_ids.clone()));
         }
         if let Some(p) = &rep.pose {
-            let rv = Vector3::new(
-                f["rvec"][0].as_f64().unwrap_or(0.0),
-                f["rvec"][1].as_f64().unwrap_or(0.0),
-                f["rvec"][2].as_f64().unwrap_or(0.0),
-            );
-            let tv = Vector3::new(
-                f["tvec"][0].as_f64().unwrap_or(0.0),
-                f["tvec"][1].as_f64().unwrap_or(0.0),
-                f["tvec"][2].as_f64().unwrap_or(0.0),
-            ) * 1e-3;
-            let rt = Rotation3::new(rv);
-            a.terr
-                .push((p.camera_from_plate.translation.vector - tv).norm() * 1e6);
-            a.rerr.push(
-                (rt.inverse() * p.camera_from_plate.rotation.to_rotation_matrix()).angle() * 1e3,
-            );
+            let (dt, dr) = pose_error(&truth.camera_from_plate, &p.camera_from_plate);
+            a.terr.push(dt * 1e6);
+            a.rerr.push(dr * 1e3);
         }
     }
     let med = |v: &mut Vec<f64>| {

@@ -51,6 +51,7 @@ pub mod refine;
 pub mod render;
 #[cfg(test)]
 mod test_data;
+pub mod truth;
 
 pub use detect::{Detection, Detector, DetectorConfig, DetectorStats};
 pub use error::TagError;

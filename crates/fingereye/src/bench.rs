@@ -12,7 +12,7 @@
 //! - **track**: one sensor per frame, locked on it before timing; each timed run tracks the frame from
 //!   the previous pose (the same frame, so the prediction is exact: a tracked frame without motion).
 //! - runs go in passes over all frames (`repeats` passes), so caches are not kept warm by one frame.
-//! - **detection / corners**: [`crate::groundtruth`] definitions (those of `score.py`), on the last run.
+//! - **detection / corners**: [`fingereye_tags::truth`] definitions (those of `score.py`), on the last run.
 
 use std::path::{Path, PathBuf};
 #[cfg(feature = "apriltag")]
@@ -23,10 +23,10 @@ use fingereye_sense::{CameraModel, SensorConfig, TrackMode};
 use image::GrayImage;
 use nalgebra::{Isometry3, Vector2};
 
-use crate::groundtruth::{pose_error, GroundTruth, ScoreByKind};
 use crate::input_files::{self, Board};
 use crate::report::{median, quantile};
 use crate::sense_session::Session;
+use fingereye_tags::truth::{pose_error, GroundTruth, ScoreByKind};
 
 /// Kinds of frames counted as "clean + lighting" for the corner RMS column.
 pub const EASY_KINDS: [&str; 2] = ["clean", "light"];

@@ -15,7 +15,6 @@ pub mod cmd;
 pub mod allocator;
 pub mod cputime;
 pub mod demo;
-pub mod groundtruth;
 pub mod input_files;
 pub mod plot;
 pub mod report;

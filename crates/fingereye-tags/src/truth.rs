@@ -1,5 +1,5 @@
-//! Ground truth of a rendered frame set (`shared/data/tags/gt.json`) and scoring of detections and
-//! poses against it, with the definitions of `score.py`:
+//! Ground truth of a rendered frame set (`shared/data/tags/gt.json`, made outside the project) and the one
+//! scorer of detections and poses against it, with the definitions of the data set's `score.py`:
 //! - a *visible* tag is in the image and not occluded at all (the detection-rate denominator);
 //! - a *good* detection has the tag's id and all 4 corners within 3 px of the truth, in order;
 //! - a *bad* detection is anything else (unknown id, wrong id, wrong order, > 3 px off); repeated good
@@ -9,9 +9,55 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use std::path::PathBuf;
+
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::Deserialize;
+
+/// Why a ground-truth file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum TruthError {
+    /// Reading the file failed.
+    #[error("reading ground truth {path:?}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The text is not the `gt.json` format.
+    #[error("parsing ground truth{}", origin_suffix(.origin))]
+    Parse {
+        /// The file, when read from one.
+        origin: Option<PathBuf>,
+        /// The JSON parser's error (it names line and column).
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A frame's per-tag lists disagree in length with the first frame's.
+    #[error("ground truth frames[{index}] ({file}): corners, in_image and occluded_frac must each have {tags} entries, got {corners}, {in_image}, {occluded}")]
+    Shape {
+        /// The frame's index.
+        index: usize,
+        /// Its file.
+        file: String,
+        /// Tags of the first frame.
+        tags: usize,
+        /// Corner entries.
+        corners: usize,
+        /// `in_image` entries.
+        in_image: usize,
+        /// `occluded_frac` entries.
+        occluded: usize,
+    },
+}
+
+fn origin_suffix(origin: &Option<PathBuf>) -> String {
+    origin
+        .as_ref()
+        .map_or_else(String::new, |p| format!(" {}", p.display()))
+}
 
 /// Largest corner distance of a good detection, px.
 pub const MATCH_PX: f64 = 3.0;
@@ -73,15 +119,24 @@ pub struct GroundTruth {
 
 impl GroundTruth {
     /// Reads `gt.json`.
-    pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        Self::from_json_str(&text).with_context(|| format!("ground truth {}", path.display()))
+    pub fn load(path: &Path) -> Result<Self, TruthError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TruthError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, Some(path))
     }
 
     /// Parses the contents of a `gt.json`.
-    pub fn from_json_str(text: &str) -> Result<Self> {
-        let doc: GtDoc = serde_json::from_str(text).context("parsing gt.json")?;
+    pub fn from_json_str(text: &str) -> Result<Self, TruthError> {
+        Self::parse(text, None)
+    }
+
+    fn parse(text: &str, origin: Option<&Path>) -> Result<Self, TruthError> {
+        let doc: GtDoc = serde_json::from_str(text).map_err(|source| TruthError::Parse {
+            origin: origin.map(Path::to_path_buf),
+            source,
+        })?;
         let n = doc.frames.first().map_or(0, |f| f.corners.len());
         let ids: Vec<u32> = match &doc.plate {
             Some(p) if p.layout.len() == n => p.layout.iter().map(|t| t.id).collect(),
@@ -93,25 +148,38 @@ impl GroundTruth {
             .enumerate()
             .map(|(i, f)| {
                 if f.corners.len() != n || f.in_image.len() != n || f.occluded_frac.len() != n {
-                    anyhow::bail!(
-                        "frames[{i}] ({}): corners, in_image and occluded_frac must each have {n} entries, got {}, {}, {}",
-                        f.file,
-                        f.corners.len(),
-                        f.in_image.len(),
-                        f.occluded_frac.len()
-                    );
+                    return Err(TruthError::Shape {
+                        index: i,
+                        file: f.file,
+                        tags: n,
+                        corners: f.corners.len(),
+                        in_image: f.in_image.len(),
+                        occluded: f.occluded_frac.len(),
+                    });
                 }
                 let r = Vector3::from(f.rvec);
                 let t = Vector3::from(f.tvec) / 1000.0;
                 Ok(FrameTruth {
-                    camera_from_plate: Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r)),
-                    corners: f.corners.iter().map(|c| c.map(|p| Vector2::new(p[0], p[1]))).collect(),
-                    visible: f.in_image.iter().zip(&f.occluded_frac).map(|(&inside, &occ)| inside && occ == 0.0).collect(),
+                    camera_from_plate: Isometry3::from_parts(
+                        Translation3::from(t),
+                        UnitQuaternion::from_scaled_axis(r),
+                    ),
+                    corners: f
+                        .corners
+                        .iter()
+                        .map(|c| c.map(|p| Vector2::new(p[0], p[1])))
+                        .collect(),
+                    visible: f
+                        .in_image
+                        .iter()
+                        .zip(&f.occluded_frac)
+                        .map(|(&inside, &occ)| inside && occ == 0.0)
+                        .collect(),
                     file: f.file,
                     kind: f.kind,
                 })
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect::<Result<Vec<_>, TruthError>>()?;
         Ok(Self { ids, frames })
     }
 
@@ -296,6 +364,22 @@ mod tests {
         assert!(gt.frame("a.png").is_some());
         let bad = text.replace("\"in_image\": [true]", "\"in_image\": []");
         let err = GroundTruth::from_json_str(&bad).expect_err("length mismatch");
-        assert!(format!("{err:#}").contains("frames[0]"), "{err:#}");
+        assert!(
+            matches!(
+                err,
+                TruthError::Shape {
+                    index: 0,
+                    in_image: 0,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().contains("frames[0]"), "{err}");
+        let err = GroundTruth::from_json_str("{").expect_err("not JSON");
+        assert!(
+            matches!(err, TruthError::Parse { origin: None, .. }),
+            "{err}"
+        );
     }
 }
