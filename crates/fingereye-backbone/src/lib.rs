@@ -7,6 +7,27 @@
 //! output is the 1280-d pooled vector before the classifier and whose `logits` output is the 1000-class
 //! ImageNet head (so the real network can be checked). [`cache`] runs a backbone over a dataset's camera
 //! images and stores the summaries beside them (`obs/<camera>/summary`).
+//!
+//! # Quick start
+//!
+//! Load the default model with its ImageNet head as the output and classify a CC0 photograph:
+//!
+//! ```rust
+//! use fingereye_backbone::{Backbone, BackboneConfig, OnnxBackbone, RgbImage};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let config = BackboneConfig { summary_output: Some("logits".into()), ..BackboneConfig::lite0() };
+//! let backbone = OnnxBackbone::load(config)?;
+//! assert_eq!(backbone.summary_dim(), 1000); // the default `summary` output has 1280
+//! let photo = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/backbone/test/coffee_256x192.png");
+//! let photo = image::open(photo)?.to_rgb8();
+//! let logits = backbone.summarize(&[RgbImage::new(photo.width(), photo.height(), photo.as_raw())])?;
+//! let top = (0..1000).max_by(|&a, &b| logits[a].total_cmp(&logits[b])).ok_or("no logits")?;
+//! assert_eq!(top, 967); // ImageNet-1k class 967, "espresso"
+//! // Summaries are keyed by the model file's sha256, so those of other weights never mix.
+//! assert_eq!(backbone.id(), fingereye_backbone::file_sha256(fingereye_backbone::default_model_path())?);
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod cache;
 mod config;

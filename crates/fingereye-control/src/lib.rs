@@ -13,7 +13,8 @@
 //!
 //! ```rust
 //! use fingereye_control::sim::{SimConfig, SimFinger, SimObject, SimWorld};
-//! use fingereye_control::{DelicateGrasp, DelicateGraspConfig, FingerConfig, GraspOutcome, SimClock, StopPolicy};
+//! use fingereye_control::{DelicateGrasp, DelicateGraspConfig, FingerConfig, GraspOutcome};
+//! use fingereye_control::{SimClock, StopPolicy};
 //! use fingereye_sense::OnsetPresets;
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let (initial, target) = (vec![0.0; 2], vec![0.16, 0.12]); // 0.2 rad of closing, 10 mm of tip travel

@@ -14,6 +14,41 @@
 //!
 //! Actions cross the loop as `f32` values, as datasets store them, so a recorded episode replayed
 //! from its seed drives the twin through exactly the states it was recorded in.
+//!
+//! # Quick start
+//!
+//! The loop itself needs an environment (the twin needs libmujoco, the rig its devices or their fakes;
+//! `tests/twin_loop.rs` and `tests/rig_loop.rs` run both). What it records of each step is plain data: a
+//! [`record::FrameBuilder`] turns an [`Observation`] and its action into a dataset frame of any layout:
+//!
+//! ```rust
+//! use fingereye_data::{keys::specs, DatasetSpec, Frame, Values, FORMAT_VERSION};
+//! use fingereye_episode::{record::FrameBuilder, ModuleFrame, Observation};
+//! use fingereye_sense::Deformation;
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let spec = DatasetSpec {
+//!     format_version: FORMAT_VERSION, task: "coin_standing".into(), robot: "xarm7+leap_hand".into(),
+//!     record_rate_hz: 10.0, control_rate_hz: 10.0, software_version: "quick start".into(), cameras: vec![],
+//!     arrays: vec![specs::joint_pos(&["j0", "j1"]), specs::delta_l("index"), specs::delta_l_valid("index"),
+//!                  specs::action(&["a0", "a1"], "rad")],
+//! };
+//! let builder = FrameBuilder::new(&spec)?;
+//! assert!(builder.needs().sensing && !builder.needs().cameras); // ΔL runs the sensing pipeline; no images
+//! let press = Deformation::from_array([0.0, 0.0, -1e-4, 0.0, 0.0, 0.0]); // the index plate pressed 0.1 mm
+//! let index = ModuleFrame { module: "index".into(), delta_l: Some(press), delta_l_true: None, wrench: None,
+//!                           capture_ns: 100_000_000, fresh: true };
+//! let obs = Observation { stamp_ns: 100_000_001, joint_pos: vec![0.5, -0.25], modules: vec![index],
+//!                         ..Observation::default() };
+//! let mut frame = Frame::default();
+//! builder.fill(&obs, &[0.1, 0.2], &mut frame)?;
+//! assert_eq!(frame.timestamp_ns, 100_000_001);
+//! assert_eq!(frame.values["obs/joint_pos"], Values::F32(vec![0.5, -0.25]));
+//! assert_eq!(frame.values["obs/index/delta_l"], Values::F32(vec![0.0, 0.0, -1e-4, 0.0, 0.0, 0.0]));
+//! assert_eq!(frame.values["obs/index/delta_l_valid"], Values::U8(vec![1]));
+//! assert_eq!(frame.values["action"], Values::F32(vec![0.1, 0.2]));
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod checkpoint;
 pub mod collect;

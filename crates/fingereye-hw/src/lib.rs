@@ -22,6 +22,34 @@
 //! and [`fingereye_control::Arm`] for the xArm. SI units inside (rad, m, m/s, A); the xArm's wire
 //! millimetres and the servos' ticks are converted at the protocol edge. Every stream is stamped on
 //! `CLOCK_MONOTONIC` ([`clock`]).
+//!
+//! # Quick start
+//!
+//! Drive the LEAP Hand driver against sixteen emulated servos in process (on the rig the same driver
+//! takes a serial port), through the control crate's [`fingereye_control::Hand`] trait:
+//!
+//! ```rust
+//! use fingereye_control::Hand;
+//! use fingereye_hw::dxl::fake::{addr, FakeBus};
+//! use fingereye_hw::dxl::leap::{LeapConfig, LeapHand};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let bus = FakeBus::leap();
+//! let mut hand = LeapHand::new(bus.clone(), LeapConfig::default())?;
+//! hand.initialize()?; // current-based position mode, the authors' gains and current limit, torque on
+//! let target: Vec<f64> = (0..16).map(|j| 0.1 * (j % 5) as f64 - 0.1).collect();
+//! hand.command_positions(&target)?;
+//! // Motor zero is joint −π: joint 3 at 0.2 rad is servo 3 at round((0.2 + π) · 4096 / 2π) = 2178 ticks.
+//! // `bus.state()` locks the emulated servos: read what is needed and let go within one statement.
+//! let goal = i32::from_le_bytes(bus.state().servos[3].table[addr::GOAL_POSITION..][..4].try_into()?);
+//! assert_eq!(goal, 2178);
+//! let mut measured = vec![0.0; hand.joint_count()];
+//! hand.read_positions(&mut measured)?;
+//! for (q, want) in measured.iter().zip(&target) {
+//!     assert!((q - want).abs() <= std::f64::consts::PI / 4096.0 + 1e-12); // within half a tick
+//! }
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod camera;
 pub mod clock;

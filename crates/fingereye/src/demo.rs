@@ -19,6 +19,7 @@ use serde::Serialize;
 use crate::input_files::Board;
 use crate::report::{median, mode_name};
 use crate::sense_session::Session;
+use fingereye_sense::wrench::simulate::{all_tags_inside, nearest_distance, nominal_pose};
 
 /// The demo camera model: the simulated FingerEye tip camera (see [`CameraModel::simulated_tip`]).
 pub fn demo_camera() -> Result<CameraModel> {
@@ -117,65 +118,17 @@ pub fn press_deformation(cfg: &DemoConfig, k: usize) -> TrueDeformation {
     }
 }
 
-/// The nominal (no-contact) plate pose at `distance_m` straight in front of the camera.
-pub fn nominal_pose(distance_m: f64) -> Isometry3<f64> {
-    Isometry3::translation(0.0, 0.0, distance_m)
-}
-
-/// Whether every tag's corners are at least `margin_px` inside the image at `camera_from_plate`.
-pub fn all_tags_inside(
-    camera: &CameraModel,
-    board: &Board,
-    camera_from_plate: &Isometry3<f64>,
-    margin_px: f64,
-) -> bool {
-    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
-    render::project_corners(camera, camera_from_plate, &board.layout)
-        .iter()
-        .all(|(_, c, inside)| {
-            *inside
-                && c.iter().all(|p| {
-                    p.x >= margin_px
-                        && p.y >= margin_px
-                        && p.x <= w - 1.0 - margin_px
-                        && p.y <= h - 1.0 - margin_px
-                })
-        })
-}
-
-/// The nearest distance (from `min_distance_m`, in 0.5 mm steps, up to 20 mm further) at which every
-/// tag is in view with a 4 px margin at the nominal pose and at every deformation
-/// (`reference_from_plate`) of `deformations`.
-pub fn nearest_distance(
-    camera: &CameraModel,
-    board: &Board,
-    min_distance_m: f64,
-    deformations: &[Isometry3<f64>],
-) -> Result<f64> {
-    for step in 0..=40 {
-        let d = min_distance_m + 0.5e-3 * f64::from(step);
-        let reference = nominal_pose(d);
-        if all_tags_inside(camera, board, &reference, 4.0)
-            && deformations
-                .iter()
-                .all(|dl| all_tags_inside(camera, board, &(reference * dl), 4.0))
-        {
-            return Ok(d);
-        }
-    }
-    bail!(
-        "no plate distance from {:.1} to {:.1} mm keeps every tag in view",
-        min_distance_m * 1e3,
-        (min_distance_m + 0.02) * 1e3
-    )
-}
-
 /// [`nearest_distance`] over the demo's press sequence.
 pub fn choose_distance(camera: &CameraModel, board: &Board, cfg: &DemoConfig) -> Result<f64> {
     let presses: Vec<Isometry3<f64>> = (0..cfg.press_frames)
         .map(|k| press_deformation(cfg, k).isometry())
         .collect();
-    nearest_distance(camera, board, cfg.min_distance_m, &presses)
+    Ok(nearest_distance(
+        camera,
+        &board.layout,
+        cfg.min_distance_m,
+        &presses,
+    )?)
 }
 
 /// The rendering options of one frame: default print and background, the configured blur and noise,
@@ -511,6 +464,11 @@ mod tests {
         let cfg = DemoConfig::default();
         let d = choose_distance(&camera, &board, &cfg).expect("a distance");
         assert!((0.010..=0.014).contains(&d), "distance {d}");
-        assert!(all_tags_inside(&camera, &board, &nominal_pose(d), 4.0));
+        assert!(all_tags_inside(
+            &camera,
+            &board.layout,
+            &nominal_pose(d),
+            4.0
+        ));
     }
 }

@@ -8,7 +8,6 @@
 pub mod anchor;
 pub mod bench;
 pub mod calibration;
-pub mod calibsim;
 pub mod cli;
 pub mod cmd;
 

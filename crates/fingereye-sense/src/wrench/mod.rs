@@ -10,6 +10,7 @@ mod fit;
 mod model;
 mod pairs;
 mod sensitivity;
+pub mod simulate;
 
 pub use fit::{fit, Calibration, FitOptions, HeldOutPair};
 pub use model::{

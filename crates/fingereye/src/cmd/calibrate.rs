@@ -13,11 +13,11 @@ use fingereye_sense::wrench::{
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::calibration::{self, FitJson, SensitivityReport};
-use crate::calibsim::{self, CalibSimConfig};
 use crate::cli::{CalibrateFitArgs, CalibrateSensitivityArgs, CalibrateSimulateArgs};
 use crate::input_files;
 use crate::report::utc_rfc3339;
 use crate::sense_session::Session;
+use fingereye_sense::wrench::simulate::{self as calibsim, CalibSimConfig};
 
 /// Software name and version written into model metadata.
 fn software() -> String {

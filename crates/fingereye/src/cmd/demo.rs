@@ -13,11 +13,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use plotters::style::{BLUE, RED};
 
 use crate::calibration::{self, FitJson, SensitivityReport};
-use crate::calibsim::{self, CalibSimConfig};
 use crate::cli::DemoArgs;
 use crate::cmd::grasp;
 use crate::demo::{self, DemoConfig, FrameResult};
 use crate::plot::{self, Series};
+use fingereye_sense::wrench::simulate::{self as calibsim, CalibSimConfig};
 
 /// Runs `fingereye demo`: prints the run folder, a line per press frame and the summary, and writes
 /// `detections.png`, `press_depth.png` and `summary.json` into the run folder. Fails when the

@@ -2,7 +2,7 @@
 //! through the library: the fit must recover a known stiffness from rendered, sensed pairs.
 
 use fingereye::calibration::sha256_hex;
-use fingereye::calibsim::{self, CalibSimConfig};
+use fingereye_sense::wrench::simulate::{self as calibsim, CalibSimConfig};
 use fingereye_sense::wrench::{
     fit, read_pairs_csv, write_pairs_csv, Axis, CalibrationPair, FitOptions, WrenchModel,
 };

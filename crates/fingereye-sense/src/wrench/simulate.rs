@@ -9,21 +9,81 @@
 
 use std::f64::consts::PI;
 
-use anyhow::{bail, Context, Result};
-use fingereye_sense::wrench::{Axis, CalibrationPair, WrenchModel};
-use fingereye_sense::{CameraModel, SensorConfig};
+use fingereye_camera::CameraModel;
 use fingereye_tags::render::{self, RenderOptions};
+use fingereye_tags::{BoardLayout, TagError, TagFamily};
 use image::GrayImage;
 use nalgebra::{Isometry3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
-use crate::demo::{demo_camera, nearest_distance, nominal_pose};
-use crate::input_files::Board;
-use crate::report::median;
-use crate::sense_session::Session;
+use super::{quadratic_features, Axis, CalibrationPair, WrenchError, WrenchModel};
+use crate::{PlateSensor, SenseError, SensorConfig};
+
+/// Why a simulated calibration could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulateError {
+    /// A setting is out of range.
+    #[error("calibration simulation: {0}")]
+    Config(String),
+    /// The ground-truth model is unusable (not symmetric positive definite, singular, too non-linear).
+    #[error("calibration simulation: {0}")]
+    Truth(String),
+    /// The ground-truth model did not validate.
+    #[error("calibration simulation: the ground-truth model")]
+    Model(#[source] WrenchError),
+    /// No plate distance keeps every tag in view.
+    #[error("no plate distance from {from_mm:.1} to {to_mm:.1} mm keeps every tag in view")]
+    NoDistance {
+        /// Nearest distance tried, mm.
+        from_mm: f64,
+        /// Farthest distance tried, mm.
+        to_mm: f64,
+    },
+    /// The built-in layout or its family is unusable.
+    #[error("calibration simulation: the tag layout")]
+    Layout(#[source] TagError),
+    /// Rendering a frame failed.
+    #[error("rendering calibration frame {frame}")]
+    Render {
+        /// The frame.
+        frame: usize,
+        /// The renderer's error.
+        #[source]
+        source: TagError,
+    },
+    /// A rendering thread panicked (a bug).
+    #[error("rendering calibration frame {frame} panicked")]
+    RenderPanicked {
+        /// The frame.
+        frame: usize,
+    },
+    /// The sensing pipeline failed on a frame (or on the tare).
+    #[error("sensing the simulated plate ({what})")]
+    Sense {
+        /// The tare or which frame.
+        what: String,
+        /// The pipeline's error.
+        #[source]
+        source: SenseError,
+    },
+    /// Too few static frames gave a valid deformation.
+    #[error("only {valid} of {frames} static frames gave a valid deformation")]
+    TooFewStatic {
+        /// Frames with a valid deformation.
+        valid: usize,
+        /// Frames rendered.
+        frames: usize,
+    },
+}
+
+type Result<T> = std::result::Result<T, SimulateError>;
+
+fn config(message: String) -> SimulateError {
+    SimulateError::Config(message)
+}
 
 /// What the simulated calibration does.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -72,25 +132,25 @@ impl CalibSimConfig {
     /// Checks every value.
     pub fn validate(&self) -> Result<()> {
         if self.pairs_per_axis < 4 {
-            bail!(
+            return Err(config(format!(
                 "pairs per axis must be at least 4, got {}",
                 self.pairs_per_axis
-            );
+            )));
         }
         for (name, v) in [
             ("max translation", self.max_translation_m),
             ("max rotation", self.max_rotation_rad),
         ] {
             if !(v > 0.0 && v.is_finite()) {
-                bail!("{name} must be finite and > 0, got {v}");
+                return Err(config(format!("{name} must be finite and > 0, got {v}")));
             }
         }
         if self.max_translation_m > 2e-3 || self.max_rotation_rad > 0.2 {
-            bail!(
+            return Err(config(format!(
                 "peak deflection {:.2} mm / {:.3} rad is beyond what the ring allows (≤ 2 mm, ≤ 0.2 rad)",
                 self.max_translation_m * 1e3,
                 self.max_rotation_rad
-            );
+            )));
         }
         for (name, v) in [
             ("force noise", self.force_noise_n),
@@ -99,14 +159,17 @@ impl CalibSimConfig {
             ("read noise", self.read_noise_dn),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
-                bail!("{name} must be finite and ≥ 0, got {v}");
+                return Err(config(format!("{name} must be finite and ≥ 0, got {v}")));
             }
         }
         if self.tare_frames == 0 {
-            bail!("the tare needs at least one frame");
+            return Err(config("the tare needs at least one frame".into()));
         }
         if !(1..=8).contains(&self.supersample) {
-            bail!("supersample must be 1 to 8, got {}", self.supersample);
+            return Err(config(format!(
+                "supersample must be 1 to 8, got {}",
+                self.supersample
+            )));
         }
         Ok(())
     }
@@ -137,10 +200,14 @@ pub fn default_truth() -> WrenchModel {
 pub fn check_spd(k: &Matrix6<f64>) -> Result<()> {
     let asym = (k - k.transpose()).norm() / k.norm().max(f64::MIN_POSITIVE);
     if asym > 1e-9 {
-        bail!("the ground-truth K is not symmetric (‖K − Kᵀ‖/‖K‖ = {asym:.2e})");
+        return Err(SimulateError::Truth(format!(
+            "the ground-truth K is not symmetric (‖K − Kᵀ‖/‖K‖ = {asym:.2e})"
+        )));
     }
     if k.cholesky().is_none() {
-        bail!("the ground-truth K is not positive definite");
+        return Err(SimulateError::Truth(
+            "the ground-truth K is not positive definite".into(),
+        ));
     }
     Ok(())
 }
@@ -151,15 +218,13 @@ pub fn deformation_for(model: &WrenchModel, wrench: &[f64; 6]) -> Result<[f64; 6
     let c = model
         .k
         .try_inverse()
-        .context("the ground-truth K is singular")?;
+        .ok_or_else(|| SimulateError::Truth("the ground-truth K is singular".into()))?;
     let f = Vector6::from_column_slice(wrench) - model.b;
     let mut dl = c * f;
     if let Some(q) = &model.q {
         for _ in 0..100 {
             let arr: [f64; 6] = dl.into();
-            let phi = SMatrix::<f64, 21, 1>::from_column_slice(
-                &fingereye_sense::wrench::quadratic_features(&arr),
-            );
+            let phi = SMatrix::<f64, 21, 1>::from_column_slice(&quadratic_features(&arr));
             let next = c * (f - q * phi);
             let step = (next - dl).norm();
             dl = next;
@@ -170,7 +235,9 @@ pub fn deformation_for(model: &WrenchModel, wrench: &[f64; 6]) -> Result<[f64; 6
         let residual =
             Vector6::from(model.predict(&dl.into())) - Vector6::from_column_slice(wrench);
         if residual.norm() > 1e-9 * (1.0 + f.norm()) {
-            bail!("the ground-truth model is too non-linear to invert at load {wrench:?}");
+            return Err(SimulateError::Truth(format!(
+                "the ground-truth model is too non-linear to invert at load {wrench:?}"
+            )));
         }
     }
     Ok(dl.into())
@@ -191,7 +258,7 @@ pub fn full_scale(truth: &WrenchModel, cfg: &CalibSimConfig) -> Result<[f64; 6]>
     let c = truth
         .k
         .try_inverse()
-        .context("the ground-truth K is singular")?;
+        .ok_or_else(|| SimulateError::Truth("the ground-truth K is singular".into()))?;
     Ok(std::array::from_fn(|i| {
         let own = if i < 3 {
             cfg.max_translation_m
@@ -226,15 +293,103 @@ fn isometry(dl: &[f64; 6]) -> Isometry3<f64> {
 }
 
 /// The nearest plate distance from 10 mm at which every tag stays in view at every pose.
-fn choose_distance(camera: &CameraModel, board: &Board, deformations: &[[f64; 6]]) -> Result<f64> {
+fn choose_distance(
+    camera: &CameraModel,
+    layout: &BoardLayout,
+    deformations: &[[f64; 6]],
+) -> Result<f64> {
     let poses: Vec<Isometry3<f64>> = deformations.iter().map(isometry).collect();
-    nearest_distance(camera, board, 0.010, &poses)
+    nearest_distance(camera, layout, 0.010, &poses)
+}
+
+/// The plate `distance_m` in front of the camera, fronto-parallel and centred.
+pub fn nominal_pose(distance_m: f64) -> Isometry3<f64> {
+    Isometry3::translation(0.0, 0.0, distance_m)
+}
+
+/// Whether every tag's corners are at least `margin_px` inside the image at `camera_from_plate`.
+pub fn all_tags_inside(
+    camera: &CameraModel,
+    layout: &BoardLayout,
+    camera_from_plate: &Isometry3<f64>,
+    margin_px: f64,
+) -> bool {
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    render::project_corners(camera, camera_from_plate, layout)
+        .iter()
+        .all(|(_, c, inside)| {
+            *inside
+                && c.iter().all(|p| {
+                    p.x >= margin_px
+                        && p.y >= margin_px
+                        && p.x <= w - 1.0 - margin_px
+                        && p.y <= h - 1.0 - margin_px
+                })
+        })
+}
+
+/// The nearest distance (from `min_distance_m`, in 0.5 mm steps, up to 20 mm further) at which every
+/// tag stays 4 px inside the image at the nominal pose and at every deformation applied to it.
+pub fn nearest_distance(
+    camera: &CameraModel,
+    layout: &BoardLayout,
+    min_distance_m: f64,
+    deformations: &[Isometry3<f64>],
+) -> Result<f64> {
+    for step in 0..=40 {
+        let d = min_distance_m + 0.5e-3 * f64::from(step);
+        let reference = nominal_pose(d);
+        if all_tags_inside(camera, layout, &reference, 4.0)
+            && deformations
+                .iter()
+                .all(|dl| all_tags_inside(camera, layout, &(reference * dl), 4.0))
+        {
+            return Ok(d);
+        }
+    }
+    Err(SimulateError::NoDistance {
+        from_mm: min_distance_m * 1e3,
+        to_mm: (min_distance_m + 0.02) * 1e3,
+    })
+}
+
+/// The built-in plate: the FingerEye layout and its family.
+fn default_board() -> Result<(BoardLayout, TagFamily)> {
+    let layout = BoardLayout::fingereye_default();
+    let family = TagFamily::by_name(&layout.family).map_err(SimulateError::Layout)?;
+    layout.validate(&family).map_err(SimulateError::Layout)?;
+    Ok((layout, family))
+}
+
+/// The sensor of the simulated trial: the built-in plate seen by the simulated tip camera.
+fn sensor(camera: &CameraModel, layout: &BoardLayout, family: &TagFamily) -> Result<PlateSensor> {
+    PlateSensor::new(
+        camera.clone(),
+        layout.clone(),
+        family.clone(),
+        SensorConfig::default(),
+    )
+    .map_err(|source| SimulateError::Sense {
+        what: "setting up the sensor".into(),
+        source,
+    })
+}
+
+/// The median of `v` (NaN when empty).
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
 }
 
 /// Renders frames `poses[i]` with seeds `seed0 + i`, spread over the machine's cores.
 fn render_batch(
     camera: &CameraModel,
-    board: &Board,
+    (layout, family): (&BoardLayout, &TagFamily),
     cfg: &CalibSimConfig,
     poses: &[Isometry3<f64>],
     seed0: u64,
@@ -246,11 +401,11 @@ fn render_batch(
         render::render_plate(
             camera,
             &poses[i],
-            &board.layout,
-            &board.family,
+            layout,
+            family,
             &cfg.render_options(seed0.wrapping_add(i as u64)),
         )
-        .context("rendering a calibration frame")
+        .map_err(|source| SimulateError::Render { frame: i, source })
     };
     let mut slots: Vec<Option<Result<GrayImage>>> = (0..poses.len()).map(|_| None).collect();
     std::thread::scope(|scope| {
@@ -281,7 +436,7 @@ fn render_batch(
     slots
         .into_iter()
         .enumerate()
-        .map(|(i, s)| s.unwrap_or_else(|| Err(anyhow::anyhow!("rendering frame {i} panicked"))))
+        .map(|(i, s)| s.unwrap_or(Err(SimulateError::RenderPanicked { frame: i })))
         .collect()
 }
 
@@ -344,33 +499,36 @@ pub fn simulate(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<CalibSimOutcome> {
     cfg.validate()?;
-    truth.validate()?;
+    truth.validate().map_err(SimulateError::Model)?;
     check_spd(&truth.k)?;
-    let camera = demo_camera()?;
-    let board = Board::fingereye_default()?;
+    let camera = CameraModel::simulated_tip();
+    let (layout, family) = default_board()?;
+    let board = (&layout, &family);
     let schedule = load_schedule(truth, cfg)?;
     let deformations: Vec<[f64; 6]> = schedule
         .iter()
         .map(|(_, w)| deformation_for(truth, w))
         .collect::<Result<_>>()?;
-    let distance = choose_distance(&camera, &board, &deformations)?;
+    let distance = choose_distance(&camera, &layout, &deformations)?;
     let reference = nominal_pose(distance);
-    let mut session = Session::new(camera.clone(), &board, SensorConfig::default())?;
+    let mut session = sensor(&camera, &layout, &family)?;
 
     let tare_poses = vec![reference; cfg.tare_frames];
     let tare_images = render_batch(
         &camera,
-        &board,
+        board,
         cfg,
         &tare_poses,
         cfg.seed.wrapping_mul(1_000_003),
     )?;
     session
         .tare(&tare_images)
-        .context("taring the simulated plate")?;
+        .map_err(|source| SimulateError::Sense {
+            what: "the tare".into(),
+            source,
+        })?;
 
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_ca11);
-    let unit = Normal::new(0.0, 1.0).context("noise distribution")?;
     let mut pairs = Vec::with_capacity(schedule.len());
     let (mut render_ms, mut sense_ms) = (Vec::new(), Vec::new());
     let mut invalid = 0;
@@ -384,7 +542,7 @@ pub fn simulate(
         let t = std::time::Instant::now();
         let images = render_batch(
             &camera,
-            &board,
+            board,
             cfg,
             &poses,
             image_seed.wrapping_add(start as u64),
@@ -395,7 +553,10 @@ pub fn simulate(
             let (axis, wrench) = schedule[i];
             let report = session
                 .process(img)
-                .with_context(|| format!("sensing frame {i}"))?;
+                .map_err(|source| SimulateError::Sense {
+                    what: format!("frame {i}"),
+                    source,
+                })?;
             sense_ms.push(report.elapsed.as_secs_f64() * 1e3);
             let Some(d) = report.deformation.filter(|_| report.valid) else {
                 invalid += 1;
@@ -408,7 +569,8 @@ pub fn simulate(
             } else {
                 cfg.torque_noise_nm
             };
-            measured[a] += sigma * unit.sample(&mut rng);
+            let z: f64 = StandardNormal.sample(&mut rng);
+            measured[a] += sigma * z;
             pairs.push(SimulatedPair {
                 pair: CalibrationPair {
                     axis,
@@ -436,41 +598,44 @@ pub fn simulate(
 /// the same camera, plate and image noise as [`simulate`], each frame with its own noise.
 pub fn static_deformations(cfg: &CalibSimConfig, frames: usize) -> Result<Vec<[f64; 6]>> {
     cfg.validate()?;
-    let camera = demo_camera()?;
-    let board = Board::fingereye_default()?;
-    let reference = nominal_pose(choose_distance(&camera, &board, &[])?);
-    let mut session = Session::new(camera.clone(), &board, SensorConfig::default())?;
+    let camera = CameraModel::simulated_tip();
+    let (layout, family) = default_board()?;
+    let board = (&layout, &family);
+    let reference = nominal_pose(choose_distance(&camera, &layout, &[])?);
+    let mut session = sensor(&camera, &layout, &family)?;
     let seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(7_000_000);
-    let tare = render_batch(
-        &camera,
-        &board,
-        cfg,
-        &vec![reference; cfg.tare_frames],
-        seed,
-    )?;
-    session.tare(&tare).context("taring the simulated plate")?;
+    let tare = render_batch(&camera, board, cfg, &vec![reference; cfg.tare_frames], seed)?;
+    session.tare(&tare).map_err(|source| SimulateError::Sense {
+        what: "the tare".into(),
+        source,
+    })?;
     let mut out = Vec::with_capacity(frames);
     for start in (0..frames).step_by(BATCH) {
         let n = BATCH.min(frames - start);
         let images = render_batch(
             &camera,
-            &board,
+            board,
             cfg,
             &vec![reference; n],
             seed.wrapping_add(1_000 + start as u64),
         )?;
         for img in &images {
-            let r = session.process(img)?;
+            let r = session
+                .process(img)
+                .map_err(|source| SimulateError::Sense {
+                    what: "a static frame".into(),
+                    source,
+                })?;
             if let Some(d) = r.deformation.filter(|_| r.valid) {
                 out.push(d.as_array());
             }
         }
     }
     if out.len() < 2 {
-        bail!(
-            "only {} of {frames} static frames gave a valid deformation",
-            out.len()
-        );
+        return Err(SimulateError::TooFewStatic {
+            valid: out.len(),
+            frames,
+        });
     }
     Ok(out)
 }
