@@ -499,7 +499,95 @@ pub fn export_lerobot(
             opts.ffmpeg.display()
         ));
     }
-    // Features, in spec order, then derived arrays.
+    let features = export_features(ds, opts, codec, &mut notes)?;
+
+    // Video writers.
+    let mut videos: BTreeMap<String, VideoWriter> = BTreeMap::new();
+    if let Some((enc, _)) = codec {
+        for f in features.iter().filter(|f| f.kind == Kind::Video) {
+            let path = out
+                .join("videos")
+                .join(&f.name)
+                .join(format!("{FILE_000}.mp4"));
+            videos.insert(
+                f.name.clone(),
+                VideoWriter::start(&opts.ffmpeg, enc, path, f.shape[1], f.shape[0], fps)?,
+            );
+        }
+    }
+
+    // Data: one record batch per episode.
+    let data_path = out.join("data").join(format!("{FILE_000}.parquet"));
+    let schema = data_schema(&features);
+    std::fs::create_dir_all(data_path.parent().unwrap_or(out)).map_err(io_err(out))?;
+    let file = std::fs::File::create(&data_path).map_err(io_err(&data_path))?;
+    let mut writer = ArrowWriter::try_new(file, schema.clone(), Some(writer_props(Vec::new())))
+        .map_err(parquet_err(&data_path))?;
+
+    let mut ep_stats: Vec<BTreeMap<String, FeatureStats>> = Vec::new();
+    let episodes = ds.episodes();
+    for (e, r) in episodes.iter().enumerate() {
+        let (cols, this_ep) = episode_columns(ds, (e, r), fps, &features, &mut videos, &data_path)?;
+        ep_stats.push(this_ep);
+        let batch = RecordBatch::try_new(schema.clone(), cols).map_err(arrow_err(&data_path))?;
+        writer.write(&batch).map_err(parquet_err(&data_path))?;
+    }
+    writer.close().map_err(parquet_err(&data_path))?;
+    for v in videos.values_mut() {
+        v.wait()?;
+    }
+
+    let n_total = ds.num_frames();
+    // meta/stats.json: every feature over all episodes, combined as LeRobot combines episodes.
+    let stats: serde_json::Map<String, Value> = lerobot_stats::aggregate_all(&ep_stats)
+        .into_iter()
+        .map(|(name, st)| (name, st.to_json()))
+        .collect();
+    let meta = out.join("meta");
+    std::fs::create_dir_all(&meta).map_err(io_err(&meta))?;
+    write_json(&meta.join("stats.json"), &Value::Object(stats))?;
+
+    write_tasks(&meta, &spec.task)?;
+
+    write_episodes_meta(&meta, &spec.task, &episodes, fps, &features, &ep_stats)?;
+
+    let n_ep = episodes.len();
+    let codec_name = codec.map(|(_, c)| c.to_string());
+    write_info(
+        &meta,
+        spec,
+        (n_ep, n_total),
+        fps,
+        &features,
+        codec_name.as_deref(),
+    )?;
+    let has_video = features.iter().any(|f| f.kind == Kind::Video);
+    let report_features = std::iter::once(("timestamp".to_string(), "float32".to_string()))
+        .chain(
+            features
+                .iter()
+                .map(|f| (f.name.clone(), f.lerobot_dtype().to_string())),
+        )
+        .collect();
+    Ok(ExportReport {
+        episodes: n_ep,
+        frames: n_total,
+        features: report_features,
+        video_codec: if has_video { codec_name } else { None },
+        fps,
+        notes,
+    })
+}
+
+/// The exported features: the spec's arrays in order (cameras as video or image features, the rest
+/// numeric), the derived arrays when asked, and the composed `observation.state`.
+fn export_features(
+    ds: &Dataset,
+    opts: &ExportOptions,
+    codec: Option<(&'static str, &'static str)>,
+    notes: &mut Vec<String>,
+) -> Result<Vec<Feature>, InteropError> {
+    let spec = ds.spec();
     let camera_keys: Vec<String> = spec
         .cameras
         .iter()
@@ -571,7 +659,7 @@ pub fn export_lerobot(
             });
         }
     }
-    if let Some(state) = composed_state(spec, &features, &mut notes) {
+    if let Some(state) = composed_state(spec, &features, notes) {
         features.push(state);
     }
     let mut seen = std::collections::BTreeSet::new();
@@ -583,24 +671,11 @@ pub fn export_lerobot(
             });
         }
     }
+    Ok(features)
+}
 
-    // Video writers.
-    let mut videos: BTreeMap<String, VideoWriter> = BTreeMap::new();
-    if let Some((enc, _)) = codec {
-        for f in features.iter().filter(|f| f.kind == Kind::Video) {
-            let path = out
-                .join("videos")
-                .join(&f.name)
-                .join(format!("{FILE_000}.mp4"));
-            videos.insert(
-                f.name.clone(),
-                VideoWriter::start(&opts.ffmpeg, enc, path, f.shape[1], f.shape[0], fps)?,
-            );
-        }
-    }
-
-    // Data: one record batch per episode.
-    let data_path = out.join("data").join(format!("{FILE_000}.parquet"));
+/// The data file's schema: the default columns, then one per image or numeric feature.
+fn data_schema(features: &[Feature]) -> Arc<Schema> {
     let mut fields = vec![
         Field::new("timestamp", DataType::Float32, false),
         Field::new("frame_index", DataType::Int64, false),
@@ -609,7 +684,7 @@ pub fn export_lerobot(
         Field::new("task_index", DataType::Int64, false),
         Field::new("timestamp_ns", DataType::Int64, false),
     ];
-    for f in &features {
+    for f in features {
         match f.kind {
             Kind::Video => {}
             Kind::Image => fields.push(Field::new(&f.name, image_struct(), true)),
@@ -623,149 +698,136 @@ pub fn export_lerobot(
             )),
         }
     }
-    let schema = Arc::new(Schema::new(fields));
-    std::fs::create_dir_all(data_path.parent().unwrap_or(out)).map_err(io_err(out))?;
-    let file = std::fs::File::create(&data_path).map_err(io_err(&data_path))?;
-    let mut writer = ArrowWriter::try_new(file, schema.clone(), Some(writer_props(Vec::new())))
-        .map_err(parquet_err(&data_path))?;
+    Arc::new(Schema::new(fields))
+}
 
-    let mut ep_stats: Vec<BTreeMap<String, FeatureStats>> = Vec::new();
-    let episodes = ds.episodes();
-    for (e, r) in episodes.iter().enumerate() {
-        let n = (r.end - r.start) as usize;
-        let ts = match ds.read_array("timestamp_ns", r.clone())?.values {
-            Values::I64(v) => v,
-            other => {
-                return Err(InteropError::Source {
-                    path: ds.path().to_path_buf(),
-                    reason: format!("timestamp_ns is {:?}, not i64", other.dtype()),
-                })
-            }
-        };
-        let frame_index: Vec<i64> = (0..n as i64).collect();
-        let mut cols: Vec<ArrayRef> = vec![
-            Arc::new(Float32Array::from_iter_values(
-                frame_index.iter().map(|&i| (i as f64 / fps as f64) as f32),
-            )),
-            Arc::new(Int64Array::from(frame_index.clone())),
-            Arc::new(Int64Array::from(vec![e as i64; n])),
-            Arc::new(Int64Array::from_iter_values(
-                (r.start..r.end).map(|i| i as i64),
-            )),
-            Arc::new(Int64Array::from(vec![0i64; n])),
-            Arc::new(Int64Array::from(ts.clone())),
-        ];
-        let mut this_ep: BTreeMap<String, FeatureStats> = BTreeMap::new();
-        for f in &features {
-            let data = read_feature(ds, f, r.clone())?;
-            match f.kind {
-                Kind::Video | Kind::Image => {
-                    let Values::U8(px) = &data.values else {
-                        continue;
-                    };
-                    let mut h = [[0u64; 256]; 3];
-                    for (i, &b) in px.iter().enumerate() {
-                        h[i % 3][b as usize] += 1;
-                    }
-                    this_ep.insert(f.name.clone(), FeatureStats::of_histograms(&h, n as u64));
-                    if f.kind == Kind::Video {
-                        if let Some(v) = videos.get_mut(&f.name) {
-                            v.write(px)?;
-                        }
-                        continue;
-                    }
-                    let (hh, ww) = (f.shape[0] as u32, f.shape[1] as u32);
-                    let mut pngs: Vec<Vec<u8>> = Vec::with_capacity(n);
-                    for frame in px.chunks_exact(f.frame_len()) {
-                        let mut buf = Vec::new();
-                        image::codecs::png::PngEncoder::new(&mut buf)
-                            .write_image(frame, ww, hh, image::ExtendedColorType::Rgb8)
-                            .map_err(|e| InteropError::Parquet {
-                                path: data_path.clone(),
-                                message: format!("PNG-encoding {}: {e}", f.key),
-                            })?;
-                        pngs.push(buf);
-                    }
-                    let bytes = BinaryArray::from_iter_values(pngs.iter().map(|b| b.as_slice()));
-                    let paths = StringArray::from(vec![None::<&str>; n]);
-                    let DataType::Struct(sf) = image_struct() else {
-                        unreachable!("image_struct is a struct")
-                    };
-                    cols.push(Arc::new(
-                        StructArray::try_new(sf, vec![Arc::new(bytes), Arc::new(paths)], None)
-                            .map_err(arrow_err(&data_path))?,
-                    ));
+/// One episode's data columns (images PNG-encoded, video frames sent to their encoders) and its
+/// per-feature statistics.
+fn episode_columns(
+    ds: &Dataset,
+    (e, r): (usize, &std::ops::Range<u64>),
+    fps: u64,
+    features: &[Feature],
+    videos: &mut BTreeMap<String, VideoWriter>,
+    data_path: &Path,
+) -> Result<(Vec<ArrayRef>, BTreeMap<String, FeatureStats>), InteropError> {
+    let n = (r.end - r.start) as usize;
+    let ts = match ds.read_array("timestamp_ns", r.clone())?.values {
+        Values::I64(v) => v,
+        other => {
+            return Err(InteropError::Source {
+                path: ds.path().to_path_buf(),
+                reason: format!("timestamp_ns is {:?}, not i64", other.dtype()),
+            })
+        }
+    };
+    let frame_index: Vec<i64> = (0..n as i64).collect();
+    let mut cols: Vec<ArrayRef> = vec![
+        Arc::new(Float32Array::from_iter_values(
+            frame_index.iter().map(|&i| (i as f64 / fps as f64) as f32),
+        )),
+        Arc::new(Int64Array::from(frame_index.clone())),
+        Arc::new(Int64Array::from(vec![e as i64; n])),
+        Arc::new(Int64Array::from_iter_values(
+            (r.start..r.end).map(|i| i as i64),
+        )),
+        Arc::new(Int64Array::from(vec![0i64; n])),
+        Arc::new(Int64Array::from(ts.clone())),
+    ];
+    let mut this_ep: BTreeMap<String, FeatureStats> = BTreeMap::new();
+    for f in features {
+        let data = read_feature(ds, f, r.clone())?;
+        match f.kind {
+            Kind::Video | Kind::Image => {
+                let Values::U8(px) = &data.values else {
+                    continue;
+                };
+                let mut h = [[0u64; 256]; 3];
+                for (i, &b) in px.iter().enumerate() {
+                    h[i % 3][b as usize] += 1;
                 }
-                Kind::Numeric => {
-                    let len = f.frame_len();
-                    let flat = values_to_f64(&data.values);
-                    let mut per_elem: Vec<Vec<f64>> = vec![Vec::with_capacity(n); len];
-                    for (i, v) in flat.iter().enumerate() {
-                        per_elem[i % len].push(*v);
+                this_ep.insert(f.name.clone(), FeatureStats::of_histograms(&h, n as u64));
+                if f.kind == Kind::Video {
+                    if let Some(v) = videos.get_mut(&f.name) {
+                        v.write(px)?;
                     }
-                    this_ep.insert(f.name.clone(), FeatureStats::of_columns(&per_elem));
-                    let prim = primitive(data.values);
-                    if len == 1 {
-                        cols.push(prim);
-                    } else {
-                        let item = Arc::new(Field::new("item", arrow_type(f.dtype), true));
-                        cols.push(Arc::new(
-                            FixedSizeListArray::try_new(item, len as i32, prim, None)
-                                .map_err(arrow_err(&data_path))?,
-                        ));
-                    }
+                    continue;
+                }
+                let (hh, ww) = (f.shape[0] as u32, f.shape[1] as u32);
+                let mut pngs: Vec<Vec<u8>> = Vec::with_capacity(n);
+                for frame in px.chunks_exact(f.frame_len()) {
+                    let mut buf = Vec::new();
+                    image::codecs::png::PngEncoder::new(&mut buf)
+                        .write_image(frame, ww, hh, image::ExtendedColorType::Rgb8)
+                        .map_err(|e| InteropError::Parquet {
+                            path: data_path.to_path_buf(),
+                            message: format!("PNG-encoding {}: {e}", f.key),
+                        })?;
+                    pngs.push(buf);
+                }
+                let bytes = BinaryArray::from_iter_values(pngs.iter().map(|b| b.as_slice()));
+                let paths = StringArray::from(vec![None::<&str>; n]);
+                let DataType::Struct(sf) = image_struct() else {
+                    unreachable!("image_struct is a struct")
+                };
+                cols.push(Arc::new(
+                    StructArray::try_new(sf, vec![Arc::new(bytes), Arc::new(paths)], None)
+                        .map_err(arrow_err(data_path))?,
+                ));
+            }
+            Kind::Numeric => {
+                let len = f.frame_len();
+                let flat = values_to_f64(&data.values);
+                let mut per_elem: Vec<Vec<f64>> = vec![Vec::with_capacity(n); len];
+                for (i, v) in flat.iter().enumerate() {
+                    per_elem[i % len].push(*v);
+                }
+                this_ep.insert(f.name.clone(), FeatureStats::of_columns(&per_elem));
+                let prim = primitive(data.values);
+                if len == 1 {
+                    cols.push(prim);
+                } else {
+                    let item = Arc::new(Field::new("item", arrow_type(f.dtype), true));
+                    cols.push(Arc::new(
+                        FixedSizeListArray::try_new(item, len as i32, prim, None)
+                            .map_err(arrow_err(data_path))?,
+                    ));
                 }
             }
         }
-        // Stats of the default features, per episode.
-        let idx: Vec<f64> = (r.start..r.end).map(|i| i as f64).collect();
-        let fi: Vec<f64> = (0..n).map(|i| i as f64).collect();
-        // The timestamp as stored (f32), so that its statistics are those of the column.
-        this_ep.insert(
-            "timestamp".into(),
-            FeatureStats::of_columns(&[fi
-                .iter()
-                .map(|i| (i / fps as f64) as f32 as f64)
-                .collect()]),
-        );
-        this_ep.insert(
-            "frame_index".into(),
-            FeatureStats::of_columns(std::slice::from_ref(&fi)),
-        );
-        this_ep.insert(
-            "episode_index".into(),
-            FeatureStats::of_columns(&[vec![e as f64; n]]),
-        );
-        this_ep.insert("index".into(), FeatureStats::of_columns(&[idx]));
-        // LeRobot keeps statistics of every numeric feature, our recorded clock included.
-        let ts_f: Vec<f64> = ts.iter().map(|&t| t as f64).collect();
-        this_ep.insert(
-            "timestamp_ns".into(),
-            FeatureStats::of_columns(std::slice::from_ref(&ts_f)),
-        );
-        this_ep.insert(
-            "task_index".into(),
-            FeatureStats::of_columns(&[vec![0.0; n]]),
-        );
-        ep_stats.push(this_ep);
-        let batch = RecordBatch::try_new(schema.clone(), cols).map_err(arrow_err(&data_path))?;
-        writer.write(&batch).map_err(parquet_err(&data_path))?;
     }
-    writer.close().map_err(parquet_err(&data_path))?;
-    for v in videos.values_mut() {
-        v.wait()?;
-    }
+    // Stats of the default features, per episode.
+    let idx: Vec<f64> = (r.start..r.end).map(|i| i as f64).collect();
+    let fi: Vec<f64> = (0..n).map(|i| i as f64).collect();
+    // The timestamp as stored (f32), so that its statistics are those of the column.
+    this_ep.insert(
+        "timestamp".into(),
+        FeatureStats::of_columns(&[fi.iter().map(|i| (i / fps as f64) as f32 as f64).collect()]),
+    );
+    this_ep.insert(
+        "frame_index".into(),
+        FeatureStats::of_columns(std::slice::from_ref(&fi)),
+    );
+    this_ep.insert(
+        "episode_index".into(),
+        FeatureStats::of_columns(&[vec![e as f64; n]]),
+    );
+    this_ep.insert("index".into(), FeatureStats::of_columns(&[idx]));
+    // LeRobot keeps statistics of every numeric feature, our recorded clock included.
+    let ts_f: Vec<f64> = ts.iter().map(|&t| t as f64).collect();
+    this_ep.insert(
+        "timestamp_ns".into(),
+        FeatureStats::of_columns(std::slice::from_ref(&ts_f)),
+    );
+    this_ep.insert(
+        "task_index".into(),
+        FeatureStats::of_columns(&[vec![0.0; n]]),
+    );
+    Ok((cols, this_ep))
+}
 
-    let n_total = ds.num_frames();
-    // meta/stats.json: every feature over all episodes, combined as LeRobot combines episodes.
-    let stats: serde_json::Map<String, Value> = lerobot_stats::aggregate_all(&ep_stats)
-        .into_iter()
-        .map(|(name, st)| (name, st.to_json()))
-        .collect();
-    let meta = out.join("meta");
-    std::fs::create_dir_all(&meta).map_err(io_err(&meta))?;
-    write_json(&meta.join("stats.json"), &Value::Object(stats))?;
-
+/// `meta/tasks.parquet`: the one task.
+fn write_tasks(meta: &Path, task: &str) -> Result<(), InteropError> {
     // meta/tasks.parquet: the pandas index `task` → task_index. The pandas metadata goes on the Arrow
     // schema, so that it is inside the embedded `ARROW:schema`, which is where pyarrow (and so LeRobot's
     // `pd.read_parquet`) looks; in the file's key/value metadata alone it is ignored and the tasks come
@@ -795,13 +857,23 @@ pub fn export_lerobot(
         tasks_schema,
         vec![
             Arc::new(Int64Array::from(vec![0i64])),
-            Arc::new(StringArray::from(vec![spec.task.as_str()])),
+            Arc::new(StringArray::from(vec![task])),
         ],
     )
     .map_err(arrow_err(&tasks_path))?;
     write_parquet(&tasks_path, &tasks, Vec::new())?;
+    Ok(())
+}
 
-    // meta/episodes/chunk-000/file-000.parquet
+/// `meta/episodes/chunk-000/file-000.parquet`: per episode its extent, video time span and statistics.
+fn write_episodes_meta(
+    meta: &Path,
+    task: &str,
+    episodes: &[std::ops::Range<u64>],
+    fps: u64,
+    features: &[Feature],
+    ep_stats: &[BTreeMap<String, FeatureStats>],
+) -> Result<(), InteropError> {
     let ep_path = meta.join("episodes").join(format!("{FILE_000}.parquet"));
     let n_ep = episodes.len();
     let mut ep_fields = vec![
@@ -819,7 +891,7 @@ pub fn export_lerobot(
     ];
     let mut tasks_b = ListBuilder::new(StringBuilder::new());
     for _ in 0..n_ep {
-        tasks_b.values().append_value(&spec.task);
+        tasks_b.values().append_value(task);
         tasks_b.append(true);
     }
     let zeros = || -> ArrayRef { Arc::new(Int64Array::from(vec![0i64; n_ep])) };
@@ -944,8 +1016,18 @@ pub fn export_lerobot(
     let ep_batch = RecordBatch::try_new(Arc::new(Schema::new(ep_fields)), ep_cols)
         .map_err(arrow_err(&ep_path))?;
     write_parquet(&ep_path, &ep_batch, Vec::new())?;
+    Ok(())
+}
 
-    // meta/info.json
+/// `meta/info.json`: the features, paths and counts, and our own spec with the key of each feature.
+fn write_info(
+    meta: &Path,
+    spec: &fingereye_data::DatasetSpec,
+    (n_ep, n_total): (usize, u64),
+    fps: u64,
+    features: &[Feature],
+    codec_name: Option<&str>,
+) -> Result<(), InteropError> {
     let mut feats = serde_json::Map::new();
     let scalar = |d: &str| json!({"dtype": d, "shape": [1], "names": null});
     feats.insert("timestamp".into(), scalar("float32"));
@@ -954,8 +1036,7 @@ pub fn export_lerobot(
     feats.insert("index".into(), scalar("int64"));
     feats.insert("task_index".into(), scalar("int64"));
     feats.insert("timestamp_ns".into(), scalar("int64"));
-    let codec_name = codec.map(|(_, c)| c.to_string());
-    for f in &features {
+    for f in features {
         let v = match f.kind {
             Kind::Numeric => {
                 let names = if f.names.len() == f.frame_len() && !f.names.is_empty() {
@@ -1014,21 +1095,7 @@ pub fn export_lerobot(
         "fingereye": fingereye,
     });
     write_json(&meta.join("info.json"), &info)?;
-    let report_features = std::iter::once(("timestamp".to_string(), "float32".to_string()))
-        .chain(
-            features
-                .iter()
-                .map(|f| (f.name.clone(), f.lerobot_dtype().to_string())),
-        )
-        .collect();
-    Ok(ExportReport {
-        episodes: n_ep,
-        frames: n_total,
-        features: report_features,
-        video_codec: if has_video { codec_name } else { None },
-        fps,
-        notes,
-    })
+    Ok(())
 }
 
 fn write_json(path: &Path, v: &Value) -> Result<(), InteropError> {

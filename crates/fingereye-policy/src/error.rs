@@ -40,6 +40,15 @@ pub enum PolicyError {
     /// The dataset layer failed.
     #[error(transparent)]
     Data(#[from] fingereye_data::DataError),
+    /// Another error, with what was being done when it happened.
+    #[error("{what}")]
+    Context {
+        /// What was being done.
+        what: String,
+        /// The error.
+        #[source]
+        source: Box<PolicyError>,
+    },
 }
 
 /// Result with [`PolicyError`].

@@ -40,6 +40,7 @@ pub mod diagnostics;
 pub mod error;
 pub mod model;
 pub mod presets;
+pub mod run;
 pub mod runtime;
 pub mod summary;
 pub mod train;

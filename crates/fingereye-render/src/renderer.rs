@@ -511,517 +511,23 @@ impl Renderer {
         }))
         .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
 
-        // Lens tables and the atlas layout.
-        let tables: Vec<LensTable> = desc
-            .views
-            .iter()
-            .map(|v| LensTable::new(&v.camera, v.world_scale))
-            .collect();
-        let out_sizes: Vec<[u32; 2]> = tables.iter().map(|t| [t.width, t.height]).collect();
-        let world_sizes: Vec<[u32; 2]> = tables.iter().map(|t| t.world_size).collect();
-        let (out_size, out_origins) = shelf_pack(&out_sizes);
-        let (world_size, world_origins) = shelf_pack(&world_sizes);
-        let max_dim = limits.max_texture_dimension_2d;
-        for (what, s) in [("output", out_size), ("world", world_size)] {
-            if s[0] > max_dim || s[1] > max_dim {
-                return Err(RenderError::Input(format!(
-                    "{what} atlas {}×{} px exceeds the adapter's {max_dim} px; render fewer views per renderer",
-                    s[0], s[1]
-                )));
-            }
-        }
-        let layout: Vec<ViewLayout> = tables
-            .iter()
-            .enumerate()
-            .map(|(i, t)| ViewLayout {
-                out_origin: out_origins[i],
-                world_origin: world_origins[i],
-                world_k: t.world_k,
-                world_size: t.world_size,
-            })
-            .collect();
-
-        // Geometry.
-        let mut vertices: Vec<Vertex> = Vec::new();
-        let mut indices: Vec<u32> = Vec::new();
-        let mut meshes = Vec::with_capacity(desc.meshes.len());
-        for m in &desc.meshes {
-            meshes.push(MeshRange {
-                closed: m.is_closed(),
-                radius: m
-                    .vertices
-                    .iter()
-                    .map(|v| v.position.iter().map(|c| c * c).sum::<f32>().sqrt())
-                    .fold(0.0, f32::max),
-                base_vertex: vertices.len() as i32,
-                first_index: indices.len() as u32,
-                index_count: m.indices.len() as u32,
-            });
-            vertices.extend_from_slice(&m.vertices);
-            indices.extend_from_slice(&m.indices);
-        }
-        if vertices.is_empty() {
-            vertices.push(Vertex {
-                position: [0.0; 3],
-                normal: [0.0, 0.0, 1.0],
-                uv: [0.0; 2],
-            });
-            indices.extend_from_slice(&[0, 0, 0]);
-        }
-        let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vertices"),
-            contents: bytemuck::cast_slice(&vertices),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
-        let index_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("indices"),
-            contents: bytemuck::cast_slice(&indices),
-            usage: wgpu::BufferUsages::INDEX,
-        });
-        let instance_cap = 256;
-        let instance_buf = make_instance_buffer(&device, instance_cap);
-
-        // Material textures (a white layer when none are given).
-        let (tw, th) = desc
-            .textures
-            .first()
-            .map(|t| t.dimensions())
-            .unwrap_or((1, 1));
-        let layers = desc.textures.len().max(1) as u32;
-        let material_tex = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("materials"),
-            size: wgpu::Extent3d {
-                width: tw,
-                height: th,
-                depth_or_array_layers: layers,
+        let atlas = atlas_layout(&desc.views, limits.max_texture_dimension_2d)?;
+        let geometry = upload_geometry(&device, &desc.meshes);
+        let material_view = material_textures(&device, &queue, &desc.textures);
+        let (plate_view, plate_layer) = plate_textures(&device, &queue, &desc.plates);
+        let lut_view = lens_table_texture(&device, &queue, &atlas);
+        let targets = render_targets(&device, atlas.world_size, atlas.out_size);
+        let bind = bindings(
+            &device,
+            desc.views.len(),
+            &PassInputs {
+                material_view: &material_view,
+                plate_view: &plate_view,
+                world_view: &targets.world_view,
+                lut_view: &lut_view,
             },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba8Unorm,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        let white = [255u8; 4];
-        for layer in 0..layers {
-            let data: &[u8] = desc
-                .textures
-                .get(layer as usize)
-                .map(|t| t.as_raw().as_slice())
-                .unwrap_or(&white);
-            write_layer(&queue, &material_tex, layer, tw, th, 4, data);
-        }
-        let material_view = material_tex.create_view(&wgpu::TextureViewDescriptor {
-            dimension: Some(wgpu::TextureViewDimension::D2Array),
-            ..Default::default()
-        });
-
-        // Plate arts, in one RG8 array sized to the largest.
-        let (pw, ph) = desc
-            .plates
-            .iter()
-            .fold((1, 1), |(w, h), p| (p.width.max(w), p.height.max(h)));
-        let plate_layers = desc.plates.len().max(1) as u32;
-        let plate_mips = 32 - pw.max(ph).leading_zeros();
-        let plate_tex = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("plates"),
-            size: wgpu::Extent3d {
-                width: pw,
-                height: ph,
-                depth_or_array_layers: plate_layers,
-            },
-            mip_level_count: plate_mips,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rg8Unorm,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        for (layer, p) in desc.plates.iter().enumerate() {
-            for (level, (w, h, texels)) in p.mip_chain(pw, ph).iter().enumerate() {
-                if level as u32 >= plate_mips {
-                    break;
-                }
-                write_level(
-                    &queue,
-                    &plate_tex,
-                    layer as u32,
-                    level as u32,
-                    *w,
-                    *h,
-                    2,
-                    texels,
-                );
-            }
-        }
-        let plate_view = plate_tex.create_view(&wgpu::TextureViewDescriptor {
-            dimension: Some(wgpu::TextureViewDimension::D2Array),
-            ..Default::default()
-        });
-
-        // Lens tables in one RGBA32F texture laid out like the output atlas.
-        let lut_tex = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("lens tables"),
-            size: wgpu::Extent3d {
-                width: out_size[0],
-                height: out_size[1],
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        for (t, l) in tables.iter().zip(&layout) {
-            queue.write_texture(
-                texel_at(&lut_tex, l.out_origin),
-                bytemuck::cast_slice(&t.rays),
-                wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(t.width * 16),
-                    rows_per_image: Some(t.height),
-                },
-                wgpu::Extent3d {
-                    width: t.width,
-                    height: t.height,
-                    depth_or_array_layers: 1,
-                },
-            );
-        }
-        let lut_view = lut_tex.create_view(&Default::default());
-
-        // Render targets.
-        let target = |label, size: [u32; 2], format, usage| {
-            device.create_texture(&wgpu::TextureDescriptor {
-                label: Some(label),
-                size: wgpu::Extent3d {
-                    width: size[0],
-                    height: size[1],
-                    depth_or_array_layers: 1,
-                },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage,
-                view_formats: &[],
-            })
-        };
-        let world_tex = target(
-            "world atlas",
-            world_size,
-            wgpu::TextureFormat::Rgba8Unorm,
-            wgpu::TextureUsages::RENDER_ATTACHMENT
-                | wgpu::TextureUsages::TEXTURE_BINDING
-                | wgpu::TextureUsages::COPY_SRC,
         );
-        let depth_tex = target(
-            "world depth",
-            world_size,
-            wgpu::TextureFormat::Depth32Float,
-            wgpu::TextureUsages::RENDER_ATTACHMENT,
-        );
-        let out_tex = target(
-            "output atlas",
-            out_size,
-            wgpu::TextureFormat::Rgba8Unorm,
-            wgpu::TextureUsages::RENDER_ATTACHMENT
-                | wgpu::TextureUsages::COPY_SRC
-                | wgpu::TextureUsages::COPY_DST,
-        );
-        let world_view = world_tex.create_view(&Default::default());
-        let depth_view = depth_tex.create_view(&Default::default());
-        let out_view = out_tex.create_view(&Default::default());
-        let padded_row = (out_size[0] * 4).div_ceil(256) * 256;
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: u64::from(padded_row) * u64::from(out_size[1]),
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
-
-        // Uniforms, one 256-byte slot per view.
-        let nviews = desc.views.len().max(1) as u64;
-        let uniform = |label| {
-            device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: UNIFORM_STRIDE * nviews,
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            })
-        };
-        let world_uniforms = uniform("world uniforms");
-        let compose_uniforms = uniform("compose uniforms");
-        let linear = device.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("linear"),
-            address_mode_u: wgpu::AddressMode::Repeat,
-            address_mode_v: wgpu::AddressMode::Repeat,
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            ..Default::default()
-        });
-        let clamp = device.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("linear clamp"),
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: wgpu::MipmapFilterMode::Linear,
-            ..Default::default()
-        });
-
-        let uniform_entry = |size: u64| wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: true,
-                min_binding_size: wgpu::BufferSize::new(size),
-            },
-            count: None,
-        };
-        let tex_entry = |binding, dim, filterable| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Texture {
-                sample_type: wgpu::TextureSampleType::Float { filterable },
-                view_dimension: dim,
-                multisampled: false,
-            },
-            count: None,
-        };
-        let sampler_entry = |binding| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-            count: None,
-        };
-        let world_bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("world"),
-            entries: &[
-                uniform_entry(std::mem::size_of::<WorldUniform>() as u64),
-                tex_entry(1, wgpu::TextureViewDimension::D2Array, true),
-                sampler_entry(2),
-                tex_entry(3, wgpu::TextureViewDimension::D2Array, true),
-                sampler_entry(4),
-            ],
-        });
-        let compose_bind_layout =
-            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("compose"),
-                entries: &[
-                    uniform_entry(std::mem::size_of::<ComposeUniform>() as u64),
-                    tex_entry(1, wgpu::TextureViewDimension::D2, true),
-                    tex_entry(2, wgpu::TextureViewDimension::D2, false),
-                    tex_entry(3, wgpu::TextureViewDimension::D2Array, true),
-                    sampler_entry(4),
-                ],
-            });
-        let world_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("world"),
-            layout: &world_bind_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: buffer_binding(&world_uniforms, std::mem::size_of::<WorldUniform>()),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(&material_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: wgpu::BindingResource::Sampler(&linear),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: wgpu::BindingResource::TextureView(&plate_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: wgpu::BindingResource::Sampler(&clamp),
-                },
-            ],
-        });
-        let compose_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("compose"),
-            layout: &compose_bind_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: buffer_binding(
-                        &compose_uniforms,
-                        std::mem::size_of::<ComposeUniform>(),
-                    ),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(&world_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: wgpu::BindingResource::TextureView(&lut_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: wgpu::BindingResource::TextureView(&plate_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: wgpu::BindingResource::Sampler(&clamp),
-                },
-            ],
-        });
-
-        let world_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("world.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shaders/world.wgsl").into()),
-        });
-        let compose_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("compose.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shaders/compose.wgsl").into()),
-        });
-        let world_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("world"),
-            bind_group_layouts: &[Some(&world_bind_layout)],
-            immediate_size: 0,
-        });
-        let compose_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("compose"),
-            bind_group_layouts: &[Some(&compose_bind_layout)],
-            immediate_size: 0,
-        });
-        let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
-        let instance_attrs = wgpu::vertex_attr_array![
-            3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-            6 => Float32x3, 7 => Float32x3, 8 => Float32x3,
-            9 => Float32x4, 10 => Uint32x4
-        ];
-        let buffers = [
-            Some(wgpu::VertexBufferLayout {
-                array_stride: std::mem::size_of::<Vertex>() as u64,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &vertex_attrs,
-            }),
-            Some(wgpu::VertexBufferLayout {
-                array_stride: std::mem::size_of::<GpuInstance>() as u64,
-                step_mode: wgpu::VertexStepMode::Instance,
-                attributes: &instance_attrs,
-            }),
-        ];
-        let world_pipeline = |label, blend: Option<wgpu::BlendState>, depth_write, cull_mode| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(&world_pl),
-                vertex: wgpu::VertexState {
-                    module: &world_shader,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: &buffers,
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    cull_mode,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: wgpu::TextureFormat::Depth32Float,
-                    depth_write_enabled: Some(depth_write),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &world_shader,
-                    entry_point: Some("fs_main"),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: wgpu::TextureFormat::Rgba8Unorm,
-                        blend,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        // Meshes are counter-clockwise seen from outside, which the projection keeps on screen.
-        let culled_pipeline = world_pipeline("world culled", None, true, Some(wgpu::Face::Back));
-        let opaque_pipeline = world_pipeline("world opaque", None, true, None);
-        let blend_pipeline = world_pipeline(
-            "world blended",
-            Some(wgpu::BlendState::ALPHA_BLENDING),
-            false,
-            None,
-        );
-        // The print as a textured quad in the world pass (views with one sample per pixel).
-        let plate_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("world plate"),
-            layout: Some(&world_pl),
-            vertex: wgpu::VertexState {
-                module: &world_shader,
-                entry_point: Some("vs_plate"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleStrip,
-                cull_mode: None,
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: wgpu::TextureFormat::Depth32Float,
-                depth_write_enabled: Some(false),
-                depth_compare: Some(wgpu::CompareFunction::Always),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &world_shader,
-                entry_point: Some("fs_plate"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: wgpu::TextureFormat::Rgba8Unorm,
-                    blend: Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
-                    write_mask: wgpu::ColorWrites::COLOR,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        let compose_for = |label, entry| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(&compose_pl),
-                vertex: wgpu::VertexState {
-                    module: &compose_shader,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: &[],
-                },
-                primitive: Default::default(),
-                depth_stencil: None,
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &compose_shader,
-                    entry_point: Some(entry),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: wgpu::TextureFormat::Rgba8Unorm,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        // Views without sub-rays through a plate skip the plate code entirely (llvmpipe runs both
-        // sides of a branch, so one shader for both would make every pixel pay for the plate).
-        let compose_plain_pipeline = compose_for("compose plain", "fs_plain");
-        let compose_pipeline = compose_for("compose", "fs_main");
+        let pipes = pipelines(&device, &bind);
 
         let world_plate = desc
             .views
@@ -1031,41 +537,47 @@ impl Renderer {
         let pinhole_copy = desc
             .views
             .iter()
-            .zip(&tables)
+            .zip(&atlas.tables)
             .map(|(v, t)| pinhole_offset(v, t))
             .collect();
         let nviews = desc.views.len();
+        let AtlasLayout {
+            tables,
+            layout,
+            out_size,
+            world_size,
+        } = atlas;
         let mut renderer = Self {
             device,
             queue,
             adapter_name,
             views: desc.views,
             layout,
-            meshes,
+            meshes: geometry.meshes,
             plates: desc.plates,
-            vertex_buf,
-            index_buf,
-            instance_buf,
-            instance_cap,
-            world_uniforms,
-            compose_uniforms,
-            world_bind,
-            compose_bind,
-            culled_pipeline,
-            opaque_pipeline,
-            blend_pipeline,
-            compose_pipeline,
-            compose_plain_pipeline,
-            plate_pipeline,
-            world_tex,
-            world_view,
-            depth_view,
-            out_tex,
-            out_view,
-            readback,
+            vertex_buf: geometry.vertex_buf,
+            index_buf: geometry.index_buf,
+            instance_buf: geometry.instance_buf,
+            instance_cap: geometry.instance_cap,
+            world_uniforms: bind.world_uniforms,
+            compose_uniforms: bind.compose_uniforms,
+            world_bind: bind.world_bind,
+            compose_bind: bind.compose_bind,
+            culled_pipeline: pipes.culled,
+            opaque_pipeline: pipes.opaque,
+            blend_pipeline: pipes.blend,
+            compose_pipeline: pipes.compose,
+            compose_plain_pipeline: pipes.compose_plain,
+            plate_pipeline: pipes.plate,
+            world_tex: targets.world_tex,
+            world_view: targets.world_view,
+            depth_view: targets.depth_view,
+            out_tex: targets.out_tex,
+            out_view: targets.out_view,
+            readback: targets.readback,
             out_size,
-            plate_layer: [pw, ph],
-            padded_row,
+            plate_layer,
+            padded_row: targets.padded_row,
             background: desc.background,
             sorted: Vec::new(),
             order: Vec::new(),
@@ -1995,4 +1507,637 @@ fn buffer_binding(buf: &wgpu::Buffer, size: usize) -> wgpu::BindingResource<'_> 
         offset: 0,
         size: wgpu::BufferSize::new(size as u64),
     })
+}
+
+/// The views' lens tables and where each view sits in the output and world atlases.
+struct AtlasLayout {
+    tables: Vec<LensTable>,
+    layout: Vec<ViewLayout>,
+    out_size: [u32; 2],
+    world_size: [u32; 2],
+}
+
+/// Builds the lens tables and packs the views into the two atlases, within the adapter's texture size.
+fn atlas_layout(views: &[ViewSpec], max_dim: u32) -> Result<AtlasLayout, RenderError> {
+    // Lens tables and the atlas layout.
+    let tables: Vec<LensTable> = views
+        .iter()
+        .map(|v| LensTable::new(&v.camera, v.world_scale))
+        .collect();
+    let out_sizes: Vec<[u32; 2]> = tables.iter().map(|t| [t.width, t.height]).collect();
+    let world_sizes: Vec<[u32; 2]> = tables.iter().map(|t| t.world_size).collect();
+    let (out_size, out_origins) = shelf_pack(&out_sizes);
+    let (world_size, world_origins) = shelf_pack(&world_sizes);
+    for (what, s) in [("output", out_size), ("world", world_size)] {
+        if s[0] > max_dim || s[1] > max_dim {
+            return Err(RenderError::Input(format!(
+                "{what} atlas {}×{} px exceeds the adapter's {max_dim} px; render fewer views per renderer",
+                s[0], s[1]
+            )));
+        }
+    }
+    let layout: Vec<ViewLayout> = tables
+        .iter()
+        .enumerate()
+        .map(|(i, t)| ViewLayout {
+            out_origin: out_origins[i],
+            world_origin: world_origins[i],
+            world_k: t.world_k,
+            world_size: t.world_size,
+        })
+        .collect();
+    Ok(AtlasLayout {
+        tables,
+        layout,
+        out_size,
+        world_size,
+    })
+}
+
+/// Every mesh in one vertex and one index buffer, and the instance buffer.
+struct Geometry {
+    meshes: Vec<MeshRange>,
+    vertex_buf: wgpu::Buffer,
+    index_buf: wgpu::Buffer,
+    instance_buf: wgpu::Buffer,
+    instance_cap: usize,
+}
+
+/// Uploads the meshes (one degenerate triangle when there are none).
+fn upload_geometry(device: &wgpu::Device, desc_meshes: &[Mesh]) -> Geometry {
+    let mut vertices: Vec<Vertex> = Vec::new();
+    let mut indices: Vec<u32> = Vec::new();
+    let mut meshes = Vec::with_capacity(desc_meshes.len());
+    for m in desc_meshes {
+        meshes.push(MeshRange {
+            closed: m.is_closed(),
+            radius: m
+                .vertices
+                .iter()
+                .map(|v| v.position.iter().map(|c| c * c).sum::<f32>().sqrt())
+                .fold(0.0, f32::max),
+            base_vertex: vertices.len() as i32,
+            first_index: indices.len() as u32,
+            index_count: m.indices.len() as u32,
+        });
+        vertices.extend_from_slice(&m.vertices);
+        indices.extend_from_slice(&m.indices);
+    }
+    if vertices.is_empty() {
+        vertices.push(Vertex {
+            position: [0.0; 3],
+            normal: [0.0, 0.0, 1.0],
+            uv: [0.0; 2],
+        });
+        indices.extend_from_slice(&[0, 0, 0]);
+    }
+    let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("vertices"),
+        contents: bytemuck::cast_slice(&vertices),
+        usage: wgpu::BufferUsages::VERTEX,
+    });
+    let index_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("indices"),
+        contents: bytemuck::cast_slice(&indices),
+        usage: wgpu::BufferUsages::INDEX,
+    });
+    let instance_cap = 256;
+    let instance_buf = make_instance_buffer(device, instance_cap);
+    Geometry {
+        meshes,
+        vertex_buf,
+        index_buf,
+        instance_buf,
+        instance_cap,
+    }
+}
+
+/// The material textures in one array (a white layer when none are given).
+fn material_textures(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    textures: &[image::RgbaImage],
+) -> wgpu::TextureView {
+    let (tw, th) = textures.first().map(|t| t.dimensions()).unwrap_or((1, 1));
+    let layers = textures.len().max(1) as u32;
+    let material_tex = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("materials"),
+        size: wgpu::Extent3d {
+            width: tw,
+            height: th,
+            depth_or_array_layers: layers,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    let white = [255u8; 4];
+    for layer in 0..layers {
+        let data: &[u8] = textures
+            .get(layer as usize)
+            .map(|t| t.as_raw().as_slice())
+            .unwrap_or(&white);
+        write_layer(queue, &material_tex, layer, tw, th, 4, data);
+    }
+    material_tex.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    })
+}
+
+/// The plate arts in one mip-mapped RG8 array sized to the largest, and that size.
+fn plate_textures(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    plates: &[PlateArt],
+) -> (wgpu::TextureView, [u32; 2]) {
+    let (pw, ph) = plates
+        .iter()
+        .fold((1, 1), |(w, h), p| (p.width.max(w), p.height.max(h)));
+    let plate_layers = plates.len().max(1) as u32;
+    let plate_mips = 32 - pw.max(ph).leading_zeros();
+    let plate_tex = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("plates"),
+        size: wgpu::Extent3d {
+            width: pw,
+            height: ph,
+            depth_or_array_layers: plate_layers,
+        },
+        mip_level_count: plate_mips,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rg8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    for (layer, p) in plates.iter().enumerate() {
+        for (level, (w, h, texels)) in p.mip_chain(pw, ph).iter().enumerate() {
+            if level as u32 >= plate_mips {
+                break;
+            }
+            write_level(
+                queue,
+                &plate_tex,
+                layer as u32,
+                level as u32,
+                *w,
+                *h,
+                2,
+                texels,
+            );
+        }
+    }
+    let view = plate_tex.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    });
+    (view, [pw, ph])
+}
+
+/// The lens tables in one RGBA32F texture laid out like the output atlas.
+fn lens_table_texture(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    atlas: &AtlasLayout,
+) -> wgpu::TextureView {
+    let (out_size, tables, layout) = (atlas.out_size, &atlas.tables, &atlas.layout);
+    let lut_tex = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("lens tables"),
+        size: wgpu::Extent3d {
+            width: out_size[0],
+            height: out_size[1],
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    for (t, l) in tables.iter().zip(layout) {
+        queue.write_texture(
+            texel_at(&lut_tex, l.out_origin),
+            bytemuck::cast_slice(&t.rays),
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(t.width * 16),
+                rows_per_image: Some(t.height),
+            },
+            wgpu::Extent3d {
+                width: t.width,
+                height: t.height,
+                depth_or_array_layers: 1,
+            },
+        );
+    }
+    lut_tex.create_view(&Default::default())
+}
+
+/// The world and output atlases, the depth buffer and the readback buffer.
+struct Targets {
+    world_tex: wgpu::Texture,
+    world_view: wgpu::TextureView,
+    depth_view: wgpu::TextureView,
+    out_tex: wgpu::Texture,
+    out_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    padded_row: u32,
+}
+
+/// Creates the render targets for atlases of `world_size` and `out_size` px.
+fn render_targets(device: &wgpu::Device, world_size: [u32; 2], out_size: [u32; 2]) -> Targets {
+    let target = |label, size: [u32; 2], format, usage| {
+        device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d {
+                width: size[0],
+                height: size[1],
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage,
+            view_formats: &[],
+        })
+    };
+    let world_tex = target(
+        "world atlas",
+        world_size,
+        wgpu::TextureFormat::Rgba8Unorm,
+        wgpu::TextureUsages::RENDER_ATTACHMENT
+            | wgpu::TextureUsages::TEXTURE_BINDING
+            | wgpu::TextureUsages::COPY_SRC,
+    );
+    let depth_tex = target(
+        "world depth",
+        world_size,
+        wgpu::TextureFormat::Depth32Float,
+        wgpu::TextureUsages::RENDER_ATTACHMENT,
+    );
+    let out_tex = target(
+        "output atlas",
+        out_size,
+        wgpu::TextureFormat::Rgba8Unorm,
+        wgpu::TextureUsages::RENDER_ATTACHMENT
+            | wgpu::TextureUsages::COPY_SRC
+            | wgpu::TextureUsages::COPY_DST,
+    );
+    let world_view = world_tex.create_view(&Default::default());
+    let depth_view = depth_tex.create_view(&Default::default());
+    let out_view = out_tex.create_view(&Default::default());
+    let padded_row = (out_size[0] * 4).div_ceil(256) * 256;
+    let readback = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size: u64::from(padded_row) * u64::from(out_size[1]),
+        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        mapped_at_creation: false,
+    });
+    Targets {
+        world_tex,
+        world_view,
+        depth_view,
+        out_tex,
+        out_view,
+        readback,
+        padded_row,
+    }
+}
+
+/// The per-view uniform buffers and the bind groups of the two passes (with their layouts).
+struct Bindings {
+    world_uniforms: wgpu::Buffer,
+    compose_uniforms: wgpu::Buffer,
+    world_bind_layout: wgpu::BindGroupLayout,
+    compose_bind_layout: wgpu::BindGroupLayout,
+    world_bind: wgpu::BindGroup,
+    compose_bind: wgpu::BindGroup,
+}
+
+/// The textures each pass samples.
+struct PassInputs<'a> {
+    material_view: &'a wgpu::TextureView,
+    plate_view: &'a wgpu::TextureView,
+    world_view: &'a wgpu::TextureView,
+    lut_view: &'a wgpu::TextureView,
+}
+
+/// Uniforms (one 256-byte slot per view), samplers and the bind groups of the world and compose passes.
+fn bindings(device: &wgpu::Device, views: usize, inputs: &PassInputs<'_>) -> Bindings {
+    let PassInputs {
+        material_view,
+        plate_view,
+        world_view,
+        lut_view,
+    } = inputs;
+    let nviews = views.max(1) as u64;
+    let uniform = |label| {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: UNIFORM_STRIDE * nviews,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    };
+    let world_uniforms = uniform("world uniforms");
+    let compose_uniforms = uniform("compose uniforms");
+    let linear = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("linear"),
+        address_mode_u: wgpu::AddressMode::Repeat,
+        address_mode_v: wgpu::AddressMode::Repeat,
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        ..Default::default()
+    });
+    let clamp = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("linear clamp"),
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        mipmap_filter: wgpu::MipmapFilterMode::Linear,
+        ..Default::default()
+    });
+
+    let uniform_entry = |size: u64| wgpu::BindGroupLayoutEntry {
+        binding: 0,
+        visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: true,
+            min_binding_size: wgpu::BufferSize::new(size),
+        },
+        count: None,
+    };
+    let tex_entry = |binding, dim, filterable| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable },
+            view_dimension: dim,
+            multisampled: false,
+        },
+        count: None,
+    };
+    let sampler_entry = |binding| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+        count: None,
+    };
+    let world_bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("world"),
+        entries: &[
+            uniform_entry(std::mem::size_of::<WorldUniform>() as u64),
+            tex_entry(1, wgpu::TextureViewDimension::D2Array, true),
+            sampler_entry(2),
+            tex_entry(3, wgpu::TextureViewDimension::D2Array, true),
+            sampler_entry(4),
+        ],
+    });
+    let compose_bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("compose"),
+        entries: &[
+            uniform_entry(std::mem::size_of::<ComposeUniform>() as u64),
+            tex_entry(1, wgpu::TextureViewDimension::D2, true),
+            tex_entry(2, wgpu::TextureViewDimension::D2, false),
+            tex_entry(3, wgpu::TextureViewDimension::D2Array, true),
+            sampler_entry(4),
+        ],
+    });
+    let world_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("world"),
+        layout: &world_bind_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: buffer_binding(&world_uniforms, std::mem::size_of::<WorldUniform>()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(material_view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::BindingResource::Sampler(&linear),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: wgpu::BindingResource::TextureView(plate_view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 4,
+                resource: wgpu::BindingResource::Sampler(&clamp),
+            },
+        ],
+    });
+    let compose_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("compose"),
+        layout: &compose_bind_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: buffer_binding(&compose_uniforms, std::mem::size_of::<ComposeUniform>()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(world_view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::BindingResource::TextureView(lut_view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: wgpu::BindingResource::TextureView(plate_view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 4,
+                resource: wgpu::BindingResource::Sampler(&clamp),
+            },
+        ],
+    });
+    Bindings {
+        world_uniforms,
+        compose_uniforms,
+        world_bind_layout,
+        compose_bind_layout,
+        world_bind,
+        compose_bind,
+    }
+}
+
+/// The render pipelines: world (culled, opaque, blended, plate quad) and compose (with and without plate).
+struct Pipelines {
+    culled: wgpu::RenderPipeline,
+    opaque: wgpu::RenderPipeline,
+    blend: wgpu::RenderPipeline,
+    plate: wgpu::RenderPipeline,
+    compose: wgpu::RenderPipeline,
+    compose_plain: wgpu::RenderPipeline,
+}
+
+/// Compiles the shaders and builds every pipeline over the passes' bind group layouts.
+fn pipelines(device: &wgpu::Device, b: &Bindings) -> Pipelines {
+    let (world_bind_layout, compose_bind_layout) = (&b.world_bind_layout, &b.compose_bind_layout);
+    let world_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("world.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(include_str!("shaders/world.wgsl").into()),
+    });
+    let compose_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("compose.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(include_str!("shaders/compose.wgsl").into()),
+    });
+    let world_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("world"),
+        bind_group_layouts: &[Some(world_bind_layout)],
+        immediate_size: 0,
+    });
+    let compose_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("compose"),
+        bind_group_layouts: &[Some(compose_bind_layout)],
+        immediate_size: 0,
+    });
+    let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
+    let instance_attrs = wgpu::vertex_attr_array![
+        3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+        6 => Float32x3, 7 => Float32x3, 8 => Float32x3,
+        9 => Float32x4, 10 => Uint32x4
+    ];
+    let buffers = [
+        Some(wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<Vertex>() as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &vertex_attrs,
+        }),
+        Some(wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<GpuInstance>() as u64,
+            step_mode: wgpu::VertexStepMode::Instance,
+            attributes: &instance_attrs,
+        }),
+    ];
+    let world_pipeline = |label, blend: Option<wgpu::BlendState>, depth_write, cull_mode| {
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(label),
+            layout: Some(&world_pl),
+            vertex: wgpu::VertexState {
+                module: &world_shader,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &buffers,
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(depth_write),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &world_shader,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: wgpu::TextureFormat::Rgba8Unorm,
+                    blend,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    };
+    // Meshes are counter-clockwise seen from outside, which the projection keeps on screen.
+    let culled_pipeline = world_pipeline("world culled", None, true, Some(wgpu::Face::Back));
+    let opaque_pipeline = world_pipeline("world opaque", None, true, None);
+    let blend_pipeline = world_pipeline(
+        "world blended",
+        Some(wgpu::BlendState::ALPHA_BLENDING),
+        false,
+        None,
+    );
+    // The print as a textured quad in the world pass (views with one sample per pixel).
+    let plate_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("world plate"),
+        layout: Some(&world_pl),
+        vertex: wgpu::VertexState {
+            module: &world_shader,
+            entry_point: Some("vs_plate"),
+            compilation_options: Default::default(),
+            buffers: &[],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleStrip,
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: wgpu::TextureFormat::Depth32Float,
+            depth_write_enabled: Some(false),
+            depth_compare: Some(wgpu::CompareFunction::Always),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: &world_shader,
+            entry_point: Some("fs_plate"),
+            compilation_options: Default::default(),
+            targets: &[Some(wgpu::ColorTargetState {
+                format: wgpu::TextureFormat::Rgba8Unorm,
+                blend: Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+                write_mask: wgpu::ColorWrites::COLOR,
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    });
+    let compose_for = |label, entry| {
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(label),
+            layout: Some(&compose_pl),
+            vertex: wgpu::VertexState {
+                module: &compose_shader,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: Default::default(),
+            depth_stencil: None,
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &compose_shader,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: wgpu::TextureFormat::Rgba8Unorm,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    };
+    // Views without sub-rays through a plate skip the plate code entirely (llvmpipe runs both
+    // sides of a branch, so one shader for both would make every pixel pay for the plate).
+    let compose_plain_pipeline = compose_for("compose plain", "fs_plain");
+    let compose_pipeline = compose_for("compose", "fs_main");
+    Pipelines {
+        culled: culled_pipeline,
+        opaque: opaque_pipeline,
+        blend: blend_pipeline,
+        plate: plate_pipeline,
+        compose: compose_pipeline,
+        compose_plain: compose_plain_pipeline,
+    }
 }

@@ -19,7 +19,7 @@ use serde::Serialize;
 use crate::input_files::Board;
 use crate::report::{median, mode_name};
 use crate::sense_session::Session;
-use fingereye_sense::wrench::simulate::{all_tags_inside, nearest_distance, nominal_pose};
+use fingereye_sense::wrench::simulate::{nearest_distance, nominal_pose};
 
 /// The demo camera model: the simulated FingerEye tip camera (see [`CameraModel::simulated_tip`]).
 pub fn demo_camera() -> Result<CameraModel> {
@@ -464,7 +464,7 @@ mod tests {
         let cfg = DemoConfig::default();
         let d = choose_distance(&camera, &board, &cfg).expect("a distance");
         assert!((0.010..=0.014).contains(&d), "distance {d}");
-        assert!(all_tags_inside(
+        assert!(fingereye_sense::wrench::simulate::all_tags_inside(
             &camera,
             &board.layout,
             &nominal_pose(d),

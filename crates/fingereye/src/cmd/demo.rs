@@ -276,20 +276,10 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     );
 
     let run_dir = out.join("policy");
-    let trained = crate::cmd::train::train(&crate::cmd::train::TrainArgs {
-        config: None,
-        preset: Some("quick".into()),
-        dataset: ds_path.clone(),
-        out: run_dir.clone(),
+    let trained = crate::cmd::train::train(&fingereye_policy::run::RunSpec {
+        source: Some(fingereye_policy::run::ConfigSource::Preset("quick".into())),
         steps: Some(POLICY_STEPS),
-        epochs: None,
-        modality: None,
-        task: None,
-        seed: None,
-        variant: None,
-        match_params: None,
-        json: false,
-        device: "flex".into(),
+        ..fingereye_policy::run::RunSpec::new(&ds_path, &run_dir)
     })?;
     std::fs::copy(&trained.loss_png, out.join("loss.png"))
         .with_context(|| format!("copying the loss curve into {}", out.display()))?;
@@ -327,12 +317,12 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         lat.p90_s * 1e3,
         lat.count
     );
-    if let (Some(v), Some(b)) = (trained.final_val, trained.val_baseline) {
+    if let (Some(v), Some(b)) = (trained.run.final_val, trained.run.val_baseline) {
         if v >= b {
             outln!(
                 "note: validation loss {v:.4} ≥ {b:.4} of predicting the mean: {} training episode(s) are memorised, not \
                  generalised from (the demo shows the pipeline; `sim collect --episodes 50` makes a dataset to learn from)",
-                trained.train_episodes
+                trained.run.train_episodes
             );
         }
     }
@@ -390,12 +380,12 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         out.display()
     );
 
-    let window = (trained.history.len() / 10).max(1);
+    let window = (trained.run.history.len() / 10).max(1);
     let mean = |h: &[fingereye_policy::train::LossPoint]| {
         h.iter().map(|p| f64::from(p.train)).sum::<f64>() / h.len().max(1) as f64
     };
-    let start = mean(&trained.history[..window.min(trained.history.len())]);
-    let end = mean(&trained.history[trained.history.len().saturating_sub(window)..]);
+    let start = mean(&trained.run.history[..window.min(trained.run.history.len())]);
+    let end = mean(&trained.run.history[trained.run.history.len().saturating_sub(window)..]);
     let finite_diag = diag
         .group
         .as_ref()
@@ -410,16 +400,16 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     let finite_chunk =
         chunk.len() == rt.config().model.horizon && chunk.iter().flatten().all(|v| v.is_finite());
     let json = serde_json::json!({
-        "variant": trained.config.model.variant_name(),
-        "params": trained.config.param_count(),
+        "variant": trained.run.config.model.variant_name(),
+        "params": trained.run.config.param_count(),
         "cache": { "images": images, "seconds": cache_s, "backbone_sha256": backbone.id() },
-        "steps": trained.steps,
-        "train_seconds": trained.train_s,
+        "steps": trained.run.steps,
+        "train_seconds": trained.run.train_s,
         "train_loss_start": start,
         "train_loss_end": end,
-        "final_train_loss": trained.final_train,
-        "final_val_loss": trained.final_val,
-        "val_baseline_loss": trained.val_baseline,
+        "final_train_loss": trained.run.final_train,
+        "final_val_loss": trained.run.final_val,
+        "val_baseline_loss": trained.run.val_baseline,
         "diagnostics": diag,
         "inference": lat,
         "first_action_rad": first_action,
@@ -429,7 +419,7 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
         && es.episodes == POLICY_EVAL_EPISODES
         && es.success_rate.is_finite()
         && end < 0.5 * start
-        && trained.final_val.is_none_or(|v| v.is_finite())
+        && trained.run.final_val.is_none_or(|v| v.is_finite())
         && finite_diag
         && finite_chunk;
     if !ok {
@@ -437,7 +427,7 @@ fn policy_section(out: &Path, seed: u64) -> Result<serde_json::Value> {
             "the policy demo is outside its bounds (train loss {start:.4} -> {end:.4} over the first/last tenth, \
              validation {:?}, finite diagnostics {finite_diag}, finite action chunk {finite_chunk}): training or \
              inference is broken",
-            trained.final_val
+            trained.run.final_val
         );
     }
     Ok(json)

@@ -4,15 +4,11 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{bail, Context, Result};
-use fingereye_data::{Dataset, EpisodeSplit, Normalizers, SplitConfig};
-use fingereye_policy::config::{parse_variant, PolicyConfig};
-use fingereye_policy::data::{SampleSource, WindowSource};
-use fingereye_policy::summary::{
-    adapt_to_dataset, check_backbones, dataset_backbones, read_summary_dim,
-};
-use fingereye_policy::train::{zero_prediction_loss, CheckpointPlan, LossPoint, Trainer};
-use fingereye_policy::{task_preset, Modality};
+use std::io::Write;
+
+use anyhow::{Context, Result};
+use fingereye_policy::run::{ConfigSource, RunEvent, RunOutcome, RunSpec};
+use fingereye_policy::train::LossPoint;
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 
@@ -68,83 +64,53 @@ pub struct TrainArgs {
     pub device: String,
 }
 
-/// The groups of a configuration and their members, for the preset's one-line summary.
-fn groups_line(c: &PolicyConfig) -> String {
-    c.groups
-        .iter()
-        .map(|g| format!("{} {:?}", g.name, g.members))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
+pub use fingereye_policy::run::{check_keys, window_source};
 
-/// Reads the windows of `episodes` normalised by `normalizers`.
-pub fn window_source<'a>(
-    ds: &Dataset,
-    episodes: &[usize],
-    config: &'a PolicyConfig,
-    normalizers: &'a Normalizers,
-) -> Result<WindowSource<'a>> {
-    WindowSource::new(ds, episodes, config, normalizers)
-        .with_context(|| format!("reading the windows of {} episodes", episodes.len()))
-}
-
-/// Checks that every key the configuration reads is in the dataset (recorded, or derived like the summaries).
-pub fn check_keys(ds: &Dataset, config: &PolicyConfig) -> Result<()> {
-    let have = ds.array_keys();
-    for k in config.obs_keys().iter().chain([&config.action_key]) {
-        let derived = ds.path().join("data").join(k).join("zarr.json").is_file();
-        if !have.contains(&k.as_str()) && !derived {
-            bail!(
-                "the dataset {} has no array {k:?} (recorded arrays: {:?}){}",
-                ds.path().display(),
-                have,
-                if k.ends_with("/summary") {
-                    "; run `fingereye cache` for its camera first"
-                } else {
-                    ""
-                }
-            );
+impl TrainArgs {
+    /// The run these arguments ask for.
+    pub fn spec(&self) -> RunSpec {
+        RunSpec {
+            dataset: self.dataset.clone(),
+            out: self.out.clone(),
+            source: match (&self.config, &self.preset) {
+                (Some(p), _) => Some(ConfigSource::File(p.clone())),
+                (None, Some(name)) => Some(ConfigSource::Preset(name.clone())),
+                (None, None) => None,
+            },
+            modality: self.modality.clone(),
+            task: self.task.clone(),
+            steps: self.steps,
+            epochs: self.epochs,
+            seed: self.seed,
+            variant: self.variant.clone(),
+            match_params: self.match_params.clone(),
+            device: self.device.clone(),
         }
     }
-    Ok(())
 }
 
 /// What a training run ended with.
 #[derive(Debug, Clone)]
 pub struct TrainOutcome {
-    /// The configuration trained (size-matched when asked).
-    pub config: PolicyConfig,
-    /// Updates done.
-    pub steps: usize,
-    /// Training loss of the last update.
-    pub final_train: Option<f32>,
-    /// The last validation loss (EMA weights), when a validation split exists.
-    pub final_val: Option<f32>,
-    /// The validation loss of predicting the training mean (zero in normalised units), for scale.
-    pub val_baseline: Option<f32>,
-    /// Every update's training loss (and validation losses where computed).
-    pub history: Vec<LossPoint>,
+    /// The run as the policy library reports it.
+    pub run: RunOutcome,
     /// The loss-curve PNG.
     pub loss_png: PathBuf,
-    /// Wall time of the training loop (s).
-    pub train_s: f64,
-    /// Episodes of the training split.
-    pub train_episodes: usize,
 }
 
 /// Runs `fingereye train`.
 pub fn run(args: &TrainArgs) -> Result<ExitCode> {
-    let o = train(args)?;
+    let o = train(&args.spec())?;
     if args.json {
         outln!(
             "{}",
             serde_json::json!({
-                "train_loss": o.final_train,
-                "val_loss": o.final_val,
-                "val_baseline_loss": o.val_baseline,
-                "steps": o.steps,
-                "params": o.config.param_count(),
-                "variant": o.config.model.variant_name(),
+                "train_loss": o.run.final_train,
+                "val_loss": o.run.final_val,
+                "val_baseline_loss": o.run.val_baseline,
+                "steps": o.run.steps,
+                "params": o.run.config.param_count(),
+                "variant": o.run.config.model.variant_name(),
                 "run": args.out,
             })
         );
@@ -153,188 +119,42 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
 }
 
 /// Trains (or resumes) as `fingereye train` does, printing its progress, and returns how it ended.
-pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
-    let device = fingereye_policy::device::by_name(&args.device)?;
-    let resume = args.out.join("last").exists();
-    let ds = Dataset::open_read_only(&args.dataset)
-        .with_context(|| format!("opening {}", args.dataset.display()))?;
-    let hashes_now = |c: &PolicyConfig| dataset_backbones(&ds, c);
-    let (mut trainer, normalizers, backbones) = if resume {
-        let (tr, meta) = Trainer::load(&args.out, &device)
-            .with_context(|| format!("resuming {}", args.out.display()))?;
-        let now = hashes_now(&meta.config)?;
-        check_backbones(&now, &meta.backbone_sha256)?;
-        let norms = meta
-            .normalizers
-            .clone()
-            .context("the checkpoint has no normaliser statistics")?;
-        if args.variant.is_some()
-            || args.match_params.is_some()
-            || args.steps.is_some()
-            || args.epochs.is_some()
-            || args.modality.is_some()
-            || args.seed.is_some()
-        {
-            eprintln!(
-                "note: --variant, --match-params, --steps, --epochs, --modality and --seed are ignored when resuming (the checkpoint's configuration holds)"
-            );
-        }
-        eprintln!(
-            "resuming {} at step {} of {}",
-            args.out.display(),
-            meta.step,
-            meta.config.train.steps
-        );
-        (tr, norms, meta.backbone_sha256)
-    } else {
-        let mut config = match (&args.config, &args.preset) {
-            (Some(p), _) => PolicyConfig::load(p)?,
-            (None, Some(name)) if args.modality.is_some() || args.task.is_some() => {
-                let modality: Modality = args.modality.as_deref().unwrap_or("W+FE").parse()?;
-                let task = args.task.clone().unwrap_or_else(|| ds.spec().task.clone());
-                let mut c = task_preset(name, &task, modality, ds.spec()).with_context(|| {
-                    format!("preset {name:?}, task {task:?}, modality {modality}")
-                })?;
-                read_summary_dim(&mut c, &ds)?;
-                eprintln!(
-                    "preset {name:?}, task {task}, modality {modality} on {}: groups {}; T_p/T_a {}/{}; D = {}, d_a = {}",
-                    args.dataset.display(),
-                    groups_line(&c),
-                    c.model.horizon,
-                    c.model.n_action_steps,
-                    c.model.summary_dim,
-                    c.model.action_dim
-                );
-                c
-            }
-            (None, Some(name)) => {
-                let mut c = PolicyConfig::preset(name)?;
-                adapt_to_dataset(&mut c, &ds)?;
-                eprintln!(
-                    "preset {name:?} on {}: groups {}; D = {}, d_a = {}",
-                    args.dataset.display(),
-                    groups_line(&c),
-                    c.model.summary_dim,
-                    c.model.action_dim
-                );
-                c
-            }
-            (None, None) => bail!("give --config CONFIG.toml or --preset paper|quick"),
-        };
-        if let Some(s) = args.steps {
-            config.train.steps = s;
-            config.train.epochs = None;
-        }
-        if let Some(e) = args.epochs {
-            config.train.epochs = Some(e);
-        }
-        if let Some(seed) = args.seed {
-            config.train.seed = seed;
-        }
-        if let Some(v) = &args.variant {
-            (config.model.encoder, config.model.decoder) = parse_variant(v)?;
-        }
-        if let Some(v) = &args.match_params {
-            config.match_params = Some(v.clone());
-        }
-        config.validate()?;
-        let config = match config.match_reference()? {
-            None => config,
-            Some(reference) => {
-                let matched = config.resolve_match_params()?;
-                eprintln!(
-                    "size matching: {} FFN {}/{} (enc/dec) -> {} gives {} parameters; {} has {}",
-                    config.model.variant_name(),
-                    config.model.enc_ffn_dim,
-                    config.model.dec_ffn_dim,
-                    matched.model.dec_ffn_dim,
-                    matched.param_count(),
-                    reference.model.variant_name(),
-                    reference.param_count()
-                );
-                matched
-            }
-        };
-        check_keys(&ds, &config)?;
-        let backbones = hashes_now(&config)?;
-        let split = EpisodeSplit::of(
-            &ds,
-            &SplitConfig {
-                val_fraction: config.train.val_fraction,
-                seed: config.train.split_seed(),
-            },
-        )?;
-        let vk = config.normalized_keys();
-        let vk_refs: Vec<&str> = vk.iter().map(String::as_str).collect();
-        let norms = Normalizers::fit(&ds, &split, &vk_refs, &config.action_key)
-            .context("fitting the normalisers on the training episodes")?;
-        let mut config = config;
-        if let Some(epochs) = config.train.epochs {
-            let ranges = ds.episodes();
-            let windows: usize = split
-                .train
-                .iter()
-                .filter_map(|&e| ranges.get(e))
-                .map(|r| (r.end - r.start) as usize)
-                .sum();
-            config.train.steps = config.train.steps_for_epochs(epochs, windows);
-            eprintln!(
-                "{epochs} epochs over {windows} training windows at batch {}: {} steps",
-                config.train.batch_size, config.train.steps
-            );
-        }
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("creating {}", args.out.display()))?;
-        std::fs::write(args.out.join("config.toml"), config.to_toml()?)
-            .with_context(|| format!("writing {}", args.out.display()))?;
-        (Trainer::new(&config, &device)?, norms, backbones)
-    };
-    let config = trainer.config().clone();
-    let split = EpisodeSplit::of(
-        &ds,
-        &SplitConfig {
-            val_fraction: config.train.val_fraction,
-            seed: config.train.split_seed(),
-        },
-    )?;
-    let train = window_source(&ds, &split.train, &config, &normalizers)?;
-    let val = if split.val.is_empty() {
-        None
-    } else {
-        Some(window_source(&ds, &split.val, &config, &normalizers)?)
-    };
-    outln!(
-        "{}: {} parameters; {} training windows ({} episode(s)), {} validation windows",
-        config.model.variant_name(),
-        config.param_count(),
-        train.len(),
-        split.train.len(),
-        val.as_ref().map(|v| v.len()).unwrap_or(0)
-    );
-    let plan = CheckpointPlan {
-        run_dir: args.out.clone(),
-        normalizers: Some(normalizers.clone()),
-        backbone_sha256: backbones,
-    };
-    let bar = ProgressBar::new(config.train.steps as u64);
+pub fn train(spec: &RunSpec) -> Result<TrainOutcome> {
+    let prepared = fingereye_policy::run::prepare(spec)?;
+    for note in prepared.notes() {
+        eprintln!("{note}");
+    }
+    let bar = ProgressBar::new(prepared.config().train.steps as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{bar:40} {pos}/{len} steps, {elapsed} elapsed, ETA {eta} {msg}",
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    bar.set_position(trainer.step() as u64);
-    let val_baseline = match &val {
-        Some(v) => Some(zero_prediction_loss(&config, v)?),
-        None => None,
-    };
     let mut last_val = None;
-    let t0 = std::time::Instant::now();
-    trainer.run(
-        &train,
-        val.as_ref().map(|v| v as &dyn SampleSource),
-        Some(&plan),
-        &mut |p| {
+    // stdout closed mid-run (`| head`) must not panic inside the report; it ends the command afterwards.
+    let mut stdout_error = None;
+    let o = prepared.train(&mut |event| match event {
+        RunEvent::Started {
+            config,
+            train_windows,
+            train_episodes,
+            val_windows,
+            from_step,
+        } => {
+            let line = writeln!(
+                std::io::stdout(),
+                "{}: {} parameters; {} training windows ({} episode(s)), {} validation windows",
+                config.model.variant_name(),
+                config.param_count(),
+                train_windows,
+                train_episodes,
+                val_windows
+            );
+            stdout_error = line.err();
+            bar.set_position(from_step as u64);
+        }
+        RunEvent::Step(p) => {
             if p.val_loss.is_some() {
                 last_val = p.val_loss;
             }
@@ -345,37 +165,29 @@ pub fn train(args: &TrainArgs) -> Result<TrainOutcome> {
                 last_val.map(|v| format!(" val {v:.4}")).unwrap_or_default(),
                 p.lr
             ));
-        },
-    )?;
+        }
+    })?;
     bar.finish();
-    let train_s = t0.elapsed().as_secs_f64();
-    let history = trainer.history().to_vec();
-    let png = args.out.join("loss.png");
-    loss_plot(&history, val_baseline, &png)?;
-    let final_train = history.last().map(|p| p.train);
-    let final_val = history.iter().rev().find_map(|p| p.val);
+    if let Some(e) = stdout_error {
+        return Err(e).context("writing to stdout");
+    }
+    let png = spec.out.join("loss.png");
+    loss_plot(&o.history, o.val_baseline, &png)?;
     outln!(
         "trained {} steps in {:.1} s: train loss {}, validation loss {}{}; checkpoints in {}, loss curve {}",
-        trainer.step(),
-        train_s,
-        final_train.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
-        final_val.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
-        val_baseline
+        o.steps,
+        o.train_s,
+        o.final_train.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
+        o.final_val.map(|v| format!("{v:.4}")).unwrap_or("-".into()),
+        o.val_baseline
             .map(|v| format!(" (predicting the mean: {v:.4})"))
             .unwrap_or_default(),
-        args.out.join("checkpoints").display(),
+        spec.out.join("checkpoints").display(),
         png.display()
     );
     Ok(TrainOutcome {
-        config,
-        steps: trainer.step(),
-        final_train,
-        final_val,
-        val_baseline,
-        history,
+        run: o,
         loss_png: png,
-        train_s,
-        train_episodes: split.train.len(),
     })
 }
 
