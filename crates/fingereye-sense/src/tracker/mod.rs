@@ -186,8 +186,6 @@ impl Tracker {
         out: &mut Vec<TagReport>,
         fresh: bool,
     ) -> usize {
-        let (w, h) = (camera.width as f64, camera.height as f64);
-        let b = self.cfg.border_px;
         self.widths.clear();
         self.frame += 1;
         self.steady_frame = !fresh;
@@ -208,27 +206,10 @@ impl Tracker {
         // Pass 1: predict, measure with the long search, re-measure around the refined edges.
         for ti in 0..self.plan.len() {
             self.quads[ti] = None;
-            let mut quad_n = [Vector2::zeros(); 4];
-            let mut inside = true;
-            for i in 0..4 {
-                let pc = camera_from_plate * self.plan[ti].corners[i];
-                if pc.z <= 1e-6 {
-                    inside = false;
-                    break;
-                }
-                quad_n[i] = Vector2::new(pc.x / pc.z, pc.y / pc.z);
-                let px = camera.normalized_to_pixel(quad_n[i]);
-                if !(px.x >= b && px.y >= b && px.x <= w - 1.0 - b && px.y <= h - 1.0 - b) {
-                    inside = false;
-                    break;
-                }
-            }
-            let area2: f64 = (0..4).map(|i| quad_n[i].perp(&quad_n[(i + 1) % 4])).sum();
-            if !inside || !(area2 > 0.0) {
-                self.predicted[ti] = None;
+            self.predicted[ti] = self.predict_quad(camera, camera_from_plate, ti);
+            let Some(predicted) = self.predicted[ti] else {
                 continue;
-            }
-            self.predicted[ti] = Some(quad_n);
+            };
             // A tag lost in steady tracking (covered by contact, most likely) is looked for again every
             // few frames, not every frame: each search of a missing tag costs a full long search.
             if !fresh
@@ -237,71 +218,17 @@ impl Tracker {
             {
                 continue;
             }
-            // Steady video: one round with the short search around the prediction. When the edges moved
-            // further (or were not found), round 1 uses a quarter of the samples with the long search and
-            // round 2 all of them around the new edges.
-            let mut ok = false;
-            if let Some((q, rms)) =
-                self.measure_tag(image, camera, ti, &quad_n, short, 1, smooth1, steady)
-            {
-                let moved = (0..4)
-                    .map(|i| {
-                        (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(quad_n[i]))
-                            .norm()
-                    })
-                    .fold(0.0, f64::max);
-                if moved < 0.5 * short {
-                    (quad_n, self.tag_rms[ti], ok) = (q, rms, true);
-                } else if let Some((q2, rms2)) =
-                    self.measure_tag(image, camera, ti, &q, short, 1, smooth1, steady)
-                {
-                    // Moved by more than half the search: once more, centred on the new edges.
-                    (quad_n, self.tag_rms[ti], ok) = (q2, rms2, true);
-                }
-            }
-            if !ok {
-                let mut search = self.cfg.search_px;
-                let mut stride = 4;
-                ok = true;
-                for _round in 0..2 {
-                    match self.measure_tag(
-                        image,
-                        camera,
-                        ti,
-                        &quad_n,
-                        search,
-                        stride,
-                        smooth1,
-                        if stride == 1 { steady } else { None },
-                    ) {
-                        Some((q, rms)) => {
-                            quad_n = q;
-                            self.tag_rms[ti] = rms;
-                        }
-                        None => {
-                            ok = false;
-                            break;
-                        }
-                    }
-                    search = short;
-                    stride = 1;
-                }
-            }
-            if !ok {
+            let Some(quad_n) =
+                self.locate_tag(image, camera, ti, predicted, (short, smooth1), steady)
+            else {
                 if self.lost_since[ti] == 0 {
                     self.lost_since[ti] = self.frame;
                 }
                 continue;
-            }
+            };
             self.lost_since[ti] = 0;
             self.quads[ti] = Some(quad_n);
-            for side in &self.measured[ti] {
-                for m in side.iter().take(self.cfg.samples_per_edge) {
-                    if m.ok && m.width.is_finite() && self.widths.len() < self.widths.capacity() {
-                        self.widths.push(m.width);
-                    }
-                }
-            }
+            self.collect_widths(ti);
         }
         let mut kernel_var = kernel_var1;
         if self.cfg.blur_correction {
@@ -309,8 +236,122 @@ impl Tracker {
             self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
             self.sigma_profile = sp;
         }
-        // Noisy frames: re-measure with a matched Gaussian smoothing across the edge (about half the
-        // noise of the short kernel, see `measure_profile`).
+        self.noisy = self.edges_are_noisy(pre_smoothed);
+        if self.noisy && !pre_smoothed {
+            // The blur estimate itself is unreliable at this noise level, so the kernel is fixed.
+            let smooth = self.cfg.noisy_smooth_px;
+            kernel_var = smooth * smooth;
+            self.remeasure_smoothed(image, camera, short, smooth);
+            if self.cfg.blur_correction {
+                let sp = self.estimate_sigma(image, (self.sigma * self.sigma + kernel_var).sqrt());
+                self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
+                self.sigma_profile = sp;
+            }
+        }
+        if steady.is_some() && (!self.noisy || pre_smoothed) {
+            // Steady and quiet: the corrected corners of pass 1 are final.
+            self.report_measured(camera, out)
+        } else {
+            self.report_fitted(image, camera, kernel_var, out)
+        }
+    }
+
+    /// Tag `ti`'s corners (undistorted normalised) predicted by `camera_from_plate`, when the whole tag is
+    /// in front of the camera, `border_px` inside the image and not seen from behind.
+    fn predict_quad(
+        &self,
+        camera: &CameraModel,
+        camera_from_plate: &Isometry3<f64>,
+        ti: usize,
+    ) -> Option<[Vector2<f64>; 4]> {
+        let (w, h) = (camera.width as f64, camera.height as f64);
+        let b = self.cfg.border_px;
+        let mut quad_n = [Vector2::zeros(); 4];
+        for i in 0..4 {
+            let pc = camera_from_plate * self.plan[ti].corners[i];
+            if pc.z <= 1e-6 {
+                return None;
+            }
+            quad_n[i] = Vector2::new(pc.x / pc.z, pc.y / pc.z);
+            let px = camera.normalized_to_pixel(quad_n[i]);
+            if !(px.x >= b && px.y >= b && px.x <= w - 1.0 - b && px.y <= h - 1.0 - b) {
+                return None;
+            }
+        }
+        let area2: f64 = (0..4).map(|i| quad_n[i].perp(&quad_n[(i + 1) % 4])).sum();
+        (area2 > 0.0).then_some(quad_n)
+    }
+
+    /// Finds tag `ti`'s edges from its predicted corners and returns the refined corners (its edge RMS in
+    /// `tag_rms`). Steady video: one round with the short search around the prediction. When the edges
+    /// moved further (or were not found), round 1 uses a quarter of the samples with the long search and
+    /// round 2 all of them around the new edges.
+    fn locate_tag(
+        &mut self,
+        image: &GrayImage,
+        camera: &CameraModel,
+        ti: usize,
+        predicted: [Vector2<f64>; 4],
+        (short, smooth): (f64, f64),
+        steady: Option<(f64, f64)>,
+    ) -> Option<[Vector2<f64>; 4]> {
+        if let Some((q, rms)) =
+            self.measure_tag(image, camera, ti, &predicted, short, 1, smooth, steady)
+        {
+            let moved = (0..4)
+                .map(|i| {
+                    (camera.normalized_to_pixel(q[i]) - camera.normalized_to_pixel(predicted[i]))
+                        .norm()
+                })
+                .fold(0.0, f64::max);
+            if moved < 0.5 * short {
+                self.tag_rms[ti] = rms;
+                return Some(q);
+            }
+            if let Some((q2, rms2)) =
+                self.measure_tag(image, camera, ti, &q, short, 1, smooth, steady)
+            {
+                // Moved by more than half the search: once more, centred on the new edges.
+                self.tag_rms[ti] = rms2;
+                return Some(q2);
+            }
+        }
+        let mut quad_n = predicted;
+        let mut search = self.cfg.search_px;
+        let mut stride = 4;
+        for _round in 0..2 {
+            let (q, rms) = self.measure_tag(
+                image,
+                camera,
+                ti,
+                &quad_n,
+                search,
+                stride,
+                smooth,
+                if stride == 1 { steady } else { None },
+            )?;
+            quad_n = q;
+            self.tag_rms[ti] = rms;
+            search = short;
+            stride = 1;
+        }
+        Some(quad_n)
+    }
+
+    /// Adds the edge widths tag `ti`'s last measurement found to the blur estimate's samples.
+    fn collect_widths(&mut self, ti: usize) {
+        for side in &self.measured[ti] {
+            for m in side.iter().take(self.cfg.samples_per_edge) {
+                if m.ok && m.width.is_finite() && self.widths.len() < self.widths.capacity() {
+                    self.widths.push(m.width);
+                }
+            }
+        }
+    }
+
+    /// Whether the median edge RMS of the tags found is above the smoothing gate (half of it when the
+    /// edges were already smoothed: smoothed edges scatter about half as much, which gives hysteresis).
+    fn edges_are_noisy(&self, pre_smoothed: bool) -> bool {
         let mut rms_sorted = [0.0f64; 256];
         let mut m = 0;
         for (ti, q) in self.quads.iter().enumerate() {
@@ -319,85 +360,88 @@ impl Tracker {
                 m += 1;
             }
         }
-        // Smoothed edges scatter about half as much: the gate follows (and gives hysteresis).
         let gate = if pre_smoothed { 0.5 } else { 1.0 } * self.cfg.smooth_above_rms_px;
-        self.noisy = m > 0
+        m > 0
             && *rms_sorted[..m]
                 .select_nth_unstable_by(m / 2, f64::total_cmp)
                 .1
-                > gate;
-        if self.noisy && !pre_smoothed {
-            // The blur estimate itself is unreliable at this noise level, so the kernel is fixed.
-            let smooth = self.cfg.noisy_smooth_px;
-            kernel_var = smooth * smooth;
-            self.widths.clear();
-            for ti in 0..self.plan.len() {
-                // Tags lost in the noise of the first pass get another chance from their prediction.
-                let (start, search) = match (self.quads[ti], self.predicted[ti]) {
-                    (Some(q), _) => (q, short),
-                    (None, Some(p)) => {
-                        match self.measure_tag(
-                            image,
-                            camera,
-                            ti,
-                            &p,
-                            self.cfg.search_px,
-                            2,
-                            smooth,
-                            None,
-                        ) {
-                            Some((q, _)) => (q, short),
-                            None => continue,
-                        }
+                > gate
+    }
+
+    /// Noisy frames: every tag re-measured with a matched Gaussian smoothing across the edge (about half
+    /// the noise of the short kernel, see `measure_profile`); tags lost in the noise of the first pass
+    /// get another chance from their prediction.
+    fn remeasure_smoothed(
+        &mut self,
+        image: &GrayImage,
+        camera: &CameraModel,
+        short: f64,
+        smooth: f64,
+    ) {
+        self.widths.clear();
+        for ti in 0..self.plan.len() {
+            let start = match (self.quads[ti], self.predicted[ti]) {
+                (Some(q), _) => q,
+                (None, Some(p)) => {
+                    match self.measure_tag(
+                        image,
+                        camera,
+                        ti,
+                        &p,
+                        self.cfg.search_px,
+                        2,
+                        smooth,
+                        None,
+                    ) {
+                        Some((q, _)) => q,
+                        None => continue,
                     }
-                    (None, None) => continue,
-                };
-                match self.measure_tag(image, camera, ti, &start, search, 1, smooth, None) {
-                    Some((q2, rms)) => {
-                        self.quads[ti] = Some(q2);
-                        self.tag_rms[ti] = rms;
-                        for side in &self.measured[ti] {
-                            for s in side.iter().take(self.cfg.samples_per_edge) {
-                                if s.ok
-                                    && s.width.is_finite()
-                                    && self.widths.len() < self.widths.capacity()
-                                {
-                                    self.widths.push(s.width);
-                                }
-                            }
-                        }
-                    }
-                    None => self.quads[ti] = None,
                 }
-            }
-            if self.cfg.blur_correction {
-                let sp = self.estimate_sigma(image, (self.sigma * self.sigma + kernel_var).sqrt());
-                self.sigma = (sp * sp - kernel_var).max(0.09).sqrt();
-                self.sigma_profile = sp;
+                (None, None) => continue,
+            };
+            match self.measure_tag(image, camera, ti, &start, short, 1, smooth, None) {
+                Some((q2, rms)) => {
+                    self.quads[ti] = Some(q2);
+                    self.tag_rms[ti] = rms;
+                    self.collect_widths(ti);
+                }
+                None => self.quads[ti] = None,
             }
         }
+    }
+
+    /// Reports the measured (already blur-corrected) corners of every tag found within the edge-RMS
+    /// limit; returns how many.
+    fn report_measured(&self, camera: &CameraModel, out: &mut Vec<TagReport>) -> usize {
         let before = out.len();
-        if steady.is_some() && (!self.noisy || pre_smoothed) {
-            // Steady and quiet: the corrected corners of pass 1 are final.
-            for ti in 0..self.plan.len() {
-                let Some(quad_n) = self.quads[ti] else {
-                    continue;
-                };
-                let rms = self.tag_rms[ti];
-                if rms > self.cfg.max_edge_rms_px {
-                    continue;
-                }
-                let corners = quad_n.map(|c| camera.normalized_to_pixel(c));
-                out.push(TagReport {
-                    id: self.plan[ti].id,
-                    corners,
-                    edge_rms_px: rms,
-                    used: false,
-                });
+        for ti in 0..self.plan.len() {
+            let Some(quad_n) = self.quads[ti] else {
+                continue;
+            };
+            let rms = self.tag_rms[ti];
+            if rms > self.cfg.max_edge_rms_px {
+                continue;
             }
-            return out.len() - before;
+            out.push(TagReport {
+                id: self.plan[ti].id,
+                corners: quad_n.map(|c| camera.normalized_to_pixel(c)),
+                edge_rms_px: rms,
+                used: false,
+            });
         }
-        // Pass 2: blur-corrected line fits and corners.
+        out.len() - before
+    }
+
+    /// Pass 2: blur-corrected line fits and corners of every tag found, within the edge-RMS limit;
+    /// returns how many were reported.
+    fn report_fitted(
+        &mut self,
+        image: &GrayImage,
+        camera: &CameraModel,
+        kernel_var: f64,
+        out: &mut Vec<TagReport>,
+    ) -> usize {
+        let before = out.len();
         for ti in 0..self.plan.len() {
             let Some(quad_n) = self.quads[ti] else {
                 continue;
@@ -414,10 +458,9 @@ impl Tracker {
             if rms > self.cfg.max_edge_rms_px {
                 continue;
             }
-            let corners = corners_n.map(|c| camera.normalized_to_pixel(c));
             out.push(TagReport {
                 id: self.plan[ti].id,
-                corners,
+                corners: corners_n.map(|c| camera.normalized_to_pixel(c)),
                 edge_rms_px: rms,
                 used: false,
             });
