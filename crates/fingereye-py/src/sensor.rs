@@ -302,17 +302,7 @@ impl PyReading {
 /// colour by the sensor's BT.601 rule); shape (H, W), uint8.
 #[pyfunction]
 pub(crate) fn load_gray(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyArray2<u8>>> {
-    let img = image::ImageReader::open(&path)
-        .and_then(|r| r.with_guessed_format())
-        .map_err(|e| {
-            to_py(&fingereye_sense::SenseError::Io {
-                path: path.clone(),
-                source: e,
-            })
-        })?
-        .decode()
-        .map_err(|e| to_py(&e))?;
-    let img = fingereye_sense::gray_from_dynamic(&img);
+    let img = fingereye_sense::load_gray(&path).map_err(|e| to_py(&e))?;
     let (w, h) = img.dimensions();
     let a = Array2::from_shape_vec((h as usize, w as usize), img.into_raw())
         .map_err(|e| invalid(format!("decoded image of {w}×{h}: {e}")))?;

@@ -4,7 +4,51 @@
 //! bindings' arrays all pass through here, so the same picture gives the same grey values, and so the same
 //! reading, wherever it comes from.
 
+use std::path::{Path, PathBuf};
+
 use image::{DynamicImage, GrayImage, RgbImage};
+
+/// Why an image file could not be read as grey.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageFileError {
+    /// Opening or reading the file failed.
+    #[error("opening {}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not an image the decoder reads.
+    #[error("decoding {}", path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's error.
+        #[source]
+        source: image::ImageError,
+    },
+}
+
+/// Reads an image file (any format the `image` crate decodes, guessed from its content) as 8-bit grey by
+/// [`gray_from_dynamic`]: the one loader of the CLI and the Python bindings.
+pub fn load_gray(path: &Path) -> Result<GrayImage, ImageFileError> {
+    let io = |source| ImageFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let img = image::ImageReader::open(path)
+        .map_err(io)?
+        .with_guessed_format()
+        .map_err(io)?
+        .decode()
+        .map_err(|source| ImageFileError::Decode {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    Ok(gray_from_dynamic(&img))
+}
 
 /// The BT.601 luma of one RGB pixel, rounded half up.
 pub fn luma(r: u8, g: u8, b: u8) -> u8 {
@@ -92,5 +136,30 @@ mod tests {
             grey
         );
         assert_eq!(gray_from_dynamic(&DynamicImage::ImageRgb8(rgb)), g);
+    }
+
+    #[test]
+    fn files_load_as_the_sensor_greys_them_and_errors_name_the_file() {
+        let dir = std::env::temp_dir().join(format!("fe-gray-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // A colour PNG under a misleading extension: the format comes from the content.
+        let rgb = RgbImage::from_fn(5, 3, |x, y| {
+            image::Rgb([(40 * x) as u8, (70 * y) as u8, 200])
+        });
+        let png = dir.join("colour.dat");
+        rgb.save_with_format(&png, image::ImageFormat::Png).unwrap();
+        assert_eq!(load_gray(&png).unwrap(), rgb_to_gray(&rgb));
+
+        let missing = dir.join("missing.png");
+        let err = load_gray(&missing).unwrap_err();
+        assert!(matches!(err, ImageFileError::Io { .. }), "{err}");
+        assert!(err.to_string().contains("missing.png"), "{err}");
+
+        let garbage = dir.join("garbage.png");
+        std::fs::write(&garbage, b"not an image").unwrap();
+        let err = load_gray(&garbage).unwrap_err();
+        assert!(matches!(err, ImageFileError::Decode { .. }), "{err}");
+        assert!(err.to_string().contains("garbage.png"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

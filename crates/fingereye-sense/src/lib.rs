@@ -57,7 +57,7 @@ pub mod wrench;
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareAccumulator, TareReference};
 pub use error::SenseError;
-pub use gray::{gray_from_dynamic, luma, rgb_to_gray, rgb_to_gray_into};
+pub use gray::{gray_from_dynamic, load_gray, luma, rgb_to_gray, rgb_to_gray_into, ImageFileError};
 pub use onset::{
     ObjectPreset, Onset, OnsetConfig, OnsetDetector, OnsetError, OnsetEvent, OnsetPresets,
 };

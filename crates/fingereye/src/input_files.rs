@@ -125,13 +125,7 @@ pub fn gray_from_bytes(bytes: &[u8]) -> Result<GrayImage> {
 
 /// Reads an image file and converts it to 8-bit grey (colour by the sensor's BT.601 rule).
 pub fn load_gray(path: &Path) -> Result<GrayImage> {
-    let img = image::ImageReader::open(path)
-        .with_context(|| format!("opening {}", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("reading {}", path.display()))?
-        .decode()
-        .with_context(|| format!("decoding {}", path.display()))?;
-    Ok(fingereye_sense::gray_from_dynamic(&img))
+    Ok(fingereye_sense::load_gray(path)?)
 }
 
 /// The whole file as text, with the file named in the error.
