@@ -13,7 +13,6 @@ pub mod cmd;
 
 pub mod allocator;
 pub mod cputime;
-pub mod demo;
 pub mod input_files;
 pub mod plot;
 pub mod report;

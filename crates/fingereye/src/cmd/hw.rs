@@ -213,7 +213,7 @@ fn follower(cfg: &RigConfig, streams: &RigStreams) -> Result<Follower> {
 }
 
 /// Moves a fake leader hand in a slow cycle, as an operator would (fake rigs only).
-fn fake_operator(bus: FakeBus, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+pub(crate) fn fake_operator(bus: FakeBus, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
         let cfg = LeapConfig::default();
         let t0 = Instant::now();
@@ -262,7 +262,7 @@ fn key_commands(tx: Sender<LoopCommand>) {
 }
 
 /// Sends `n` automatic episodes of `episode_s` each, then Stop.
-fn auto_commands(tx: Sender<LoopCommand>, n: u32, episode_s: f64) {
+pub(crate) fn auto_commands(tx: Sender<LoopCommand>, n: u32, episode_s: f64) {
     std::thread::spawn(move || {
         std::thread::sleep(Duration::from_millis(300));
         for _ in 0..n {
@@ -279,7 +279,7 @@ fn auto_commands(tx: Sender<LoopCommand>, n: u32, episode_s: f64) {
     });
 }
 
-fn print_loop_summary(s: &LoopSummary) -> Result<()> {
+pub(crate) fn print_loop_summary(s: &LoopSummary) -> Result<()> {
     outln!(
         "loop: {} ticks, {} steps recorded, rejected: {} stale camera, {} skew, {} no action; {} overruns",
         s.ticks,
@@ -314,7 +314,7 @@ fn print_loop_summary(s: &LoopSummary) -> Result<()> {
     Ok(())
 }
 
-fn print_sensing_stats(stats: &[ModuleStats]) -> Result<()> {
+pub(crate) fn print_sensing_stats(stats: &[ModuleStats]) -> Result<()> {
     for m in stats {
         outln!(
             "module {}: {} frames ({} valid, {} dropped by the camera); capture-to-reading latency median {:.1} ms, p99 {:.1} ms; pipeline median {:.1} ms, p99 {:.1} ms",
@@ -348,7 +348,7 @@ fn open_or_create(path: &Path, spec: &fingereye_data::DatasetSpec) -> Result<Dat
 }
 
 /// Runs the shared loop on a rig with `actions`; records into `out` when given.
-fn run_loop(
+pub(crate) fn run_loop(
     cfg: &RigConfig,
     streams: &RigStreams,
     task: &str,
@@ -924,130 +924,4 @@ impl fingereye_control::PlateStream for SensingStream<'_> {
         }
         Ok(self.0.plate_reading(module))
     }
-}
-
-/// Demo section 8: the real-rig loop on the built-in fakes. Two teleoperated episodes at 10 Hz (the
-/// second with the index camera unplugged for 0.6 s) into `rig-fake.zarr` in the run folder, validated;
-/// jitter, skew and sensing latency; one recorded step's images as `rig_step.png`. Fails when an
-/// episode is missing, the dataset does not validate, or the unplug was not rejected and rejoined.
-pub fn demo_section(out: &Path) -> Result<serde_json::Value> {
-    outln!(
-        "\n8. real-rig loop on fakes (leader LEAP Hand over ZeroMQ, follower hand + xArm on emulated controllers, two FingerEye modules and a wrist camera as fake MJPEG cameras, live sensing, 10 Hz recording)"
-    );
-    let cfg = RigConfig {
-        fake: Some(fingereye_hw::rig::FakeSpec::default()),
-        ..RigConfig::default()
-    };
-    let streams = RigStreams::start(&cfg)?;
-    let fake = streams.fake.as_ref().context("the fake rig")?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let operator = fake_operator(fake.leader_bus.clone(), stop.clone());
-    let mut actions = LeaderSource(fake.teleop_actions()?);
-    let (tx, rx) = channel();
-    auto_commands(tx, 2, 2.0);
-    // Unplug the index camera during the second episode (starts at about 0.3 + 2.0 + 0.3 s).
-    let cam = fake.cameras[0].clone();
-    let unplug = std::thread::spawn(move || {
-        std::thread::sleep(Duration::from_millis(3300));
-        cam.unplug_now(Duration::from_millis(600));
-    });
-    let ds_path = out.join("rig-fake.zarr");
-    let summary = run_loop(
-        &cfg,
-        &streams,
-        "coin",
-        Some(&ds_path),
-        &mut actions,
-        rx,
-        None,
-    );
-    stop.store(true, Ordering::Relaxed);
-    let _ = operator.join();
-    let _ = unplug.join();
-    let summary = summary?;
-    print_loop_summary(&summary)?;
-    let sensing = streams.sensing().context("sensing")?;
-    let stats = sensing.stats();
-    print_sensing_stats(&stats)?;
-    let status = streams.feeds[0].stream.status();
-    outln!(
-        "index camera: {} disconnect(s), {} reconnect(s), {} frame(s) never delivered in {} gap(s); {} step(s) rejected while it was away",
-        status.disconnects,
-        status.reconnects,
-        status.dropped,
-        status.gaps.len(),
-        summary.rejected_stale_camera
-    );
-    let report = fingereye_data::validate(&ds_path);
-    outln!(
-        "{}: {} episodes, {} frames, {}",
-        ds_path.display(),
-        report.episodes,
-        report.frames,
-        if report.problems.is_empty() {
-            "valid".to_string()
-        } else {
-            format!("{} problem(s)", report.problems.len())
-        }
-    );
-    // One recorded step's images, side by side, each captioned with its camera (the labelled contact
-    // sheet the twin's views use).
-    let ds = Dataset::open_read_only(&ds_path)?;
-    let cams: Vec<String> = ds.spec().cameras.iter().map(|c| c.name.clone()).collect();
-    let (w, h) = cfg.record.image_size;
-    let mut images = Vec::with_capacity(cams.len());
-    for c in &cams {
-        let a = ds.read_array(&fingereye_data::keys::rgb(c), 0..1)?;
-        if let fingereye_data::Values::U8(px) = a.values {
-            if let Some(img) = image::RgbImage::from_raw(w, h, px) {
-                images.push((c.clone(), img));
-            }
-        }
-    }
-    let tiles: Vec<crate::cmd::render::Tile<'_>> = images
-        .iter()
-        .map(|(c, img)| crate::cmd::render::Tile {
-            label: format!("{c} ({w}×{h})"),
-            image: img,
-        })
-        .collect();
-    let sheet = crate::cmd::render::contact_sheet(
-        &tiles,
-        tiles.len().max(1),
-        w.max(1),
-        "fake rig: the first recorded step of episode 0, every camera",
-        None,
-    )?;
-    let png = out.join("rig_step.png");
-    sheet
-        .save(&png)
-        .with_context(|| format!("writing {}", png.display()))?;
-    outln!("wrote {} ({})", png.display(), cams.join(", "));
-    anyhow::ensure!(
-        summary.episodes.len() == 2 && summary.ended_by.is_none(),
-        "demo sanity: expected 2 saved episodes and no fault, got {} ({:?})",
-        summary.episodes.len(),
-        summary.ended_by
-    );
-    anyhow::ensure!(
-        report.problems.is_empty(),
-        "demo sanity: the recorded dataset has problems: {:?}",
-        report.problems
-    );
-    anyhow::ensure!(
-        summary.rejected_stale_camera >= 1 && status.reconnects >= 1,
-        "demo sanity: the unplugged camera's steps were not rejected or it did not rejoin"
-    );
-    Ok(serde_json::json!({
-        "episodes": summary.episodes.len(),
-        "frames": report.frames,
-        "rejected_stale_camera": summary.rejected_stale_camera,
-        "jitter_p99_s": summary.jitter.p99_s,
-        "skew_p99_s": summary.skew.p99_s,
-        "camera_reconnects": status.reconnects,
-        "camera_frames_lost": status.dropped,
-        "sensing": stats.iter().map(|m| serde_json::json!({
-            "module": m.name, "latency_median_s": m.latency_median_s, "latency_p99_s": m.latency_p99_s,
-        })).collect::<Vec<_>>(),
-    }))
 }

@@ -1,0 +1,114 @@
+//! Demo sections 3 and 4: the delicate-grasp controller on the simulated hand, then the same objects
+//! in the MuJoCo twin.
+
+use anyhow::{bail, Context, Result};
+
+use crate::cmd::grasp;
+
+/// Objects of the grasp section: a firm one, the most delicate one (0.01 mm, 150 frames), the fastest.
+const GRASP_OBJECTS: [&str; 3] = ["grape", "seaweed", "balloon"];
+
+/// Section 3: the delicate-grasp controller in real time against the simulated hand, per-finger stops
+/// at contact onset, then the lift. Returns the section's summary.
+pub fn section(seed: u64) -> Result<serde_json::Value> {
+    outln!("\n3. delicate grasp (simulated hand and objects, real-time 20 ms control loop)");
+    outln!(
+        "thumb and index close along the authors' joint-space trajectory; each stops when its own plate's press \
+         depth crosses the object's onset threshold (per-finger policy), then the arm lifts 60 mm"
+    );
+    let presets = fingereye_sense::OnsetPresets::builtin();
+    let mut runs = Vec::new();
+    for name in GRASP_OBJECTS {
+        let preset = presets.get(name)?;
+        let run = grasp::simulate(
+            preset,
+            &grasp::GraspScene {
+                seed,
+                ..grasp::GraspScene::default()
+            },
+        )?;
+        outln!("");
+        grasp::print_run(&run)?;
+        let on_time = run
+            .report
+            .fingers
+            .iter()
+            .zip(&run.crossing)
+            .filter_map(|(f, c)| c.map(|c| (f.stop_frame, c)))
+            .all(|(stop, c)| stop.is_some_and(|s| s.abs_diff(c) <= 1));
+        if run.broken || !on_time {
+            bail!(
+                "grasp of {name}: a finger missed its onset by more than one frame or the object broke: the onset \
+                 detector or the controller is broken"
+            );
+        }
+        runs.push(run.to_json());
+    }
+    Ok(serde_json::Value::Array(runs))
+}
+
+/// Section 4: the MuJoCo digital twin: the plate springs against F/k, the delicate grasp on soft
+/// and fragile objects, and an expert episode of coin standing.
+pub fn twin_section(seed: u64) -> Result<serde_json::Value> {
+    use fingereye_sense::wrench::WrenchModel;
+    use fingereye_sim::{HandConfig, PlateSpring, Scene, SceneConfig};
+    outln!("\n4. digital twin (MuJoCo {}: our LEAP Hand model with FingerEye plates on six virtual joints)", fingereye_sim::MUJOCO_VERSION);
+    let spring = PlateSpring::from_model(&WrenchModel::reference()).map_err(anyhow::Error::msg)?;
+    let scene = Scene::new(SceneConfig::new(HandConfig::new(spring.clone())))?;
+    let plate = scene.plate("index")?.clone();
+    let mut state = scene.model.make_data();
+    scene.set_configuration(&mut state, &[0.0; 16], [0.0; 3]);
+    state.step(250);
+    let mut settle = Vec::new();
+    for axis in 0..6 {
+        let target = if axis < 3 { 0.3e-3 } else { 0.03 };
+        let mut w = [0.0; 6];
+        w[axis] = spring.stiffness[axis] * target;
+        let rest = plate.deformation(&state).as_array();
+        plate.hold_wrench(&mut state, &w, 400);
+        settle.push((plate.deformation(&state).as_array()[axis] - rest[axis]) / target);
+        state.step(400);
+    }
+    outln!(
+        "index plate under a static wrench of k·(0.3 mm | 0.03 rad) per axis: settled at {} of F/k",
+        settle
+            .iter()
+            .map(|r| format!("{:.4}", r))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
+    let grasps =
+        crate::cmd::sim::twin_grasps(&[], fingereye_control::StopPolicy::PerFinger, 0.15, seed)?;
+    crate::cmd::sim::print_twin_grasps(&grasps)?;
+    let coin = match fingereye_sim::tasks::by_name("coin") {
+        Some(task) => {
+            let scene = fingereye_sim::build_scene(task.as_ref(), HandConfig::new(spring))?;
+            let mut state = scene.model.make_data();
+            let r =
+                fingereye_sim::run_episode(task.as_ref(), &scene, &mut state, None, seed, 0, true)?;
+            outln!(
+                "coin standing, expert, seed {seed}: {} after {} control steps ({:.1} s), final progress {:.2}",
+                if r.success { "SUCCESS" } else { "failure" },
+                r.steps,
+                r.steps as f64 * fingereye_sim::task::CONTROL_DT,
+                r.final_progress
+            );
+            serde_json::to_value(&r).context("encoding the episode")?
+        }
+        None => {
+            outln!("coin standing: not available in this build");
+            serde_json::Value::Null
+        }
+    };
+    if settle.iter().any(|r| (r - 1.0).abs() > 0.01) || grasps.iter().any(|g| g.broken) {
+        bail!(
+            "the twin is outside its bounds (plate settle {settle:?} of F/k, or an object broke)"
+        );
+    }
+    Ok(serde_json::json!({
+        "plate_settle_ratio": settle,
+        "grasps": grasps,
+        "coin_episode": coin,
+    }))
+}
