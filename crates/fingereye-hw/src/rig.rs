@@ -149,14 +149,15 @@ pub struct RigConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
     /// The file is unusable; `field` names where.
-    #[error("rig config {path:?}: {field}: {message}")]
+    #[error("rig config {path:?}: {field}: {source}")]
     Config {
         /// The file.
         path: PathBuf,
         /// Where in it.
         field: String,
-        /// What is wrong.
-        message: String,
+        /// What is wrong (a message, or the error of the part that refused the value).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// A device or service did not start.
     #[error("rig: {what}: {source}")]
@@ -169,13 +170,32 @@ pub enum RigError {
     },
 }
 
+/// A field of a rig file and what is wrong with it.
+#[derive(Debug)]
+pub struct FieldProblem {
+    /// Where in the file (`modules[0].intrinsics`, ...).
+    pub field: String,
+    /// What is wrong: a message, or the error of the part that refused the value.
+    pub source: Box<dyn std::error::Error + Send + Sync>,
+}
+
+fn problem(
+    field: impl Into<String>,
+    source: impl Into<Box<dyn std::error::Error + Send + Sync>>,
+) -> FieldProblem {
+    FieldProblem {
+        field: field.into(),
+        source: source.into(),
+    }
+}
+
 impl RigConfig {
     /// Reads and validates a rig file; relative paths in it are taken from its folder.
     pub fn load(path: &Path) -> Result<Self, RigError> {
         let text = std::fs::read_to_string(path).map_err(|e| RigError::Config {
             path: path.to_path_buf(),
             field: "(file)".into(),
-            message: e.to_string(),
+            source: Box::new(e),
         })?;
         Self::from_toml_str(&text, path)
     }
@@ -183,13 +203,14 @@ impl RigConfig {
     /// Parses and validates a rig file's text; `path` names it in errors and its folder resolves the
     /// relative paths in it.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, RigError> {
-        let err = |field: &str, message: String| RigError::Config {
-            path: path.to_path_buf(),
-            field: field.into(),
-            message,
-        };
+        let err =
+            |field: &str, source: Box<dyn std::error::Error + Send + Sync>| RigError::Config {
+                path: path.to_path_buf(),
+                field: field.into(),
+                source,
+            };
         let mut cfg: RigConfig =
-            toml::from_str(text).map_err(|e| err("(toml)", e.message().to_string()))?;
+            toml::from_str(text).map_err(|e| err("(toml)", e.message().to_string().into()))?;
         let base = path.parent().unwrap_or(Path::new("."));
         for m in &mut cfg.modules {
             for p in [&mut m.layout, &mut m.wrench].into_iter().flatten() {
@@ -199,47 +220,40 @@ impl RigConfig {
             }
         }
         cfg.validate()
-            .map_err(|(field, message)| err(&field, message))?;
+            .map_err(|FieldProblem { field, source }| err(&field, source))?;
         Ok(cfg)
     }
 
     /// Checks the whole file, returning the field and the problem.
-    pub fn validate(&self) -> Result<(), (String, String)> {
+    pub fn validate(&self) -> Result<(), FieldProblem> {
         // An empty or cut-off file would otherwise parse to defaults and drive /dev/ttyUSB0 as a real
         // rig with no cameras: a rig file must say what it is.
         if self.fake.is_none() && self.cameras.is_empty() && self.modules.is_empty() {
-            return Err((
-                "(devices)".into(),
-                "no [fake] table and no [[cameras]] or [[modules]]: nothing to record (empty or cut-off file?)".into(),
+            return Err(problem(
+                "(devices)",
+                "no [fake] table and no [[cameras]] or [[modules]]: nothing to record (empty or cut-off file?)",
             ));
         }
-        self.record
-            .validate()
-            .map_err(|e| ("record".to_string(), e.to_string()))?;
-        self.teleop
-            .validate()
-            .map_err(|e| ("teleop".to_string(), e.to_string()))?;
+        self.record.validate().map_err(|e| problem("record", e))?;
+        self.teleop.validate().map_err(|e| problem("teleop", e))?;
         if let Some(f) = &self.fake {
             if !(1..=4).contains(&f.modules) {
-                return Err(("fake.modules".into(), format!("{} (1 to 4)", f.modules)));
+                return Err(problem("fake.modules", format!("{} (1 to 4)", f.modules)));
             }
             if !(f.fps > 0.0 && f.fps <= 120.0) {
-                return Err(("fake.fps".into(), format!("{} Hz", f.fps)));
+                return Err(problem("fake.fps", format!("{} Hz", f.fps)));
             }
             return Ok(());
         }
-        self.leap
-            .validate()
-            .map_err(|e| ("leap".to_string(), e.to_string()))?;
+        self.leap.validate().map_err(|e| problem("leap", e))?;
         if let Some(x) = &self.xarm {
-            x.validate()
-                .map_err(|e| ("xarm".to_string(), e.to_string()))?;
+            x.validate().map_err(|e| problem("xarm", e))?;
         }
         for (i, c) in self.cameras.iter().enumerate() {
             c.validate()
-                .map_err(|e| (format!("cameras[{i}]"), e.to_string()))?;
+                .map_err(|e| problem(format!("cameras[{i}]"), e))?;
             if self.cameras[..i].iter().any(|o| o.name == c.name) {
-                return Err((
+                return Err(problem(
                     format!("cameras[{i}].name"),
                     format!("{:?} appears twice", c.name),
                 ));
@@ -249,22 +263,22 @@ impl RigConfig {
         for (i, m) in self.modules.iter().enumerate() {
             let f = format!("modules[{i}]");
             let Some(c) = camera(&m.camera) else {
-                return Err((
+                return Err(problem(
                     format!("{f}.camera"),
                     format!("no [[cameras]] entry named {:?}", m.camera),
                 ));
             };
             if c.stereo.is_none() {
-                return Err((
+                return Err(problem(
                     format!("{f}.camera"),
                     format!("camera {:?} has no stereo split", c.name),
                 ));
             }
             m.intrinsics
                 .validate()
-                .map_err(|e| (format!("{f}.intrinsics"), e.to_string()))?;
+                .map_err(|e| problem(format!("{f}.intrinsics"), e))?;
             if (m.intrinsics.width * 2, m.intrinsics.height) != (c.width, c.height) {
-                return Err((
+                return Err(problem(
                     format!("{f}.intrinsics"),
                     format!(
                         "a {}×{} eye does not match half of the {}×{} stereo frame",
@@ -274,9 +288,9 @@ impl RigConfig {
             }
             if let Some(root) = &m.root_intrinsics {
                 root.validate()
-                    .map_err(|e| (format!("{f}.root_intrinsics"), e.to_string()))?;
+                    .map_err(|e| problem(format!("{f}.root_intrinsics"), e))?;
                 if (root.width, root.height) != (m.intrinsics.width, m.intrinsics.height) {
-                    return Err((
+                    return Err(problem(
                         format!("{f}.root_intrinsics"),
                         format!(
                             "a {}×{} root eye differs from the {}×{} tip eye of the same stereo frame",
@@ -286,20 +300,20 @@ impl RigConfig {
                 }
             }
             if m.tare_frames == 0 {
-                return Err((format!("{f}.tare_frames"), "must be at least 1".into()));
+                return Err(problem(format!("{f}.tare_frames"), "must be at least 1"));
             }
         }
         if let Some(w) = &self.wrist {
             let Some(c) = camera(&w.camera) else {
-                return Err((
-                    "wrist.camera".into(),
+                return Err(problem(
+                    "wrist.camera",
                     format!("no [[cameras]] entry named {:?}", w.camera),
                 ));
             };
             if (w.intrinsics.width, w.intrinsics.height) != (c.width, c.height) {
-                return Err((
-                    "wrist.intrinsics".into(),
-                    "size differs from the camera's frames".into(),
+                return Err(problem(
+                    "wrist.intrinsics",
+                    "size differs from the camera's frames",
                 ));
             }
         }
@@ -470,12 +484,12 @@ mod tests {
         )
         .expect("preset");
         cfg.modules[0].camera = "nope".into();
-        let (field, msg) = cfg.validate().expect_err("invalid");
+        let FieldProblem { field, source: msg } = cfg.validate().expect_err("invalid");
         assert_eq!(field, "modules[0].camera");
-        assert!(msg.contains("nope"));
+        assert!(msg.to_string().contains("nope"));
         cfg.modules[0].camera = cfg.cameras[0].name.clone();
         cfg.modules[0].intrinsics.width = 1280;
-        let (field, _) = cfg.validate().expect_err("invalid");
+        let FieldProblem { field, .. } = cfg.validate().expect_err("invalid");
         assert!(field.starts_with("modules[0].intrinsics"), "{field}");
     }
 }
