@@ -227,7 +227,7 @@ pub(crate) fn ioerr(path: &Path) -> impl FnOnce(std::io::Error) -> DataError + '
     }
 }
 
-/// Metadata of one committed episode (in `meta/commit.json`).
+/// Metadata of one committed episode (in `meta/fingereye/commit.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeMeta {
     /// Episode index (commit order).
@@ -255,7 +255,7 @@ pub struct EpisodeMeta {
     pub attrs: BTreeMap<String, serde_json::Value>,
 }
 
-/// `meta/commit.json`.
+/// `meta/fingereye/commit.json`.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub(crate) struct CommitLog {
     pub(crate) episode_ends: Vec<u64>,
@@ -1262,7 +1262,7 @@ impl EpisodeWriter<'_> {
     }
 
     /// Makes the episode durable and visible: flush chunks, store array shapes, then atomically replace
-    /// `meta/commit.json` (the commit point) and rewrite `meta/episode_ends`.
+    /// `meta/fingereye/commit.json` (the commit point) and rewrite `meta/episode_ends`.
     pub fn commit(mut self) -> Result<EpisodeMeta> {
         if self.frames == 0 {
             return Err(DataError::EmptyEpisode);
