@@ -62,3 +62,12 @@ pub mod safety;
 pub mod sensing_service;
 pub mod teleop;
 pub mod xarm;
+
+// What a rig program needs, at the crate root; the modules hold the rest.
+pub use camera::{CameraConfig, CameraStream};
+pub use dxl::leap::{LeapConfig, LeapError, LeapHand};
+pub use fake_rig::{FakeRig, FakeRigOptions};
+pub use rig::{RigConfig, RigError, RigStreams};
+pub use sensing_service::{ModuleReading, SensingService};
+pub use teleop::{LeaderClient, LeaderServer, TeleopConfig, TeleopError};
+pub use xarm::{XArm, XArmConfig, XArmError};

@@ -45,6 +45,11 @@ pub mod lerobot_import;
 mod lerobot_stats;
 pub mod reference;
 
+// The three conversions and their options, at the crate root.
+pub use lerobot::{export_lerobot, ExportOptions, ExportReport, VideoMode};
+pub use lerobot_import::{import_lerobot, LeRobotImportOptions};
+pub use reference::{import_reference_zarr, ImportOptions, ImportReport};
+
 use std::path::PathBuf;
 
 /// Anything that can go wrong exporting or importing.
