@@ -103,6 +103,15 @@ pub enum BackboneError {
     /// Running the model failed.
     #[error("running the model: {0}")]
     Run(String),
+    /// tract refused the input, the run or the output (its error chain is kept).
+    #[error("running the model: {what}: {source}")]
+    Tract {
+        /// Which step (`input`, `run`, `output is not f32`).
+        what: &'static str,
+        /// tract's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }
 
 /// One RGB image, 8 bits per channel, rows top to bottom, interleaved (`[h][w][3]`).

@@ -238,18 +238,27 @@ impl OnnxBackbone {
     /// Runs the model on one preprocessed input (as [`preprocess`](Self::preprocess) makes it); the
     /// summary tensor's values.
     pub fn run_preprocessed(&self, input: &[f32]) -> Result<Vec<f32>, BackboneError> {
-        let input = Tensor::from_shape(&self.input_shape(), input)
-            .map_err(|e| BackboneError::Run(format!("input: {e:#}")))?;
+        let input =
+            Tensor::from_shape(&self.input_shape(), input).map_err(|e| BackboneError::Tract {
+                what: "input",
+                source: e.into(),
+            })?;
         let out = self
             .plan
             .run(tvec!(input.into()))
-            .map_err(|e| BackboneError::Run(format!("{e:#}")))?;
+            .map_err(|e| BackboneError::Tract {
+                what: "run",
+                source: e.into(),
+            })?;
         let t = out
             .first()
             .ok_or_else(|| BackboneError::Run("the model returned no output".into()))?;
         let view = t
             .to_plain_array_view::<f32>()
-            .map_err(|e| BackboneError::Run(format!("output is not f32: {e:#}")))?;
+            .map_err(|e| BackboneError::Tract {
+                what: "output is not f32",
+                source: e.into(),
+            })?;
         let v: Vec<f32> = view.iter().copied().collect();
         if v.len() != self.dim {
             return Err(BackboneError::Run(format!(

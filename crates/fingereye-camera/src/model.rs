@@ -29,12 +29,13 @@ const MONOTONIC_MARGIN_PX: f64 = 4.0;
 #[derive(Debug, thiserror::Error)]
 pub enum CameraError {
     /// The TOML text is malformed, misses a field, has an unknown one or a value of the wrong type.
-    #[error("camera model from {origin} could not be parsed: {message}")]
+    #[error("camera model from {origin} could not be parsed: {source}")]
     Parse {
         /// Where the text came from (a file path, or "a string").
         origin: String,
-        /// The TOML parser's message, which names the field and line.
-        message: String,
+        /// The TOML parser's error, which names the field and line.
+        #[source]
+        source: toml::de::Error,
     },
     /// A field's value violates a rule of the model.
     #[error("invalid camera model: `{field}` = {value}: {rule}")]
@@ -279,9 +280,9 @@ impl CameraModel {
     }
 
     fn parse(text: &str, origin: &str) -> Result<Self, CameraError> {
-        let model: Self = toml::from_str(text).map_err(|e| CameraError::Parse {
+        let model: Self = toml::from_str(text).map_err(|source| CameraError::Parse {
             origin: origin.to_owned(),
-            message: e.to_string(),
+            source,
         })?;
         model.validate()?;
         Ok(model)

@@ -39,6 +39,7 @@
 //! ```
 
 pub mod grasp;
+pub mod layout;
 pub mod safe;
 pub mod schedule;
 pub mod sim;
@@ -48,6 +49,7 @@ pub use grasp::{
     leap_fingers, DelicateGrasp, DelicateGraspConfig, FingerConfig, FingerReport, GraspOutcome,
     GraspReport, StopPolicy,
 };
+pub use layout::{JointGroup, JointLayout, LayoutMismatch};
 pub use safe::SafeFollower;
 pub use schedule::{DeadlineScheduler, LoopStats, Tick};
 pub use traits::{

@@ -88,6 +88,11 @@ impl From<&str> for DeviceError {
 pub trait Hand {
     /// Number of joints; command and read slices have this length.
     fn joint_count(&self) -> usize;
+    /// The hand's joints by name, in command order (what a recording names its components by). The
+    /// default names them `hand_0`, `hand_1`, ...; drivers of a known hand override it.
+    fn joint_group(&self) -> crate::JointGroup {
+        crate::JointGroup::numbered("hand", "hand_", 0, self.joint_count())
+    }
     /// Sends joint position targets.
     fn command_positions(&mut self, positions: &[f64]) -> Result<(), DeviceError>;
     /// Reads the measured joint positions into `out`.

@@ -1,7 +1,6 @@
 //! The dataset: create/open (with crash recovery), the episode recorder, and typed reads.
 
 use std::collections::BTreeMap;
-use std::fmt::Display;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -117,12 +116,22 @@ pub enum DataError {
         source: std::io::Error,
     },
     /// A zarr operation failed.
-    #[error("{context}: {message}")]
+    #[error("{context}: {source}")]
     Zarr {
         /// What was being done (names the array).
         context: String,
-        /// The zarrs error.
-        message: String,
+        /// The zarrs (or store) error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A JSON document of the dataset (spec, commit log, normaliser) could not be written or read.
+    #[error("{context}: {source}")]
+    Json {
+        /// Which document.
+        context: String,
+        /// The serde_json error.
+        #[source]
+        source: serde_json::Error,
     },
     /// `create` on a path that exists and is not an empty directory.
     #[error("{0} already exists and is not an empty directory")]
@@ -212,12 +221,19 @@ pub enum DataError {
 /// Result with [`DataError`].
 pub type Result<T, E = DataError> = std::result::Result<T, E>;
 
-pub(crate) fn zerr<E: Display>(context: impl Into<String>) -> impl FnOnce(E) -> DataError {
+pub(crate) fn zerr<E: std::error::Error + Send + Sync + 'static>(
+    context: impl Into<String>,
+) -> impl FnOnce(E) -> DataError {
     let context = context.into();
     move |e| DataError::Zarr {
         context,
-        message: e.to_string(),
+        source: Box::new(e),
     }
+}
+
+pub(crate) fn jsonerr(context: impl Into<String>) -> impl FnOnce(serde_json::Error) -> DataError {
+    let context = context.into();
+    move |source| DataError::Json { context, source }
 }
 
 pub(crate) fn ioerr(path: &Path) -> impl FnOnce(std::io::Error) -> DataError + '_ {
@@ -496,7 +512,8 @@ pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<O
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let bytes = serde_json::to_vec_pretty(value).map_err(|e| DataError::Corrupt(e.to_string()))?;
+    let bytes = serde_json::to_vec_pretty(value)
+        .map_err(jsonerr(format!("serialising {}", path.display())))?;
     write_atomic(path, &bytes).map_err(ioerr(path))
 }
 
@@ -555,12 +572,10 @@ impl Dataset {
             }
         }
         std::fs::create_dir_all(root.join("meta")).map_err(ioerr(root))?;
-        let store = Arc::new(AtomicStore::new(root).map_err(|message| DataError::Zarr {
-            context: format!("opening store {}", root.display()),
-            message,
-        })?);
-        let spec_json =
-            serde_json::to_value(spec).map_err(|e| DataError::Corrupt(e.to_string()))?;
+        let store = Arc::new(
+            AtomicStore::new(root).map_err(zerr(format!("opening store {}", root.display())))?,
+        );
+        let spec_json = serde_json::to_value(spec).map_err(jsonerr("serialising the spec"))?;
         let mut attrs = serde_json::Map::new();
         attrs.insert(SPEC_ATTR.into(), spec_json);
         let mut groups: Vec<String> = vec!["/data".into(), "/meta".into()];
@@ -676,7 +691,9 @@ impl Dataset {
         if !root.join("zarr.json").is_file() {
             return Err(not("no zarr.json".into()));
         }
-        let store = Arc::new(AtomicStore::new(root).map_err(not)?);
+        let store = Arc::new(
+            AtomicStore::new(root).map_err(zerr(format!("opening store {}", root.display())))?,
+        );
         // Before anything is repaired: a live recorder's open episode must not be "recovered".
         let writer_lock = if read_only {
             None

@@ -258,10 +258,7 @@ impl Dataset {
                 .build(store.clone(), &zarr_path(key))
                 .map_err(zerr(ctx()))?;
             a.store_metadata().map_err(zerr(ctx()))?;
-            store.sync_pending().map_err(|e| DataError::Zarr {
-                context: ctx(),
-                message: e.to_string(),
-            })?;
+            store.sync_pending().map_err(zerr(ctx()))?;
             a
         };
         let rows = array.shape()[0];
@@ -446,10 +443,7 @@ impl DerivedWriter {
             let _ = self.array.set_shape(shape);
             return Err(zerr(ctx())(e));
         }
-        self.store.sync_pending().map_err(|e| DataError::Zarr {
-            context: ctx(),
-            message: e.to_string(),
-        })?;
+        self.store.sync_pending().map_err(zerr(ctx()))?;
         // The commit point: the grown shape (zarr.json replaced atomically, fsynced before the rename).
         self.array.store_metadata().map_err(zerr(ctx()))?;
         self.rows = to;

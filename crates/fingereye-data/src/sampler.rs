@@ -355,8 +355,8 @@ impl Normalizers {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        let bytes =
-            serde_json::to_vec_pretty(self).map_err(|e| DataError::Corrupt(e.to_string()))?;
+        let bytes = serde_json::to_vec_pretty(self)
+            .map_err(crate::dataset::jsonerr("serialising the normalisers"))?;
         write_atomic(path, &bytes).map_err(io)
     }
 

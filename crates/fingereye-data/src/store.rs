@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use zarrs::filesystem::FilesystemStore;
+use zarrs::filesystem::{FilesystemStore, FilesystemStoreCreateError};
 use zarrs::storage::byte_range::ByteRangeIterator;
 use zarrs::storage::{
     store_set_partial_many, Bytes, MaybeBytesIterator, OffsetBytesIterator, ReadableStorageTraits,
@@ -25,13 +25,11 @@ pub(crate) struct AtomicStore {
 }
 
 impl AtomicStore {
-    pub(crate) fn new(path: &Path) -> Result<Self, String> {
-        FilesystemStore::new(path)
-            .map(|inner| Self {
-                inner,
-                pending: Mutex::new(Vec::new()),
-            })
-            .map_err(|e| e.to_string())
+    pub(crate) fn new(path: &Path) -> Result<Self, FilesystemStoreCreateError> {
+        FilesystemStore::new(path).map(|inner| Self {
+            inner,
+            pending: Mutex::new(Vec::new()),
+        })
     }
 
     /// Fsyncs every file created since the last call, and their directories.

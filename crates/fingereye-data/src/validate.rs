@@ -175,7 +175,7 @@ pub fn validate(path: impl AsRef<Path>) -> ValidationReport {
     let store = match AtomicStore::new(root) {
         Ok(s) => Arc::new(s),
         Err(e) => {
-            r.problems.push(Problem::NotADataset(e));
+            r.problems.push(Problem::NotADataset(e.to_string()));
             return r;
         }
     };

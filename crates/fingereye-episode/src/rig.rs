@@ -17,7 +17,7 @@
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::{Duration, Instant};
 
-use fingereye_control::{DeviceError, Hand};
+use fingereye_control::{DeviceError, Hand, JointLayout};
 use fingereye_data::keys::specs;
 use fingereye_data::{
     CameraModel, CameraRole, CameraSpec, Dataset, DatasetSpec, EpisodeMeta, Frame,
@@ -41,13 +41,13 @@ use crate::{EpisodeError, Result};
 
 /// The dataset layout of a rig recording: every recorded camera with its capture stamp and sequence
 /// number, joints with their read stamp, each module's ΔL, validity, wrench and frame stamp, the action
-/// (arm joints first when there is an arm, then the 16 hand joints).
+/// (named and ordered by `joints`, the devices' [`rig_joint_layout`]: arm first when there is one).
 pub fn rig_dataset_spec(
     task: &str,
     cfg: &LoopConfig,
     feeds: &[CameraFeed],
     modules: &[String],
-    with_arm: bool,
+    joints: &JointLayout,
 ) -> Result<DatasetSpec, RecordError> {
     let (w, h) = cfg.image_size;
     let mut cameras = Vec::new();
@@ -116,8 +116,8 @@ pub fn rig_dataset_spec(
             }
         }
     }
-    let joints = rig_joint_names(with_arm);
-    let joint_refs: Vec<&str> = joints.iter().map(String::as_str).collect();
+    let joint_names = joints.names();
+    let joint_refs: Vec<&str> = joint_names.iter().map(String::as_str).collect();
     arrays.push(specs::joint_pos(&joint_refs));
     arrays.push(specs::joint_read_ns());
     for m in modules {
@@ -130,32 +130,25 @@ pub fn rig_dataset_spec(
     let spec = DatasetSpec {
         format_version: fingereye_data::FORMAT_VERSION,
         task: task.to_string(),
-        robot: if with_arm {
-            "xarm7+leap_hand".into()
-        } else {
-            "leap_hand".into()
-        },
+        robot: joints.robot(),
         record_rate_hz: cfg.rate_hz,
         control_rate_hz: cfg.rate_hz,
         software_version: format!("fingereye {}", env!("CARGO_PKG_VERSION")),
         cameras,
         arrays,
     };
-    spec.validate().map_err(|e| RecordError::Config {
-        field: "dataset",
-        message: e.to_string(),
-    })?;
+    spec.validate().map_err(fingereye_data::DataError::Spec)?;
     Ok(spec)
 }
 
-/// The rig's joint (and action) component names: `xarm_j1..7` when there is an arm, then `leap_0..15`.
-pub fn rig_joint_names(with_arm: bool) -> Vec<String> {
-    let mut joints: Vec<String> = Vec::new();
-    if with_arm {
-        joints.extend((1..=ARM_JOINTS).map(|j| format!("xarm_j{j}")));
-    }
-    joints.extend((0..LEAP_JOINTS).map(|j| format!("leap_{j}")));
-    joints
+/// The rig's joint (and action) vector as its devices declare it: the arm's joints when there is an
+/// arm (`xarm_j1..7`), then the hand's (`leap_0..15`).
+pub fn rig_joint_layout(hand: &dyn Hand, arm: Option<&dyn FollowerArm>) -> JointLayout {
+    JointLayout::new(
+        arm.map(|a| a.joint_group())
+            .into_iter()
+            .chain([hand.joint_group()]),
+    )
 }
 
 /// The rig's devices and streams.
@@ -195,6 +188,9 @@ pub struct RigEnv<'a> {
     hand_q: Vec<f64>,
     arm_q: Option<[f64; ARM_JOINTS]>,
     applied: Vec<f32>,
+    /// The hand's part of the last action, rad (kept to send it without allocating).
+    hand_cmd: Vec<f64>,
+    joints: JointLayout,
     spec: DatasetSpec,
     tick_ns: u64,
     skew_ns: u64,
@@ -258,8 +254,8 @@ impl<'a> RigEnv<'a> {
             .sensing
             .map(|s| s.module_names().to_vec())
             .unwrap_or_default();
-        let with_arm = devices.arm.is_some();
-        let spec = rig_dataset_spec(task, &cfg, &devices.feeds, &module_names, with_arm)?;
+        let joints = rig_joint_layout(&*devices.hand, devices.arm.as_deref());
+        let spec = rig_dataset_spec(task, &cfg, &devices.feeds, &module_names, &joints)?;
         let hand_q = vec![0.0; devices.hand.joint_count()];
         let obs = Observation {
             cameras,
@@ -274,7 +270,7 @@ impl<'a> RigEnv<'a> {
                     fresh: false,
                 })
                 .collect(),
-            joint_pos: Vec::with_capacity(ARM_JOINTS + LEAP_JOINTS),
+            joint_pos: Vec::with_capacity(joints.len()),
             ..Observation::default()
         };
         Ok(Self {
@@ -284,7 +280,9 @@ impl<'a> RigEnv<'a> {
             obs,
             hand_q,
             arm_q: None,
-            applied: Vec::with_capacity(ARM_JOINTS + LEAP_JOINTS),
+            applied: Vec::with_capacity(joints.len()),
+            hand_cmd: Vec::with_capacity(joints.len()),
+            joints,
             spec,
             tick_ns: 0,
             skew_ns: 0,
@@ -355,9 +353,9 @@ impl<'a> RigEnv<'a> {
                     FeedKind::Stereo { split, module, .. } => {
                         split
                             .split_into(&fr.image, &mut b.tip, &mut b.root)
-                            .map_err(|e| RecordError::Camera {
+                            .map_err(|source| RecordError::Split {
                                 camera: module.clone(),
-                                message: e.to_string(),
+                                source,
                             })?;
                         let ok_tip = b
                             .resizer
@@ -422,7 +420,7 @@ impl Env for RigEnv<'_> {
     }
 
     fn action_names(&self) -> Vec<String> {
-        rig_joint_names(self.devices.arm.is_some())
+        self.joints.names()
     }
 
     fn episode_steps(&self) -> usize {
@@ -488,21 +486,32 @@ impl Env for RigEnv<'_> {
     }
 
     fn apply(&mut self, _env: usize, action: &[f32]) -> Result<()> {
-        let to64 = |s: &[f32]| -> Vec<f64> { s.iter().map(|&x| f64::from(x)).collect() };
-        let (arm_target, hand) = match action.len() {
-            LEAP_JOINTS => (None, to64(action)),
-            n if n == ARM_JOINTS + LEAP_JOINTS => {
-                let mut arm = [0.0; ARM_JOINTS];
-                arm.copy_from_slice(&to64(&action[..ARM_JOINTS]));
-                (Some(arm), to64(&action[ARM_JOINTS..]))
-            }
-            n => {
-                return Err(EpisodeError::Config(format!(
-                    "an action of {n} values; a rig takes {LEAP_JOINTS} (hand) or {} (arm + hand)",
-                    ARM_JOINTS + LEAP_JOINTS
-                )))
+        // The layout is arm then hand (rig_joint_layout); an action may leave the arm out, and then
+        // the arm holds.
+        let parts = self
+            .joints
+            .split(action)
+            .map_err(|e| EpisodeError::Config(format!("the rig refused an action: {e}")))?;
+        let (arm_part, hand_part) = match parts.as_slice() {
+            [arm, Some(hand)] => (*arm, *hand),
+            [Some(hand)] => (None, *hand),
+            _ => {
+                return Err(EpisodeError::Config(
+                    "the rig's joint layout is not [arm,] hand".into(),
+                ))
             }
         };
+        let arm_target = arm_part.map(|a| {
+            let mut target = [0.0; ARM_JOINTS];
+            for (t, &x) in target.iter_mut().zip(a) {
+                *t = f64::from(x);
+            }
+            target
+        });
+        self.hand_cmd.clear();
+        self.hand_cmd
+            .extend(hand_part.iter().map(|&x| f64::from(x)));
+        let hand = &self.hand_cmd;
         if action.iter().any(|a| !a.is_finite()) {
             return Err(EpisodeError::Config(
                 "an action with a value that is not finite was not sent".into(),
@@ -510,7 +519,7 @@ impl Env for RigEnv<'_> {
         }
         self.devices
             .hand
-            .command_positions(&hand)
+            .command_positions(hand)
             .map_err(|e| device("follower hand", e))?;
         if let (Some(arm), Some(target)) = (self.devices.arm.as_deref_mut(), arm_target.as_ref()) {
             arm.servo_joints(target)
@@ -1012,13 +1021,48 @@ mod tests {
     use super::*;
     use fingereye_data::keys;
 
+    /// A hand that only declares itself.
+    struct Leap16;
+    impl Hand for Leap16 {
+        fn joint_count(&self) -> usize {
+            LEAP_JOINTS
+        }
+        fn joint_group(&self) -> fingereye_control::JointGroup {
+            fingereye_control::JointGroup::leap_hand()
+        }
+        fn command_positions(&mut self, _: &[f64]) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn read_positions(&mut self, _: &mut [f64]) -> Result<(), DeviceError> {
+            Ok(())
+        }
+    }
+
+    /// An arm that only declares itself.
+    struct Arm7;
+    impl FollowerArm for Arm7 {
+        fn read_joints(&mut self) -> Result<[f64; ARM_JOINTS], DeviceError> {
+            Ok([0.0; ARM_JOINTS])
+        }
+        fn servo_joints(&mut self, _: &[f64; ARM_JOINTS]) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+    }
+
     #[test]
     fn joint_names_are_arm_then_hand() {
-        let n = rig_joint_names(true);
+        let with_arm = rig_joint_layout(&Leap16, Some(&Arm7));
+        let n = with_arm.names();
         assert_eq!(n.len(), ARM_JOINTS + LEAP_JOINTS);
         assert_eq!(n[0], "xarm_j1");
         assert_eq!(n[ARM_JOINTS], "leap_0");
-        assert_eq!(rig_joint_names(false).len(), LEAP_JOINTS);
+        assert_eq!(with_arm.robot(), "xarm7+leap_hand");
+        let hand_only = rig_joint_layout(&Leap16, None);
+        assert_eq!(hand_only.names().len(), LEAP_JOINTS);
+        assert_eq!(hand_only.robot(), "leap_hand");
         assert_eq!(keys::JOINT_POS, "obs/joint_pos");
     }
 

@@ -93,7 +93,7 @@ fn two_teleoperated_episodes_at_10_hz_pass_validation() {
     let feeds = rig.feeds();
     let modules = rig.sensing().expect("sensing").module_names().to_vec();
     let cfg = LoopConfig::default();
-    let spec = dataset_spec("coin_standing", &cfg, &feeds, &modules, true).expect("spec");
+    let spec = dataset_spec("coin_standing", &cfg, &feeds, &modules, &rig_joints()).expect("spec");
     let dir = temp_dir("e2e");
     let mut ds = Dataset::create(&dir, &spec).expect("dataset");
 
@@ -346,7 +346,7 @@ fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
         &LoopConfig::default(),
         &rig.feeds(),
         &modules,
-        true,
+        &rig_joints(),
     )
     .expect("spec");
     let mut ds = Dataset::create(&dir, &spec).expect("dataset");
@@ -438,4 +438,12 @@ fn faults_end_in_their_documented_behaviour_and_lose_nothing() {
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     assert_eq!(report.episodes, 3);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The fake rig's joints: its xArm7, then its LEAP Hand.
+fn rig_joints() -> fingereye_control::JointLayout {
+    fingereye_control::JointLayout::new([
+        fingereye_control::JointGroup::xarm7(),
+        fingereye_control::JointGroup::leap_hand(),
+    ])
 }

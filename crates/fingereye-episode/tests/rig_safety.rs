@@ -138,8 +138,8 @@ fn a_panicking_policy_ends_the_loop_with_the_episode_kept_and_the_rig_safe() {
             ..LoopConfig::default()
         };
         let dir = temp_dir("panic");
-        let spec =
-            rig_dataset_spec("coin_standing", &cfg, &rig.feeds(), &modules, true).expect("spec");
+        let spec = rig_dataset_spec("coin_standing", &cfg, &rig.feeds(), &modules, &rig_joints())
+            .expect("spec");
         let mut ds = Dataset::create(&dir, &spec).expect("dataset");
         let stops_before = rig.follower_state().arm_stops.unwrap_or(0);
         let mut hand = rig.follower_hand().expect("hand");
@@ -214,7 +214,8 @@ fn a_hand_configured_limp_goes_limp_when_the_loop_ends() {
     let modules = rig.sensing().expect("sensing").module_names().to_vec();
     let cfg = LoopConfig::default();
     let dir = temp_dir("limp");
-    let spec = rig_dataset_spec("coin_standing", &cfg, &rig.feeds(), &modules, true).expect("spec");
+    let spec = rig_dataset_spec("coin_standing", &cfg, &rig.feeds(), &modules, &rig_joints())
+        .expect("spec");
     let mut ds = Dataset::create(&dir, &spec).expect("dataset");
     let mut hand = LeapHand::new(
         rig.follower_bus.clone(),
@@ -245,4 +246,12 @@ fn a_hand_configured_limp_goes_limp_when_the_loop_ends() {
     assert_eq!(s.hand_torque_on, 0, "limp: torque off on every servo: {s}");
     drop(ds);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The fake rig's joints: its xArm7, then its LEAP Hand.
+fn rig_joints() -> fingereye_control::JointLayout {
+    fingereye_control::JointLayout::new([
+        fingereye_control::JointGroup::xarm7(),
+        fingereye_control::JointGroup::leap_hand(),
+    ])
 }

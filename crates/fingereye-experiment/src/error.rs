@@ -17,6 +17,18 @@ pub enum ExperimentError {
         #[source]
         source: toml::de::Error,
     },
+    /// A spec field names a task, modality or interface the policy crate does not know.
+    #[error("{field}: {source}")]
+    SpecField {
+        /// The spec field (`tasks`, `modalities`, `interfaces`).
+        field: &'static str,
+        /// The policy crate's reason.
+        #[source]
+        source: fingereye_policy::PolicyError,
+    },
+    /// The spec could not be written as TOML.
+    #[error("writing the spec as TOML")]
+    TomlWrite(#[source] toml::ser::Error),
     /// A JSON document did not parse or encode.
     #[error("{path}: JSON")]
     Json {

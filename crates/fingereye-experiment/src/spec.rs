@@ -178,7 +178,10 @@ pub struct Interface(
 impl Interface {
     /// Parses `NoEnc+FDec` etc.
     pub fn parse(name: &str) -> Result<Self> {
-        let (e, d) = parse_variant(name).map_err(|e| ExperimentError::Spec(e.to_string()))?;
+        let (e, d) = parse_variant(name).map_err(|source| ExperimentError::SpecField {
+            field: "interfaces",
+            source,
+        })?;
         Ok(Self(e, d))
     }
 
@@ -238,7 +241,7 @@ impl Spec {
 
     /// The spec as TOML.
     pub fn to_toml(&self) -> Result<String> {
-        toml::to_string_pretty(self).map_err(|e| ExperimentError::Spec(e.to_string()))
+        toml::to_string_pretty(self).map_err(ExperimentError::TomlWrite)
     }
 
     /// Checks every field, naming the offending one.
@@ -259,14 +262,20 @@ impl Spec {
             return bad("tasks is empty".into());
         }
         for t in &self.tasks {
-            task_settings(t).map_err(|e| ExperimentError::Spec(format!("tasks: {e}")))?;
+            task_settings(t).map_err(|source| ExperimentError::SpecField {
+                field: "tasks",
+                source,
+            })?;
         }
         if self.modalities.is_empty() && self.interfaces.is_empty() {
             return bad("no cells: give modalities or interfaces".into());
         }
         for m in &self.modalities {
             m.parse::<Modality>()
-                .map_err(|e| ExperimentError::Spec(format!("modalities: {e}")))?;
+                .map_err(|source| ExperimentError::SpecField {
+                    field: "modalities",
+                    source,
+                })?;
         }
         for i in self.interfaces.iter().chain([&self.default_interface]) {
             Interface::parse(i)?;

@@ -102,6 +102,15 @@ pub enum RecordError {
         /// Why.
         message: String,
     },
+    /// A camera's frame could not be cut into the module's two eyes.
+    #[error("camera {camera:?}: splitting the frame into its eyes")]
+    Split {
+        /// The module.
+        camera: String,
+        /// The camera layer's reason.
+        #[source]
+        source: crate::camera::CameraError,
+    },
     /// The dataset refused a write.
     #[error("dataset: {0}")]
     Data(#[from] fingereye_data::DataError),
@@ -178,6 +187,10 @@ impl TeleopActions {
 
 /// A follower arm under joint servo control.
 pub trait FollowerArm {
+    /// The arm's joints by name, base first (what a recording names its components by).
+    fn joint_group(&self) -> fingereye_control::JointGroup {
+        fingereye_control::JointGroup::xarm7()
+    }
     /// Measured joints, rad.
     fn read_joints(&mut self) -> Result<[f64; ARM_JOINTS], DeviceError>;
     /// Streams a joint target (the arm's own safety layer checks it).

@@ -209,8 +209,7 @@ impl RigConfig {
                 field: field.into(),
                 source,
             };
-        let mut cfg: RigConfig =
-            toml::from_str(text).map_err(|e| err("(toml)", e.message().to_string().into()))?;
+        let mut cfg: RigConfig = toml::from_str(text).map_err(|e| err("(toml)", Box::new(e)))?;
         let base = path.parent().unwrap_or(Path::new("."));
         for m in &mut cfg.modules {
             for p in [&mut m.layout, &mut m.wrench].into_iter().flatten() {

@@ -152,6 +152,15 @@ pub enum TeleopError {
         /// What was wrong.
         reason: String,
     },
+    /// A message is not JSON of the protocol's shape.
+    #[error("teleop: the {direction} is not JSON of the protocol: {source}")]
+    NotProtocolJson {
+        /// `request` or `reply`.
+        direction: &'static str,
+        /// serde_json's reason (it names the line and column).
+        #[source]
+        source: serde_json::Error,
+    },
     /// The leader answered with an error status.
     #[error("teleop: the leader reported an error: {0}")]
     Leader(String),
@@ -170,7 +179,9 @@ impl From<TeleopError> for DeviceError {
     fn from(e: TeleopError) -> Self {
         match &e {
             TeleopError::Timeout { .. } => Self::Timeout(Box::new(e)),
-            TeleopError::Invalid { .. } => Self::Protocol(Box::new(e)),
+            TeleopError::Invalid { .. } | TeleopError::NotProtocolJson { .. } => {
+                Self::Protocol(Box::new(e))
+            }
             TeleopError::Config { .. } => Self::BadRequest(Box::new(e)),
             TeleopError::Zmq { .. } | TeleopError::Leader(_) | TeleopError::Device { .. } => {
                 Self::Other(Box::new(e))
@@ -223,8 +234,11 @@ impl Request {
         struct Wire {
             command: String,
         }
-        let wire: Wire = serde_json::from_slice(bytes)
-            .map_err(|e| invalid(format!("not a {{\"command\": …}} JSON object: {e}")))?;
+        let wire: Wire =
+            serde_json::from_slice(bytes).map_err(|source| TeleopError::NotProtocolJson {
+                direction: "request",
+                source,
+            })?;
         match wire.command.as_str() {
             "get_leap_joint_values" => Ok(Request::LeapJoints),
             "get_all_joint_values" => Ok(Request::AllJoints),
@@ -288,8 +302,11 @@ pub fn decode_reply(
     }
     // Python's json.dumps writes NaN/Infinity literals, which are not JSON: serde refuses them here,
     // and that refusal is the right outcome for a non-finite angle.
-    let wire: Wire = serde_json::from_slice(bytes)
-        .map_err(|e| invalid(format!("not a JSON reply of the protocol: {e}")))?;
+    let wire: Wire =
+        serde_json::from_slice(bytes).map_err(|source| TeleopError::NotProtocolJson {
+            direction: "reply",
+            source,
+        })?;
     if wire.status.as_deref() == Some("error") {
         return Err(TeleopError::Leader(
             wire.message.unwrap_or_else(|| "(no message)".into()),

@@ -347,14 +347,14 @@ fn image_struct() -> DataType {
 fn parquet_err(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> InteropError + '_ {
     move |e| InteropError::Parquet {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: Box::new(e),
     }
 }
 
 fn arrow_err(path: &Path) -> impl Fn(arrow_schema::ArrowError) -> InteropError + '_ {
     move |e| InteropError::Parquet {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: Box::new(e),
     }
 }
 
@@ -423,10 +423,7 @@ impl VideoWriter {
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
-            .map_err(|e| InteropError::Ffmpeg {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
+            .map_err(io_err(ffmpeg))?;
         let stdin = child.stdin.take();
         Ok(Self {
             path,
@@ -759,9 +756,10 @@ fn episode_columns(
                     let mut buf = Vec::new();
                     image::codecs::png::PngEncoder::new(&mut buf)
                         .write_image(frame, ww, hh, image::ExtendedColorType::Rgb8)
-                        .map_err(|e| InteropError::Parquet {
+                        .map_err(|source| InteropError::Png {
                             path: data_path.to_path_buf(),
-                            message: format!("PNG-encoding {}: {e}", f.key),
+                            key: f.key.clone(),
+                            source,
                         })?;
                     pngs.push(buf);
                 }
@@ -1099,9 +1097,9 @@ fn write_info(
 }
 
 fn write_json(path: &Path, v: &Value) -> Result<(), InteropError> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| InteropError::Parquet {
+    let text = serde_json::to_string_pretty(v).map_err(|source| InteropError::Json {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source,
     })?;
     std::fs::write(path, text).map_err(io_err(path))
 }

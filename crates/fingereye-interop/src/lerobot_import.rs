@@ -103,7 +103,7 @@ fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, InteropError> {
     let file = std::fs::File::open(path).map_err(io_err(path))?;
     let perr = |e: parquet::errors::ParquetError| InteropError::Parquet {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: Box::new(e),
     };
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)
         .map_err(perr)?
@@ -113,7 +113,7 @@ fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, InteropError> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| InteropError::Parquet {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            source: Box::new(e),
         })
 }
 
@@ -521,13 +521,13 @@ impl VideoReader {
     fn read(&mut self, k: u64, buf: &mut Vec<u8>) -> Result<(), InteropError> {
         buf.resize(self.frame_bytes, 0);
         while self.next <= k {
-            self.out.read_exact(buf).map_err(|e| InteropError::Ffmpeg {
-                path: self.path.clone(),
-                message: format!(
-                    "decoding frame {}: {e} (the file has fewer frames)",
-                    self.next
-                ),
-            })?;
+            self.out
+                .read_exact(buf)
+                .map_err(|source| InteropError::VideoTooShort {
+                    path: self.path.clone(),
+                    frame: self.next,
+                    source,
+                })?;
             self.next += 1;
         }
         Ok(())

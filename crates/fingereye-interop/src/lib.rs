@@ -70,21 +70,64 @@ pub enum InteropError {
     /// The output folder exists and is not empty.
     #[error("{0} already exists and is not an empty directory")]
     OutputExists(PathBuf),
-    /// Writing parquet failed.
-    #[error("writing {path}: {message}")]
+    /// Writing or reading a parquet file failed (in the parquet writer or in building its Arrow columns).
+    #[error("parquet file {path}: {source}")]
     Parquet {
         /// The file.
         path: PathBuf,
-        /// The error.
+        /// The parquet or Arrow error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A JSON metadata file could not be written.
+    #[error("JSON file {path}: {source}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The serde_json error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A camera frame could not be PNG-encoded for an image column.
+    #[error("PNG-encoding {key} for {path}: {source}")]
+    Png {
+        /// The parquet file the column goes to.
+        path: PathBuf,
+        /// The camera array.
+        key: String,
+        /// The encoder's error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// ffmpeg failed to encode or decode a camera stream.
+    #[error("ffmpeg on {path}: {message}")]
+    Ffmpeg {
+        /// The video file.
+        path: PathBuf,
+        /// What ffmpeg said (its last stderr line).
         message: String,
     },
-    /// ffmpeg failed to encode a camera stream.
-    #[error("ffmpeg encoding {path}: {message}")]
-    Ffmpeg {
-        /// The output file.
+    /// A video held fewer frames than its episode's metadata says.
+    #[error("{path}: decoding frame {frame}: {source} (the file has fewer frames)")]
+    VideoTooShort {
+        /// The video file.
         path: PathBuf,
-        /// What happened (its last stderr line).
-        message: String,
+        /// The frame that could not be read.
+        frame: u64,
+        /// The read error on ffmpeg's output pipe.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An array of the source store could not be opened or read.
+    #[error("source {path}: {array}: {source}")]
+    SourceArray {
+        /// The source store.
+        path: PathBuf,
+        /// The array (or `the store` for the store itself).
+        array: String,
+        /// The zarr error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// The source store is not in the expected layout (names the array and the problem).
     #[error("source {path}: {reason}")]

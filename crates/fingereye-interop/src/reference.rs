@@ -129,9 +129,11 @@ fn our_dtype(d: &DataType) -> Option<(Dtype, &'static str)> {
 }
 
 /// Reads `ranges` of `a` converted to our dtype.
-fn read(a: &Array<FilesystemStore>, ranges: &[Range<u64>], path: &str) -> Result<Values, String> {
+/// Reads `ranges` of the source array `s` of the store at `src`, widened to our element types.
+fn read(src: &Path, s: &Source, ranges: &[Range<u64>]) -> Result<Values, InteropError> {
+    let (a, path) = (&s.array, &s.path);
     let d = a.data_type().clone();
-    let e = |e: zarrs::array::ArrayError| format!("reading {path}: {e}");
+    let e = |e: zarrs::array::ArrayError| source_array(src, path)(Box::new(e));
     Ok(if d == data_type::uint8() {
         Values::U8(a.retrieve_array_subset::<Vec<u8>>(&ranges).map_err(e)?)
     } else if d == data_type::bool() {
@@ -183,8 +185,23 @@ fn read(a: &Array<FilesystemStore>, ranges: &[Range<u64>], path: &str) -> Result
     } else if d == data_type::float64() {
         Values::F64(a.retrieve_array_subset::<Vec<f64>>(&ranges).map_err(e)?)
     } else {
-        return Err(format!("{path}: unsupported data type {d}"));
+        return Err(InteropError::Source {
+            path: src.to_path_buf(),
+            reason: format!("{path}: unsupported data type {d}"),
+        });
     })
+}
+
+/// Wraps a zarr error of the source store's array `array`.
+fn source_array<'a>(
+    src: &'a Path,
+    array: &'a str,
+) -> impl FnOnce(Box<dyn std::error::Error + Send + Sync>) -> InteropError + 'a {
+    move |source| InteropError::SourceArray {
+        path: src.to_path_buf(),
+        array: array.to_owned(),
+        source,
+    }
 }
 
 fn full(shape: &[u64], frames: Range<u64>) -> Vec<Range<u64>> {
@@ -406,39 +423,89 @@ pub fn import_reference_zarr(
     out: &Path,
     opts: &ImportOptions,
 ) -> Result<ImportReport, InteropError> {
-    let bad = |reason: String| InteropError::Source {
-        path: src.to_path_buf(),
-        reason,
-    };
     if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
-        return Err(bad(format!("rate {} Hz must be positive", opts.rate_hz)));
+        return Err(bad_source(
+            src,
+            format!("rate {} Hz must be positive", opts.rate_hz),
+        ));
     }
     let store: Store = Arc::new(
-        FilesystemStore::new(src).map_err(|e| bad(format!("cannot open the store: {e}")))?,
+        FilesystemStore::new(src).map_err(|e| source_array(src, "the store")(Box::new(e)))?,
     );
     let mut report = ImportReport::default();
-    // Episode ends.
-    let ends_a = Array::open(store.clone(), "/meta/episode_ends")
-        .map_err(|e| bad(format!("meta/episode_ends: {e}")))?;
-    let n_ep = ends_a.shape().first().copied().unwrap_or(0);
-    let ends: Vec<i64> = match read(&ends_a, &[0..n_ep], "meta/episode_ends").map_err(bad)? {
+    let ends = read_episode_ends(src, &store)?;
+    let frames = ends.last().copied().unwrap_or(0) as u64;
+    let sources = open_sources(src, &store, frames, &mut report)?;
+    let layout = plan_layout(src, &store, &sources, &mut report)?;
+    add_layout_notes(&mut report, &layout, opts);
+    let spec = DatasetSpec {
+        format_version: FORMAT_VERSION,
+        task: opts.task.clone(),
+        robot: opts.robot.clone(),
+        record_rate_hz: opts.rate_hz,
+        control_rate_hz: opts.rate_hz,
+        software_version: format!(
+            "fingereye {} (imported from reference zarr {})",
+            env!("CARGO_PKG_VERSION"),
+            src.display()
+        ),
+        cameras: layout.cameras.iter().map(|c| c.spec.clone()).collect(),
+        arrays: layout.arrays.iter().map(|(_, a)| a.clone()).collect(),
+    };
+    let mut ds = Dataset::create(out, &spec)?;
+    copy_episodes(src, &mut ds, &sources, &layout, &ends, opts.rate_hz)?;
+    report.episodes = ends.len();
+    report.frames = frames;
+    report.cameras = layout.cameras.iter().map(|c| c.spec.name.clone()).collect();
+    Ok(report)
+}
+
+/// A layout problem of the source store at `src`.
+fn bad_source(src: &Path, reason: String) -> InteropError {
+    InteropError::Source {
+        path: src.to_path_buf(),
+        reason,
+    }
+}
+
+/// `meta/episode_ends`, checked to increase strictly from a first episode of at least one frame.
+fn read_episode_ends(src: &Path, store: &Store) -> Result<Vec<i64>, InteropError> {
+    let path = "meta/episode_ends";
+    let array = Array::open(store.clone(), &format!("/{path}"))
+        .map_err(|e| source_array(src, path)(Box::new(e)))?;
+    let n_ep = array.shape().first().copied().unwrap_or(0);
+    let ends_source = Source {
+        path: path.into(),
+        array,
+    };
+    let ends: Vec<i64> = match read(src, &ends_source, &[0..n_ep])? {
         Values::I64(v) => v,
-        _ => return Err(bad("meta/episode_ends is not an integer array".into())),
+        _ => return Err(bad_source(src, format!("{path} is not an integer array"))),
     };
     let mut prev = 0i64;
     for (i, &e) in ends.iter().enumerate() {
         if e <= prev {
-            return Err(bad(format!(
-                "meta/episode_ends[{i}] = {e} does not increase on {prev}"
-            )));
+            return Err(bad_source(
+                src,
+                format!("{path}[{i}] = {e} does not increase on {prev}"),
+            ));
         }
         prev = e;
     }
-    let n = prev as u64;
-    if n == 0 {
-        return Err(bad("no episodes (meta/episode_ends is empty)".into()));
+    if prev == 0 {
+        return Err(bad_source(src, format!("no episodes ({path} is empty)")));
     }
-    // Per-frame arrays.
+    Ok(ends)
+}
+
+/// Every per-frame array under `data/` with `frames` frames and a type we store; the authors' RADIO
+/// summaries and unsupported types are listed in the report as skipped.
+fn open_sources(
+    src: &Path,
+    store: &Store,
+    frames: u64,
+    report: &mut ImportReport,
+) -> Result<Vec<Source>, InteropError> {
     let mut paths = Vec::new();
     find_arrays(&src.join("data"), Path::new(""), &mut paths);
     paths.sort();
@@ -454,12 +521,13 @@ pub fn import_reference_zarr(
             continue;
         }
         let array = Array::open(store.clone(), &format!("/{full_path}"))
-            .map_err(|e| bad(format!("{full_path}: {e}")))?;
+            .map_err(|e| source_array(src, &full_path)(Box::new(e)))?;
         let len = array.shape().first().copied().unwrap_or(0);
-        if len != n {
-            return Err(bad(format!(
-                "{full_path} has {len} frames but meta/episode_ends ends at {n}"
-            )));
+        if len != frames {
+            return Err(bad_source(
+                src,
+                format!("{full_path} has {len} frames but meta/episode_ends ends at {frames}"),
+            ));
         }
         if our_dtype(array.data_type()).is_none() {
             report.skipped.push((
@@ -473,12 +541,38 @@ pub fn import_reference_zarr(
             array,
         });
     }
-    // Cameras from the image arrays.
-    let mut cameras: Vec<Camera> = Vec::new();
-    let mut arrays: Vec<(usize, ArraySpec)> = Vec::new();
-    let mut used_names = std::collections::BTreeSet::new();
+    Ok(sources)
+}
+
+/// What the new dataset holds: one camera per slot of the image arrays and one array per other source.
+struct Layout {
+    cameras: Vec<Camera>,
+    /// Each array with the index of its source (`usize::MAX` for a camera's image array).
+    arrays: Vec<(usize, ArraySpec)>,
+    /// Camera names taken so far (a repeated name gets `_` appended).
+    used_names: std::collections::BTreeSet<String>,
+}
+
+impl Layout {
+    /// Whether source `i` is read at all.
+    fn needs(&self, i: usize) -> bool {
+        self.arrays.iter().any(|(j, _)| *j == i) || self.cameras.iter().any(|c| c.source == i)
+    }
+}
+
+/// The dataset's cameras (from `obs/rgb_images` and `obs/rs_rgb_images`) and arrays (the rest, renamed).
+fn plan_layout(
+    src: &Path,
+    store: &Store,
+    sources: &[Source],
+    report: &mut ImportReport,
+) -> Result<Layout, InteropError> {
+    let mut layout = Layout {
+        cameras: Vec::new(),
+        arrays: Vec::new(),
+        used_names: std::collections::BTreeSet::new(),
+    };
     for (i, s) in sources.iter().enumerate() {
-        let shape = s.array.shape().to_vec();
         let key = s.path.strip_prefix("data/").unwrap_or(&s.path).to_string();
         let is_u8 = s.array.data_type() == &data_type::uint8();
         let image_kind = match key.as_str() {
@@ -486,96 +580,125 @@ pub fn import_reference_zarr(
             "obs/rs_rgb_images" => Some(("meta/rs_camera_name_list", true, "wrist")),
             _ => None,
         };
-        if let (Some((names_path, wrist, prefix)), true, 5) = (image_kind, is_u8, shape.len()) {
-            let (chw, hwc) = (shape[2] == 3, shape[4] == 3);
-            if !(chw || hwc) {
-                return Err(bad(format!(
-                    "{} has shape {shape:?}; expected (N, cameras, 3, H, W) or (N, cameras, H, W, 3)",
-                    s.path
-                )));
-            }
-            let (h, w) = if chw {
-                (shape[3], shape[4])
-            } else {
-                (shape[2], shape[3])
-            };
-            let names = read_names(src, &store, names_path);
-            if names.is_none() {
-                report.notes.push(format!(
-                    "{names_path} is missing or unreadable: cameras of {} are named {prefix}0, {prefix}1, ...",
-                    s.path
-                ));
-            }
-            for slot in 0..shape[1] {
-                let raw = names
-                    .as_ref()
-                    .and_then(|v| v.get(slot as usize).cloned())
-                    .unwrap_or_else(|| {
-                        if wrist && shape[1] == 1 {
-                            prefix.to_string()
-                        } else {
-                            format!("{prefix}{slot}")
-                        }
-                    });
-                let mut name = sanitize(&raw);
-                while !used_names.insert(name.clone()) {
-                    name.push('_');
-                }
-                let (role, module) = role_and_module(&name, wrist);
-                let (w32, h32) = (w as u32, h as u32);
-                let spec = CameraSpec {
-                    name: name.clone(),
-                    role,
-                    module,
-                    camera: intrinsics(&name, w32, h32),
-                };
-                let k = fingereye_data::keys::rgb(&name);
-                report
-                    .arrays
-                    .push((format!("{}[:, {slot}]", s.path), k.clone()));
-                arrays.push((usize::MAX, ArraySpec::rgb(k.clone(), h, w)));
-                cameras.push(Camera {
-                    source: i,
-                    slot,
-                    hwc,
-                    key: k,
-                    spec,
-                });
-            }
+        if let (Some(kind), true, 5) = (image_kind, is_u8, s.array.shape().len()) {
+            add_cameras(src, store, i, s, kind, &mut layout, report)?;
             continue;
         }
         let Some((dtype, _)) = our_dtype(s.array.data_type()) else {
             continue;
         };
-        let dst = renamed(&key);
-        let per_frame: Vec<u64> = shape[1..].to_vec();
-        let frame_len: u64 = per_frame.iter().product::<u64>().max(1);
-        let elem = match dtype {
-            Dtype::U8 => 1,
-            Dtype::U16 => 2,
-            _ => 8,
-        };
-        let chunk_frames = (1_048_576 / (frame_len * elem)).clamp(1, 1024);
-        let spec = ArraySpec {
-            key: dst.clone(),
-            dtype,
-            shape: if per_frame.is_empty() {
-                vec![1]
-            } else {
-                per_frame
-            },
-            names: Vec::new(),
-            unit: if dst == "obs/proprio" {
-                "rad".into()
-            } else {
-                String::new()
-            },
-            chunk_frames,
-        };
-        report.arrays.push((s.path.clone(), dst));
-        arrays.push((i, spec));
+        let spec = array_spec(renamed(&key), dtype, &s.array.shape()[1..]);
+        report.arrays.push((s.path.clone(), spec.key.clone()));
+        layout.arrays.push((i, spec));
     }
-    if cameras.is_empty() {
+    Ok(layout)
+}
+
+/// The cameras of one image array (N, cameras, 3, H, W) or (N, cameras, H, W, 3): named from
+/// `names_path` where it is readable, else `prefix0`, `prefix1`, ...
+fn add_cameras(
+    src: &Path,
+    store: &Store,
+    source: usize,
+    s: &Source,
+    (names_path, wrist, prefix): (&str, bool, &str),
+    layout: &mut Layout,
+    report: &mut ImportReport,
+) -> Result<(), InteropError> {
+    let shape = s.array.shape();
+    let (chw, hwc) = (shape[2] == 3, shape[4] == 3);
+    if !(chw || hwc) {
+        return Err(bad_source(
+            src,
+            format!(
+                "{} has shape {shape:?}; expected (N, cameras, 3, H, W) or (N, cameras, H, W, 3)",
+                s.path
+            ),
+        ));
+    }
+    let (h, w) = if chw {
+        (shape[3], shape[4])
+    } else {
+        (shape[2], shape[3])
+    };
+    let names = read_names(src, store, names_path);
+    if names.is_none() {
+        report.notes.push(format!(
+            "{names_path} is missing or unreadable: cameras of {} are named {prefix}0, {prefix}1, ...",
+            s.path
+        ));
+    }
+    for slot in 0..shape[1] {
+        let raw = names
+            .as_ref()
+            .and_then(|v| v.get(slot as usize).cloned())
+            .unwrap_or_else(|| {
+                if wrist && shape[1] == 1 {
+                    prefix.to_string()
+                } else {
+                    format!("{prefix}{slot}")
+                }
+            });
+        let mut name = sanitize(&raw);
+        while !layout.used_names.insert(name.clone()) {
+            name.push('_');
+        }
+        let (role, module) = role_and_module(&name, wrist);
+        let spec = CameraSpec {
+            name: name.clone(),
+            role,
+            module,
+            camera: intrinsics(&name, w as u32, h as u32),
+        };
+        let key = fingereye_data::keys::rgb(&name);
+        report
+            .arrays
+            .push((format!("{}[:, {slot}]", s.path), key.clone()));
+        layout
+            .arrays
+            .push((usize::MAX, ArraySpec::rgb(key.clone(), h, w)));
+        layout.cameras.push(Camera {
+            source,
+            slot,
+            hwc,
+            key,
+            spec,
+        });
+    }
+    Ok(())
+}
+
+/// The spec of a non-image array `key` with per-frame shape `per_frame`, chunked at about 1 MiB.
+fn array_spec(key: String, dtype: Dtype, per_frame: &[u64]) -> ArraySpec {
+    let frame_len: u64 = per_frame.iter().product::<u64>().max(1);
+    let elem = match dtype {
+        Dtype::U8 => 1,
+        Dtype::U16 => 2,
+        _ => 8,
+    };
+    let chunk_frames = (1_048_576 / (frame_len * elem)).clamp(1, 1024);
+    let unit = if key == "obs/proprio" {
+        "rad".into()
+    } else {
+        String::new()
+    };
+    ArraySpec {
+        key,
+        dtype,
+        shape: if per_frame.is_empty() {
+            vec![1]
+        } else {
+            per_frame.to_vec()
+        },
+        names: Vec::new(),
+        unit,
+        chunk_frames,
+    }
+}
+
+/// What the import could not carry over or had to make up.
+fn add_layout_notes(report: &mut ImportReport, layout: &Layout, opts: &ImportOptions) {
+    if layout.cameras.is_empty() {
         report
             .notes
             .push("no image arrays (data/obs/rgb_images, data/obs/rs_rgb_images) found".into());
@@ -589,93 +712,90 @@ pub fn import_reference_zarr(
          cannot be recovered); each episode's source_episode attribute gives its index in the store"
             .into(),
     );
-    if cameras.iter().any(|c| c.spec.camera.distortion == [0.0; 5]) {
+    if layout
+        .cameras
+        .iter()
+        .any(|c| c.spec.camera.distortion == [0.0; 5])
+    {
         report.notes.push(
             "intrinsics are nominal (120° field of view, no distortion) except the I/M/T tip eyes, whose \
              reference calibrations were scaled to the stored size"
                 .into(),
         );
     }
-    let spec = DatasetSpec {
-        format_version: FORMAT_VERSION,
-        task: opts.task.clone(),
-        robot: opts.robot.clone(),
-        record_rate_hz: opts.rate_hz,
-        control_rate_hz: opts.rate_hz,
-        software_version: format!(
-            "fingereye {} (imported from reference zarr {})",
-            env!("CARGO_PKG_VERSION"),
-            src.display()
-        ),
-        cameras: cameras.iter().map(|c| c.spec.clone()).collect(),
-        arrays: arrays.iter().map(|(_, a)| a.clone()).collect(),
-    };
-    let needed: Vec<bool> = (0..sources.len())
-        .map(|i| arrays.iter().any(|(j, _)| *j == i) || cameras.iter().any(|c| c.source == i))
-        .collect();
-    let mut ds = Dataset::create(out, &spec)?;
-    let period_ns = (1e9 / opts.rate_hz).round().max(1.0) as i64;
+}
+
+/// Copies every episode, one read of each needed source per episode, timestamps at `rate_hz`.
+fn copy_episodes(
+    src: &Path,
+    ds: &mut Dataset,
+    sources: &[Source],
+    layout: &Layout,
+    ends: &[i64],
+    rate_hz: f64,
+) -> Result<(), InteropError> {
+    let needed: Vec<bool> = (0..sources.len()).map(|i| layout.needs(i)).collect();
+    let period_ns = (1e9 / rate_hz).round().max(1.0) as i64;
     let mut start = 0u64;
     for (e, &end) in ends.iter().enumerate() {
         let end = end as u64;
-        let len = (end - start) as usize;
-        // Read every source over the episode.
         let mut data: Vec<Option<Values>> = Vec::with_capacity(sources.len());
-        for (i, s) in sources.iter().enumerate() {
-            data.push(if needed[i] {
-                Some(read(&s.array, &full(s.array.shape(), start..end), &s.path).map_err(bad)?)
+        for (s, &need) in sources.iter().zip(&needed) {
+            data.push(if need {
+                Some(read(src, s, &full(s.array.shape(), start..end))?)
             } else {
                 None
             });
         }
         let mut w = ds.begin_episode()?;
-        for f in 0..len {
+        for f in 0..(end - start) as usize {
             let g = start + f as u64;
             let mut frame = Frame::new(g as i64 * period_ns);
-            for (i, a) in arrays.iter().filter(|(i, _)| *i != usize::MAX) {
+            for (i, a) in layout.arrays.iter().filter(|(i, _)| *i != usize::MAX) {
                 let Some(v) = &data[*i] else { continue };
                 frame.insert(a.key.clone(), slice(v, f, a.frame_len() as usize));
             }
-            for c in &cameras {
+            for c in &layout.cameras {
                 let Some(Values::U8(px)) = &data[c.source] else {
                     continue;
                 };
-                let (h, w_) = (
-                    u64::from(c.spec.camera.height),
-                    u64::from(c.spec.camera.width),
-                );
-                let n_cam = sources[c.source].array.shape()[1];
-                let per = (h * w_ * 3) as usize;
-                let base = (f as u64 * n_cam + c.slot) as usize * per;
-                let src_px = &px[base..base + per];
-                let img = if c.hwc {
-                    src_px.to_vec()
-                } else {
-                    let plane = (h * w_) as usize;
-                    let mut out = vec![0u8; per];
-                    for p in 0..plane {
-                        for ch in 0..3 {
-                            out[p * 3 + ch] = src_px[ch * plane + p];
-                        }
-                    }
-                    out
-                };
-                frame.insert(c.key.clone(), Values::U8(img));
+                let slots = sources[c.source].array.shape()[1];
+                frame.insert(c.key.clone(), Values::U8(camera_image(c, px, f, slots)));
             }
             w.append(&frame)?;
         }
         w.set_attr("source_episode", serde_json::json!(e));
         w.set_attr(
             "timestamps",
-            serde_json::json!(format!("synthesized at {} Hz", opts.rate_hz)),
+            serde_json::json!(format!("synthesized at {rate_hz} Hz")),
         );
         w.commit()?;
         start = end;
     }
-    report.episodes = ends.len();
-    report.frames = n;
-    report.cameras = cameras.iter().map(|c| c.spec.name.clone()).collect();
-    Ok(report)
+    Ok(())
+}
+
+/// Camera `c`'s interleaved RGB image of episode frame `f` from its source's pixels (`slots` cameras per
+/// frame, planar or interleaved).
+fn camera_image(c: &Camera, px: &[u8], f: usize, slots: u64) -> Vec<u8> {
+    let (h, w) = (
+        u64::from(c.spec.camera.height),
+        u64::from(c.spec.camera.width),
+    );
+    let per = (h * w * 3) as usize;
+    let base = (f as u64 * slots + c.slot) as usize * per;
+    let src_px = &px[base..base + per];
+    if c.hwc {
+        return src_px.to_vec();
+    }
+    let plane = (h * w) as usize;
+    let mut out = vec![0u8; per];
+    for p in 0..plane {
+        for ch in 0..3 {
+            out[p * 3 + ch] = src_px[ch * plane + p];
+        }
+    }
+    out
 }
 
 /// Frame `f`'s `len` elements of `v`.

@@ -473,7 +473,7 @@ impl PolicyConfig {
     /// Parses and validates TOML. A file may start from a preset with a top-level `preset = "quick"`
     /// line only through [`PolicyConfig::preset`]; here every field is required.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let c: Self = toml::from_str(text).map_err(|e| PolicyError::Config(e.to_string()))?;
+        let c: Self = toml::from_str(text).map_err(PolicyError::ConfigToml)?;
         c.validate()?;
         Ok(c)
     }
@@ -484,12 +484,15 @@ impl PolicyConfig {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml(&text).map_err(|e| PolicyError::Config(format!("{}: {e}", path.display())))
+        Self::from_toml(&text).map_err(|e| PolicyError::Context {
+            what: format!("policy config {}", path.display()),
+            source: Box::new(e),
+        })
     }
 
     /// The configuration as TOML.
     pub fn to_toml(&self) -> Result<String> {
-        toml::to_string_pretty(self).map_err(|e| PolicyError::Config(e.to_string()))
+        toml::to_string_pretty(self).map_err(PolicyError::ConfigTomlWrite)
     }
 
     /// Total number of tokens.
@@ -598,7 +601,10 @@ impl PolicyConfig {
             return err("action_key is empty".into());
         }
         if let Some(v) = &self.match_params {
-            parse_variant(v).map_err(|e| PolicyError::Config(format!("match_params: {e}")))?;
+            parse_variant(v).map_err(|e| PolicyError::Context {
+                what: "policy config: match_params".into(),
+                source: Box::new(e),
+            })?;
         }
         let positive = [
             ("model.summary_dim", m.summary_dim),

@@ -8,6 +8,12 @@ pub enum PolicyError {
     /// The configuration is invalid (the message names the field, group or member).
     #[error("policy config: {0}")]
     Config(String),
+    /// A configuration's TOML did not parse (the parser's error names the field and line).
+    #[error("policy config: {0}")]
+    ConfigToml(#[source] toml::de::Error),
+    /// A configuration could not be written as TOML.
+    #[error("policy config: writing TOML: {0}")]
+    ConfigTomlWrite(#[source] toml::ser::Error),
     /// An input does not match the configuration (wrong width, missing key, ...).
     #[error("policy input: {0}")]
     Input(String),
@@ -26,6 +32,15 @@ pub enum PolicyError {
         path: PathBuf,
         /// What is wrong.
         message: String,
+    },
+    /// A checkpoint's `meta.json` could not be written, or is not the metadata this version writes.
+    #[error("checkpoint {}: {source}", path.display())]
+    CheckpointMeta {
+        /// The `meta.json` file.
+        path: PathBuf,
+        /// The JSON error.
+        #[source]
+        source: serde_json::Error,
     },
     /// The summaries were made by a different backbone than the checkpoint's.
     #[error("backbone mismatch for {key:?}: the dataset's summaries come from sha256 {dataset}, the checkpoint was trained on {checkpoint}")]

@@ -487,8 +487,11 @@ impl Trainer {
         if let Some(a) = &self.adam {
             save_module(a, &tmp.join("adam.safetensors"))?;
         }
-        let json = serde_json::to_vec_pretty(meta)
-            .map_err(|e| PolicyError::Config(format!("serialising checkpoint meta: {e}")))?;
+        let json =
+            serde_json::to_vec_pretty(meta).map_err(|source| PolicyError::CheckpointMeta {
+                path: tmp.join("meta.json"),
+                source,
+            })?;
         write_file(&tmp.join("meta.json"), &json)?;
         write_file(&tmp.join("config.toml"), self.config.to_toml()?.as_bytes())?;
         if dir.exists() {
@@ -564,10 +567,7 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
         path: p.clone(),
         source,
     })?;
-    serde_json::from_slice(&bytes).map_err(|e| PolicyError::Checkpoint {
-        path: p,
-        message: e.to_string(),
-    })
+    serde_json::from_slice(&bytes).map_err(|source| PolicyError::CheckpointMeta { path: p, source })
 }
 
 /// Loads the evaluation weights (EMA when the run had it) of a checkpoint, without autodiff.

@@ -54,12 +54,39 @@ pub use renderer::{
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
     /// No GPU or software (lavapipe) adapter could be opened.
-    #[error("no wgpu adapter: {0} (on a CPU machine install Mesa's Vulkan driver: scripts/setup.sh installs mesa-vulkan-drivers)")]
-    NoAdapter(String),
+    #[error("no wgpu adapter on {backends}: {source} (on a CPU machine install Mesa's Vulkan driver: scripts/setup.sh installs mesa-vulkan-drivers)")]
+    NoAdapter {
+        /// The backends of the last try (`VULKAN`, `GL`, or all when `WGPU_BACKEND` is set).
+        backends: String,
+        /// wgpu's reason.
+        #[source]
+        source: wgpu::RequestAdapterError,
+    },
+    /// The adapter opened but refused a device with its own limits.
+    #[error("the wgpu adapter refused a device: {0}")]
+    NoDevice(#[source] wgpu::RequestDeviceError),
     /// A bad description or frame input.
     #[error("render input: {0}")]
     Input(String),
+    /// A view's camera model or the plate's board layout is invalid.
+    #[error("render input: {what}: {source}")]
+    InvalidPart {
+        /// Which part (`view tip_index`, `plate layout`).
+        what: String,
+        /// The camera or tag layer's reason.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// The GPU reported an error.
     #[error("gpu: {0}")]
     Gpu(String),
+    /// A GPU wait, buffer mapping or readback failed.
+    #[error("gpu: {what}: {source}")]
+    GpuOp {
+        /// What was being done.
+        what: &'static str,
+        /// wgpu's (or the callback channel's) error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }

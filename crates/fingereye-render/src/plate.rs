@@ -55,7 +55,10 @@ impl PlateArt {
     ) -> Result<Self, RenderError> {
         layout
             .validate(family)
-            .map_err(|e| RenderError::Input(format!("plate layout: {e}")))?;
+            .map_err(|e| RenderError::InvalidPart {
+                what: "plate layout".into(),
+                source: Box::new(e),
+            })?;
         if !(texel > 0.0 && texel.is_finite()) {
             return Err(RenderError::Input(format!(
                 "plate texel {texel} m; must be positive"

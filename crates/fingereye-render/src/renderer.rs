@@ -509,7 +509,7 @@ impl Renderer {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+        .map_err(RenderError::NoDevice)?;
 
         let atlas = atlas_layout(&desc.views, limits.max_texture_dimension_2d)?;
         let geometry = upload_geometry(&device, &desc.meshes);
@@ -739,7 +739,10 @@ impl Renderer {
             if stage < 2 {
                 self.device
                     .poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| RenderError::Gpu(format!("waiting for a stage: {e}")))?;
+                    .map_err(|e| RenderError::GpuOp {
+                        what: "waiting for a stage",
+                        source: Box::new(e),
+                    })?;
             } else {
                 self.read_back()?;
                 t.host_compose_s = self.last_host_compose_s;
@@ -1015,19 +1018,31 @@ impl Renderer {
         drop(tx);
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
+            .map_err(|e| RenderError::GpuOp {
+                what: "waiting for the frame",
+                source: Box::new(e),
+            })?;
         for _ in 0..mapping {
             rx.recv()
-                .map_err(|e| RenderError::Gpu(format!("readback callback lost: {e}")))?
-                .map_err(|e| RenderError::Gpu(format!("mapping a readback buffer: {e}")))?;
+                .map_err(|e| RenderError::GpuOp {
+                    what: "readback callback lost",
+                    source: Box::new(e),
+                })?
+                .map_err(|e| RenderError::GpuOp {
+                    what: "mapping a readback buffer",
+                    source: Box::new(e),
+                })?;
         }
         let row = (self.out_size[0] * 4) as usize;
         if out_needed {
-            let data = self
-                .readback
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| RenderError::Gpu(format!("reading the readback buffer: {e}")))?;
+            let data =
+                self.readback
+                    .slice(..)
+                    .get_mapped_range()
+                    .map_err(|e| RenderError::GpuOp {
+                        what: "reading the readback buffer",
+                        source: Box::new(e),
+                    })?;
             for (y, out) in self.atlas.chunks_exact_mut(row).enumerate() {
                 let s = y * self.padded_row as usize;
                 out.copy_from_slice(&data[s..s + row]);
@@ -1035,11 +1050,14 @@ impl Renderer {
         }
         if let Some(h) = &self.host {
             let t = std::time::Instant::now();
-            let data = h
-                .world_readback
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| RenderError::Gpu(format!("reading the world readback: {e}")))?;
+            let data =
+                h.world_readback
+                    .slice(..)
+                    .get_mapped_range()
+                    .map_err(|e| RenderError::GpuOp {
+                        what: "reading the world readback",
+                        source: Box::new(e),
+                    })?;
             h.taps.run(&data, &self.tints, &mut self.atlas, row);
             self.last_host_compose_s = t.elapsed().as_secs_f64();
         }
@@ -1373,7 +1391,7 @@ fn open_adapter() -> Result<wgpu::Adapter, RenderError> {
     } else {
         &[wgpu::Backends::VULKAN, wgpu::Backends::GL]
     };
-    let mut last = String::from("no backend tried");
+    let mut last = None;
     for &backends in tries {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = backends;
@@ -1385,10 +1403,15 @@ fn open_adapter() -> Result<wgpu::Adapter, RenderError> {
             apply_limit_buckets: false,
         })) {
             Ok(a) => return Ok(a),
-            Err(e) => last = format!("{backends:?}: {e}"),
+            Err(source) => {
+                last = Some(RenderError::NoAdapter {
+                    backends: format!("{backends:?}"),
+                    source,
+                })
+            }
         }
     }
-    Err(RenderError::NoAdapter(last))
+    Err(last.unwrap_or(RenderError::Input("no wgpu backend to try".into())))
 }
 
 fn make_instance_buffer(device: &wgpu::Device, cap: usize) -> wgpu::Buffer {
@@ -1455,9 +1478,10 @@ fn validate(desc: &RendererDesc) -> Result<(), RenderError> {
         return Err(RenderError::Input("no views to render".into()));
     }
     for v in &desc.views {
-        v.camera
-            .validate()
-            .map_err(|e| RenderError::Input(format!("view {}: {e}", v.name)))?;
+        v.camera.validate().map_err(|e| RenderError::InvalidPart {
+            what: format!("view {}", v.name),
+            source: Box::new(e),
+        })?;
         if !(1..=8).contains(&v.supersample) {
             return Err(RenderError::Input(format!(
                 "view {}: supersample {}; must be 1 to 8",

@@ -16,6 +16,15 @@ pub enum SenseError {
     /// The board layout or tag family is malformed.
     #[error(transparent)]
     Tags(#[from] fingereye_tags::TagError),
+    /// A configuration's TOML did not parse (the parser names the line, key and expected type).
+    #[error("cannot parse {what}: {source}")]
+    Toml {
+        /// Which configuration.
+        what: &'static str,
+        /// The parser's error.
+        #[source]
+        source: toml::de::Error,
+    },
     /// A configuration value is out of range.
     #[error("invalid configuration: `{field}` = {value}: {rule}")]
     Config {

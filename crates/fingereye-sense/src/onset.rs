@@ -51,12 +51,13 @@ pub enum OnsetError {
         origin: String,
     },
     /// The preset text is not valid TOML or has unknown or missing fields.
-    #[error("parsing object presets from {origin}: {message}")]
+    #[error("parsing object presets from {origin}: {source}")]
     Parse {
         /// Which file.
         origin: String,
-        /// The parser's message.
-        message: String,
+        /// The parser's error.
+        #[source]
+        source: toml::de::Error,
     },
     /// No preset has the requested name.
     #[error("unknown object `{name}`; known objects: {known}")]
@@ -377,9 +378,9 @@ impl OnsetPresets {
 
     /// Parses and validates `[[object]]` tables; `origin` names the source in errors.
     pub fn from_toml_str(s: &str, origin: &str) -> Result<Self, OnsetError> {
-        let doc: PresetDoc = toml::from_str(s).map_err(|e| OnsetError::Parse {
+        let doc: PresetDoc = toml::from_str(s).map_err(|source| OnsetError::Parse {
             origin: origin.to_string(),
-            message: e.to_string(),
+            source,
         })?;
         for (i, o) in doc.object.iter().enumerate() {
             o.validate()?;

@@ -51,12 +51,9 @@ impl Default for QualityConfig {
 impl SensorConfig {
     /// Parses a TOML configuration and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, SenseError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| {
-            SenseError::config(
-                "sensor config",
-                e.message().to_owned(),
-                "must be valid TOML of the sensor config",
-            )
+        let cfg: Self = toml::from_str(text).map_err(|source| SenseError::Toml {
+            what: "sensor config",
+            source,
         })?;
         cfg.validate()?;
         Ok(cfg)

@@ -177,9 +177,9 @@ impl Default for CameraRigConfig {
 impl CameraRigConfig {
     /// Parses and validates a rig TOML (see `presets/cameras.toml`).
     pub fn from_toml_str(text: &str) -> Result<Self, SimError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| SimError::Config {
-            field: "cameras",
-            message: e.to_string(),
+        let cfg: Self = toml::from_str(text).map_err(|source| SimError::Toml {
+            what: "camera rig",
+            source,
         })?;
         cfg.validate()?;
         Ok(cfg)

@@ -371,17 +371,11 @@ pub fn grasp_object(
         policy,
         preset,
     );
-    let controller = DelicateGrasp::new(cfg).map_err(|e| SimError::Config {
-        field: "delicate grasp",
-        message: e.to_string(),
-    })?;
+    let controller = DelicateGrasp::new(cfg).map_err(SimError::Grasp)?;
     let (mut hand_h, mut arm_h, mut stream_h, mut clock_h) = (h.clone(), h.clone(), h.clone(), h);
     let report = controller
         .run(&mut hand_h, &mut arm_h, &mut stream_h, &mut clock_h)
-        .map_err(|e| SimError::Config {
-            field: "delicate grasp",
-            message: e.to_string(),
-        })?;
+        .map_err(SimError::Grasp)?;
     let peak = rig.borrow().peak_force_n;
     let broken = object
         .break_force_n

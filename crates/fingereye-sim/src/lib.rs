@@ -68,7 +68,19 @@ pub enum SimError {
     },
     /// MuJoCo refused the model.
     #[error("MuJoCo could not compile the model: {0}")]
-    Model(String),
+    Model(#[source] mujoco_rs::error::MjModelError),
+    /// A TOML preset of the twin (the camera rig) did not parse.
+    #[error("parsing the {what} preset: {source}")]
+    Toml {
+        /// Which preset.
+        what: &'static str,
+        /// The parser's error.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// The delicate-grasp controller refused its configuration or failed while running in the twin.
+    #[error("delicate grasp: {0}")]
+    Grasp(#[source] fingereye_control::ControlError),
     /// A name is not in the model.
     #[error("the model has no {kind} named {name:?}")]
     Name {

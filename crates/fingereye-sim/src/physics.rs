@@ -34,7 +34,7 @@ impl Model {
     /// Compiles an MJCF document.
     pub fn from_mjcf(xml: &str) -> Result<Self, SimError> {
         check_library()?;
-        let inner = MjModel::from_xml_string(xml).map_err(|e| SimError::Model(e.to_string()))?;
+        let inner = MjModel::from_xml_string(xml).map_err(SimError::Model)?;
         Ok(Self {
             inner: Arc::new(inner),
         })

@@ -8,12 +8,13 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum TagError {
     /// A TOML or JSON document could not be parsed or had a wrongly typed field.
-    #[error("cannot parse {what}: {message}")]
+    #[error("cannot parse {what}: {source}")]
     Parse {
         /// What was being parsed (e.g. "layout TOML").
         what: &'static str,
-        /// The parser's message (for TOML it names the line, column and field).
-        message: String,
+        /// The TOML or JSON parser's error (it names the line, column and field).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// A field holds a value that breaks a rule.
     #[error("invalid {field} = {value}: {rule}")]

@@ -103,7 +103,7 @@ impl TagFamily {
     pub fn from_json_str(s: &str) -> Result<Self, TagError> {
         let doc: Value = serde_json::from_str(s).map_err(|e| TagError::Parse {
             what: "tag family JSON",
-            message: e.to_string(),
+            source: Box::new(e),
         })?;
         let obj = doc.as_object().ok_or_else(|| TagError::Invalid {
             field: "(document)".to_owned(),

@@ -120,7 +120,7 @@ impl BoardLayout {
     pub fn from_toml_str(s: &str) -> Result<Self, TagError> {
         let doc: LayoutDoc = toml::from_str(s).map_err(|e| TagError::Parse {
             what: "layout TOML",
-            message: e.to_string().trim_end().to_owned(),
+            source: Box::new(e),
         })?;
         let tags = doc
             .tags

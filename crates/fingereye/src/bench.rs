@@ -24,7 +24,7 @@ use image::GrayImage;
 use nalgebra::{Isometry3, Vector2};
 
 use crate::input_files::{self, Board};
-use crate::report::{median, quantile};
+use crate::sense_output::{median, quantile};
 use crate::sense_session::Session;
 use fingereye_tags::truth::{pose_error, GroundTruth, ScoreByKind};
 

@@ -94,14 +94,8 @@ pub fn load_board(path: &Path) -> Result<Board> {
 }
 
 /// Parses and validates a sensor configuration from TOML text (every field has a default).
-///
-/// Implementation note: parsed here rather than with `SensorConfig::from_toml_str`, whose error keeps
-/// only the parser's short message and so loses the line and key of a wrongly typed value.
 pub fn sensor_config_from_str(text: &str) -> Result<SensorConfig> {
-    let cfg: SensorConfig = toml::from_str(text)
-        .map_err(|e| anyhow::anyhow!("cannot parse sensor config: {}", e.to_string().trim_end()))?;
-    cfg.validate()?;
-    Ok(cfg)
+    Ok(SensorConfig::from_toml_str(text)?)
 }
 
 /// The sensor configuration from `path`, or the defaults when `None`.

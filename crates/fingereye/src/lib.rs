@@ -15,7 +15,7 @@ pub mod allocator;
 pub mod cputime;
 pub mod input_files;
 pub mod plot;
-pub mod report;
+pub mod sense_output;
 pub mod sense_session;
 #[cfg(feature = "viz")]
 pub mod viz;

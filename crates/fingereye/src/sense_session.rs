@@ -7,7 +7,7 @@ use image::GrayImage;
 use nalgebra::Isometry3;
 
 use crate::input_files::Board;
-use crate::report::SenseLine;
+use crate::sense_output::SenseLine;
 
 /// One sensing session: a camera, a board and one sensor whose tracking state runs from frame to frame.
 pub struct Session {

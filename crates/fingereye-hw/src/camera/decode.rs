@@ -12,6 +12,50 @@ use zune_jpeg::JpegDecoder;
 /// Headers claiming more than this many pixels per side are refused by the decoder itself.
 const MAX_DIMENSION: usize = 16_384;
 
+/// Why one JPEG frame was not decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// zune-jpeg refused the bytes.
+    #[error("JPEG: {0}")]
+    Jpeg(#[source] zune_jpeg::errors::DecodeErrors),
+    /// The frame's size is not the one the device was configured for.
+    #[error("frame is {width}×{height}, the camera is configured for {expected_width}×{expected_height}")]
+    WrongSize {
+        /// The frame's width, px.
+        width: u32,
+        /// The frame's height, px.
+        height: u32,
+        /// The configured width, px.
+        expected_width: u32,
+        /// The configured height, px.
+        expected_height: u32,
+    },
+    /// The frame is empty or larger than the decoder's limit.
+    #[error("frame is {width}×{height}, beyond the {max_width}×{max_height} limit")]
+    OutOfLimits {
+        /// The frame's width, px.
+        width: u32,
+        /// The frame's height, px.
+        height: u32,
+        /// The largest accepted width, px.
+        max_width: u32,
+        /// The largest accepted height, px.
+        max_height: u32,
+    },
+    /// The headers parsed but describe no decodable RGB frame.
+    #[error("{0}")]
+    Malformed(&'static str),
+    /// The driver flagged the buffer as corrupt (or delivered none) before any decoding.
+    #[error("driver flagged the buffer as corrupt ({bytes} bytes)")]
+    CorruptBuffer {
+        /// Bytes the driver said it used.
+        bytes: usize,
+    },
+    /// The decoder panicked on these bytes (caught; the stream goes on).
+    #[error("decoder panicked: {0}")]
+    Panicked(String),
+}
+
 /// Decodes MJPEG frames to RGB, reusing the output image's buffer.
 ///
 /// UVC MJPEG frames often omit their Huffman tables; zune-jpeg supplies the standard ones.
@@ -56,9 +100,9 @@ impl MjpegDecoder {
 
     /// Decodes one JPEG into `image`, resizing it only when the frame size changes.
     ///
-    /// Errors are the decoder's message (also for inputs that would make it panic); `image` is
+    /// A decoder panic on the bytes is caught and reported as [`DecodeError::Panicked`]; `image` is
     /// left at the frame's size with unspecified content on error.
-    pub fn decode_into(&self, jpeg: &[u8], image: &mut RgbImage) -> Result<(), String> {
+    pub fn decode_into(&self, jpeg: &[u8], image: &mut RgbImage) -> Result<(), DecodeError> {
         // Implementation note: zune-jpeg is fuzzed upstream, but camera bytes come from a USB
         // device, so a decoder panic is caught and reported as a bad frame rather than trusted.
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -73,12 +117,12 @@ impl MjpegDecoder {
                     .or_else(|| panic.downcast_ref::<String>().cloned())
                     .unwrap_or_else(|| "unknown panic".to_owned());
                 *image = RgbImage::new(0, 0);
-                Err(format!("decoder panicked: {message}"))
+                Err(DecodeError::Panicked(message))
             }
         }
     }
 
-    fn decode_inner(&self, jpeg: &[u8], image: &mut RgbImage) -> Result<(), String> {
+    fn decode_inner(&self, jpeg: &[u8], image: &mut RgbImage) -> Result<(), DecodeError> {
         // zune-jpeg's own limit only guards against absurd headers; ours (checked after the
         // headers, before the output is allocated) gives the precise message.
         let options = DecoderOptions::default()
@@ -86,35 +130,45 @@ impl MjpegDecoder {
             .set_max_width(MAX_DIMENSION)
             .set_max_height(MAX_DIMENSION);
         let mut decoder = JpegDecoder::new_with_options(ZCursor::new(jpeg), options);
-        decoder.decode_headers().map_err(|e| e.to_string())?;
-        let (w, h) = decoder.dimensions().ok_or("no frame header")?;
+        decoder.decode_headers().map_err(DecodeError::Jpeg)?;
+        let (w, h) = decoder
+            .dimensions()
+            .ok_or(DecodeError::Malformed("no frame header"))?;
         let (w, h) = (
-            u32::try_from(w).map_err(|_| "width overflows u32")?,
-            u32::try_from(h).map_err(|_| "height overflows u32")?,
+            u32::try_from(w).map_err(|_| DecodeError::Malformed("width overflows u32"))?,
+            u32::try_from(h).map_err(|_| DecodeError::Malformed("height overflows u32"))?,
         );
         if let Some((ew, eh)) = self.expected {
             if (w, h) != (ew, eh) {
-                return Err(format!(
-                    "frame is {w}×{h}, the camera is configured for {ew}×{eh}"
-                ));
+                return Err(DecodeError::WrongSize {
+                    width: w,
+                    height: h,
+                    expected_width: ew,
+                    expected_height: eh,
+                });
             }
         }
         if w > self.max_width || h > self.max_height || w == 0 || h == 0 {
-            return Err(format!(
-                "frame is {w}×{h}, beyond the {}×{} limit",
-                self.max_width, self.max_height
-            ));
+            return Err(DecodeError::OutOfLimits {
+                width: w,
+                height: h,
+                max_width: self.max_width,
+                max_height: self.max_height,
+            });
         }
-        let needed = decoder.output_buffer_size().ok_or("no output size")?;
+        let needed = decoder
+            .output_buffer_size()
+            .ok_or(DecodeError::Malformed("no output size"))?;
         if needed != (w as usize) * (h as usize) * 3 {
-            return Err(format!(
-                "decoder wants {needed} bytes for a {w}×{h} RGB frame"
+            return Err(DecodeError::Malformed(
+                "the decoder's output size is not that of an RGB frame of the header's size",
             ));
         }
         let mut raw = std::mem::take(image).into_raw();
         raw.resize(needed, 0);
-        let decoded = decoder.decode_into(&mut raw).map_err(|e| e.to_string());
-        *image = RgbImage::from_raw(w, h, raw).ok_or("decoded buffer has the wrong size")?;
+        let decoded = decoder.decode_into(&mut raw).map_err(DecodeError::Jpeg);
+        *image = RgbImage::from_raw(w, h, raw)
+            .ok_or(DecodeError::Malformed("decoded buffer has the wrong size"))?;
         decoded
     }
 }
@@ -275,7 +329,9 @@ mod tests {
     #[test]
     fn expected_size_is_enforced() {
         let jpeg = encode_jpeg(&test_image(32, 16, 10), 90).unwrap();
-        let err = MjpegDecoder::expecting(64, 16).decode_into(&jpeg, &mut RgbImage::new(0, 0));
+        let err = MjpegDecoder::expecting(64, 16)
+            .decode_into(&jpeg, &mut RgbImage::new(0, 0))
+            .map_err(|e| e.to_string());
         assert_eq!(
             err,
             Err("frame is 32×16, the camera is configured for 64×16".to_owned())

@@ -325,10 +325,10 @@ impl FrameSource for FakeSource {
         device
             .decoder
             .decode_into(jpeg, &mut frame.image)
-            .map_err(|reason| CameraError::Decode {
+            .map_err(|source| CameraError::Decode {
                 camera: device.name.clone(),
                 seq: k,
-                reason,
+                source,
             })?;
         frame.jpeg.clear();
         frame.jpeg.extend_from_slice(jpeg);

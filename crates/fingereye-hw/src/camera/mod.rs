@@ -24,7 +24,8 @@ pub mod uvc;
 
 pub use config::{CameraConfig, CaptureFormat, Eye, StereoConfig};
 pub use decode::{
-    encode_jpeg, read_mjpeg_file, split_mjpeg, write_mjpeg_file, MjpegDecoder, MjpegFrames,
+    encode_jpeg, read_mjpeg_file, split_mjpeg, write_mjpeg_file, DecodeError, MjpegDecoder,
+    MjpegFrames,
 };
 pub use stereo::StereoSplit;
 pub use stream::{CameraStatus, CameraStream, StreamConfig};
@@ -127,14 +128,15 @@ pub enum CameraError {
         reason: String,
     },
     /// One frame could not be decoded; the stream goes on with the next one.
-    #[error("camera {camera:?}: frame {seq} not decoded: {reason}")]
+    #[error("camera {camera:?}: frame {seq} not decoded: {source}")]
     Decode {
         /// The camera's configured name.
         camera: String,
         /// The source's sequence number of the bad frame.
         seq: u64,
         /// The decoder's complaint.
-        reason: String,
+        #[source]
+        source: DecodeError,
     },
     /// The device refused the configured format, size or rate.
     #[error("camera {camera:?} ({device}): asked for {asked}, the driver gave {got}")]

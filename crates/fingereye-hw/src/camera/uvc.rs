@@ -176,15 +176,15 @@ impl FrameSource for UvcSource {
             return Err(CameraError::Decode {
                 camera: self.name.clone(),
                 seq,
-                reason: format!("driver flagged the buffer as corrupt ({used} bytes)"),
+                source: super::DecodeError::CorruptBuffer { bytes: used },
             });
         }
         self.decoder
             .decode_into(&buf[..used], &mut frame.image)
-            .map_err(|reason| CameraError::Decode {
+            .map_err(|source| CameraError::Decode {
                 camera: self.name.clone(),
                 seq,
-                reason,
+                source,
             })?;
         frame.jpeg.clear();
         frame.jpeg.extend_from_slice(&buf[..used]);

@@ -156,10 +156,13 @@ pub const BAUD_RATES: [u32; 8] = [
 #[derive(Debug, PartialEq, thiserror::Error)]
 #[error("LEAP Hand config: {field}: {message}")]
 pub struct LeapConfigError {
-    /// The field.
+    /// The field (`(toml)` when the text does not parse).
     pub field: String,
     /// What is wrong.
     pub message: String,
+    /// The TOML parser's error when the text does not parse (it names the line and column).
+    #[source]
+    pub source: Option<toml::de::Error>,
 }
 
 impl LeapConfig {
@@ -167,7 +170,8 @@ impl LeapConfig {
     pub fn from_toml(text: &str) -> Result<Self, LeapConfigError> {
         let cfg: Self = toml::from_str(text).map_err(|e| LeapConfigError {
             field: "(toml)".into(),
-            message: e.to_string(),
+            message: e.message().to_owned(),
+            source: Some(e),
         })?;
         cfg.validate()?;
         Ok(cfg)
@@ -179,6 +183,7 @@ impl LeapConfig {
             Err(LeapConfigError {
                 field: field.into(),
                 message,
+                source: None,
             })
         };
         if !BAUD_RATES.contains(&self.baud_rate) {
@@ -626,6 +631,10 @@ impl From<LeapError> for fingereye_control::DeviceError {
 impl<T: IntoServoLink> fingereye_control::Hand for LeapHand<T> {
     fn joint_count(&self) -> usize {
         self.cfg.ids.len()
+    }
+
+    fn joint_group(&self) -> fingereye_control::JointGroup {
+        fingereye_control::JointGroup::numbered("leap_hand", "leap_", 0, self.joint_count())
     }
 
     fn command_positions(

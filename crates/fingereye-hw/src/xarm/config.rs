@@ -85,10 +85,13 @@ impl Default for XArmConfig {
 #[derive(Debug, PartialEq, thiserror::Error)]
 #[error("xArm config: {field}: {message}")]
 pub struct XArmConfigError {
-    /// The field.
+    /// The field (`(toml)` when the text does not parse).
     pub field: String,
     /// What is wrong.
     pub message: String,
+    /// The TOML parser's error when the text does not parse (it names the line and column).
+    #[source]
+    pub source: Option<toml::de::Error>,
 }
 
 impl XArmConfig {
@@ -96,7 +99,8 @@ impl XArmConfig {
     pub fn from_toml(text: &str) -> Result<Self, XArmConfigError> {
         let cfg: Self = toml::from_str(text).map_err(|e| XArmConfigError {
             field: "(toml)".into(),
-            message: e.to_string(),
+            message: e.message().to_owned(),
+            source: Some(e),
         })?;
         cfg.validate()?;
         Ok(cfg)
@@ -108,6 +112,7 @@ impl XArmConfig {
             Err(XArmConfigError {
                 field: field.into(),
                 message,
+                source: None,
             })
         };
         if self.host.trim().is_empty() {

@@ -157,6 +157,18 @@ pub enum WrenchError {
         /// What is wrong with it.
         message: String,
     },
+    /// The model file is not TOML of the model's shape (the parser names the line and field).
+    #[error("wrench model {origin}: {source}")]
+    Toml {
+        /// The file, or `(text)` for a string.
+        origin: String,
+        /// The parser's error.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// The model could not be written as TOML.
+    #[error("wrench model: writing TOML: {0}")]
+    TomlWrite(#[source] toml::ser::Error),
     /// The stiffness cannot be inverted (needed to propagate a pose resolution to a wrench).
     #[error("the model's stiffness K is singular (or nearly: condition {condition:.3e}), so no compliance exists")]
     Singular {

@@ -328,7 +328,7 @@ impl WrenchModel {
             units: Units::si(),
             metadata: &self.metadata,
         })
-        .map_err(|e| WrenchError::model("(whole file)", e.to_string()))?;
+        .map_err(WrenchError::TomlWrite)?;
         s.push('\n');
         s.push_str(&tail);
         Ok(s)
@@ -337,8 +337,10 @@ impl WrenchModel {
     /// Parses and validates a model file: format and version, shapes (K 6×6, b 6, Q 6×21 exactly when
     /// `kind = "quadratic"`), units (converted to SI), finite values.
     pub fn from_toml_str(text: &str) -> Result<Self, WrenchError> {
-        let file: ModelFile = toml::from_str(text)
-            .map_err(|e| WrenchError::model("(whole file)", e.message().to_owned()))?;
+        let file: ModelFile = toml::from_str(text).map_err(|source| WrenchError::Toml {
+            origin: "(text)".into(),
+            source,
+        })?;
         if file.format != MODEL_FORMAT {
             return Err(WrenchError::model(
                 "format",
@@ -423,6 +425,10 @@ impl WrenchModel {
             WrenchError::Model { field, message } => WrenchError::Model {
                 field: format!("{}: {field}", path.display()),
                 message,
+            },
+            WrenchError::Toml { source, .. } => WrenchError::Toml {
+                origin: path.display().to_string(),
+                source,
             },
             other => other,
         })

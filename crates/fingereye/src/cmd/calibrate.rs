@@ -15,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::calibration::{self, FitJson, SensitivityReport};
 use crate::cli::{CalibrateFitArgs, CalibrateSensitivityArgs, CalibrateSimulateArgs};
 use crate::input_files;
-use crate::report::utc_rfc3339;
+use crate::sense_output::utc_rfc3339;
 use crate::sense_session::Session;
 use fingereye_sense::wrench::simulate::{self as calibsim, CalibSimConfig};
 

@@ -14,7 +14,8 @@ use fingereye_control::{DeviceError, Hand};
 use fingereye_data::Dataset;
 use fingereye_episode::checkpoint::CheckpointSource;
 use fingereye_episode::rig::{
-    rig_dataset_spec, run_realtime, LeaderSource, LoopCommand, LoopSummary, RigDevices, RigEnv,
+    rig_dataset_spec, rig_joint_layout, run_realtime, LeaderSource, LoopCommand, LoopSummary,
+    RigDevices, RigEnv,
 };
 use fingereye_episode::ActionSource;
 use fingereye_hw::dxl::fake::FakeBus;
@@ -374,10 +375,14 @@ pub(crate) fn run_loop(
     }
     let Follower { mut hand, mut arm } = follower(cfg, streams)?;
     let modules = streams.module_names();
-    let with_arm = arm.is_some();
+    let joints = rig_joint_layout(
+        &*hand,
+        arm.as_ref()
+            .map(|a| a as &dyn fingereye_hw::record::FollowerArm),
+    );
     let mut ds = match out {
         Some(p) => {
-            let spec = rig_dataset_spec(task, &cfg.record, &streams.feeds, &modules, with_arm)?;
+            let spec = rig_dataset_spec(task, &cfg.record, &streams.feeds, &modules, &joints)?;
             Some(open_or_create(p, &spec)?)
         }
         None => None,
@@ -872,7 +877,7 @@ fn grasp_with_streams(
         .context("running the delicate grasp on the rig")?;
     follower
         .make_safe()
-        .map_err(|e| anyhow::anyhow!("leaving the follower safe after the grasp: {e}"))?;
+        .context("leaving the follower safe after the grasp")?;
     Ok(report)
 }
 
@@ -880,8 +885,7 @@ fn grasp_with_streams(
 /// so a real hand never jumps.
 fn move_hand_to(hand: &mut dyn Hand, target: &[f64], duration_s: f64) -> Result<()> {
     let mut q0 = vec![0.0; hand.joint_count()];
-    hand.read_positions(&mut q0)
-        .map_err(|e| anyhow::anyhow!("reading the hand: {e}"))?;
+    hand.read_positions(&mut q0).context("reading the hand")?;
     anyhow::ensure!(
         q0.len() == target.len(),
         "the hand has {} joints, the pose {}",
@@ -896,8 +900,7 @@ fn move_hand_to(hand: &mut dyn Hand, target: &[f64], duration_s: f64) -> Result<
         for ((qi, a), b) in q.iter_mut().zip(&q0).zip(target) {
             *qi = a + s * (b - a);
         }
-        hand.command_positions(&q)
-            .map_err(|e| anyhow::anyhow!("commanding the hand: {e}"))?;
+        hand.command_positions(&q).context("commanding the hand")?;
         std::thread::sleep(Duration::from_millis(20));
     }
     Ok(())

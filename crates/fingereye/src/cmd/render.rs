@@ -79,13 +79,13 @@ pub fn contact_sheet(
             let (c, r) = ((i % cols) as u32, (i / cols) as u32);
             let (x0, y0) = (pad + c * (cell + pad), pad + r * (cell_h + caption + pad));
             root.draw_text(&t.label, &style, (x0 as i32, y0 as i32 + 2))
-                .map_err(|e| anyhow::anyhow!("drawing a caption: {e}"))?;
+                .context("drawing a caption")?;
         }
         let fstyle = (crate::plot::FONT, 16)
             .into_font()
             .color(&RGBColor(240, 240, 240));
         root.draw_text(footer, &fstyle, (pad as i32, (h - foot + 4) as i32))
-            .map_err(|e| anyhow::anyhow!("drawing the footer: {e}"))?;
+            .context("drawing the footer")?;
         if let Some(b) = border {
             let color = RGBColor(b[0], b[1], b[2]);
             for k in 0..4 {
@@ -93,11 +93,10 @@ pub fn contact_sheet(
                     [(k, k), (w as i32 - 1 - k, h as i32 - 1 - k)],
                     color.stroke_width(1),
                 ))
-                .map_err(|e| anyhow::anyhow!("drawing the border: {e}"))?;
+                .context("drawing the border")?;
             }
         }
-        root.present()
-            .map_err(|e| anyhow::anyhow!("drawing the sheet: {e}"))?;
+        root.present().context("drawing the sheet")?;
     }
     RgbImage::from_raw(w, h, buf).context("contact sheet buffer")
 }

@@ -10,7 +10,7 @@ use image::GrayImage;
 
 use crate::cli::SenseArgs;
 use crate::input_files;
-use crate::report::{human_line, mode_name, ErrorLine, SenseLine, Timing};
+use crate::sense_output::{human_line, mode_name, ErrorLine, SenseLine, Timing};
 use crate::sense_session::Session;
 
 /// Runs `fingereye sense`. Exit code 1 when some image could not be read or processed.

@@ -79,7 +79,7 @@ pub fn section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     cal.model.metadata.source = Some("calibration_pairs.csv".into());
     cal.model.metadata.source_sha256 = Some(calibration::sha256_hex(&csv));
     cal.model.metadata.software = Some(format!("fingereye {}", env!("CARGO_PKG_VERSION")));
-    cal.model.metadata.created_utc = Some(crate::report::utc_rfc3339(SystemTime::now()));
+    cal.model.metadata.created_utc = Some(crate::sense_output::utc_rfc3339(SystemTime::now()));
     std::fs::write(
         out.join("calibration_wrench.toml"),
         cal.model.to_toml_string()?,

@@ -28,7 +28,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         Some(dir) => dir.clone(),
         None => PathBuf::from("runs").join(format!(
             "demo-{}",
-            crate::report::utc_stamp(SystemTime::now())
+            crate::sense_output::utc_stamp(SystemTime::now())
         )),
     };
     std::fs::create_dir_all(&out)

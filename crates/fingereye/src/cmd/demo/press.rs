@@ -17,7 +17,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3
 use serde::Serialize;
 
 use crate::input_files::Board;
-use crate::report::{median, mode_name};
+use crate::sense_output::{median, mode_name};
 use crate::sense_session::Session;
 use fingereye_sense::wrench::simulate::{nearest_distance, nominal_pose};
 

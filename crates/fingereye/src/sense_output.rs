@@ -1,5 +1,5 @@
-//! What `fingereye sense` prints: one JSON object per image per line (`--json`) or one human-readable
-//! line per image, and the timing summary.
+//! What `fingereye sense` prints (one JSON object per image per line with `--json`, or one human-readable
+//! line per image), the timing summary, and the median, quantile and UTC-stamp helpers the reports share.
 //!
 //! JSON line format (one line per image; see the README):
 //! ```json
