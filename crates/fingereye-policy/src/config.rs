@@ -601,10 +601,7 @@ impl PolicyConfig {
             return err("action_key is empty".into());
         }
         if let Some(v) = &self.match_params {
-            parse_variant(v).map_err(|e| PolicyError::Context {
-                what: "policy config: match_params".into(),
-                source: Box::new(e),
-            })?;
+            parse_variant(v).map_err(|e| PolicyError::Config(format!("match_params: {e}")))?;
         }
         let positive = [
             ("model.summary_dim", m.summary_dim),
