@@ -35,7 +35,7 @@ pub enum CameraError {
         origin: String,
         /// The TOML parser's error, which names the field and line.
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// A field's value violates a rule of the model.
     #[error("invalid camera model: `{field}` = {value}: {rule}")]
@@ -280,9 +280,9 @@ impl CameraModel {
     }
 
     fn parse(text: &str, origin: &str) -> Result<Self, CameraError> {
-        let model: Self = toml::from_str(text).map_err(|source| CameraError::Parse {
+        let model: Self = toml::from_str(text).map_err(|e| CameraError::Parse {
             origin: origin.to_owned(),
-            source,
+            source: Box::new(e),
         })?;
         model.validate()?;
         Ok(model)

@@ -353,9 +353,9 @@ impl<'a> RigEnv<'a> {
                     FeedKind::Stereo { split, module, .. } => {
                         split
                             .split_into(&fr.image, &mut b.tip, &mut b.root)
-                            .map_err(|source| RecordError::Split {
+                            .map_err(|e| RecordError::Split {
                                 camera: module.clone(),
-                                source,
+                                source: Box::new(e),
                             })?;
                         let ok_tip = b
                             .resizer

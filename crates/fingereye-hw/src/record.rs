@@ -109,7 +109,7 @@ pub enum RecordError {
         camera: String,
         /// The camera layer's reason.
         #[source]
-        source: crate::camera::CameraError,
+        source: Box<crate::camera::CameraError>,
     },
     /// The dataset refused a write.
     #[error("dataset: {0}")]

@@ -23,7 +23,7 @@ pub enum SenseError {
         what: &'static str,
         /// The parser's error.
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// A configuration value is out of range.
     #[error("invalid configuration: `{field}` = {value}: {rule}")]

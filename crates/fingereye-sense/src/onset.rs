@@ -57,7 +57,7 @@ pub enum OnsetError {
         origin: String,
         /// The parser's error.
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// No preset has the requested name.
     #[error("unknown object `{name}`; known objects: {known}")]
@@ -378,9 +378,9 @@ impl OnsetPresets {
 
     /// Parses and validates `[[object]]` tables; `origin` names the source in errors.
     pub fn from_toml_str(s: &str, origin: &str) -> Result<Self, OnsetError> {
-        let doc: PresetDoc = toml::from_str(s).map_err(|source| OnsetError::Parse {
+        let doc: PresetDoc = toml::from_str(s).map_err(|e| OnsetError::Parse {
             origin: origin.to_string(),
-            source,
+            source: Box::new(e),
         })?;
         for (i, o) in doc.object.iter().enumerate() {
             o.validate()?;

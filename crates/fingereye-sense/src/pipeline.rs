@@ -51,9 +51,9 @@ impl Default for QualityConfig {
 impl SensorConfig {
     /// Parses a TOML configuration and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, SenseError> {
-        let cfg: Self = toml::from_str(text).map_err(|source| SenseError::Toml {
+        let cfg: Self = toml::from_str(text).map_err(|e| SenseError::Toml {
             what: "sensor config",
-            source,
+            source: Box::new(e),
         })?;
         cfg.validate()?;
         Ok(cfg)

@@ -162,7 +162,7 @@ pub struct LeapConfigError {
     pub message: String,
     /// The TOML parser's error when the text does not parse (it names the line and column).
     #[source]
-    pub source: Option<toml::de::Error>,
+    pub source: Option<Box<toml::de::Error>>,
 }
 
 impl LeapConfig {
@@ -171,7 +171,7 @@ impl LeapConfig {
         let cfg: Self = toml::from_str(text).map_err(|e| LeapConfigError {
             field: "(toml)".into(),
             message: e.message().to_owned(),
-            source: Some(e),
+            source: Some(Box::new(e)),
         })?;
         cfg.validate()?;
         Ok(cfg)

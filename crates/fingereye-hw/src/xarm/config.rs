@@ -91,7 +91,7 @@ pub struct XArmConfigError {
     pub message: String,
     /// The TOML parser's error when the text does not parse (it names the line and column).
     #[source]
-    pub source: Option<toml::de::Error>,
+    pub source: Option<Box<toml::de::Error>>,
 }
 
 impl XArmConfig {
@@ -100,7 +100,7 @@ impl XArmConfig {
         let cfg: Self = toml::from_str(text).map_err(|e| XArmConfigError {
             field: "(toml)".into(),
             message: e.message().to_owned(),
-            source: Some(e),
+            source: Some(Box::new(e)),
         })?;
         cfg.validate()?;
         Ok(cfg)

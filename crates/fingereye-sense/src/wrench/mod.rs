@@ -164,7 +164,7 @@ pub enum WrenchError {
         origin: String,
         /// The parser's error.
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// The model could not be written as TOML.
     #[error("wrench model: writing TOML: {0}")]

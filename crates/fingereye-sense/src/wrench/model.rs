@@ -337,9 +337,9 @@ impl WrenchModel {
     /// Parses and validates a model file: format and version, shapes (K 6×6, b 6, Q 6×21 exactly when
     /// `kind = "quadratic"`), units (converted to SI), finite values.
     pub fn from_toml_str(text: &str) -> Result<Self, WrenchError> {
-        let file: ModelFile = toml::from_str(text).map_err(|source| WrenchError::Toml {
+        let file: ModelFile = toml::from_str(text).map_err(|e| WrenchError::Toml {
             origin: "(text)".into(),
-            source,
+            source: Box::new(e),
         })?;
         if file.format != MODEL_FORMAT {
             return Err(WrenchError::model(
