@@ -21,7 +21,7 @@ done
 
 start=$(date +%s)
 for t in task_coin task_nut task_peg; do
-    cargo test --release -p fingereye-sim --test "$t" -- --ignored --nocapture
+    cargo test --release -p fingereye-sim --test sim -- --ignored --nocapture "$t::"
 done
 if ((rig)); then
     cargo test --release -p fingereye-hw --test camera -- --ignored --nocapture

@@ -46,13 +46,12 @@ mod tests {
         // cargo runs unit tests in the package folder, two levels below the workspace root.
         let here = locate("crates/fingereye-data/Cargo.toml", "/nonexistent");
         assert!(here.exists(), "{}", here.display());
-        let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        // The working directory, not `CARGO_MANIFEST_DIR`: a test binary reused from another checkout
+        // (the case this module exists for) has that checkout's path baked in.
+        let package = std::env::current_dir().expect("working directory");
         assert_eq!(
             here.canonicalize().expect("exists"),
-            workspace
-                .join("crates/fingereye-data/Cargo.toml")
-                .canonicalize()
-                .expect("exists")
+            package.join("Cargo.toml").canonicalize().expect("exists")
         );
     }
 

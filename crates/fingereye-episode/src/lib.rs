@@ -120,6 +120,18 @@ pub enum EpisodeError {
     /// Settings that cannot work together.
     #[error("{0}")]
     Config(String),
+    /// An action whose length fits none of the ways the rig's joint layout can be split.
+    #[error("the rig refused an action: {0}")]
+    Action(#[source] fingereye_control::LayoutMismatch),
+    /// A caller's observer (frame writer, report) failed inside the episode loop.
+    #[error("{what}: {source}")]
+    Observer {
+        /// What the observer was doing.
+        what: &'static str,
+        /// Its error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }
 
 /// Results of this crate.

@@ -488,10 +488,7 @@ impl Env for RigEnv<'_> {
     fn apply(&mut self, _env: usize, action: &[f32]) -> Result<()> {
         // The layout is arm then hand (rig_joint_layout); an action may leave the arm out, and then
         // the arm holds.
-        let parts = self
-            .joints
-            .split(action)
-            .map_err(|e| EpisodeError::Config(format!("the rig refused an action: {e}")))?;
+        let parts = self.joints.split(action).map_err(EpisodeError::Action)?;
         let (arm_part, hand_part) = match parts.as_slice() {
             [arm, Some(hand)] => (*arm, *hand),
             [Some(hand)] => (None, *hand),

@@ -118,14 +118,15 @@ pub enum InteropError {
         #[source]
         source: std::io::Error,
     },
-    /// An array of the source store could not be opened or read.
-    #[error("source {path}: {array}: {source}")]
-    SourceArray {
-        /// The source store.
+    /// A part of the source (an array, a metadata file, the spec it carries) could not be opened, read or
+    /// parsed.
+    #[error("source {path}: {part}: {source}")]
+    SourcePart {
+        /// The source dataset or store.
         path: PathBuf,
-        /// The array (or `the store` for the store itself).
-        array: String,
-        /// The zarr error.
+        /// The part (`meta/episode_ends`, `meta/info.json`, `the store`, ...).
+        part: String,
+        /// The zarr, JSON or spec error.
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },

@@ -197,9 +197,9 @@ fn source_array<'a>(
     src: &'a Path,
     array: &'a str,
 ) -> impl FnOnce(Box<dyn std::error::Error + Send + Sync>) -> InteropError + 'a {
-    move |source| InteropError::SourceArray {
+    move |source| InteropError::SourcePart {
         path: src.to_path_buf(),
-        array: array.to_owned(),
+        part: array.to_owned(),
         source,
     }
 }

@@ -54,7 +54,10 @@ fn host(t: burn::tensor::Tensor<4>) -> Result<(Vec<f32>, [usize; 4])> {
     let v = t
         .into_data()
         .try_to_vec::<f32>()
-        .map_err(|e| PolicyError::Input(format!("reading attention weights: {e:?}")))?;
+        .map_err(|e| PolicyError::TensorRead {
+            what: "reading attention weights",
+            source: Box::new(e),
+        })?;
     Ok((v, dims))
 }
 
@@ -140,10 +143,12 @@ impl AttentionAccumulator {
                     for (g, u) in layer.into_iter().enumerate() {
                         let [b, tq, _] = u.dims();
                         let norms = u.square().sum_dim(2).sqrt();
-                        let v = norms
-                            .into_data()
-                            .try_to_vec::<f32>()
-                            .map_err(|e| PolicyError::Input(format!("reading updates: {e:?}")))?;
+                        let v = norms.into_data().try_to_vec::<f32>().map_err(|e| {
+                            PolicyError::TensorRead {
+                                what: "reading updates",
+                                source: Box::new(e),
+                            }
+                        })?;
                         if let Some(acc) = self.norm.get_mut(g) {
                             *acc += v.iter().map(|&x| x as f64).sum::<f64>();
                         }

@@ -17,6 +17,15 @@ pub enum PolicyError {
     /// An input does not match the configuration (wrong width, missing key, ...).
     #[error("policy input: {0}")]
     Input(String),
+    /// A tensor's values could not be read back from the backend.
+    #[error("policy: {what}: {source}")]
+    TensorRead {
+        /// What was being read.
+        what: &'static str,
+        /// burn's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     Io {

@@ -146,10 +146,13 @@ impl PolicyRuntime {
             .map(|(v, &d)| Tensor::from_data(TensorData::new(v, [b, d]), &self.device))
             .collect();
         let out = self.model.forward_traced(tokens, trace)?;
-        let mut flat = out
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| PolicyError::Input(format!("reading the action chunk: {e:?}")))?;
+        let mut flat =
+            out.into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| PolicyError::TensorRead {
+                    what: "reading the action chunk",
+                    source: Box::new(e),
+                })?;
         if let Some(n) = &self.normalizers {
             let a = n.get(&self.config.action_key).ok_or_else(|| {
                 PolicyError::Input(format!(

@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::{self, BenchInput, MethodResult, OurMode};
@@ -29,7 +29,7 @@ pub fn run(args: &BenchSenseArgs) -> Result<ExitCode> {
     let bar = ProgressBar::new(n * methods * u64::from(args.repeats));
     bar.set_style(
         ProgressStyle::with_template("{msg:<20} [{bar:32}] {pos}/{len} runs ({elapsed})")
-            .map_err(|e| anyhow!("progress bar template: {e}"))?
+            .context("progress bar template")?
             .progress_chars("=> "),
     );
     let mut results: Vec<MethodResult> = Vec::new();

@@ -73,7 +73,7 @@ fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(n)
         .build()
-        .map_err(|e| anyhow!("thread pool: {e}"))
+        .context("thread pool")
 }
 
 /// Runs `fingereye cache`.
@@ -95,7 +95,7 @@ pub fn run(args: &CacheArgs) -> Result<ExitCode> {
         ProgressStyle::with_template(
             "{msg:<16} [{bar:32}] {pos}/{len} images ({per_sec}, eta {eta})",
         )
-        .map_err(|e| anyhow!("progress bar template: {e}"))?
+        .context("progress bar template")?
         .progress_chars("=> "),
     );
     let opts = CacheOptions {

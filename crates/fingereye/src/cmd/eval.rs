@@ -243,9 +243,12 @@ impl RunHook for VideoWriter {
             self.task,
             step as f64 * CONTROL_DT
         );
-        let sheet = self
-            .sheet(envs, env, &footer, None)
-            .map_err(|e| fingereye_episode::EpisodeError::Config(format!("{e:#}")))?;
+        let sheet = self.sheet(envs, env, &footer, None).map_err(|e| {
+            fingereye_episode::EpisodeError::Observer {
+                what: "drawing a frame sheet",
+                source: e.into(),
+            }
+        })?;
         let dir = self.episode_dir(index);
         let write = || -> Result<()> {
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -255,7 +258,10 @@ impl RunHook for VideoWriter {
                 .with_context(|| format!("writing {}", p.display()))?;
             Ok(())
         };
-        write().map_err(|e| fingereye_episode::EpisodeError::Config(format!("{e:#}")))?;
+        write().map_err(|e| fingereye_episode::EpisodeError::Observer {
+            what: "writing a frame sheet",
+            source: e.into(),
+        })?;
         self.last.insert(index, (step, sheet));
         Ok(())
     }
@@ -317,8 +323,10 @@ impl RunHook for VideoWriter {
             }
             Ok(files)
         };
-        let files =
-            finish().map_err(|e| fingereye_episode::EpisodeError::Config(format!("{e:#}")))?;
+        let files = finish().map_err(|e| fingereye_episode::EpisodeError::Observer {
+            what: "finishing the episode pictures",
+            source: e.into(),
+        })?;
         self.files.extend(files);
         Ok(())
     }

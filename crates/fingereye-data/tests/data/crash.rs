@@ -3,13 +3,11 @@
 //! episodes stay bit-identical and the open one is recovered from its write-ahead log.
 #![allow(clippy::unwrap_used, clippy::single_range_in_vec_init)]
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use fingereye_data::crash_points::{self, CommitStage};
 use fingereye_data::{validate, Dataset, OpenEpisode};
 
@@ -118,7 +116,12 @@ fn spawn_ready_child(dir: &Path, mode: &str) -> std::process::Child {
     let ready = dir.with_extension("ready");
     let _ = std::fs::remove_file(&ready);
     let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
+        .args([
+            "crash::crash_child",
+            "--exact",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(CHILD_DIR, dir)
         .env(CHILD_MODE, mode)
         .stdout(Stdio::null())
@@ -349,7 +352,12 @@ fn sigkill_at_every_stage_of_a_commit_keeps_or_recovers_the_episode() {
     for (stage, recovers, note) in stages {
         let dir = scratch(&format!("kill-commit-{}", stage.replace(':', "-")));
         let status = Command::new(std::env::current_exe().unwrap())
-            .args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
+            .args([
+                "crash::crash_child",
+                "--exact",
+                "--nocapture",
+                "--test-threads=1",
+            ])
             .env(CHILD_DIR, &dir)
             .env(CHILD_MODE, "commit-at")
             .env(CHILD_STAGE, &stage)

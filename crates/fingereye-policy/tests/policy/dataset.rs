@@ -1,7 +1,7 @@
 //! The dataset path: windows of a recorded fingereye-data dataset become normalised samples in token order,
 //! and a short training run on them works.
 
-mod common;
+use crate::common;
 
 use burn::tensor::Device;
 use fingereye_data::{

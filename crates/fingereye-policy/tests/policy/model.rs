@@ -1,6 +1,6 @@
 //! Shapes and behaviour of every encoder × decoder variant; GroupDec(one group) = FlatDec; parameter counts.
 
-mod common;
+use crate::common;
 
 use burn::module::Module;
 use burn::store::{ModuleSnapshot, SafetensorsStore};

@@ -4,11 +4,9 @@
 //! included.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::path::Path;
 
-use common::*;
+use crate::common::*;
 use fingereye_data::{validate, Dataset};
 
 /// Turns a dataset of today's layout into the old one: every bookkeeping file back in `meta/`, no sidecar.

@@ -3,13 +3,11 @@
 //! SIGKILLed while appending loses no committed row.
 #![allow(clippy::unwrap_used, clippy::single_range_in_vec_init)]
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use fingereye_data::{
     validate, ArraySpec, DataError, Dataset, DatasetSpec, DerivedSpec, Dtype, Frame, Values,
     DERIVED_FROM_ATTR, FORMAT_VERSION,
@@ -209,7 +207,7 @@ fn run_and_kill(dir: &Path, delay: Duration) {
     let _ = std::fs::remove_file(&ready);
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args([
-            "derived_crash_child",
+            "derived::derived_crash_child",
             "--exact",
             "--nocapture",
             "--test-threads=1",

@@ -1,12 +1,10 @@
 //! Round trip, validation of corrupted datasets, frame checks and dropped-frame counting.
 #![allow(clippy::unwrap_used, clippy::single_range_in_vec_init)]
 
-mod common;
-
 use std::path::Path;
 use std::sync::Arc;
 
-use common::*;
+use crate::common::*;
 use fingereye_data::{
     validate, DataError, Dataset, Dtype, Frame, FrameTiming, Problem, SpecError, Values,
 };

@@ -1,6 +1,6 @@
 //! Attention diagnostics: group masses and win rates of flat decoders, update norms of group decoders.
 
-mod common;
+use crate::common;
 
 use burn::tensor::Device;
 use fingereye_policy::config::{DecoderKind, EncoderKind};

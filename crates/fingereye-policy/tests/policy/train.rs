@@ -1,6 +1,6 @@
 //! Training: masking, schedules, checkpoint round trip, resume = uninterrupted, and that learning works.
 
-mod common;
+use crate::common;
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor};

@@ -2,7 +2,7 @@
 //! imply), the paper's per-task settings, and the plate-pose tokens: an invalid or non-finite ΔL reaches
 //! the network as zeros with its flag, never as NaN, also through a training run.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 

@@ -1,11 +1,9 @@
 //! Episode split, normalisers fitted on the training split, and (observation, action chunk) windows.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::collections::BTreeSet;
 
-use common::*;
+use crate::common::*;
 use fingereye_data::{
     validate, DataError, Dataset, EpisodeSplit, Normalizer, Normalizers, SplitConfig, Values,
     WindowSampler, NORMALIZERS_FILE,
