@@ -110,9 +110,13 @@ impl JointLayout {
         None
     }
 
-    /// Cuts `v` into one part per group, in order. `v` may leave out leading groups (a hand-only
-    /// leader driving a rig whose arm holds): those parts are `None`. Any other length is refused.
-    pub fn split<'a, T>(&self, v: &'a [T]) -> Result<Vec<Option<&'a [T]>>, LayoutMismatch> {
+    /// Cuts `v` into one part per group, in order, without allocating (a control loop calls it every
+    /// tick). `v` may leave out leading groups (a hand-only leader driving a rig whose arm holds): those
+    /// parts are `None`. Any other length is refused.
+    pub fn split<'s, 'a: 's, T>(
+        &'s self,
+        v: &'a [T],
+    ) -> Result<impl Iterator<Item = Option<&'a [T]>> + 's, LayoutMismatch> {
         let skipped = (0..self.groups.len())
             .find(|&k| self.suffix_len(k) == v.len())
             .ok_or_else(|| LayoutMismatch {
@@ -121,19 +125,14 @@ impl JointLayout {
                 accepted: (0..self.groups.len()).map(|k| self.suffix_len(k)).collect(),
             })?;
         let mut rest = v;
-        Ok(self
-            .groups
-            .iter()
-            .enumerate()
-            .map(|(k, g)| {
-                if k < skipped {
-                    return None;
-                }
-                let (part, tail) = rest.split_at(g.joints.len());
-                rest = tail;
-                Some(part)
-            })
-            .collect())
+        Ok(self.groups.iter().enumerate().map(move |(k, g)| {
+            if k < skipped {
+                return None;
+            }
+            let (part, tail) = rest.split_at(g.joints.len());
+            rest = tail;
+            Some(part)
+        }))
     }
 
     /// Joints in the groups from `k` on.
@@ -169,13 +168,13 @@ mod tests {
     fn split_cuts_at_group_boundaries() {
         let l = rig();
         let v: Vec<usize> = (0..23).collect();
-        let parts = l.split(&v).expect("full vector");
+        let parts: Vec<_> = l.split(&v).expect("full vector").collect();
         assert_eq!(parts[0], Some(&v[..7]));
         assert_eq!(parts[1], Some(&v[7..]));
         // A hand-only action: the arm's part is absent, the hand's is the whole vector.
         let hand: Vec<usize> = (0..16).collect();
         assert_eq!(
-            l.split(&hand).expect("hand only"),
+            l.split(&hand).expect("hand only").collect::<Vec<_>>(),
             vec![None, Some(&hand[..])]
         );
     }
@@ -183,13 +182,14 @@ mod tests {
     #[test]
     fn split_refuses_other_lengths() {
         let l = rig();
-        let e = l.split(&[0.0; 20]).expect_err("20 values");
+        let e = l.split(&[0.0; 20]).err().expect("20 values are refused");
         assert_eq!(e.got, 20);
         assert_eq!(e.accepted, vec![23, 16]);
         assert!(e.to_string().contains("xarm7+leap_hand"), "{e}");
         // Without an arm only the hand's 16 are taken (an empty vector is not a hand command).
         let hand = JointLayout::new([JointGroup::leap_hand()]);
-        assert_eq!(hand.split(&[0.0; 23]).expect_err("23").accepted, vec![16]);
+        let e = hand.split(&[0.0; 23]).err().expect("23 values are refused");
+        assert_eq!(e.accepted, vec![16]);
         assert!(hand.split::<f32>(&[]).is_err());
     }
 }

@@ -488,10 +488,10 @@ impl Env for RigEnv<'_> {
     fn apply(&mut self, _env: usize, action: &[f32]) -> Result<()> {
         // The layout is arm then hand (rig_joint_layout); an action may leave the arm out, and then
         // the arm holds.
-        let parts = self.joints.split(action).map_err(EpisodeError::Action)?;
-        let (arm_part, hand_part) = match parts.as_slice() {
-            [arm, Some(hand)] => (*arm, *hand),
-            [Some(hand)] => (None, *hand),
+        let mut parts = self.joints.split(action).map_err(EpisodeError::Action)?;
+        let (arm_part, hand_part) = match (parts.next(), parts.next(), parts.next()) {
+            (Some(arm), Some(Some(hand)), None) => (arm, hand),
+            (Some(Some(hand)), None, None) => (None, hand),
             _ => {
                 return Err(EpisodeError::Config(
                     "the rig's joint layout is not [arm,] hand".into(),

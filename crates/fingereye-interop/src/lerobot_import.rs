@@ -35,7 +35,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 
 use crate::reference::ImportReport;
-use crate::{fresh_dir, io_err, InteropError};
+use crate::{fresh_dir, io_err, source_err, source_part, InteropError};
 
 /// LeRobot's bookkeeping columns, which are not arrays of ours.
 const BOOKKEEPING: [&str; 5] = [
@@ -90,26 +90,6 @@ struct EpisodeRow {
     data_file: (i64, i64),
     /// Per video feature: (chunk, file, from_timestamp).
     videos: BTreeMap<String, (i64, i64, f64)>,
-}
-
-/// A part of the source that could not be read or parsed, with its error.
-fn source_part(
-    src: &Path,
-    part: &str,
-    source: Box<dyn std::error::Error + Send + Sync>,
-) -> InteropError {
-    InteropError::SourcePart {
-        path: src.to_path_buf(),
-        part: part.to_owned(),
-        source,
-    }
-}
-
-fn source_err(src: &Path, reason: impl Into<String>) -> InteropError {
-    InteropError::Source {
-        path: src.to_path_buf(),
-        reason: reason.into(),
-    }
 }
 
 fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, InteropError> {
@@ -451,7 +431,7 @@ fn own_spec(
     notes: &mut Vec<String>,
 ) -> Result<(DatasetSpec, Vec<Source>), InteropError> {
     let spec: DatasetSpec = serde_json::from_value(block.get("spec").cloned().unwrap_or_default())
-        .map_err(|e| source_part(src, "meta/info.json fingereye.spec", Box::new(e)))?;
+        .map_err(|e| source_part(src, "meta/info.json fingereye.spec", e))?;
     let keys = block
         .get("keys")
         .and_then(Value::as_object)
@@ -723,7 +703,7 @@ pub fn import_lerobot(
     let info_path = src.join("meta").join("info.json");
     let text = std::fs::read_to_string(&info_path).map_err(io_err(&info_path))?;
     let info: Value =
-        serde_json::from_str(&text).map_err(|e| source_part(src, "meta/info.json", Box::new(e)))?;
+        serde_json::from_str(&text).map_err(|e| source_part(src, "meta/info.json", e))?;
     let version = info
         .get("codebase_version")
         .and_then(Value::as_str)
@@ -760,7 +740,7 @@ pub fn import_lerobot(
         None => foreign_spec(src, &info, fps, task, &mut notes, &mut skipped)?,
     };
     spec.validate()
-        .map_err(|e| source_part(src, "the imported spec", Box::new(e)))?;
+        .map_err(|e| source_part(src, "the imported spec", e))?;
     let video_features: Vec<String> = sources
         .iter()
         .filter(|s| s.kind == SourceKind::Video)

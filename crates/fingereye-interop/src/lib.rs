@@ -140,6 +140,28 @@ pub enum InteropError {
     },
 }
 
+/// A layout problem of the source at `src` (names the array or file and what is wrong).
+pub(crate) fn source_err(src: &std::path::Path, reason: impl Into<String>) -> InteropError {
+    InteropError::Source {
+        path: src.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// A part of the source at `src` (an array, a metadata file) that could not be read or parsed, with its
+/// error.
+pub(crate) fn source_part(
+    src: &std::path::Path,
+    part: &str,
+    source: impl Into<Box<dyn std::error::Error + Send + Sync>>,
+) -> InteropError {
+    InteropError::SourcePart {
+        path: src.to_path_buf(),
+        part: part.to_owned(),
+        source: source.into(),
+    }
+}
+
 pub(crate) fn io_err(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> InteropError {
     let path = path.into();
     move |source| InteropError::Io { path, source }

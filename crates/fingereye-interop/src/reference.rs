@@ -36,7 +36,7 @@ use fingereye_data::{
 use zarrs::array::{data_type, Array, DataType};
 use zarrs::filesystem::FilesystemStore;
 
-use crate::InteropError;
+use crate::{source_err, source_part, InteropError};
 
 /// Import options.
 #[derive(Debug, Clone)]
@@ -133,7 +133,7 @@ fn our_dtype(d: &DataType) -> Option<(Dtype, &'static str)> {
 fn read(src: &Path, s: &Source, ranges: &[Range<u64>]) -> Result<Values, InteropError> {
     let (a, path) = (&s.array, &s.path);
     let d = a.data_type().clone();
-    let e = |e: zarrs::array::ArrayError| source_array(src, path)(Box::new(e));
+    let e = |e: zarrs::array::ArrayError| source_part(src, path, e);
     Ok(if d == data_type::uint8() {
         Values::U8(a.retrieve_array_subset::<Vec<u8>>(&ranges).map_err(e)?)
     } else if d == data_type::bool() {
@@ -185,23 +185,11 @@ fn read(src: &Path, s: &Source, ranges: &[Range<u64>]) -> Result<Values, Interop
     } else if d == data_type::float64() {
         Values::F64(a.retrieve_array_subset::<Vec<f64>>(&ranges).map_err(e)?)
     } else {
-        return Err(InteropError::Source {
-            path: src.to_path_buf(),
-            reason: format!("{path}: unsupported data type {d}"),
-        });
+        return Err(source_err(
+            src,
+            format!("{path}: unsupported data type {d}"),
+        ));
     })
-}
-
-/// Wraps a zarr error of the source store's array `array`.
-fn source_array<'a>(
-    src: &'a Path,
-    array: &'a str,
-) -> impl FnOnce(Box<dyn std::error::Error + Send + Sync>) -> InteropError + 'a {
-    move |source| InteropError::SourcePart {
-        path: src.to_path_buf(),
-        part: array.to_owned(),
-        source,
-    }
 }
 
 fn full(shape: &[u64], frames: Range<u64>) -> Vec<Range<u64>> {
@@ -424,14 +412,13 @@ pub fn import_reference_zarr(
     opts: &ImportOptions,
 ) -> Result<ImportReport, InteropError> {
     if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
-        return Err(bad_source(
+        return Err(source_err(
             src,
             format!("rate {} Hz must be positive", opts.rate_hz),
         ));
     }
-    let store: Store = Arc::new(
-        FilesystemStore::new(src).map_err(|e| source_array(src, "the store")(Box::new(e)))?,
-    );
+    let store: Store =
+        Arc::new(FilesystemStore::new(src).map_err(|e| source_part(src, "the store", e))?);
     let mut report = ImportReport::default();
     let ends = read_episode_ends(src, &store)?;
     let frames = ends.last().copied().unwrap_or(0) as u64;
@@ -460,19 +447,11 @@ pub fn import_reference_zarr(
     Ok(report)
 }
 
-/// A layout problem of the source store at `src`.
-fn bad_source(src: &Path, reason: String) -> InteropError {
-    InteropError::Source {
-        path: src.to_path_buf(),
-        reason,
-    }
-}
-
 /// `meta/episode_ends`, checked to increase strictly from a first episode of at least one frame.
 fn read_episode_ends(src: &Path, store: &Store) -> Result<Vec<i64>, InteropError> {
     let path = "meta/episode_ends";
-    let array = Array::open(store.clone(), &format!("/{path}"))
-        .map_err(|e| source_array(src, path)(Box::new(e)))?;
+    let array =
+        Array::open(store.clone(), &format!("/{path}")).map_err(|e| source_part(src, path, e))?;
     let n_ep = array.shape().first().copied().unwrap_or(0);
     let ends_source = Source {
         path: path.into(),
@@ -480,12 +459,12 @@ fn read_episode_ends(src: &Path, store: &Store) -> Result<Vec<i64>, InteropError
     };
     let ends: Vec<i64> = match read(src, &ends_source, &[0..n_ep])? {
         Values::I64(v) => v,
-        _ => return Err(bad_source(src, format!("{path} is not an integer array"))),
+        _ => return Err(source_err(src, format!("{path} is not an integer array"))),
     };
     let mut prev = 0i64;
     for (i, &e) in ends.iter().enumerate() {
         if e <= prev {
-            return Err(bad_source(
+            return Err(source_err(
                 src,
                 format!("{path}[{i}] = {e} does not increase on {prev}"),
             ));
@@ -493,7 +472,7 @@ fn read_episode_ends(src: &Path, store: &Store) -> Result<Vec<i64>, InteropError
         prev = e;
     }
     if prev == 0 {
-        return Err(bad_source(src, format!("no episodes ({path} is empty)")));
+        return Err(source_err(src, format!("no episodes ({path} is empty)")));
     }
     Ok(ends)
 }
@@ -521,10 +500,10 @@ fn open_sources(
             continue;
         }
         let array = Array::open(store.clone(), &format!("/{full_path}"))
-            .map_err(|e| source_array(src, &full_path)(Box::new(e)))?;
+            .map_err(|e| source_part(src, &full_path, e))?;
         let len = array.shape().first().copied().unwrap_or(0);
         if len != frames {
-            return Err(bad_source(
+            return Err(source_err(
                 src,
                 format!("{full_path} has {len} frames but meta/episode_ends ends at {frames}"),
             ));
@@ -608,7 +587,7 @@ fn add_cameras(
     let shape = s.array.shape();
     let (chw, hwc) = (shape[2] == 3, shape[4] == 3);
     if !(chw || hwc) {
-        return Err(bad_source(
+        return Err(source_err(
             src,
             format!(
                 "{} has shape {shape:?}; expected (N, cameras, 3, H, W) or (N, cameras, H, W, 3)",

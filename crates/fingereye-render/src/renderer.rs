@@ -739,10 +739,7 @@ impl Renderer {
             if stage < 2 {
                 self.device
                     .poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| RenderError::GpuOp {
-                        what: "waiting for a stage",
-                        source: Box::new(e),
-                    })?;
+                    .map_err(gpu_op("waiting for a stage"))?;
             } else {
                 self.read_back()?;
                 t.host_compose_s = self.last_host_compose_s;
@@ -1018,31 +1015,19 @@ impl Renderer {
         drop(tx);
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| RenderError::GpuOp {
-                what: "waiting for the frame",
-                source: Box::new(e),
-            })?;
+            .map_err(gpu_op("waiting for the frame"))?;
         for _ in 0..mapping {
             rx.recv()
-                .map_err(|e| RenderError::GpuOp {
-                    what: "readback callback lost",
-                    source: Box::new(e),
-                })?
-                .map_err(|e| RenderError::GpuOp {
-                    what: "mapping a readback buffer",
-                    source: Box::new(e),
-                })?;
+                .map_err(gpu_op("readback callback lost"))?
+                .map_err(gpu_op("mapping a readback buffer"))?;
         }
         let row = (self.out_size[0] * 4) as usize;
         if out_needed {
-            let data =
-                self.readback
-                    .slice(..)
-                    .get_mapped_range()
-                    .map_err(|e| RenderError::GpuOp {
-                        what: "reading the readback buffer",
-                        source: Box::new(e),
-                    })?;
+            let data = self
+                .readback
+                .slice(..)
+                .get_mapped_range()
+                .map_err(gpu_op("reading the readback buffer"))?;
             for (y, out) in self.atlas.chunks_exact_mut(row).enumerate() {
                 let s = y * self.padded_row as usize;
                 out.copy_from_slice(&data[s..s + row]);
@@ -1050,14 +1035,11 @@ impl Renderer {
         }
         if let Some(h) = &self.host {
             let t = std::time::Instant::now();
-            let data =
-                h.world_readback
-                    .slice(..)
-                    .get_mapped_range()
-                    .map_err(|e| RenderError::GpuOp {
-                        what: "reading the world readback",
-                        source: Box::new(e),
-                    })?;
+            let data = h
+                .world_readback
+                .slice(..)
+                .get_mapped_range()
+                .map_err(gpu_op("reading the world readback"))?;
             h.taps.run(&data, &self.tints, &mut self.atlas, row);
             self.last_host_compose_s = t.elapsed().as_secs_f64();
         }
@@ -1379,6 +1361,16 @@ impl Renderer {
     /// Index of the view called `name`.
     pub fn view_index(&self, name: &str) -> Option<usize> {
         self.views.iter().position(|v| v.name == name)
+    }
+}
+
+/// Wraps a failed GPU wait, mapping or readback as [`RenderError::GpuOp`].
+fn gpu_op<E: std::error::Error + Send + Sync + 'static>(
+    what: &'static str,
+) -> impl FnOnce(E) -> RenderError {
+    move |e| RenderError::GpuOp {
+        what,
+        source: Box::new(e),
     }
 }
 
