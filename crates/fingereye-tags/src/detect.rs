@@ -157,6 +157,9 @@ pub struct Detector {
     smooth: Vec<u8>,
     row_sum: Vec<u16>,
     tile_min: Vec<u8>,
+    /// Per column, the min and max over the current band of tile rows (`threshold`'s scratch).
+    col_min: Vec<u8>,
+    col_max: Vec<u8>,
     tile_max: Vec<u8>,
     thresh: Vec<u8>,
     runs: Vec<Run>,
@@ -196,6 +199,8 @@ impl Detector {
             smooth: Vec::new(),
             row_sum: Vec::new(),
             tile_min: Vec::new(),
+            col_min: Vec::new(),
+            col_max: Vec::new(),
             tile_max: Vec::new(),
             thresh: Vec::new(),
             runs: Vec::new(),
@@ -302,23 +307,26 @@ impl Detector {
         let raw = img.as_raw();
         self.row_sum.clear();
         self.row_sum.resize(w * h, 0);
-        for y in 0..h {
-            let r = &raw[y * w..(y + 1) * w];
-            let o = &mut self.row_sum[y * w..(y + 1) * w];
+        // Slices and zips instead of indexing, so that both passes compile to vector code.
+        for (r, o) in raw.chunks_exact(w).zip(self.row_sum.chunks_exact_mut(w)) {
             o[0] = 2 * r[0] as u16 + r[1] as u16;
-            for x in 1..w - 1 {
-                o[x] = r[x - 1] as u16 + r[x] as u16 + r[x + 1] as u16;
+            for (o, t) in o[1..w - 1].iter_mut().zip(r.windows(3)) {
+                *o = t[0] as u16 + t[1] as u16 + t[2] as u16;
             }
             o[w - 1] = r[w - 2] as u16 + 2 * r[w - 1] as u16;
         }
         self.smooth.clear();
         self.smooth.resize(w * h, 0);
-        for y in 0..h {
+        let row_sum = &self.row_sum;
+        for (y, o) in self.smooth.chunks_exact_mut(w).enumerate() {
             let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
-            for x in 0..w {
-                let s =
-                    self.row_sum[ya * w + x] + self.row_sum[y * w + x] + self.row_sum[yb * w + x];
-                self.smooth[y * w + x] = ((s + 4) / 9) as u8;
+            let (a, b, c) = (
+                &row_sum[ya * w..(ya + 1) * w],
+                &row_sum[y * w..(y + 1) * w],
+                &row_sum[yb * w..(yb + 1) * w],
+            );
+            for (((o, &a), &b), &c) in o.iter_mut().zip(a).zip(b).zip(c) {
+                *o = ((a + b + c + 4) / 9) as u8;
             }
         }
     }
@@ -332,18 +340,24 @@ impl Detector {
         self.tile_min.resize(tw * th, 255);
         self.tile_max.clear();
         self.tile_max.resize(tw * th, 0);
-        for y in 0..h {
-            let row = &raw[y * w..(y + 1) * w];
-            let trow = (y / TILE) * tw;
-            for (tx, chunk) in row.chunks(TILE).enumerate() {
-                let (mut lo, mut hi) = (255u8, 0u8);
-                for &v in chunk {
-                    lo = lo.min(v);
-                    hi = hi.max(v);
+        // Per band of TILE rows: each column's min/max over the band (vector code across the row),
+        // then each tile's over its TILE columns.
+        let (col_lo, col_hi) = (&mut self.col_min, &mut self.col_max);
+        for (ty, band) in raw.chunks(TILE * w).enumerate() {
+            col_lo.clear();
+            col_lo.resize(w, 255);
+            col_hi.clear();
+            col_hi.resize(w, 0);
+            for row in band.chunks_exact(w) {
+                for ((lo, hi), &v) in col_lo.iter_mut().zip(col_hi.iter_mut()).zip(row) {
+                    *lo = (*lo).min(v);
+                    *hi = (*hi).max(v);
                 }
-                let k = trow + tx;
-                self.tile_min[k] = self.tile_min[k].min(lo);
-                self.tile_max[k] = self.tile_max[k].max(hi);
+            }
+            for (tx, (lo, hi)) in col_lo.chunks(TILE).zip(col_hi.chunks(TILE)).enumerate() {
+                let k = ty * tw + tx;
+                self.tile_min[k] = lo.iter().copied().fold(255, u8::min);
+                self.tile_max[k] = hi.iter().copied().fold(0, u8::max);
             }
         }
         // Threshold per tile (0 = unclassifiable: nothing is dark there).

@@ -183,19 +183,9 @@ fn profile_impl<const N: usize>(
     let step = if horizontal { axis.x } else { axis.y } as i64;
     // Smoothing kernel over the differences, in pixels along the axis ([1, 2, 1]/4 by default).
     let smooth = p.smooth_sigma_px >= 0.5;
-    // Only the smoothed path reads the kernel; the short path never fills it.
-    let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
+    let sa = if smooth { p.smooth_sigma_px / cos } else { 0.0 };
     let radius = if smooth {
-        let sa = p.smooth_sigma_px / cos;
-        let r = ((3.0 * sa).ceil() as usize).min(MAX_KERNEL);
-        let mut sum = 0.0;
-        for (j, k) in kernel.iter_mut().enumerate().take(2 * r + 1) {
-            let x = j as f64 - r as f64;
-            *k = (-0.5 * x * x / (sa * sa)).exp();
-            sum += *k;
-        }
-        kernel[..2 * r + 1].iter_mut().for_each(|k| *k /= sum);
-        r
+        ((3.0 * sa).ceil() as usize).min(MAX_KERNEL)
     } else {
         1
     };
@@ -232,71 +222,18 @@ fn profile_impl<const N: usize>(
     if f64::from(hi - lo) < p.min_contrast_dn {
         return None;
     }
-    // Smoothed pixel differences g[i] = Σ_j k_j (p[i+j+1] − p[i+j]), located half-way between
-    // pixels i and i + 1: smoothing lowers the noise of the peak at the cost of a wider, still
-    // symmetric, peak.
-    let mut g = [0.0f64; N];
-    let mut best = 0usize;
-    let mut best_g = 0.0;
-    if smooth {
-        let taps = 2 * radius + 1;
-        for i in radius..n - 1 - radius {
-            let mut acc = 0.0;
-            for (j, k) in kernel[..taps].iter().enumerate() {
-                let q = i + j - radius;
-                acc += k * f64::from(pix[q + 1] - pix[q]);
-            }
-            g[i] = acc;
-            if acc > best_g {
-                best_g = acc;
-                best = i;
-            }
+    let (best, g0, (frac, width)) = if smooth {
+        let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
+        let taps = &mut kernel[..2 * radius + 1];
+        for (j, k) in taps.iter_mut().enumerate() {
+            let x = j as f64 - radius as f64;
+            *k = (-0.5 * x * x / (sa * sa)).exp();
         }
+        let sum: f64 = taps.iter().sum();
+        taps.iter_mut().for_each(|k| *k /= sum);
+        smoothed_peak(&pix[..n], taps)?
     } else {
-        // [1, 2, 1]/4 over the differences is (p[i+2] + p[i+1] − p[i] − p[i−1]) / 4.
-        let mut best_i = 0i32;
-        let mut gi = [0i32; N];
-        for i in 1..n - 2 {
-            let acc = (pix[i + 2] + pix[i + 1]) - (pix[i] + pix[i - 1]);
-            gi[i] = acc;
-            if acc > best_i {
-                best_i = acc;
-                best = i;
-            }
-        }
-        best_g = 0.25 * f64::from(best_i);
-        if best >= 1 && best + 1 < n {
-            g[best - 1] = 0.25 * f64::from(gi[best - 1]);
-            g[best] = best_g;
-            g[best + 1] = 0.25 * f64::from(gi[best + 1]);
-        }
-    }
-    if best < radius + 1 || best + radius + 2 >= n {
-        return None; // peak on the boundary of the search: the edge is not inside it
-    }
-    let (gm, g0, gp) = (g[best - 1], best_g, g[best + 1]);
-    // Sub-pixel peak: a log-parabola (exact for a Gaussian) when all three are positive.
-    let (frac, width) = if gm > 0.0 && gp > 0.0 {
-        let (dm, dp) = (ln_fast(gm / g0), ln_fast(gp / g0));
-        let curv = dm + dp;
-        if curv < 0.0 {
-            (
-                (0.5 * (dm - dp) / curv).clamp(-0.5, 0.5),
-                (-1.0 / curv).sqrt(),
-            )
-        } else {
-            (0.0, f64::NAN)
-        }
-    } else {
-        let curv = gm - 2.0 * g0 + gp;
-        (
-            if curv < 0.0 {
-                (0.5 * (gm - gp) / curv).clamp(-0.5, 0.5)
-            } else {
-                0.0
-            },
-            f64::NAN,
-        )
+        short_kernel_peak(&pix[..n])?
     };
     let t = (first as f64) + step as f64 * (best as f64 + 0.5 + frac);
     let point = if horizontal {
@@ -312,6 +249,114 @@ fn profile_impl<const N: usize>(
         strength: g0 * cos,
         width_px: width * cos,
     })
+}
+
+/// The strongest rise of `pix` under the [1, 2, 1]/4 kernel over its differences: its index (the
+/// difference between pixels `best` and `best + 1`), its height, and the sub-pixel peak. `None` when
+/// the peak lies on the boundary of the profile (the edge is not inside it).
+///
+/// The kernel's sums are integers, (p[i+2] + p[i+1] − p[i] − p[i−1]), so the log-parabola takes its
+/// logarithms from a table instead of computing them: this is the steady tracker's innermost step.
+#[inline(always)]
+fn short_kernel_peak(pix: &[i32]) -> Option<(usize, f64, (f64, f64))> {
+    let n = pix.len();
+    let rise = |i: usize| (pix[i + 2] + pix[i + 1]) - (pix[i] + pix[i - 1]);
+    let (mut best, mut best_i) = (0usize, 0i32);
+    for i in 1..n.saturating_sub(2) {
+        let acc = rise(i);
+        if acc > best_i {
+            best_i = acc;
+            best = i;
+        }
+    }
+    if best < 2 || best + 3 >= n {
+        return None;
+    }
+    let (im, ip) = (rise(best - 1), rise(best + 1));
+    let peak = if im > 0 && ip > 0 {
+        // 0 < im, ip ≤ best_i ≤ 2 · 255: each is a sum of two pixels less a sum of two.
+        let ln = ln_of_small_integers();
+        let l0 = ln[best_i as usize];
+        log_parabola_peak(ln[im as usize] - l0, ln[ip as usize] - l0)
+    } else {
+        (
+            parabola_peak(f64::from(im), f64::from(best_i), f64::from(ip)),
+            f64::NAN,
+        )
+    };
+    Some((best, 0.25 * f64::from(best_i), peak))
+}
+
+/// [`short_kernel_peak`] for a wider smoothing `kernel` (odd length, normalised): the differences are
+/// smoothed in floating point and the log-parabola's logarithms computed.
+fn smoothed_peak(pix: &[i32], kernel: &[f64]) -> Option<(usize, f64, (f64, f64))> {
+    let n = pix.len();
+    let radius = kernel.len() / 2;
+    // g[i] = Σ_j k_j (p[i+j+1] − p[i+j]), located half-way between pixels i and i + 1: smoothing lowers
+    // the noise of the peak at the cost of a wider, still symmetric, peak.
+    let g = |i: usize| -> f64 {
+        kernel
+            .iter()
+            .enumerate()
+            .map(|(j, k)| {
+                let q = i + j - radius;
+                k * f64::from(pix[q + 1] - pix[q])
+            })
+            .sum()
+    };
+    let (mut best, mut best_g) = (0usize, 0.0);
+    for i in radius..(n - 1).saturating_sub(radius) {
+        let acc = g(i);
+        if acc > best_g {
+            best_g = acc;
+            best = i;
+        }
+    }
+    if best < radius + 1 || best + radius + 2 >= n {
+        return None;
+    }
+    let (gm, gp) = (g(best - 1), g(best + 1));
+    let peak = if gm > 0.0 && gp > 0.0 {
+        log_parabola_peak(ln_fast(gm / best_g), ln_fast(gp / best_g))
+    } else {
+        (parabola_peak(gm, best_g, gp), f64::NAN)
+    };
+    Some((best, best_g, peak))
+}
+
+/// Sub-pixel offset (clamped to ±0.5) and Gaussian σ of a peak from the logarithms of its neighbours
+/// relative to it, `dm` = ln(g₋/g₀) and `dp` = ln(g₊/g₀): the log-parabola, exact for a Gaussian. No
+/// curvature: offset 0 and σ NaN.
+#[inline(always)]
+fn log_parabola_peak(dm: f64, dp: f64) -> (f64, f64) {
+    let curv = dm + dp;
+    if curv < 0.0 {
+        (
+            (0.5 * (dm - dp) / curv).clamp(-0.5, 0.5),
+            (-1.0 / curv).sqrt(),
+        )
+    } else {
+        (0.0, f64::NAN)
+    }
+}
+
+/// Sub-pixel offset of a peak g₀ between g₋ and g₊ from the plain parabola (the fallback where a
+/// neighbour is not positive); 0 without curvature.
+#[inline(always)]
+fn parabola_peak(gm: f64, g0: f64, gp: f64) -> f64 {
+    let curv = gm - 2.0 * g0 + gp;
+    if curv < 0.0 {
+        (0.5 * (gm - gp) / curv).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
+/// ln(k) for k = 0 ..= 510, the range of the short kernel's integer sums (entry 0 is −∞, never read).
+fn ln_of_small_integers() -> &'static [f64; 511] {
+    static TABLE: std::sync::LazyLock<[f64; 511]> =
+        std::sync::LazyLock::new(|| std::array::from_fn(|k| (k as f64).ln()));
+    &TABLE
 }
 
 /// Nearest integer, without the library call that `f64::round` is on the baseline x86-64 target (half
@@ -818,6 +863,29 @@ mod tests {
         assert!(
             measure_profile(&img, Vector2::new(21.0, 5.0), Vector2::new(-1.0, 0.0), &p).is_none()
         );
+    }
+
+    proptest::proptest! {
+        /// The short kernel's integer path with tabled logarithms is the floating-point path with the
+        /// [1, 2, 1]/4 kernel written out (the two smoothings are the same sum): same peak index and
+        /// height, sub-pixel offset and width to rounding, on any profile of 8 to 20 pixels.
+        #[test]
+        fn short_kernel_peak_equals_the_smoothed_path_with_its_kernel(
+            pix in proptest::collection::vec(0i32..=255, 8..=20),
+        ) {
+            let short = short_kernel_peak(&pix);
+            let general = smoothed_peak(&pix, &[0.25, 0.5, 0.25]);
+            proptest::prop_assert_eq!(short.is_some(), general.is_some());
+            if let (Some((b1, g1, (f1, w1))), Some((b2, g2, (f2, w2)))) = (short, general) {
+                proptest::prop_assert_eq!(b1, b2);
+                proptest::prop_assert!((g1 - g2).abs() <= 1e-12 * g2.abs());
+                proptest::prop_assert!((f1 - f2).abs() < 1e-9, "offset {} vs {}", f1, f2);
+                proptest::prop_assert_eq!(w1.is_nan(), w2.is_nan());
+                if !w1.is_nan() {
+                    proptest::prop_assert!((w1 - w2).abs() < 1e-9 * w2, "width {} vs {}", w1, w2);
+                }
+            }
+        }
     }
 
     /// Abramowitz–Stegun 7.1.26 (|error| < 1.5e-7), enough for a test image.

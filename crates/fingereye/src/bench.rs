@@ -6,12 +6,16 @@
 //!   percentile over frames. Ours: [`FrameReport::elapsed`](fingereye_sense::FrameReport) (detection or
 //!   tracking *and* the pooled pose). libapriltag: `apriltag_detector_detect` only (no pose), as in
 //!   `research/tag-anchors.md` §2.
-//! - **CPU**: thread CPU time of all timed runs of a method divided by their number (a mean per
-//!   frame); the figure to compare on a loaded machine.
+//! - **CPU**: thread CPU time of each run (`clock_gettime`); the table gives the mean per run, and the
+//!   figure to compare on a loaded machine.
 //! - **acquire**: `reset_tracking()` before every run, so each is a full-frame detection + pose.
 //! - **track**: one sensor per frame, locked on it before timing; each timed run tracks the frame from
 //!   the previous pose (the same frame, so the prediction is exact: a tracked frame without motion).
-//! - runs go in passes over all frames (`repeats` passes), so caches are not kept warm by one frame.
+//! - **order**: frame by frame; on each frame every method runs its repeats back to back, one method
+//!   after the other. A method's time on a frame is thus measured within a second of the reference's
+//!   on the same frame, and the speed-ups are medians of these paired per-frame ratios: a shared
+//!   machine's slow phases (tens of seconds here) fall on both sides of a ratio instead of on one
+//!   method, as they did when each method ran over all frames in turn.
 //! - **detection / corners**: [`fingereye_tags::truth`] definitions (those of `score.py`), on the last run.
 
 use std::path::{Path, PathBuf};
@@ -94,6 +98,8 @@ pub struct MethodResult {
     pub name: String,
     /// Per frame: median wall time over the repeats, s.
     pub wall_s: Vec<f64>,
+    /// Per frame: median thread CPU time over the repeats, s (empty where unavailable).
+    pub cpu_s: Vec<f64>,
     /// Thread CPU time of all timed runs together, s (`None` where unavailable).
     pub cpu_total_s: Option<f64>,
     /// Timed runs (frames × repeats).
@@ -124,9 +130,6 @@ impl MethodResult {
     }
 
     /// Mean thread CPU time per run, s (`None` where unavailable).
-    ///
-    /// Implementation note: the kernel's per-thread CPU counter advances in scheduler ticks (4 ms
-    /// here), so it is read once around all runs of a method, not per frame.
     pub fn cpu_mean_s(&self) -> Option<f64> {
         self.cpu_total_s
             .filter(|_| self.runs > 0)
@@ -155,52 +158,89 @@ struct Run {
     pose: Option<Isometry3<f64>>,
 }
 
-/// Times `run(frame index, image, keep)` over `repeats` passes of all frames (one thread CPU reading
-/// around all of them), calling `tick` after each run, and scores the last pass (`keep` = true).
-fn measure_method(
+/// How a method runs one frame: `(frame index, image, keep)`, where `keep` asks for the detections
+/// and pose to be copied out (the scored run).
+type RunFrame<'a> = Box<dyn FnMut(usize, &GrayImage, bool) -> Result<Run> + 'a>;
+
+/// A method under measurement: its name and flags, and how it runs a frame.
+pub struct Method<'a> {
+    result: MethodResult,
+    run: RunFrame<'a>,
+}
+
+impl Method<'_> {
+    /// The method's table name.
+    pub fn name(&self) -> &str {
+        &self.result.name
+    }
+}
+
+/// Times every method on every frame and scores each method's last run per frame.
+///
+/// Frame by frame, each method's `repeats` runs back to back (a sensor tracking a video stays warm in
+/// the cache, and so does each method here), the methods one after another on the same frame, so that
+/// the per-frame ratios pair measurements taken moments apart. `tick(name)` is called after each run.
+pub fn measure(
     input: &BenchInput,
-    mut res: MethodResult,
+    methods: Vec<Method<'_>>,
     repeats: u32,
-    tick: &mut dyn FnMut(),
-    mut run: impl FnMut(usize, &GrayImage, bool) -> Result<Run>,
-) -> Result<MethodResult> {
-    let n = input.frames.len();
-    let mut times: Vec<Vec<f64>> = vec![Vec::with_capacity(repeats as usize); n];
-    let mut last: Vec<Option<Run>> = (0..n).map(|_| None).collect();
-    let mut in_mode = vec![true; n];
-    let (outcome, cpu) = crate::cputime::measure(|| -> Result<()> {
-        // Frame by frame, its repeats back to back: a sensor tracking a video stays warm in the cache,
-        // and so does each method here (interleaving 50 tracking sessions measured cold caches).
-        for (i, (k, img)) in input.frames.iter().enumerate() {
-            for rep in 0..repeats {
-                let keep = rep + 1 == repeats;
-                let r = run(i, img, keep).with_context(|| input.truth.frames[*k].file.clone())?;
-                times[i].push(r.elapsed_s);
-                in_mode[i] &= r.in_mode;
-                if keep {
-                    last[i] = Some(r);
+    tick: &mut dyn FnMut(&str),
+) -> Result<Vec<MethodResult>> {
+    let repeats = repeats.max(1);
+    let mut methods = methods;
+    let mut wall = vec![vec![0.0f64; repeats as usize]; methods.len()];
+    let mut cpu = vec![vec![0.0f64; repeats as usize]; methods.len()];
+    let mut cpu_known = true;
+    for (i, (k, img)) in input.frames.iter().enumerate() {
+        let file = &input.truth.frames[*k].file;
+        for (mi, m) in methods.iter_mut().enumerate() {
+            let mut last = None;
+            let mut in_mode = true;
+            for rep in 0..repeats as usize {
+                let keep = rep + 1 == repeats as usize;
+                let (r, c) = crate::cputime::measure(|| (m.run)(i, img, keep));
+                let r = r.with_context(|| format!("{}: {file}", m.result.name))?;
+                wall[mi][rep] = r.elapsed_s;
+                match c {
+                    Some(c) => cpu[mi][rep] = c,
+                    None => cpu_known = false,
                 }
-                tick();
+                in_mode &= r.in_mode;
+                if keep {
+                    last = Some(r);
+                }
+                tick(&m.result.name);
+            }
+            let res = &mut m.result;
+            res.wall_s.push(median(&wall[mi]));
+            if cpu_known {
+                res.cpu_s.push(median(&cpu[mi]));
+                *res.cpu_total_s.get_or_insert(0.0) += cpu[mi].iter().sum::<f64>();
+            }
+            res.runs += repeats as usize;
+            res.frames += 1;
+            res.frames_in_mode += usize::from(in_mode);
+            if let Some(r) = last {
+                let truth = &input.truth.frames[*k];
+                res.score.add(&input.truth.ids, truth, &r.tags);
+                if let Some(p) = r.pose {
+                    res.pose_errors
+                        .push(pose_error(&truth.camera_from_plate, &p));
+                }
             }
         }
-        Ok(())
-    });
-    outcome?;
-    res.cpu_total_s = cpu;
-    res.runs = n * repeats as usize;
-    for (i, ((k, _), r)) in input.frames.iter().zip(last).enumerate() {
-        let Some(r) = r else { continue };
-        let truth = &input.truth.frames[*k];
-        res.wall_s.push(median(&times[i]));
-        res.score.add(&input.truth.ids, truth, &r.tags);
-        if let Some(p) = r.pose {
-            res.pose_errors
-                .push(pose_error(&truth.camera_from_plate, &p));
-        }
-        res.frames += 1;
-        res.frames_in_mode += usize::from(in_mode[i]);
     }
-    Ok(res)
+    Ok(methods
+        .into_iter()
+        .map(|m| {
+            let mut r = m.result;
+            if !cpu_known {
+                r.cpu_s.clear();
+                r.cpu_total_s = None;
+            }
+            r
+        })
+        .collect())
 }
 
 /// The run of one frame by a session; detections and pose are copied out when `keep`.
@@ -222,32 +262,27 @@ fn session_run(session: &mut Session, img: &GrayImage, want: TrackMode, keep: bo
     })
 }
 
-/// Measures one of our modes over every frame; `tick` is called after each timed run.
+/// One of our modes as a method.
 ///
 /// Acquisition: one sensor, `reset_tracking()` before every run. Tracking: one sensor per frame,
 /// locked on its frame before timing starts, so every timed run tracks from the previous pose.
-pub fn run_ours(
-    input: &BenchInput,
-    mode: OurMode,
-    repeats: u32,
-    mut tick: impl FnMut(),
-) -> Result<MethodResult> {
+pub fn ours<'a>(input: &'a BenchInput, mode: OurMode) -> Result<Method<'a>> {
     let new_session = || Session::new(input.camera.clone(), &input.board, SensorConfig::default());
-    let res = MethodResult {
+    let result = |name: &str| MethodResult {
+        name: name.into(),
         has_pose: true,
         ..MethodResult::default()
     };
-    match mode {
+    Ok(match mode {
         OurMode::Acquire => {
             let mut session = new_session()?;
-            let res = MethodResult {
-                name: "fingereye acquire".into(),
-                ..res
-            };
-            measure_method(input, res, repeats, &mut tick, |_, img, keep| {
-                session.sensor_mut().reset_tracking();
-                session_run(&mut session, img, TrackMode::Acquire, keep)
-            })
+            Method {
+                result: result("fingereye acquire"),
+                run: Box::new(move |_, img, keep| {
+                    session.sensor_mut().reset_tracking();
+                    session_run(&mut session, img, TrackMode::Acquire, keep)
+                }),
+            }
         }
         OurMode::Track => {
             let mut sessions = Vec::with_capacity(input.frames.len());
@@ -257,50 +292,62 @@ pub fn run_ours(
                     .with_context(|| format!("{}: locking", input.truth.frames[*k].file))?;
                 sessions.push(s);
             }
-            let res = MethodResult {
-                name: "fingereye track".into(),
-                ..res
-            };
-            measure_method(input, res, repeats, &mut tick, |i, img, keep| {
-                session_run(&mut sessions[i], img, TrackMode::Track, keep)
-            })
+            Method {
+                result: result("fingereye track"),
+                run: Box::new(move |i, img, keep| {
+                    session_run(&mut sessions[i], img, TrackMode::Track, keep)
+                }),
+            }
         }
-    }
+    })
 }
 
-/// Measures libapriltag (tag25h9, one thread) at `decimate` over every frame (detection only; each
-/// frame's image buffer is filled before timing starts).
+/// libapriltag (tag25h9, one thread) at `decimate` as a method (detection only; each frame's image
+/// buffer is filled before timing starts).
 #[cfg(feature = "apriltag")]
-pub fn run_apriltag(
-    input: &BenchInput,
-    decimate: f32,
-    repeats: u32,
-    mut tick: impl FnMut(),
-) -> Result<MethodResult> {
+pub fn apriltag<'a>(input: &'a BenchInput, decimate: f32) -> Result<Method<'a>> {
     let mut anchor = crate::anchor::AprilTagAnchor::new(decimate)?;
     let images = input
         .frames
         .iter()
         .map(|(_, img)| anchor.image(img))
         .collect::<Result<Vec<_>>>()?;
-    let res = MethodResult {
-        name: format!("libapriltag dec {decimate}"),
-        ..MethodResult::default()
-    };
-    measure_method(input, res, repeats, &mut tick, |i, _, keep| {
-        let t = Instant::now();
-        let tags = anchor.detect(&images[i]);
-        let elapsed_s = t.elapsed().as_secs_f64();
-        Ok(Run {
-            elapsed_s,
-            in_mode: true,
-            tags: if keep { tags } else { Vec::new() },
-            pose: None,
-        })
+    Ok(Method {
+        result: MethodResult {
+            name: format!("libapriltag dec {decimate}"),
+            ..MethodResult::default()
+        },
+        run: Box::new(move |i, _, keep| {
+            let t = Instant::now();
+            let tags = anchor.detect(&images[i]);
+            let elapsed_s = t.elapsed().as_secs_f64();
+            Ok(Run {
+                elapsed_s,
+                in_mode: true,
+                tags: if keep { tags } else { Vec::new() },
+                pose: None,
+            })
+        }),
     })
 }
 
-/// The results table; speed-ups are `reference` time / method time (> 1: faster than the reference).
+/// Median over frames of `reference[i] / method[i]`, the per-frame paired ratio (> 1: the method is
+/// faster); `None` when the two were not measured on the same frames.
+pub fn paired_speedup(reference: &[f64], method: &[f64]) -> Option<f64> {
+    if reference.is_empty() || reference.len() != method.len() {
+        return None;
+    }
+    let ratios: Vec<f64> = reference
+        .iter()
+        .zip(method)
+        .filter(|(_, m)| **m > 0.0)
+        .map(|(r, m)| r / m)
+        .collect();
+    (!ratios.is_empty()).then(|| median(&ratios))
+}
+
+/// The results table; speed-ups are the medians of the per-frame `reference` time / method time (> 1:
+/// faster than the reference), or the ratio of the medians where frames are not paired.
 pub fn table(results: &[MethodResult], reference: &MethodResult) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
@@ -348,8 +395,11 @@ pub fn table(results: &[MethodResult], reference: &MethodResult) -> String {
             easy.corner_rms_px(),
             hard.corner_rms_px(),
             pose,
-            reference.median_s() / r.median_s(),
-            cpu.zip(ref_cpu).map_or_else(|| "–".to_owned(), |(c, rc)| format!("{:.2}", rc / c)),
+            paired_speedup(&reference.wall_s, &r.wall_s)
+                .unwrap_or(reference.median_s() / r.median_s()),
+            paired_speedup(&reference.cpu_s, &r.cpu_s)
+                .or(cpu.zip(ref_cpu).map(|(c, rc)| rc / c))
+                .map_or_else(|| "–".to_owned(), |x| format!("{x:.2}")),
         );
     }
     s
@@ -378,5 +428,33 @@ mod tests {
         let t = table(&[a.clone(), b], &a);
         assert!(t.contains("\na ") && t.contains("\nb "), "{t}");
         assert!(t.contains("3.00"), "b is 3× faster than a: {t}");
+    }
+
+    #[test]
+    fn speedups_pair_frames_and_take_the_median_ratio() {
+        // Per-frame ratios 2, 4, 2: the median is 2, where the ratio of medians would say 4 (the
+        // method's median frame is not the reference's).
+        assert_eq!(
+            paired_speedup(&[2.0, 4.0, 6.0], &[1.0, 1.0, 3.0]),
+            Some(2.0)
+        );
+        assert_eq!(paired_speedup(&[2.0, 4.0], &[1.0]), None);
+        assert_eq!(paired_speedup(&[], &[]), None);
+        let a = MethodResult {
+            name: "a".into(),
+            wall_s: vec![2.0, 4.0, 6.0],
+            ..Default::default()
+        };
+        let b = MethodResult {
+            name: "b".into(),
+            wall_s: vec![1.0, 1.0, 3.0],
+            ..Default::default()
+        };
+        let t = table(&[a.clone(), b], &a);
+        let row = t
+            .lines()
+            .find(|l| l.starts_with("b "))
+            .expect("a row for b");
+        assert!(row.contains(" 2.00 "), "{row}");
     }
 }

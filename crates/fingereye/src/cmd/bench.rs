@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::bench::{self, BenchInput, MethodResult, OurMode};
+use crate::bench::{self, BenchInput, OurMode};
 use crate::cli::BenchSenseArgs;
 
 /// Runs `fingereye bench sense`.
@@ -17,7 +17,7 @@ pub fn run(args: &BenchSenseArgs) -> Result<ExitCode> {
     };
     let input = BenchInput::load(&dir)?;
     let n = input.frames.len() as u64;
-    let methods: u64 = if crate::anchor::AVAILABLE { 4 } else { 2 };
+    let method_count: u64 = if crate::anchor::AVAILABLE { 4 } else { 2 };
     outln!(
         "bench sense: {} frames of {} ({}×{}), {} repeats per frame, single thread",
         n,
@@ -26,18 +26,22 @@ pub fn run(args: &BenchSenseArgs) -> Result<ExitCode> {
         input.camera.height,
         args.repeats
     );
-    let bar = ProgressBar::new(n * methods * u64::from(args.repeats));
+    let bar = ProgressBar::new(n * method_count * u64::from(args.repeats));
     bar.set_style(
         ProgressStyle::with_template("{msg:<20} [{bar:32}] {pos}/{len} runs ({elapsed})")
             .context("progress bar template")?
             .progress_chars("=> "),
     );
-    let mut results: Vec<MethodResult> = Vec::new();
-    for mode in [OurMode::Acquire, OurMode::Track] {
-        bar.set_message(format!("fingereye {mode:?}").to_lowercase());
-        results.push(bench::run_ours(&input, mode, args.repeats, || bar.inc(1))?);
-    }
-    let anchor_note = anchors(&input, args.repeats, &bar, &mut results)?;
+    let mut methods = vec![
+        bench::ours(&input, OurMode::Acquire)?,
+        bench::ours(&input, OurMode::Track)?,
+    ];
+    let anchor_note = anchors(&input, &mut methods)?;
+    let mut tick = |name: &str| {
+        bar.set_message(name.to_owned());
+        bar.inc(1);
+    };
+    let results = bench::measure(&input, methods, args.repeats, &mut tick)?;
     bar.finish_and_clear();
 
     let reference = match results.iter().find(|r| r.name == "libapriltag dec 2") {
@@ -46,7 +50,7 @@ pub fn run(args: &BenchSenseArgs) -> Result<ExitCode> {
     };
     outln!("{anchor_note}");
     outln!(
-        "speed-ups (× wall, × CPU) are {} time / method time; det = detection rate of fully visible tags \
+        "speed-ups (× wall, × CPU) are the medians over frames of {} time / method time on the same frame; det = detection rate of fully visible tags \
          (all frames / hard frames), bad = detections off by > 3 px or with a wrong id; rms = radial corner error \
          (px) over good detections, clean+light / hard, no bias removed; pose = median error vs truth",
         reference.name
@@ -68,24 +72,18 @@ pub fn run(args: &BenchSenseArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Runs the libapriltag anchors when built; returns the line saying what the ratios are against.
+/// Adds the libapriltag anchors when built; returns the line saying what the ratios are against.
 #[cfg(feature = "apriltag")]
-fn anchors(
-    input: &BenchInput,
-    repeats: u32,
-    bar: &ProgressBar,
-    results: &mut Vec<MethodResult>,
-) -> Result<String> {
+fn anchors<'a>(input: &'a BenchInput, methods: &mut Vec<bench::Method<'a>>) -> Result<String> {
     for dec in [2.0f32, 1.0] {
-        bar.set_message(format!("libapriltag dec {dec}"));
-        results.push(bench::run_apriltag(input, dec, repeats, || bar.inc(1))?);
+        methods.push(bench::apriltag(input, dec)?);
     }
     Ok("anchor: libapriltag (tag25h9, nthreads 1, detection only) at decimate 2 and 1; ratios against dec 2".to_owned())
 }
 
 /// Without the `apriltag` feature there is no anchor; ratios are against our acquisition mode.
 #[cfg(not(feature = "apriltag"))]
-fn anchors(_: &BenchInput, _: u32, _: &ProgressBar, _: &mut Vec<MethodResult>) -> Result<String> {
+fn anchors(_: &BenchInput, _: &mut Vec<bench::Method<'_>>) -> Result<String> {
     Ok("anchor: NOT BUILT (rebuild with `--features apriltag`, needs libapriltag-dev); ratios below are against our \
         acquisition mode instead"
         .to_owned())
