@@ -378,6 +378,52 @@ fn bench_without_data_says_to_pass_data() {
     );
 }
 
+/// `bench sense` on the shared frames, one repeat: every method is scored against the ground truth
+/// (all fully visible tags found, none wrong) and the speed-ups are paired ratios against the anchor
+/// (libapriltag when built, else our acquisition mode, whose own row is then exactly 1).
+#[test]
+fn bench_sense_scores_every_method_and_pairs_its_speedups() {
+    let Some(dir) = data_dir() else { return };
+    let o = run(&[
+        "bench",
+        "sense",
+        "--data",
+        dir.to_str().expect("utf-8"),
+        "--repeats",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    let row = |name: &str| -> Vec<String> {
+        out.lines()
+            .find(|l| l.starts_with(name))
+            .unwrap_or_else(|| panic!("no {name} row in {out}"))
+            .split_whitespace()
+            .map(str::to_owned)
+            .collect()
+    };
+    for name in ["fingereye acquire", "fingereye track"] {
+        let cols = row(name);
+        // name (2 words), med, p95, CPU | det hard bad | rms rms | pose µm / mrad | × wall × CPU
+        assert_eq!(cols[6], "1.0000", "{name}: detection rate: {cols:?}");
+        assert_eq!(cols[8], "0", "{name}: bad detections: {cols:?}");
+        let speedup: f64 = cols[cols.len() - 2].parse().expect("× wall is a number");
+        assert!(speedup.is_finite() && speedup > 0.0, "{name}: {cols:?}");
+    }
+    if !out.contains("libapriltag dec 2") {
+        let acquire = row("fingereye acquire");
+        assert_eq!(
+            acquire[acquire.len() - 2],
+            "1.00",
+            "the reference against itself"
+        );
+        // Tracking from the previous pose skips the full-frame search: several times faster.
+        let track = row("fingereye track");
+        let track: f64 = track[track.len() - 2].parse().expect("a number");
+        assert!(track > 2.0, "tracking vs acquisition: {track}×");
+    }
+}
+
 #[test]
 fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
     let dir = scratch("demo").join("run");
