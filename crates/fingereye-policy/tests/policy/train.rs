@@ -314,3 +314,60 @@ fn learns_from_the_fingertip_token_and_proprio_alone_cannot() {
     );
     assert!(blind > 4.0 * full);
 }
+
+/// A GPU backend trains the same model as the CPU: 200 steps of a small GEnc+GDec policy from the same
+/// host-seeded weights and batches, every step's training loss within 1e-4 (f32, relative above 1) of
+/// the `flex` run's. Built only with a GPU backend (`--features wgpu` or `cuda`;
+/// `scripts/gpu-parity.sh`); Mesa's lavapipe is a Vulkan device, so the wgpu path runs on a CPU-only
+/// machine too.
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+#[test]
+fn a_gpu_backend_trains_to_the_cpu_losses_for_200_steps() {
+    let mut c = common::tiny(
+        common::groups(3, 2),
+        EncoderKind::GroupEnc,
+        DecoderKind::GroupDec,
+    );
+    c.train.steps = 200;
+    c.train.warmup_steps = 20;
+    c.train.checkpoint_every = 1000;
+    c.train.eval_every = 1000;
+    let data = synthetic_samples(&c, 0, 64, 5);
+    let losses = |device: &Device| -> Vec<f32> {
+        let mut t = Trainer::new(&c, device).expect("trainer");
+        t.run(&data, None, None, &mut |_| {}).expect("train");
+        t.history().iter().map(|p| p.train).collect()
+    };
+    let cpu = losses(&Device::flex());
+    let name = if cfg!(feature = "cuda") {
+        "cuda"
+    } else {
+        "wgpu"
+    };
+    let device =
+        fingereye_policy::device::by_name(name).expect("the GPU backend this test was built with");
+    let gpu = losses(&device);
+    assert_eq!(cpu.len(), 200);
+    assert_eq!(gpu.len(), cpu.len());
+    // Training moved: the check compares a descent, not 200 copies of the starting loss.
+    assert!(
+        cpu[199] < 0.8 * cpu[0],
+        "CPU loss {} → {}",
+        cpu[0],
+        cpu[199]
+    );
+    let worst = cpu
+        .iter()
+        .zip(&gpu)
+        .enumerate()
+        .map(|(i, (a, b))| (i, (a - b).abs() / a.abs().max(1.0)))
+        .fold((0, 0.0f32), |w, x| if x.1 > w.1 { x } else { w });
+    assert!(
+        worst.1 <= 1e-4,
+        "{name}: step {} loss {} vs CPU {} (relative difference {:.2e})",
+        worst.0 + 1,
+        gpu[worst.0],
+        cpu[worst.0],
+        worst.1
+    );
+}

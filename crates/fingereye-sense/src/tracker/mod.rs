@@ -94,6 +94,9 @@ pub struct Tracker {
     plan: Vec<TagPlan>,
     cell: f64,
     measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
+    /// Position of sample k along its side, k / (samples − 1) (the interpolation weight of the side's
+    /// far end).
+    sample_u: [f64; MAX_SAMPLES],
     quads: Vec<Option<[Vector2<f64>; 4]>>,
     predicted: Vec<Option<[Vector2<f64>; 4]>>,
     /// Per tag and side, the samples the last fit kept (bit k = sample k).
@@ -139,11 +142,13 @@ impl Tracker {
         let cell = layout.tag_size / family.width_at_border as f64;
         let plan = build_plan(layout, family, &cfg)?;
         let n = plan.len();
+        let sample_u = std::array::from_fn(|k| k as f64 / (cfg.samples_per_edge - 1) as f64);
         Ok(Self {
             cfg,
             plan,
             cell,
             measured: vec![[[Measured::default(); MAX_SAMPLES]; 4]; n],
+            sample_u,
             quads: vec![None; n],
             predicted: vec![None; n],
             inliers: vec![[0; 4]; n],
@@ -539,15 +544,15 @@ impl Tracker {
                 }
                 continue;
             };
-            for k in 0..ns {
-                let slot = &mut self.measured[ti][s][k];
+            for slot in self.measured[ti][s].iter_mut().take(ns) {
                 slot.ok = false;
-                if k % stride != stride / 2 {
-                    continue;
-                }
+            }
+            // Every stride-th sample, centred in its stride.
+            for k in (stride / 2..ns).step_by(stride) {
+                let slot = &mut self.measured[ti][s][k];
                 let sp = plan.sides[s][k];
                 let Some(xn) = map(sp.local) else { continue };
-                let u = k as f64 / (ns - 1) as f64;
+                let u = self.sample_u[k];
                 let normal = (f0.normal * (1.0 - u) + f1.normal * u).normalize();
                 let jpn = f0.jpn * (1.0 - u) + f1.jpn * u;
                 let px = camera.normalized_to_pixel(xn);
