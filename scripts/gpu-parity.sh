@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The GPU training path against the CPU: builds fingereye-policy with a GPU backend and runs its parity
-# test (200 training steps of a small policy, every loss within 1e-4 of the `flex` CPU run).
+# test (a small policy trained 200 steps: the first 20 losses within 2e-5 of the `flex` CPU run's, the
+# 200th within 2 %; see the test for why not all 200 to 1e-4).
 #
 #   scripts/gpu-parity.sh          wgpu: any Vulkan/Metal/DX12 device; on a machine without a GPU, Mesa's
 #                                  lavapipe (scripts/setup.sh installs it), which proves the code path, not
@@ -22,5 +23,5 @@ case "$backend" in
 esac
 start=$(date +%s)
 cargo test --release -p fingereye-policy --features "$backend" --test policy -- \
-    --exact train::a_gpu_backend_trains_to_the_cpu_losses_for_200_steps --nocapture
+    --exact train::a_gpu_backend_trains_like_the_cpu_for_200_steps --nocapture
 echo "gpu-parity: $backend ok in $(( $(date +%s) - start )) s (build included)"

@@ -162,17 +162,11 @@ struct Run {
 /// and pose to be copied out (the scored run).
 type RunFrame<'a> = Box<dyn FnMut(usize, &GrayImage, bool) -> Result<Run> + 'a>;
 
-/// A method under measurement: its name and flags, and how it runs a frame.
+/// A method under measurement: its result so far (name and whether it has a pose included), and how it
+/// runs a frame.
 pub struct Method<'a> {
     result: MethodResult,
     run: RunFrame<'a>,
-}
-
-impl Method<'_> {
-    /// The method's table name.
-    pub fn name(&self) -> &str {
-        &self.result.name
-    }
 }
 
 /// Times every method on every frame and scores each method's last run per frame.
