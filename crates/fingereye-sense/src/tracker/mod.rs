@@ -94,9 +94,6 @@ pub struct Tracker {
     plan: Vec<TagPlan>,
     cell: f64,
     measured: Vec<[[Measured; MAX_SAMPLES]; 4]>,
-    /// Position of sample k along its side, k / (samples − 1) (the interpolation weight of the side's
-    /// far end).
-    sample_u: [f64; MAX_SAMPLES],
     quads: Vec<Option<[Vector2<f64>; 4]>>,
     predicted: Vec<Option<[Vector2<f64>; 4]>>,
     /// Per tag and side, the samples the last fit kept (bit k = sample k).
@@ -142,13 +139,11 @@ impl Tracker {
         let cell = layout.tag_size / family.width_at_border as f64;
         let plan = build_plan(layout, family, &cfg)?;
         let n = plan.len();
-        let sample_u = std::array::from_fn(|k| k as f64 / (cfg.samples_per_edge - 1) as f64);
         Ok(Self {
             cfg,
             plan,
             cell,
             measured: vec![[[Measured::default(); MAX_SAMPLES]; 4]; n],
-            sample_u,
             quads: vec![None; n],
             predicted: vec![None; n],
             inliers: vec![[0; 4]; n],
@@ -552,7 +547,7 @@ impl Tracker {
                 let slot = &mut self.measured[ti][s][k];
                 let sp = plan.sides[s][k];
                 let Some(xn) = map(sp.local) else { continue };
-                let u = self.sample_u[k];
+                let u = k as f64 / (ns - 1) as f64;
                 let normal = (f0.normal * (1.0 - u) + f1.normal * u).normalize();
                 let jpn = f0.jpn * (1.0 - u) + f1.jpn * u;
                 let px = camera.normalized_to_pixel(xn);
