@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what fingereye's build and tests need on a fresh Debian machine; safe to run again.
 #
-#   scripts/setup.sh              the default build: a C linker, pkg-config, Vulkan (lavapipe), the MuJoCo library
+#   scripts/setup.sh              the default build: a C linker, pkg-config, Vulkan (lavapipe), the MuJoCo library,
+#                                 the ONNX Runtime library (for backbones with runtime = "onnxruntime")
 #   scripts/setup.sh --apriltag   also libapriltag-dev, for `--features apriltag` (the bench anchor)
 #   scripts/setup.sh --python     also MuJoCo's Python bindings (same version), for `fingereye bench sim`
 #   scripts/setup.sh --python-bindings
@@ -16,6 +17,9 @@
 # pinned to one MuJoCo release. The library is taken from the PyPI wheel of exactly that release (the
 # only source reachable here) into third_party/mujoco/lib/; .cargo/config.toml points the build there
 # and the binaries carry an rpath to it, so nothing needs exporting.
+#
+# ONNX Runtime: the backbone's faster engine, loaded at run time by the `ort` crate (load-dynamic), so the
+# build needs nothing; the library comes from the onnxruntime PyPI wheel into third_party/onnxruntime/lib/.
 set -euo pipefail
 
 # mesa-vulkan-drivers + libvulkan1: the simulated cameras render through wgpu on Vulkan (lavapipe on a CPU
@@ -78,6 +82,28 @@ with zipfile.ZipFile(wheel) as z:
 PY
     ln -sf "libmujoco.so.$MUJOCO_VERSION" "$lib_dir/libmujoco.so"
 fi
+# Keep in step with the `ort` pin in Cargo.toml (2.0.0-rc.15 needs ONNX Runtime 1.31 or newer) and with
+# bench/backbone_ort.py, the Python anchor, so that both sides of `bench cache` run one build of it.
+ORT_VERSION=1.32.0
+ort_dir="$root/third_party/onnxruntime/lib"
+if [[ ! -f "$ort_dir/libonnxruntime.so.$ORT_VERSION" || ! -e "$ort_dir/libonnxruntime.so" ]]; then
+    command -v python3 >/dev/null 2>&1 || { echo "setup: python3 (with pip) is needed to fetch ONNX Runtime" >&2; exit 1; }
+    echo "setup: fetching libonnxruntime $ORT_VERSION from the PyPI wheel"
+    ort_wheels="$(mktemp -d)"
+    python3 -m pip download -q "onnxruntime==$ORT_VERSION" --no-deps --only-binary=:all: -d "$ort_wheels"
+    mkdir -p "$ort_dir"
+    python3 - "$ort_wheels" "$ort_dir" "$ORT_VERSION" <<'PY'
+import pathlib, sys, zipfile
+wheels, lib_dir, version = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
+wheel = next(wheels.glob(f"onnxruntime-{version}-*.whl"))
+name = f"onnxruntime/capi/libonnxruntime.so.{version}"
+with zipfile.ZipFile(wheel) as z:
+    (lib_dir / f"libonnxruntime.so.{version}").write_bytes(z.read(name))
+PY
+    rm -rf "$ort_wheels"
+    ln -sf "libonnxruntime.so.$ORT_VERSION" "$ort_dir/libonnxruntime.so"
+fi
+
 if ((mujoco_python)); then
     if ! python3 -c "import mujoco, sys; sys.exit(mujoco.__version__ != '$MUJOCO_VERSION')" 2>/dev/null; then
         echo "setup: installing MuJoCo $MUJOCO_VERSION Python bindings"
@@ -105,4 +131,4 @@ if ((fingereye_python)); then
     echo "setup: the fingereye Python package is in $venv (pytest crates/fingereye-py/tests with $venv/bin/python)"
 fi
 
-echo "setup: ok ($(cargo --version); MuJoCo $MUJOCO_VERSION in third_party/mujoco/lib)"
+echo "setup: ok ($(cargo --version); MuJoCo $MUJOCO_VERSION in third_party/mujoco/lib, ONNX Runtime $ORT_VERSION in third_party/onnxruntime/lib)"

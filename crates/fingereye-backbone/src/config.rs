@@ -26,6 +26,19 @@ pub enum ChannelOrder {
     Bgr,
 }
 
+/// The inference engine that runs the ONNX model; summaries are the same to 1e-4 whichever runs them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Runtime {
+    /// tract (pure Rust, always available). Any inner tensor or node can be the summary.
+    #[default]
+    Tract,
+    /// ONNX Runtime through its C library, loaded at run time from `$ORT_DYLIB_PATH` or the source tree's
+    /// `third_party/onnxruntime/lib/` (put there by `scripts/setup.sh`). About twice tract's speed here;
+    /// the summary must be one of the graph's outputs.
+    Onnxruntime,
+}
+
 /// A backbone description, usually a TOML file next to the model:
 ///
 /// ```toml
@@ -38,6 +51,7 @@ pub enum ChannelOrder {
 /// mean = [0.5, 0.5, 0.5]
 /// std = [0.5, 0.5, 0.5]
 /// summary_output = "summary"                  # output (or inner tensor / node) name; default: first output
+/// runtime = "onnxruntime"                     # or "tract" (the default)
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -62,6 +76,9 @@ pub struct BackboneConfig {
     /// name (its first output). `None`: the model's first output.
     #[serde(default)]
     pub summary_output: Option<String>,
+    /// The engine that runs the model.
+    #[serde(default)]
+    pub runtime: Runtime,
 }
 
 impl BackboneConfig {
@@ -120,6 +137,7 @@ impl BackboneConfig {
             mean: [0.5; 3],
             std: [0.5; 3],
             summary_output: Some("summary".into()),
+            runtime: Runtime::Tract,
         }
     }
 
@@ -165,6 +183,11 @@ std = [1.0, 1.0, 1.0]
         assert_eq!(cfg.layout, Layout::Nhwc);
         assert_eq!(cfg.channels, ChannelOrder::Bgr);
         assert_eq!(cfg.summary_output, None);
+        assert_eq!(
+            cfg.runtime,
+            Runtime::Tract,
+            "tract unless the file says otherwise"
+        );
         assert!(cfg.validate().is_ok());
         let bad = BackboneConfig {
             std: [1.0, 0.0, 1.0],
@@ -174,5 +197,16 @@ std = [1.0, 1.0, 1.0]
         let bad = BackboneConfig { width: 0, ..cfg };
         assert!(bad.validate().is_err_and(|e| e.contains("size")));
         assert!(toml::from_str::<BackboneConfig>("model = \"x\"\nwidth = 1\nbogus = 2").is_err());
+        let ort: BackboneConfig = toml::from_str(
+            "model = \"m.onnx\"\nwidth = 1\nheight = 1\nlayout = \"nchw\"\nchannels = \"rgb\"\n\
+             scale = 1.0\nmean = [0.0, 0.0, 0.0]\nstd = [1.0, 1.0, 1.0]\nruntime = \"onnxruntime\"",
+        )
+        .expect("parses");
+        assert_eq!(ort.runtime, Runtime::Onnxruntime);
+        assert!(toml::from_str::<BackboneConfig>(
+            "model = \"m.onnx\"\nwidth = 1\nheight = 1\nlayout = \"nchw\"\nchannels = \"rgb\"\n\
+             scale = 1.0\nmean = [0.0, 0.0, 0.0]\nstd = [1.0, 1.0, 1.0]\nruntime = \"tensorrt\"",
+        )
+        .is_err_and(|e| e.to_string().contains("tensorrt")));
     }
 }

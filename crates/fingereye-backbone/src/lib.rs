@@ -1,8 +1,9 @@
 //! Frozen image backbones for FingerEye: a batch of RGB images in, one summary vector per image out.
 //!
 //! [`Backbone`] is the small trait the summary cache and the policy use; [`OnnxBackbone`] runs any ONNX
-//! image model by path through `tract-onnx` (pure Rust, CPU), fed as its [`BackboneConfig`] says (input
-//! size, layout, channel order, normalisation, which tensor is the summary). The default model is the
+//! image model by path through `tract-onnx` (pure Rust, CPU) or ONNX Runtime (its C library, loaded at run
+//! time; see [`onnxruntime`]), fed as its [`BackboneConfig`] says (input size, layout, channel order,
+//! normalisation, which tensor is the summary, which [`Runtime`]). The default model is the
 //! ImageNet EfficientNet-Lite0 under `assets/backbone/` (provenance and license there), whose `summary`
 //! output is the 1280-d pooled vector before the classifier and whose `logits` output is the 1000-class
 //! ImageNet head (so the real network can be checked). [`cache`] runs a backbone over a dataset's camera
@@ -32,9 +33,10 @@
 pub mod cache;
 mod config;
 mod onnx;
+pub mod onnxruntime;
 pub mod tactile;
 
-pub use config::{BackboneConfig, ChannelOrder, Layout};
+pub use config::{BackboneConfig, ChannelOrder, Layout, Runtime};
 pub use onnx::OnnxBackbone;
 
 use std::path::{Path, PathBuf};
@@ -103,6 +105,33 @@ pub enum BackboneError {
     /// Running the model failed.
     #[error("running the model: {0}")]
     Run(String),
+    /// The ONNX Runtime library is not where it is looked for.
+    #[error(
+        "ONNX Runtime's library {path} is not there: run scripts/setup.sh (it takes it from the onnxruntime \
+         PyPI wheel), set ORT_DYLIB_PATH to a libonnxruntime.so (1.31 or newer), or use runtime = \"tract\""
+    )]
+    OnnxruntimeMissing {
+        /// Where it was looked for.
+        path: PathBuf,
+    },
+    /// The ONNX Runtime library could not be loaded (not a library, or too old for the ort crate).
+    #[error("loading ONNX Runtime from {path}: {source}")]
+    OnnxruntimeLoad {
+        /// The library file.
+        path: PathBuf,
+        /// The loader's error.
+        #[source]
+        source: ort::LoadDynamicError,
+    },
+    /// ONNX Runtime refused a step (its error is kept).
+    #[error("ONNX Runtime: {what}: {source}")]
+    Onnxruntime {
+        /// Which step (`loading the model`, `run`, ...).
+        what: &'static str,
+        /// ONNX Runtime's error.
+        #[source]
+        source: ort::Error,
+    },
     /// tract refused the input, the run or the output (its error chain is kept).
     #[error("running the model: {what}: {source}")]
     Tract {

@@ -1,4 +1,4 @@
-//! Any ONNX image model through tract.
+//! Any ONNX image model through tract or ONNX Runtime.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -6,15 +6,16 @@ use std::sync::Arc;
 use rayon::prelude::*;
 use tract_onnx::prelude::*;
 
-use crate::config::{BackboneConfig, ChannelOrder, Layout};
+use crate::config::{BackboneConfig, ChannelOrder, Layout, Runtime};
+use crate::onnxruntime::OrtEngine;
 use crate::{sha256_hex, Backbone, BackboneError, RgbImage};
 
-/// An ONNX model run by tract on the CPU (one image per run, images spread over the rayon pool); clones
-/// share the optimised plan.
+/// An ONNX model run on the CPU by the config's [`Runtime`] (one image per run, images spread over the
+/// rayon pool); clones share the optimised plan or the sessions.
 #[derive(Clone)]
 pub struct OnnxBackbone {
     config: BackboneConfig,
-    plan: Arc<TypedRunnableModel>,
+    engine: Engine,
     dim: usize,
     sha256: String,
     output_name: String,
@@ -24,11 +25,19 @@ impl std::fmt::Debug for OnnxBackbone {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OnnxBackbone")
             .field("model", &self.config.model)
+            .field("runtime", &self.config.runtime)
             .field("output", &self.output_name)
             .field("dim", &self.dim)
             .field("sha256", &self.sha256)
             .finish()
     }
+}
+
+/// What runs the model.
+#[derive(Clone)]
+enum Engine {
+    Tract(Arc<TypedRunnableModel>),
+    Onnxruntime(Arc<OrtEngine>),
 }
 
 fn model_err(path: &Path) -> impl Fn(TractError) -> BackboneError + '_ {
@@ -55,7 +64,8 @@ impl OnnxBackbone {
         Self::load(BackboneConfig::for_model(path)?)
     }
 
-    /// Loads, types and optimises the model for a batch of one image of the configured size.
+    /// Loads the model and readies it for a batch of one image of the configured size, in the engine the
+    /// config names (tract: typed and optimised; ONNX Runtime: a session, run once on a blank image).
     pub fn load(config: BackboneConfig) -> Result<Self, BackboneError> {
         let path = config.model.clone();
         config.validate().map_err(|reason| BackboneError::Config {
@@ -67,80 +77,26 @@ impl OnnxBackbone {
             source,
         })?;
         let sha256 = sha256_hex(&bytes);
-        let err = model_err(&path);
-        let mut model = tract_onnx::onnx()
-            .model_for_read(&mut std::io::Cursor::new(&bytes))
-            .map_err(&err)?;
-        let outputs: Vec<String> = model
-            .output_outlets()
-            .map_err(&err)?
-            .iter()
-            .map(|o| outlet_name(&model, *o))
-            .collect();
-        let (outlet, output_name) = match &config.summary_output {
-            None => {
-                let o = *model
-                    .output_outlets()
-                    .map_err(&err)?
-                    .first()
-                    .ok_or_else(|| BackboneError::Model {
-                        path: path.clone(),
-                        message: "the model has no outputs".into(),
-                    })?;
-                (o, outlet_name(&model, o))
-            }
-            Some(name) => {
-                let o = model
-                    .find_outlet_label(name)
-                    .or_else(|| {
-                        model
-                            .node_by_name(name)
-                            .ok()
-                            .map(|n| OutletId::new(n.id, 0))
-                    })
-                    .ok_or_else(|| BackboneError::NoSuchOutput {
-                        path: path.clone(),
-                        name: name.clone(),
-                        outputs: outputs.clone(),
-                    })?;
-                (o, name.clone())
+        let shape = input_shape(&config);
+        let (engine, output_name, dim) = match config.runtime {
+            Runtime::Tract => load_tract(&config, &bytes)?,
+            Runtime::Onnxruntime => {
+                let (engine, output) =
+                    OrtEngine::new(&path, bytes.into(), config.summary_output.as_deref(), shape)?;
+                let blank = vec![0f32; shape.iter().product()];
+                let dim = engine.run(&blank)?.len();
+                if dim == 0 {
+                    return Err(BackboneError::Model {
+                        path,
+                        message: format!("output {output:?} is empty for one image"),
+                    });
+                }
+                (Engine::Onnxruntime(Arc::new(engine)), output, dim)
             }
         };
-        model.select_output_outlets(&[outlet]).map_err(&err)?;
-        let (h, w) = (config.height as usize, config.width as usize);
-        let shape = match config.layout {
-            Layout::Nchw => [1, 3, h, w],
-            Layout::Nhwc => [1, h, w, 3],
-        };
-        model
-            .set_input_fact(0, f32::fact(shape).into())
-            .map_err(&err)?;
-        let typed = model.into_optimized().map_err(&err)?;
-        let fact = typed.output_fact(0).map_err(&err)?;
-        let dims = fact
-            .shape
-            .as_concrete()
-            .ok_or_else(|| BackboneError::Model {
-                path: path.clone(),
-                message: format!(
-                    "output {output_name:?} has a non-constant shape {:?}",
-                    fact.shape
-                ),
-            })?
-            .to_vec();
-        let dim: usize = dims.iter().skip(1).product();
-        if dims.first() != Some(&1) || dim == 0 {
-            return Err(BackboneError::Model {
-                path: path.clone(),
-                message: format!(
-                    "output {output_name:?} has shape {dims:?}; expected [1, ...] for one image"
-                ),
-            });
-        }
-        let plan = typed.into_runnable().map_err(&err)?;
         Ok(Self {
             config,
-            plan,
+            engine,
             dim,
             sha256,
             output_name,
@@ -164,10 +120,14 @@ impl OnnxBackbone {
 
     /// Shape of the model input for one image: `[1, 3, h, w]` (NCHW) or `[1, h, w, 3]` (NHWC).
     pub fn input_shape(&self) -> [usize; 4] {
-        let (h, w) = (self.config.height as usize, self.config.width as usize);
-        match self.config.layout {
-            Layout::Nchw => [1, 3, h, w],
-            Layout::Nhwc => [1, h, w, 3],
+        input_shape(&self.config)
+    }
+
+    /// The engine running the model.
+    pub fn runtime(&self) -> Runtime {
+        match self.engine {
+            Engine::Tract(_) => Runtime::Tract,
+            Engine::Onnxruntime(_) => Runtime::Onnxruntime,
         }
     }
 
@@ -238,28 +198,10 @@ impl OnnxBackbone {
     /// Runs the model on one preprocessed input (as [`preprocess`](Self::preprocess) makes it); the
     /// summary tensor's values.
     pub fn run_preprocessed(&self, input: &[f32]) -> Result<Vec<f32>, BackboneError> {
-        let input =
-            Tensor::from_shape(&self.input_shape(), input).map_err(|e| BackboneError::Tract {
-                what: "input",
-                source: e.into(),
-            })?;
-        let out = self
-            .plan
-            .run(tvec!(input.into()))
-            .map_err(|e| BackboneError::Tract {
-                what: "run",
-                source: e.into(),
-            })?;
-        let t = out
-            .first()
-            .ok_or_else(|| BackboneError::Run("the model returned no output".into()))?;
-        let view = t
-            .to_plain_array_view::<f32>()
-            .map_err(|e| BackboneError::Tract {
-                what: "output is not f32",
-                source: e.into(),
-            })?;
-        let v: Vec<f32> = view.iter().copied().collect();
+        let v = match &self.engine {
+            Engine::Tract(plan) => run_tract(plan, self.input_shape(), input)?,
+            Engine::Onnxruntime(engine) => engine.run(input)?,
+        };
         if v.len() != self.dim {
             return Err(BackboneError::Run(format!(
                 "output has {} values, expected {}",
@@ -269,6 +211,117 @@ impl OnnxBackbone {
         }
         Ok(v)
     }
+}
+
+/// tract's plan for one image: the summary outlet selected, the input fixed, the graph optimised.
+fn load_tract(
+    config: &BackboneConfig,
+    bytes: &[u8],
+) -> Result<(Engine, String, usize), BackboneError> {
+    let path = config.model.clone();
+    let err = model_err(&path);
+    let mut model = tract_onnx::onnx()
+        .model_for_read(&mut std::io::Cursor::new(bytes))
+        .map_err(&err)?;
+    let outputs: Vec<String> = model
+        .output_outlets()
+        .map_err(&err)?
+        .iter()
+        .map(|o| outlet_name(&model, *o))
+        .collect();
+    let (outlet, output_name) = match &config.summary_output {
+        None => {
+            let o = *model
+                .output_outlets()
+                .map_err(&err)?
+                .first()
+                .ok_or_else(|| BackboneError::Model {
+                    path: path.clone(),
+                    message: "the model has no outputs".into(),
+                })?;
+            (o, outlet_name(&model, o))
+        }
+        Some(name) => {
+            let o = model
+                .find_outlet_label(name)
+                .or_else(|| {
+                    model
+                        .node_by_name(name)
+                        .ok()
+                        .map(|n| OutletId::new(n.id, 0))
+                })
+                .ok_or_else(|| BackboneError::NoSuchOutput {
+                    path: path.clone(),
+                    name: name.clone(),
+                    outputs: outputs.clone(),
+                })?;
+            (o, name.clone())
+        }
+    };
+    model.select_output_outlets(&[outlet]).map_err(&err)?;
+    model
+        .set_input_fact(0, f32::fact(input_shape(config)).into())
+        .map_err(&err)?;
+    let typed = model.into_optimized().map_err(&err)?;
+    let fact = typed.output_fact(0).map_err(&err)?;
+    let dims = fact
+        .shape
+        .as_concrete()
+        .ok_or_else(|| BackboneError::Model {
+            path: path.clone(),
+            message: format!(
+                "output {output_name:?} has a non-constant shape {:?}",
+                fact.shape
+            ),
+        })?
+        .to_vec();
+    let dim: usize = dims.iter().skip(1).product();
+    if dims.first() != Some(&1) || dim == 0 {
+        return Err(BackboneError::Model {
+            path: path.clone(),
+            message: format!(
+                "output {output_name:?} has shape {dims:?}; expected [1, ...] for one image"
+            ),
+        });
+    }
+    let plan = typed.into_runnable().map_err(&err)?;
+    Ok((Engine::Tract(plan), output_name, dim))
+}
+
+/// The model input's shape for one image: `[1, 3, h, w]` (NCHW) or `[1, h, w, 3]` (NHWC).
+fn input_shape(config: &BackboneConfig) -> [usize; 4] {
+    let (h, w) = (config.height as usize, config.width as usize);
+    match config.layout {
+        Layout::Nchw => [1, 3, h, w],
+        Layout::Nhwc => [1, h, w, 3],
+    }
+}
+
+fn run_tract(
+    plan: &Arc<TypedRunnableModel>,
+    shape: [usize; 4],
+    input: &[f32],
+) -> Result<Vec<f32>, BackboneError> {
+    let input = Tensor::from_shape(&shape, input).map_err(|e| BackboneError::Tract {
+        what: "input",
+        source: e.into(),
+    })?;
+    let out = plan
+        .run(tvec!(input.into()))
+        .map_err(|e| BackboneError::Tract {
+            what: "run",
+            source: e.into(),
+        })?;
+    let t = out
+        .first()
+        .ok_or_else(|| BackboneError::Run("the model returned no output".into()))?;
+    let view = t
+        .to_plain_array_view::<f32>()
+        .map_err(|e| BackboneError::Tract {
+            what: "output is not f32",
+            source: e.into(),
+        })?;
+    Ok(view.iter().copied().collect())
 }
 
 fn outlet_name(model: &InferenceModel, o: OutletId) -> String {

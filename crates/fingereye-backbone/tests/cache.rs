@@ -260,3 +260,54 @@ fn real_backbone_summaries_equal_direct_runs() {
     assert_eq!(ds.derived_rows(&summary_key("wrist")).unwrap(), None);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn summaries_from_either_runtime_are_one_cache() {
+    use fingereye_backbone::{BackboneConfig, Runtime};
+    let load = |runtime| {
+        OnnxBackbone::load(BackboneConfig {
+            runtime,
+            ..BackboneConfig::from_file(fingereye_backbone::default_config_path()).unwrap()
+        })
+        .unwrap_or_else(|e| panic!("{runtime:?}: {e}"))
+    };
+    let (tract, ort) = (load(Runtime::Tract), load(Runtime::Onnxruntime));
+    let opts = CacheOptions {
+        batch: 5,
+        cameras: vec!["tip".into()],
+        ..CacheOptions::default()
+    };
+    let read = |ds: &Dataset| -> Vec<f32> {
+        let Values::F32(v) = ds.read_array(&summary_key("tip"), 0..12).unwrap().values else {
+            panic!("f32")
+        };
+        v
+    };
+    // A dataset cached through tract is complete for ONNX Runtime: the weights, not the engine, key it.
+    let (dir_a, ds_a) = dataset("cache-tract", &pattern);
+    cache_summaries(&ds_a, &tract, &opts, &mut |_| {}).unwrap();
+    let again = cache_summaries(&ds_a, &ort, &opts, &mut |_| {}).unwrap();
+    assert_eq!((again[0].rows_before, again[0].rows_computed), (12, 0));
+    assert!(!again[0].replaced);
+    // The same frames cached through ONNX Runtime: the same summaries to 1e-4, the same sha256 attribute.
+    let (dir_b, ds_b) = dataset("cache-ort", &pattern);
+    let made = cache_summaries(&ds_b, &ort, &opts, &mut |_| {}).unwrap();
+    assert_eq!(made[0].rows_computed, 12);
+    let (a, b) = (read(&ds_a), read(&ds_b));
+    assert_eq!(a.len(), 12 * 1280);
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        worst < 1e-4,
+        "tract and ONNX Runtime caches differ by {worst}"
+    );
+    assert_eq!(
+        ds_a.array_attributes(&summary_key("tip")).unwrap()[BACKBONE_SHA256_ATTR],
+        ds_b.array_attributes(&summary_key("tip")).unwrap()[BACKBONE_SHA256_ATTR]
+    );
+    let _ = std::fs::remove_dir_all(&dir_a);
+    let _ = std::fs::remove_dir_all(&dir_b);
+}

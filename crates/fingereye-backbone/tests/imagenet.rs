@@ -1,9 +1,12 @@
-//! The default backbone is the real ImageNet EfficientNet-Lite0: tract reproduces torch's outputs (the
-//! reference dump made by `scripts/make_backbone.py`) and the full head classifies CC0 photographs.
+//! The default backbone is the real ImageNet EfficientNet-Lite0: tract and ONNX Runtime both reproduce
+//! torch's outputs (the reference dump made by `scripts/make_backbone.py`) and the full head classifies
+//! CC0 photographs. ONNX Runtime's library comes from `scripts/setup.sh` (the README's test command runs it).
 
 use std::path::PathBuf;
 
-use fingereye_backbone::{Backbone, BackboneConfig, BackboneError, OnnxBackbone, RgbImage};
+use fingereye_backbone::{
+    Backbone, BackboneConfig, BackboneError, OnnxBackbone, RgbImage, Runtime,
+};
 
 fn asset(rel: &str) -> PathBuf {
     PathBuf::from(
@@ -23,12 +26,17 @@ fn view(img: &image::RgbImage) -> RgbImage<'_> {
     RgbImage::new(img.width(), img.height(), img.as_raw())
 }
 
-fn logits_model() -> OnnxBackbone {
+fn model(output: &str, runtime: Runtime) -> OnnxBackbone {
     let cfg = BackboneConfig {
-        summary_output: Some("logits".into()),
+        summary_output: Some(output.into()),
+        runtime,
         ..BackboneConfig::from_file(fingereye_backbone::default_config_path()).expect("config")
     };
-    OnnxBackbone::load(cfg).expect("loads")
+    OnnxBackbone::load(cfg).unwrap_or_else(|e| panic!("{runtime:?} loads the default model: {e}"))
+}
+
+fn logits_model() -> OnnxBackbone {
+    model("logits", Runtime::Tract)
 }
 
 fn softmax_top(logits: &[f32]) -> (usize, f32) {
@@ -50,35 +58,120 @@ fn max_abs_diff(a: &[f32], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-#[test]
-fn tract_matches_torch_reference_within_1e4() {
+fn torch_reference(key: &str) -> Vec<f64> {
     let reference: serde_json::Value = serde_json::from_slice(
         &std::fs::read(asset("test/reference_chelsea.json")).expect("reference dump"),
     )
     .expect("json");
-    let want = |k: &str| -> Vec<f64> {
-        reference[k]
-            .as_array()
-            .expect("array")
-            .iter()
-            .map(|v| v.as_f64().expect("number"))
-            .collect()
-    };
-    let img = load_rgb("test/chelsea_256x192.png");
+    reference[key]
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|v| v.as_f64().expect("number"))
+        .collect()
+}
 
-    let summary_model = OnnxBackbone::default_model().expect("default model loads");
+/// Both outputs of `runtime` on the reference image against torch's: (summary, logits) max |Δ|.
+fn against_torch(runtime: Runtime) -> (f64, f64) {
+    let img = load_rgb("test/chelsea_256x192.png");
+    let summary_model = model("summary", runtime);
+    assert_eq!(summary_model.runtime(), runtime);
     assert_eq!(summary_model.summary_dim(), 1280);
     assert_eq!(summary_model.id().len(), 64);
     let summary = summary_model.summarize(&[view(&img)]).expect("runs");
-    let d_summary = max_abs_diff(&summary, &want("summary"));
-
-    let logits_model = logits_model();
+    let logits_model = model("logits", runtime);
     assert_eq!(logits_model.summary_dim(), 1000);
     let logits = logits_model.summarize(&[view(&img)]).expect("runs");
-    let d_logits = max_abs_diff(&logits, &want("logits"));
+    (
+        max_abs_diff(&summary, &torch_reference("summary")),
+        max_abs_diff(&logits, &torch_reference("logits")),
+    )
+}
+
+#[test]
+fn tract_matches_torch_reference_within_1e4() {
+    let (d_summary, d_logits) = against_torch(Runtime::Tract);
     eprintln!("tract vs torch: max |Δ| summary {d_summary:.3e}, logits {d_logits:.3e}");
     assert!(d_summary < 1e-4, "summary differs by {d_summary}");
     assert!(d_logits < 1e-4, "logits differ by {d_logits}");
+}
+
+#[test]
+fn onnxruntime_matches_torch_reference_within_1e4() {
+    let (d_summary, d_logits) = against_torch(Runtime::Onnxruntime);
+    eprintln!("onnxruntime vs torch: max |Δ| summary {d_summary:.3e}, logits {d_logits:.3e}");
+    assert!(d_summary < 1e-4, "summary differs by {d_summary}");
+    assert!(d_logits < 1e-4, "logits differ by {d_logits}");
+}
+
+#[test]
+fn the_runtimes_agree_image_by_image_and_share_the_weights_id() {
+    // A batch of three on the rayon pool (two of them at once on two cores, so ONNX Runtime opens a
+    // second session), one resized: each image's summary from either engine, in order.
+    let cat = load_rgb("test/chelsea_256x192.png");
+    let coffee = load_rgb("test/coffee_256x192.png");
+    let big = image::imageops::resize(&cat, 512, 384, image::imageops::FilterType::Triangle);
+    let images = [view(&coffee), view(&big), view(&cat)];
+    let tract = model("summary", Runtime::Tract);
+    let ort = model("summary", Runtime::Onnxruntime);
+    let (a, b) = (
+        tract.summarize(&images).expect("tract runs"),
+        ort.summarize(&images).expect("onnxruntime runs"),
+    );
+    assert_eq!(a.len(), 3 * 1280);
+    assert_eq!(b.len(), a.len());
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(worst < 1e-4, "the runtimes differ by {worst}");
+    // The images differ from each other far more than the runtimes do, so the order is checked too.
+    let between: f32 = a[..1280]
+        .iter()
+        .zip(&a[2560..])
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        between > 100.0 * worst.max(1e-6),
+        "coffee vs cat: {between}"
+    );
+    // Summaries are keyed by the weights, not by the engine: a cache made by one is valid for the other.
+    assert_eq!(tract.id(), ort.id());
+}
+
+#[test]
+fn onnxruntime_takes_only_graph_outputs_and_names_them() {
+    // tract can read an inner tensor; ONNX Runtime only graph outputs, and says which there are.
+    let cfg = BackboneConfig {
+        summary_output: Some("no_such_tensor".into()),
+        runtime: Runtime::Onnxruntime,
+        ..BackboneConfig::lite0()
+    };
+    match OnnxBackbone::load(cfg) {
+        Err(BackboneError::NoSuchOutput { name, outputs, .. }) => {
+            assert_eq!(name, "no_such_tensor");
+            assert_eq!(outputs, vec!["summary".to_string(), "logits".to_string()]);
+        }
+        other => panic!("expected NoSuchOutput, got {other:?}"),
+    }
+    // Not an ONNX file: ONNX Runtime's own error, kept as the source.
+    let dir = std::env::temp_dir().join(format!("fingereye-ort-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let junk = dir.join("junk.onnx");
+    std::fs::write(&junk, b"not a model").expect("write");
+    let cfg = BackboneConfig {
+        model: junk,
+        runtime: Runtime::Onnxruntime,
+        ..BackboneConfig::lite0()
+    };
+    match OnnxBackbone::load(cfg) {
+        Err(e @ BackboneError::Onnxruntime { .. }) => {
+            assert!(std::error::Error::source(&e).is_some(), "{e}");
+        }
+        other => panic!("expected an ONNX Runtime error, got {other:?}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

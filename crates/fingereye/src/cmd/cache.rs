@@ -1,5 +1,6 @@
 //! `fingereye cache`: frozen-backbone summaries of every camera's images, stored in the dataset; and
-//! `fingereye bench cache`: their throughput against onnxruntime's Python package on the same model.
+//! `fingereye bench cache`: their throughput through tract and through ONNX Runtime (ours), against
+//! onnxruntime's Python package on the same model, in interleaved rounds.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,7 +11,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use fingereye_backbone::cache::{cache_summaries, CacheOptions, CacheProgress};
-use fingereye_backbone::{Backbone, OnnxBackbone, RgbImage};
+use fingereye_backbone::{Backbone, BackboneConfig, OnnxBackbone, RgbImage, Runtime};
 
 /// Arguments of `fingereye cache`.
 #[derive(Debug, Args)]
@@ -34,14 +35,40 @@ pub struct CacheArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// The engine that runs the backbone, overriding its config's `runtime` (the summaries are the same
+    /// to 1e-4 and keyed by the model file either way).
+    #[arg(long, value_enum)]
+    pub runtime: Option<RuntimeArg>,
+}
+
+/// `--runtime`: the ONNX engine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RuntimeArg {
+    /// tract (pure Rust).
+    Tract,
+    /// ONNX Runtime (third_party/onnxruntime from scripts/setup.sh, or $ORT_DYLIB_PATH).
+    Onnxruntime,
+}
+
+impl From<RuntimeArg> for Runtime {
+    fn from(r: RuntimeArg) -> Self {
+        match r {
+            RuntimeArg::Tract => Runtime::Tract,
+            RuntimeArg::Onnxruntime => Runtime::Onnxruntime,
+        }
+    }
 }
 
 /// Arguments of `fingereye bench cache`.
 #[derive(Debug, Args)]
 pub struct BenchCacheArgs {
-    /// Images timed per runtime.
+    /// Images timed per runtime in each round.
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub images: u64,
+    /// Rounds; each times every runtime once, one after the other, and the speed ratios are medians of
+    /// the rounds' paired ratios (so a slow phase of the machine falls on all of them).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub rounds: u64,
     /// The backbone (default: the ImageNet EfficientNet-Lite0 in assets/backbone/).
     #[arg(long, value_name = "MODEL.onnx")]
     pub backbone: Option<PathBuf>,
@@ -56,14 +83,25 @@ pub struct BenchCacheArgs {
     pub python: String,
 }
 
-fn load_backbone(path: Option<&Path>) -> Result<OnnxBackbone> {
+/// The backbone's config: the given model or config file, or the default model's.
+fn backbone_config(path: Option<&Path>) -> Result<BackboneConfig> {
     match path {
-        Some(p) => OnnxBackbone::open(p).with_context(|| format!("loading the backbone {}", p.display())),
-        None => OnnxBackbone::default_model().context(
-            "loading the default backbone (assets/backbone/efficientnet_lite0_256x192.toml of the source tree: \
+        Some(p) => BackboneConfig::for_model(p)
+            .with_context(|| format!("reading the backbone config for {}", p.display())),
+        None => BackboneConfig::from_file(fingereye_backbone::default_config_path()).context(
+            "reading the default backbone (assets/backbone/efficientnet_lite0_256x192.toml of the source tree: \
              run from a checkout or set FINGEREYE_SOURCE to one)",
         ),
     }
+}
+
+fn load_backbone(path: Option<&Path>, runtime: Option<Runtime>) -> Result<OnnxBackbone> {
+    let mut config = backbone_config(path)?;
+    if let Some(r) = runtime {
+        config.runtime = r;
+    }
+    let model = config.model.clone();
+    OnnxBackbone::load(config).with_context(|| format!("loading the backbone {}", model.display()))
 }
 
 fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
@@ -80,11 +118,12 @@ fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 pub fn run(args: &CacheArgs) -> Result<ExitCode> {
     let ds = fingereye_data::Dataset::open(&args.dataset)
         .with_context(|| format!("opening the dataset {}", args.dataset.display()))?;
-    let backbone = load_backbone(args.backbone.as_deref())?;
+    let backbone = load_backbone(args.backbone.as_deref(), args.runtime.map(Runtime::from))?;
     let pool = pool(args.threads)?;
     outln!(
-        "backbone {} (output {:?}, {}-d, sha256 {}), {} threads",
+        "backbone {} through {:?} (output {:?}, {}-d, sha256 {}), {} threads",
         backbone.model_path().display(),
+        backbone.runtime(),
         backbone.output_name(),
         backbone.summary_dim(),
         backbone.id(),
@@ -165,108 +204,198 @@ fn test_image(width: u32, height: u32) -> Result<image::RgbImage> {
 
 /// Runs `fingereye bench cache`.
 pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
-    let t_load = Instant::now();
-    let backbone = load_backbone(args.backbone.as_deref())?;
-    let load_s = t_load.elapsed().as_secs_f64();
+    let config = backbone_config(args.backbone.as_deref())?;
+    let load = |runtime| -> Result<(OnnxBackbone, f64)> {
+        let t = Instant::now();
+        let b = OnnxBackbone::load(BackboneConfig {
+            runtime,
+            ..config.clone()
+        })
+        .with_context(|| format!("loading {} through {runtime:?}", config.model.display()))?;
+        Ok((b, t.elapsed().as_secs_f64()))
+    };
+    let (tract, tract_load_s) = load(Runtime::Tract)?;
+    let (ort, ort_load_s) = load(Runtime::Onnxruntime)?;
     let pool = pool(args.threads)?;
     let threads = pool.current_num_threads();
-    let cfg = backbone.config().clone();
-    let img = test_image(cfg.width, cfg.height)?;
+    let img = test_image(config.width, config.height)?;
     let n = args.images as usize;
     outln!(
-        "bench cache: {} ({}x{}, output {:?}, {}-d), {n} images, {threads} threads; tract load + optimise {:.2} s",
-        backbone.model_path().display(),
-        cfg.width,
-        cfg.height,
-        backbone.output_name(),
-        backbone.summary_dim(),
-        load_s
+        "bench cache: {} ({}x{}, output {:?}, {}-d), {n} images x {} rounds, {threads} threads; \
+         load + prepare: tract {tract_load_s:.2} s, onnxruntime {ort_load_s:.2} s ({})",
+        config.model.display(),
+        config.width,
+        config.height,
+        tract.output_name(),
+        tract.summary_dim(),
+        args.rounds,
+        fingereye_backbone::onnxruntime::library_path().display()
     );
 
-    // 1. The backbone alone: preprocessed-size images, one per rayon task.
+    // 1. The backbone alone, on preprocessed-size images, one per rayon task; each round times tract,
+    // ours through ONNX Runtime and onnxruntime's Python package one after the other.
     let views: Vec<RgbImage<'_>> = (0..n)
         .map(|_| RgbImage::new(img.width(), img.height(), img.as_raw()))
         .collect();
-    let warm = pool.install(|| backbone.summarize(&views[..threads.min(n)]))?;
-    let t = Instant::now();
-    let ours = pool.install(|| backbone.summarize(&views))?;
-    let ours_ips = n as f64 / t.elapsed().as_secs_f64();
-    debug_assert_eq!(ours.len(), n * backbone.summary_dim());
-    outln!("tract (fingereye):  {ours_ips:>8.1} images/s");
+    let warm_tract = pool.install(|| tract.summarize(&views[..threads.min(n)]))?;
+    let warm_ort = pool.install(|| ort.summarize(&views[..threads.min(n)]))?;
+    let input_f32 = tract.preprocess(0, &views[0])?;
+    let anchor = PythonAnchor::new(args, &config, tract.output_name(), &input_f32)?;
+    let (mut t_tract, mut t_ort, mut t_python) = (Vec::new(), Vec::new(), Vec::new());
+    let mut python = None;
+    for round in 1..=args.rounds {
+        let time = |b: &OnnxBackbone| -> Result<f64> {
+            let t = Instant::now();
+            let out = pool.install(|| b.summarize(&views))?;
+            debug_assert_eq!(out.len(), n * b.summary_dim());
+            Ok(t.elapsed().as_secs_f64() / n as f64)
+        };
+        t_tract.push(time(&tract)?);
+        t_ort.push(time(&ort)?);
+        let run = anchor.run(n)?;
+        t_python.push(1.0 / run.images_per_s);
+        outln!(
+            "round {round}: tract {:>7.1} images/s, onnxruntime (fingereye) {:>7.1}, onnxruntime {} (Python) {:>7.1}",
+            1.0 / t_tract[t_tract.len() - 1],
+            1.0 / t_ort[t_ort.len() - 1],
+            run.version,
+            run.images_per_s
+        );
+        python = Some(run);
+    }
+    let python = python.ok_or_else(|| anyhow!("no round ran"))?;
+    let ratio = |ours: &[f64]| crate::bench::paired_speedup(&t_python, ours).unwrap_or(f64::NAN);
+    outln!(
+        "speed vs onnxruntime-Python ({} intra-op threads, batch {}), median of paired round ratios: \
+         onnxruntime (fingereye) {:.2}x, tract {:.2}x",
+        python.threads,
+        python.batch,
+        ratio(&t_ort),
+        ratio(&t_tract)
+    );
+    let worst = |ours: &[f32]| -> f64 {
+        if python.summary0.len() != ours.len().min(tract.summary_dim()) {
+            return f64::NAN;
+        }
+        python
+            .summary0
+            .iter()
+            .zip(ours)
+            .map(|(a, b)| (a - f64::from(*b)).abs())
+            .fold(0.0, f64::max)
+    };
+    outln!(
+        "max |Δ| of the first output against onnxruntime-Python's on the test image: onnxruntime (fingereye) {:.2e}, tract {:.2e}",
+        worst(&warm_ort),
+        worst(&warm_tract)
+    );
 
     // 2. The full cache: a temporary dataset of 640x480 camera frames (zarr read, resize, write).
-    let cache_ips = pool.install(|| bench_full_cache(&backbone, n))?;
-    outln!("fingereye cache:    {cache_ips:>8.1} images/s (640x480 frames from a dataset: read, resize, summarise, commit)");
+    for (name, b) in [("tract", &tract), ("onnxruntime", &ort)] {
+        let cache_ips = pool.install(|| bench_full_cache(b, n))?;
+        outln!(
+            "fingereye cache --runtime {name}: {cache_ips:>7.1} images/s (640x480 frames from a dataset: read, resize, summarise, commit)"
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
 
-    // 3. onnxruntime's Python package on the same model and input.
-    let input_f32 = backbone.preprocess(0, &views[0])?;
-    let tmp =
-        std::env::temp_dir().join(format!("fingereye-bench-cache-{}.f32", std::process::id()));
-    let bytes: Vec<u8> = input_f32.iter().flat_map(|v| v.to_le_bytes()).collect();
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    let script = crate::source_file("bench/backbone_ort.py");
-    let out = std::process::Command::new(&args.python)
-        .arg(script)
-        .arg(backbone.model_path())
-        .arg(&tmp)
-        .arg(n.to_string())
-        .arg(args.batch.to_string())
-        .arg(threads.to_string())
-        .arg(backbone.output_name())
-        .stderr(std::process::Stdio::inherit())
-        .output();
-    let _ = std::fs::remove_file(&tmp);
-    match out {
-        Ok(o) if o.status.success() => {
-            let line = o
-                .stdout
-                .split(|b| *b == b'\n')
-                .find(|l| l.starts_with(b"{"))
-                .unwrap_or_default();
-            let v: serde_json::Value =
-                serde_json::from_slice(line).context("reading backbone_ort.py's JSON line")?;
-            let ort_ips = v["images_per_s"]
-                .as_f64()
-                .ok_or_else(|| anyhow!("backbone_ort.py printed no images_per_s"))?;
-            let ort0: Vec<f64> = v["summary0"]
-                .as_array()
-                .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-                .unwrap_or_default();
-            let dim = backbone.summary_dim();
-            let diff = if ort0.len() == dim {
-                ort0.iter()
-                    .zip(&warm)
-                    .map(|(a, b)| (a - f64::from(*b)).abs())
-                    .fold(0.0, f64::max)
-            } else {
-                f64::NAN
-            };
-            outln!(
-                "onnxruntime {}:  {ort_ips:>8.1} images/s ({} intra-op threads, batch {})",
-                v["onnxruntime"].as_str().unwrap_or("?"),
-                v["threads"],
-                v["batch"]
-            );
-            outln!(
-                "ratio tract / onnxruntime: {:.2} (backbone alone); max |Δ| of their first output on the test image {:.2e}",
-                ours_ips / ort_ips,
-                diff
-            );
-        }
-        Ok(o) => {
-            let msg = String::from_utf8_lossy(&o.stderr);
+/// `bench/backbone_ort.py`: the same model on the same preprocessed input through onnxruntime's Python
+/// package, one process per round.
+struct PythonAnchor<'a> {
+    args: &'a BenchCacheArgs,
+    model: PathBuf,
+    output: String,
+    input: ScratchFile,
+}
+
+/// One run of the Python anchor.
+struct PythonRun {
+    version: String,
+    images_per_s: f64,
+    threads: u64,
+    batch: u64,
+    summary0: Vec<f64>,
+}
+
+/// A scratch file, removed when dropped (on every exit path of the bench).
+struct ScratchFile(PathBuf);
+
+impl Drop for ScratchFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+impl<'a> PythonAnchor<'a> {
+    fn new(
+        args: &'a BenchCacheArgs,
+        config: &BackboneConfig,
+        output: &str,
+        input: &[f32],
+    ) -> Result<Self> {
+        let path =
+            std::env::temp_dir().join(format!("fingereye-bench-cache-{}.f32", std::process::id()));
+        let bytes: Vec<u8> = input.iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
+        Ok(Self {
+            args,
+            model: config.model.clone(),
+            output: output.to_string(),
+            input: ScratchFile(path),
+        })
+    }
+
+    fn run(&self, images: usize) -> Result<PythonRun> {
+        let threads = self
+            .args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1);
+        let out = std::process::Command::new(&self.args.python)
+            .arg(crate::source_file("bench/backbone_ort.py"))
+            .arg(&self.model)
+            .arg(&self.input.0)
+            .arg(images.to_string())
+            .arg(self.args.batch.to_string())
+            .arg(threads.to_string())
+            .arg(&self.output)
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .with_context(|| {
+                format!(
+                    "could not start {} for bench/backbone_ort.py",
+                    self.args.python
+                )
+            })?;
+        if !out.status.success() {
+            let msg = String::from_utf8_lossy(&out.stderr);
             bail!(
                 "bench/backbone_ort.py failed ({}): {}",
-                o.status,
+                out.status,
                 msg.lines().last().unwrap_or("no message")
             );
         }
-        Err(e) => bail!(
-            "could not start {} for bench/backbone_ort.py: {e}",
-            args.python
-        ),
+        let line = out
+            .stdout
+            .split(|b| *b == b'\n')
+            .find(|l| l.starts_with(b"{"))
+            .unwrap_or_default();
+        let v: serde_json::Value =
+            serde_json::from_slice(line).context("reading backbone_ort.py's JSON line")?;
+        Ok(PythonRun {
+            version: v["onnxruntime"].as_str().unwrap_or("?").to_string(),
+            images_per_s: v["images_per_s"]
+                .as_f64()
+                .ok_or_else(|| anyhow!("backbone_ort.py printed no images_per_s"))?,
+            threads: v["threads"].as_u64().unwrap_or(0),
+            batch: v["batch"].as_u64().unwrap_or(0),
+            summary0: v["summary0"]
+                .as_array()
+                .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default(),
+        })
     }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// Images per second of [`cache_summaries`] over a temporary dataset of `n` 640×480 frames.
