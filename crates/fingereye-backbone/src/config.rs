@@ -30,13 +30,27 @@ pub enum ChannelOrder {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Runtime {
-    /// tract (pure Rust, always available). Any inner tensor or node can be the summary.
+    /// ONNX Runtime when its library is found (see [`Runtime::Onnxruntime`]), else tract.
     #[default]
+    Auto,
+    /// tract (pure Rust, always available). Any inner tensor or node can be the summary.
     Tract,
     /// ONNX Runtime through its C library, loaded at run time from `$ORT_DYLIB_PATH` or the source tree's
     /// `third_party/onnxruntime/lib/` (put there by `scripts/setup.sh`). About twice tract's speed here;
     /// the summary must be one of the graph's outputs.
     Onnxruntime,
+}
+
+impl Runtime {
+    /// The engine this choice means where ONNX Runtime's library is (`library_found`) or is not there:
+    /// `auto` becomes one of the two, an explicit choice stays (a missing library is then an error).
+    pub fn resolve(self, library_found: bool) -> Runtime {
+        match self {
+            Runtime::Auto if library_found => Runtime::Onnxruntime,
+            Runtime::Auto => Runtime::Tract,
+            explicit => explicit,
+        }
+    }
 }
 
 /// A backbone description, usually a TOML file next to the model:
@@ -51,7 +65,7 @@ pub enum Runtime {
 /// mean = [0.5, 0.5, 0.5]
 /// std = [0.5, 0.5, 0.5]
 /// summary_output = "summary"                  # output (or inner tensor / node) name; default: first output
-/// runtime = "onnxruntime"                     # or "tract" (the default)
+/// runtime = "auto"                            # or "tract", "onnxruntime"; auto: ONNX Runtime if found
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -105,6 +119,16 @@ impl BackboneConfig {
         Ok(cfg)
     }
 
+    /// The default backbone's config (ImageNet EfficientNet-Lite0), from the source tree's
+    /// `assets/backbone/`; [`BackboneError::DefaultMissing`] when that is not found.
+    pub fn default_model() -> Result<Self, BackboneError> {
+        let path = crate::default_config_path();
+        if !path.exists() {
+            return Err(BackboneError::DefaultMissing { path });
+        }
+        Self::from_file(path)
+    }
+
     /// The config for a model given by path: `<stem>.toml` beside it when that exists, otherwise the
     /// default model's preprocessing ([`BackboneConfig::lite0`]) with `model` replaced.
     pub fn for_model(model: impl AsRef<Path>) -> Result<Self, BackboneError> {
@@ -137,7 +161,7 @@ impl BackboneConfig {
             mean: [0.5; 3],
             std: [0.5; 3],
             summary_output: Some("summary".into()),
-            runtime: Runtime::Tract,
+            runtime: Runtime::Auto,
         }
     }
 
@@ -167,6 +191,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn auto_takes_onnxruntime_only_where_its_library_is() {
+        assert_eq!(Runtime::Auto.resolve(true), Runtime::Onnxruntime);
+        assert_eq!(Runtime::Auto.resolve(false), Runtime::Tract);
+        for found in [true, false] {
+            assert_eq!(Runtime::Tract.resolve(found), Runtime::Tract);
+            assert_eq!(Runtime::Onnxruntime.resolve(found), Runtime::Onnxruntime);
+        }
+    }
+
+    #[test]
     fn parses_and_rejects() {
         let cfg: BackboneConfig = toml::from_str(
             r#"model = "m.onnx"
@@ -185,8 +219,8 @@ std = [1.0, 1.0, 1.0]
         assert_eq!(cfg.summary_output, None);
         assert_eq!(
             cfg.runtime,
-            Runtime::Tract,
-            "tract unless the file says otherwise"
+            Runtime::Auto,
+            "auto unless the file says otherwise"
         );
         assert!(cfg.validate().is_ok());
         let bad = BackboneConfig {

@@ -51,11 +51,7 @@ impl OnnxBackbone {
     /// The default backbone (ImageNet EfficientNet-Lite0, 1280-d summary) from this source tree's
     /// `assets/backbone/`.
     pub fn default_model() -> Result<Self, BackboneError> {
-        let path = crate::default_config_path();
-        if !path.exists() {
-            return Err(BackboneError::DefaultMissing { path });
-        }
-        Self::load(BackboneConfig::from_file(path)?)
+        Self::load(BackboneConfig::default_model()?)
     }
 
     /// Loads a model given by path: a `.toml` config, or an `.onnx` file (with its `<stem>.toml` beside
@@ -65,7 +61,8 @@ impl OnnxBackbone {
     }
 
     /// Loads the model and readies it for a batch of one image of the configured size, in the engine the
-    /// config names (tract: typed and optimised; ONNX Runtime: a session, run once on a blank image).
+    /// config names (tract: typed and optimised; ONNX Runtime: a session, run once on a blank image;
+    /// `auto`: ONNX Runtime when its library is there, else tract).
     pub fn load(config: BackboneConfig) -> Result<Self, BackboneError> {
         let path = config.model.clone();
         config.validate().map_err(|reason| BackboneError::Config {
@@ -78,8 +75,11 @@ impl OnnxBackbone {
         })?;
         let sha256 = sha256_hex(&bytes);
         let shape = input_shape(&config);
-        let (engine, output_name, dim) = match config.runtime {
-            Runtime::Tract => load_tract(&config, &bytes)?,
+        let runtime = config
+            .runtime
+            .resolve(crate::onnxruntime::library_path().exists());
+        let (engine, output_name, dim) = match runtime {
+            Runtime::Tract | Runtime::Auto => load_tract(&config, &bytes)?,
             Runtime::Onnxruntime => {
                 let (engine, output) =
                     OrtEngine::new(&path, bytes.into(), config.summary_output.as_deref(), shape)?;
@@ -123,7 +123,7 @@ impl OnnxBackbone {
         input_shape(&self.config)
     }
 
-    /// The engine running the model.
+    /// The engine running the model (for [`Runtime::Auto`], the one it chose).
     pub fn runtime(&self) -> Runtime {
         match self.engine {
             Engine::Tract(_) => Runtime::Tract,

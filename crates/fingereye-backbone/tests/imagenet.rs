@@ -138,6 +138,14 @@ fn the_runtimes_agree_image_by_image_and_share_the_weights_id() {
     );
     // Summaries are keyed by the weights, not by the engine: a cache made by one is valid for the other.
     assert_eq!(tract.id(), ort.id());
+    // The default config says nothing of the engine: with the library there (setup.sh), that is ONNX Runtime.
+    let default = OnnxBackbone::default_model().expect("loads");
+    assert_eq!(default.config().runtime, Runtime::Auto);
+    assert_eq!(
+        default.runtime(),
+        Runtime::Onnxruntime,
+        "scripts/setup.sh puts the library in place"
+    );
 }
 
 #[test]

@@ -44,6 +44,8 @@ pub struct CacheArgs {
 /// `--runtime`: the ONNX engine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum RuntimeArg {
+    /// ONNX Runtime when its library is found, else tract.
+    Auto,
     /// tract (pure Rust).
     Tract,
     /// ONNX Runtime (third_party/onnxruntime from scripts/setup.sh, or $ORT_DYLIB_PATH).
@@ -53,6 +55,7 @@ pub enum RuntimeArg {
 impl From<RuntimeArg> for Runtime {
     fn from(r: RuntimeArg) -> Self {
         match r {
+            RuntimeArg::Auto => Runtime::Auto,
             RuntimeArg::Tract => Runtime::Tract,
             RuntimeArg::Onnxruntime => Runtime::Onnxruntime,
         }
@@ -88,7 +91,7 @@ fn backbone_config(path: Option<&Path>) -> Result<BackboneConfig> {
     match path {
         Some(p) => BackboneConfig::for_model(p)
             .with_context(|| format!("reading the backbone config for {}", p.display())),
-        None => BackboneConfig::from_file(fingereye_backbone::default_config_path()).context(
+        None => BackboneConfig::default_model().context(
             "reading the default backbone (assets/backbone/efficientnet_lite0_256x192.toml of the source tree: \
              run from a checkout or set FINGEREYE_SOURCE to one)",
         ),
