@@ -6,10 +6,16 @@ Linear(D->1024)-LN-GELU-Linear(->512) + camera embedding, proprio Linear(ds->512
 GroupEnc (4 post-LN layers) over the fingertip group, GroupDec (4 layers: self-attn, one cross-attn per group,
 mean of the updates, FFN), final LN, head 512->256->d_a. Times one training step (forward, masked L1,
 backward, AdamW) at --batch and batch-1 inference; prints one JSON line.
+
+With --serve it times one thing per request instead, so that `fingereye bench policy` can alternate its
+own steps with these: after a first line {"ready": true, ...} it reads lines from stdin, "train" (one
+training step), "infer" (one batch-1 inference) or "quit", and answers each with one JSON line
+{"train_s": s} or {"infer_s": s}.
 """
 import argparse
 import json
 import statistics
+import sys
 import time
 
 import torch
@@ -112,6 +118,7 @@ def main():
     ap.add_argument("--infer-runs", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--summary-dim", type=int, default=1280)
+    ap.add_argument("--serve", action="store_true", help="time one step per stdin request")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.set_num_interop_threads(1)
@@ -124,29 +131,55 @@ def main():
     prop = torch.randn(b, 8)
     target = torch.randn(b, 16, 8)
     mask = torch.ones(b, 16, 1)
-    times = []
-    for i in range(a.train_steps + 2):
+    c1 = [x[:1] for x in cams]
+    p1 = prop[:1]
+
+    def train_step():
+        m.train()
         t0 = time.perf_counter()
         pred, _ = m(cams, prop)
         loss = ((pred - target).abs() * mask).sum() / (mask.sum() * 8)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        if i >= 2:
-            times.append(time.perf_counter() - t0)
-    m.eval()
-    c1 = [x[:1] for x in cams]
-    p1 = prop[:1]
-    lat = []
-    with torch.inference_mode():
-        for i in range(a.infer_runs + 10):
+        return time.perf_counter() - t0
+
+    def infer():
+        m.eval()
+        with torch.inference_mode():
             t0 = time.perf_counter()
             out, _ = m(c1, p1)
             out = out.numpy().copy()
-            if i >= 10:
-                lat.append(time.perf_counter() - t0)
+            return time.perf_counter() - t0
+
+    framework = f"torch {torch.__version__}"
+    if a.serve:
+        print(json.dumps({"ready": True, "framework": framework, "threads": a.threads,
+                          "params": n_params, "batch": b,
+                          "cpu_capability": torch.backends.cpu.get_cpu_capability()}), flush=True)
+        for line in sys.stdin:
+            cmd = line.strip()
+            if cmd == "train":
+                print(json.dumps({"train_s": train_step()}), flush=True)
+            elif cmd == "infer":
+                print(json.dumps({"infer_s": infer()}), flush=True)
+            elif cmd == "quit":
+                break
+            else:
+                print(json.dumps({"error": f"unknown request {cmd!r}"}), flush=True)
+        return
+    times = []
+    for i in range(a.train_steps + 2):
+        t = train_step()
+        if i >= 2:
+            times.append(t)
+    lat = []
+    for i in range(a.infer_runs + 10):
+        t = infer()
+        if i >= 10:
+            lat.append(t)
     print(json.dumps({
-        "framework": f"torch {torch.__version__}",
+        "framework": framework,
         "threads": a.threads,
         "params": n_params,
         "batch": b,

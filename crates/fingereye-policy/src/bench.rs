@@ -33,50 +33,65 @@ fn median(v: &[f64]) -> f64 {
     LatencyStats::of(v).median_s
 }
 
-/// Times `train_steps` training steps at `batch` (after one warm-up) and `infer_runs` batch-1 inferences
-/// (after 5 warm-ups) of `config`'s model on `device`.
-pub fn time_policy(
-    config: &PolicyConfig,
-    batch: usize,
-    train_steps: usize,
-    infer_runs: usize,
-    device: &Device,
-) -> Result<PolicyTimings> {
-    let mut c = config.clone();
-    c.train.batch_size = batch;
-    let samples = synthetic_samples(&c, 0, batch, 1);
-    let mut tr = Trainer::new(&c, device)?;
-    let ad = device.clone().autodiff();
-    let b = make_batch(&c, &samples, &ad)?;
-    let mut steps = Vec::new();
-    let mut breakdown = Vec::new();
-    for i in 0..train_steps + 1 {
-        let t0 = Instant::now();
-        let (_, times) = tr.train_step_timed(&b)?;
-        if i > 0 {
-            steps.push(t0.elapsed().as_secs_f64());
-            breakdown.push(times);
+/// The matrix-multiply kernels burn-flex's gemm runs on this machine in this build: `avx512f` (the
+/// `avx512` feature, on by default, on a CPU that has it), `fma` (AVX2 + FMA), or `portable`.
+pub fn matmul_kernels() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if cfg!(feature = "avx512") && std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::arch::is_x86_feature_detected!("fma") {
+            return "fma";
         }
     }
-    let model = tr.eval_model();
-    let one = make_batch(&c, &samples[..1], device)?;
-    let mut lat = Vec::new();
-    for i in 0..infer_runs + 5 {
+    "portable"
+}
+
+/// A model with a fixed training batch and a fixed batch-1 input, timed one training step or one
+/// inference at a time, so that another runtime's steps can be interleaved with ours.
+pub struct PolicyBench {
+    trainer: Trainer,
+    train_batch: crate::data::Batch,
+    eval_model: Option<crate::model::Policy>,
+    one: crate::data::Batch,
+}
+
+impl PolicyBench {
+    /// `config`'s model on `device` with random inputs of the real shapes, a training batch of `batch`.
+    pub fn new(config: &PolicyConfig, batch: usize, device: &Device) -> Result<Self> {
+        let mut c = config.clone();
+        c.train.batch_size = batch;
+        let samples = synthetic_samples(&c, 0, batch, 1);
+        let trainer = Trainer::new(&c, device)?;
+        let train_batch = make_batch(&c, &samples, &device.clone().autodiff())?;
+        let one = make_batch(&c, &samples[..1], device)?;
+        Ok(Self {
+            trainer,
+            train_batch,
+            eval_model: None,
+            one,
+        })
+    }
+
+    /// One training step (forward, masked L1, backward, AdamW, EMA): its wall time (s) and phases.
+    pub fn train_step(&mut self) -> Result<(f64, StepTimes)> {
         let t0 = Instant::now();
-        let out = model.forward(one.tokens.clone())?;
+        let (_, times) = self.trainer.train_step_timed(&self.train_batch)?;
+        Ok((t0.elapsed().as_secs_f64(), times))
+    }
+
+    /// One batch-1 inference of the evaluation weights (taken at the first call), the chunk copied to the
+    /// host: its wall time (s).
+    pub fn infer(&mut self) -> Result<f64> {
+        let model = self
+            .eval_model
+            .get_or_insert_with(|| self.trainer.eval_model());
+        let t0 = Instant::now();
+        let out = model.forward(self.one.tokens.clone())?;
         let _host = out.into_data();
-        if i >= 5 {
-            lat.push(t0.elapsed().as_secs_f64());
-        }
+        Ok(t0.elapsed().as_secs_f64())
     }
-    Ok(PolicyTimings {
-        params: c.param_count(),
-        batch,
-        train_step_s: median(&steps),
-        train_steps_s: steps,
-        breakdown,
-        infer: LatencyStats::of(&lat),
-    })
 }
 
 /// Where the time of a training step and of a batch-1 inference goes, per phase (medians over the timed

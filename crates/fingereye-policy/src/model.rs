@@ -105,11 +105,12 @@ impl Attention {
         }
     }
 
-    /// Queries `[B, Tq, d]` attend to `kv` `[B, Tk, d]`; returns the output `[B, Tq, d]` and the
-    /// attention weights `[B, H, Tq, Tk]` (rows sum to 1).
+    /// Queries `[B, Tq, d]` (or `[1, Tq, d]`, the same queries for every sample) attend to `kv`
+    /// `[B, Tk, d]`; returns the output `[B, Tq, d]` and the attention weights `[B, H, Tq, Tk]` (rows sum
+    /// to 1).
     pub fn forward(&self, xq: Tensor<3>, kv: Tensor<3>) -> (Tensor<3>, Tensor<4>) {
-        let [b, tq, d] = xq.dims();
-        let tk = kv.dims()[1];
+        let [_, tq, d] = xq.dims();
+        let [b, tk, _] = kv.dims();
         let h = self.n_heads;
         let dk = d / h;
         if tk == 1 {
@@ -121,7 +122,9 @@ impl Attention {
             let w = Tensor::<4>::ones([b, h, tq, 1], &out.device());
             return (out, w);
         }
-        let q = self.q.forward(xq).reshape([b, tq, h, dk]).swap_dims(1, 2);
+        let bq = xq.dims()[0];
+        let q = self.q.forward(xq).reshape([bq, tq, h, dk]).swap_dims(1, 2);
+        let q = if bq == b { q } else { q.repeat_dim(0, b) };
         let k = self
             .k
             .forward(kv.clone())
@@ -242,14 +245,26 @@ pub struct DecoderLayer {
 }
 
 impl DecoderLayer {
-    /// `contexts`: one per cross-attention (FlatDec: one, all tokens; GroupDec: one per group).
+    /// `h` `[B, T_p, d]`, or `[1, T_p, d]` when every sample's queries are the same (the first layer's
+    /// learned queries); `contexts`: one per cross-attention (FlatDec: one, all tokens; GroupDec: one per
+    /// group), each `[batch, n, d]`. Returns `[batch, T_p, d]`.
     fn forward(
         &self,
         h: Tensor<3>,
         contexts: &[Tensor<3>],
+        batch: usize,
         trace: Option<&mut DecoderTrace>,
     ) -> Tensor<3> {
-        let (h, q) = if self.pre_norm {
+        // Self-attention mixes only the queries, so on batch-independent queries it is batch-independent
+        // too and runs once instead of per sample (the first layer: about 7 % of a paper-size training
+        // step); the samples part at the cross-attentions.
+        let (h, q) = self.self_attention(h);
+        self.cross_and_ffn(h, q, contexts, batch, trace)
+    }
+
+    /// Self-attention over the queries: the residual stream and the cross-attentions' queries.
+    fn self_attention(&self, h: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+        if self.pre_norm {
             let n = self.norm1.forward(h.clone());
             let h = h + self.self_attn.forward(n.clone(), n).0;
             let q = self.norm2.forward(h.clone());
@@ -259,7 +274,18 @@ impl DecoderLayer {
                 .norm1
                 .forward(h.clone() + self.self_attn.forward(h.clone(), h).0);
             (h.clone(), h)
-        };
+        }
+    }
+
+    /// Cross-attention(s) to the context, their mean update, FFN.
+    fn cross_and_ffn(
+        &self,
+        h: Tensor<3>,
+        q: Tensor<3>,
+        contexts: &[Tensor<3>],
+        batch: usize,
+        trace: Option<&mut DecoderTrace>,
+    ) -> Tensor<3> {
         let mut updates = Vec::with_capacity(self.cross.len());
         let mut weights = Vec::with_capacity(self.cross.len());
         for (attn, z) in self.cross.iter().zip(contexts) {
@@ -272,10 +298,15 @@ impl DecoderLayer {
             t.cross_updates.push(updates.clone());
             t.cross_weights.push(weights);
         }
+        let h = if h.dims()[0] == batch {
+            h
+        } else {
+            h.repeat_dim(0, batch)
+        };
         let mut sum = updates
             .into_iter()
             .reduce(|a, b| a + b)
-            .unwrap_or_else(|| q.zeros_like());
+            .unwrap_or_else(|| h.zeros_like());
         if m > 1 {
             sum = sum.div_scalar(m as f64);
         }
@@ -528,10 +559,17 @@ impl Policy {
                 .map(|r| z.clone().slice([0..b, r.clone()]))
                 .collect(),
         };
-        let mut h = self.queries.val().unsqueeze_dim::<3>(0).repeat_dim(0, b);
+        // The learned queries, the same for every sample: the first layer broadcasts them (see
+        // `DecoderLayer::forward`).
+        let mut h = self.queries.val().unsqueeze_dim::<3>(0);
         for l in &self.decoder {
-            h = l.forward(h, &contexts, trace.as_deref_mut());
+            h = l.forward(h, &contexts, b, trace.as_deref_mut());
         }
+        let h = if h.dims()[0] == b {
+            h
+        } else {
+            h.repeat_dim(0, b)
+        };
         self.final_norm.forward(h)
     }
 
@@ -563,6 +601,75 @@ impl Policy {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The first decoder layer on the batch-independent queries once gives what it gives on the queries
+    /// repeated per sample (the old computation), with the same weights' gradients.
+    #[test]
+    fn batch_independent_first_layer_matches_per_sample_queries() {
+        for norm in [NormPlacement::Post, NormPlacement::Pre] {
+            first_layer_case(norm);
+        }
+    }
+
+    fn first_layer_case(norm: NormPlacement) {
+        let mut c = PolicyConfig::quick();
+        c.model.decoder = DecoderKind::GroupDec;
+        c.model.norm = norm;
+        let device = Device::flex().autodiff();
+        let policy = Policy::new(&c, 5, &device).expect("model");
+        let n = policy.layout().input_dims.len();
+        let d = c.model.d_model;
+        let b = 3;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let z = Tensor::<3>::from_data(
+            TensorData::new(
+                (0..b * n * d)
+                    .map(|_| rng.random_range(-1.0f32..1.0))
+                    .collect::<Vec<f32>>(),
+                [b, n, d],
+            ),
+            &device,
+        );
+        let contexts: Vec<Tensor<3>> = policy
+            .layout()
+            .group_ranges
+            .iter()
+            .map(|r| z.clone().slice([0..b, r.clone()]))
+            .collect();
+        let fast = policy.decode(z.clone(), None);
+        let mut h = policy.queries.val().unsqueeze_dim::<3>(0).repeat_dim(0, b);
+        for l in &policy.decoder {
+            h = l.forward(h, &contexts, b, None);
+        }
+        let slow = policy.final_norm.forward(h);
+        assert_eq!(fast.dims(), [b, c.model.horizon, d]);
+        let close = |x: Vec<f32>, y: Vec<f32>, what: &str| {
+            assert_eq!(x.len(), y.len());
+            let worst = x
+                .iter()
+                .zip(&y)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "{norm:?}, {what}: differ by {worst}");
+        };
+        let grad_of = |out: Tensor<3>| {
+            let grads = out.sum().backward();
+            policy
+                .queries
+                .val()
+                .grad(&grads)
+                .expect("the queries have a gradient")
+                .into_data()
+                .try_to_vec::<f32>()
+                .expect("f32")
+        };
+        close(
+            fast.clone().into_data().try_to_vec::<f32>().expect("f32"),
+            slow.clone().into_data().try_to_vec::<f32>().expect("f32"),
+            "outputs",
+        );
+        close(grad_of(fast), grad_of(slow), "the queries' gradients");
+    }
 
     /// The single-key shortcut computes the same function as full attention (a context of the same token
     /// twice has weights ½, ½ and hence the same output).
