@@ -62,47 +62,39 @@ if ((${#missing[@]})); then
 fi
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
+
+# wheel_library PACKAGE VERSION MEMBER DIR: the shared library MEMBER (a path inside PACKAGE==VERSION's wheel,
+# ending in .so.VERSION) into DIR, with the unversioned .so link beside it; nothing done when both are there.
+wheel_library() {
+    local package="$1" version="$2" member="$3" dir="$4"
+    local file="${member##*/}"
+    local link="${file%".$version"}"
+    if [[ -f "$dir/$file" && -e "$dir/$link" ]]; then return 0; fi
+    command -v python3 >/dev/null 2>&1 || { echo "setup: python3 (with pip) is needed to fetch $package" >&2; exit 1; }
+    echo "setup: fetching $file from the $package $version PyPI wheel"
+    local wheels
+    wheels="$(mktemp -d)"
+    python3 -m pip download -q "$package==$version" --no-deps --only-binary=:all: -d "$wheels"
+    mkdir -p "$dir"
+    python3 - "$wheels" "$package" "$version" "$member" "$dir/$file" <<'PY'
+import pathlib, sys, zipfile
+wheels, package, version, member, out = sys.argv[1:]
+wheel = next(pathlib.Path(wheels).glob(f"{package}-{version}-*.whl"))
+with zipfile.ZipFile(wheel) as z:
+    pathlib.Path(out).write_bytes(z.read(member))
+PY
+    rm -rf "$wheels"
+    ln -sf "$file" "$dir/$link"
+}
+
 # Keep in step with the `mujoco-rs = "=7.0.0"` pin in Cargo.toml (its version suffix is +mj-3.17.0).
 MUJOCO_VERSION=3.17.0
-lib_dir="$root/third_party/mujoco/lib"
-if [[ ! -f "$lib_dir/libmujoco.so.$MUJOCO_VERSION" || ! -e "$lib_dir/libmujoco.so" ]]; then
-    command -v python3 >/dev/null 2>&1 || { echo "setup: python3 (with pip) is needed to fetch MuJoCo" >&2; exit 1; }
-    echo "setup: fetching libmujoco $MUJOCO_VERSION from the PyPI wheel"
-    wheels="$(mktemp -d)"
-    trap 'rm -rf "$wheels"' EXIT
-    python3 -m pip download -q "mujoco==$MUJOCO_VERSION" --no-deps --only-binary=:all: -d "$wheels"
-    mkdir -p "$lib_dir"
-    python3 - "$wheels" "$lib_dir" "$MUJOCO_VERSION" <<'PY'
-import pathlib, sys, zipfile
-wheels, lib_dir, version = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
-wheel = next(wheels.glob(f"mujoco-{version}-*.whl"))
-name = f"mujoco/libmujoco.so.{version}"
-with zipfile.ZipFile(wheel) as z:
-    (lib_dir / f"libmujoco.so.{version}").write_bytes(z.read(name))
-PY
-    ln -sf "libmujoco.so.$MUJOCO_VERSION" "$lib_dir/libmujoco.so"
-fi
+wheel_library mujoco "$MUJOCO_VERSION" "mujoco/libmujoco.so.$MUJOCO_VERSION" "$root/third_party/mujoco/lib"
 # Keep in step with the `ort` pin in Cargo.toml (2.0.0-rc.15 needs ONNX Runtime 1.31 or newer) and with
 # bench/backbone_ort.py, the Python anchor, so that both sides of `bench cache` run one build of it.
 ORT_VERSION=1.32.0
-ort_dir="$root/third_party/onnxruntime/lib"
-if [[ ! -f "$ort_dir/libonnxruntime.so.$ORT_VERSION" || ! -e "$ort_dir/libonnxruntime.so" ]]; then
-    command -v python3 >/dev/null 2>&1 || { echo "setup: python3 (with pip) is needed to fetch ONNX Runtime" >&2; exit 1; }
-    echo "setup: fetching libonnxruntime $ORT_VERSION from the PyPI wheel"
-    ort_wheels="$(mktemp -d)"
-    python3 -m pip download -q "onnxruntime==$ORT_VERSION" --no-deps --only-binary=:all: -d "$ort_wheels"
-    mkdir -p "$ort_dir"
-    python3 - "$ort_wheels" "$ort_dir" "$ORT_VERSION" <<'PY'
-import pathlib, sys, zipfile
-wheels, lib_dir, version = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
-wheel = next(wheels.glob(f"onnxruntime-{version}-*.whl"))
-name = f"onnxruntime/capi/libonnxruntime.so.{version}"
-with zipfile.ZipFile(wheel) as z:
-    (lib_dir / f"libonnxruntime.so.{version}").write_bytes(z.read(name))
-PY
-    rm -rf "$ort_wheels"
-    ln -sf "libonnxruntime.so.$ORT_VERSION" "$ort_dir/libonnxruntime.so"
-fi
+wheel_library onnxruntime "$ORT_VERSION" "onnxruntime/capi/libonnxruntime.so.$ORT_VERSION" \
+    "$root/third_party/onnxruntime/lib"
 
 if ((mujoco_python)); then
     if ! python3 -c "import mujoco, sys; sys.exit(mujoco.__version__ != '$MUJOCO_VERSION')" 2>/dev/null; then

@@ -71,8 +71,8 @@ fn torch_reference(key: &str) -> Vec<f64> {
         .collect()
 }
 
-/// Both outputs of `runtime` on the reference image against torch's: (summary, logits) max |Δ|.
-fn against_torch(runtime: Runtime) -> (f64, f64) {
+/// Both outputs of `runtime` on the reference image are torch's to 1e-4.
+fn matches_torch(runtime: Runtime) {
     let img = load_rgb("test/chelsea_256x192.png");
     let summary_model = model("summary", runtime);
     assert_eq!(summary_model.runtime(), runtime);
@@ -82,26 +82,24 @@ fn against_torch(runtime: Runtime) -> (f64, f64) {
     let logits_model = model("logits", runtime);
     assert_eq!(logits_model.summary_dim(), 1000);
     let logits = logits_model.summarize(&[view(&img)]).expect("runs");
-    (
-        max_abs_diff(&summary, &torch_reference("summary")),
-        max_abs_diff(&logits, &torch_reference("logits")),
-    )
+    let d_summary = max_abs_diff(&summary, &torch_reference("summary"));
+    let d_logits = max_abs_diff(&logits, &torch_reference("logits"));
+    eprintln!("{runtime:?} vs torch: max |Δ| summary {d_summary:.3e}, logits {d_logits:.3e}");
+    assert!(
+        d_summary < 1e-4,
+        "{runtime:?}: summary differs by {d_summary}"
+    );
+    assert!(d_logits < 1e-4, "{runtime:?}: logits differ by {d_logits}");
 }
 
 #[test]
 fn tract_matches_torch_reference_within_1e4() {
-    let (d_summary, d_logits) = against_torch(Runtime::Tract);
-    eprintln!("tract vs torch: max |Δ| summary {d_summary:.3e}, logits {d_logits:.3e}");
-    assert!(d_summary < 1e-4, "summary differs by {d_summary}");
-    assert!(d_logits < 1e-4, "logits differ by {d_logits}");
+    matches_torch(Runtime::Tract);
 }
 
 #[test]
 fn onnxruntime_matches_torch_reference_within_1e4() {
-    let (d_summary, d_logits) = against_torch(Runtime::Onnxruntime);
-    eprintln!("onnxruntime vs torch: max |Δ| summary {d_summary:.3e}, logits {d_logits:.3e}");
-    assert!(d_summary < 1e-4, "summary differs by {d_summary}");
-    assert!(d_logits < 1e-4, "logits differ by {d_logits}");
+    matches_torch(Runtime::Onnxruntime);
 }
 
 #[test]
@@ -151,18 +149,7 @@ fn the_runtimes_agree_image_by_image_and_share_the_weights_id() {
 #[test]
 fn onnxruntime_takes_only_graph_outputs_and_names_them() {
     // tract can read an inner tensor; ONNX Runtime only graph outputs, and says which there are.
-    let cfg = BackboneConfig {
-        summary_output: Some("no_such_tensor".into()),
-        runtime: Runtime::Onnxruntime,
-        ..BackboneConfig::lite0()
-    };
-    match OnnxBackbone::load(cfg) {
-        Err(BackboneError::NoSuchOutput { name, outputs, .. }) => {
-            assert_eq!(name, "no_such_tensor");
-            assert_eq!(outputs, vec!["summary".to_string(), "logits".to_string()]);
-        }
-        other => panic!("expected NoSuchOutput, got {other:?}"),
-    }
+    refuses_a_missing_output(Runtime::Onnxruntime);
     // Not an ONNX file: ONNX Runtime's own error, kept as the source.
     let dir = std::env::temp_dir().join(format!("fingereye-ort-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
@@ -207,10 +194,11 @@ fn full_head_classifies_cc0_photographs() {
     assert!((281..=285).contains(&big_class), "resized cat: {big_class}");
 }
 
-#[test]
-fn precise_errors() {
+/// A summary output the model does not have is refused with the outputs it does have.
+fn refuses_a_missing_output(runtime: Runtime) {
     let cfg = BackboneConfig {
         summary_output: Some("no_such_tensor".into()),
+        runtime,
         ..BackboneConfig::lite0()
     };
     match OnnxBackbone::load(cfg) {
@@ -218,8 +206,13 @@ fn precise_errors() {
             assert_eq!(name, "no_such_tensor");
             assert_eq!(outputs, vec!["summary".to_string(), "logits".to_string()]);
         }
-        other => panic!("expected NoSuchOutput, got {other:?}"),
+        other => panic!("{runtime:?}: expected NoSuchOutput, got {other:?}"),
     }
+}
+
+#[test]
+fn precise_errors() {
+    refuses_a_missing_output(Runtime::Tract);
     let missing = BackboneConfig {
         model: "/nonexistent/model.onnx".into(),
         ..BackboneConfig::lite0()
