@@ -25,7 +25,7 @@ impl std::fmt::Debug for OnnxBackbone {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OnnxBackbone")
             .field("model", &self.config.model)
-            .field("runtime", &self.config.runtime)
+            .field("runtime", &self.runtime())
             .field("output", &self.output_name)
             .field("dim", &self.dim)
             .field("sha256", &self.sha256)
@@ -81,16 +81,8 @@ impl OnnxBackbone {
         let (engine, output_name, dim) = match runtime {
             Runtime::Tract | Runtime::Auto => load_tract(&config, &bytes)?,
             Runtime::Onnxruntime => {
-                let (engine, output) =
+                let (engine, output, dim) =
                     OrtEngine::new(&path, bytes.into(), config.summary_output.as_deref(), shape)?;
-                let blank = vec![0f32; shape.iter().product()];
-                let dim = engine.run(&blank)?.len();
-                if dim == 0 {
-                    return Err(BackboneError::Model {
-                        path,
-                        message: format!("output {output:?} is empty for one image"),
-                    });
-                }
                 (Engine::Onnxruntime(Arc::new(engine)), output, dim)
             }
         };

@@ -75,14 +75,14 @@ pub(crate) struct OrtEngine {
 }
 
 impl OrtEngine {
-    /// Opens the model and checks that `summary_output` (default: the first) is one of its graph outputs;
-    /// returns the engine and the output's name.
+    /// Opens the model, checks that `summary_output` (default: the first) is one of its graph outputs and
+    /// runs it once on a blank image; returns the engine, the output's name and its length for one image.
     pub(crate) fn new(
         path: &Path,
         model: Arc<[u8]>,
         summary_output: Option<&str>,
         input_shape: [usize; 4],
-    ) -> Result<(Self, String), BackboneError> {
+    ) -> Result<(Self, String, usize), BackboneError> {
         let env = environment()?;
         let session = open_session(&env, &model)?;
         let outputs: Vec<String> = session
@@ -116,7 +116,14 @@ impl OrtEngine {
         };
         let worker = engine.worker(session)?;
         engine.give_back(worker);
-        Ok((engine, output))
+        let dim = engine.run(&vec![0f32; input_shape.iter().product()])?.len();
+        if dim == 0 {
+            return Err(BackboneError::Model {
+                path: path.to_path_buf(),
+                message: format!("output {output:?} is empty for one image"),
+            });
+        }
+        Ok((engine, output, dim))
     }
 
     fn worker(&self, session: Session) -> Result<Worker, BackboneError> {

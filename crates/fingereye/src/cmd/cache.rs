@@ -98,13 +98,14 @@ fn backbone_config(path: Option<&Path>) -> Result<BackboneConfig> {
     }
 }
 
-fn load_backbone(path: Option<&Path>, runtime: Option<Runtime>) -> Result<OnnxBackbone> {
-    let mut config = backbone_config(path)?;
+/// The backbone of `config`, through `runtime` when given (else the config's own).
+fn load_backbone(mut config: BackboneConfig, runtime: Option<Runtime>) -> Result<OnnxBackbone> {
     if let Some(r) = runtime {
         config.runtime = r;
     }
-    let model = config.model.clone();
-    OnnxBackbone::load(config).with_context(|| format!("loading the backbone {}", model.display()))
+    let (model, runtime) = (config.model.clone(), config.runtime);
+    OnnxBackbone::load(config)
+        .with_context(|| format!("loading the backbone {} ({runtime:?})", model.display()))
 }
 
 fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
@@ -121,7 +122,10 @@ fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 pub fn run(args: &CacheArgs) -> Result<ExitCode> {
     let ds = fingereye_data::Dataset::open(&args.dataset)
         .with_context(|| format!("opening the dataset {}", args.dataset.display()))?;
-    let backbone = load_backbone(args.backbone.as_deref(), args.runtime.map(Runtime::from))?;
+    let backbone = load_backbone(
+        backbone_config(args.backbone.as_deref())?,
+        args.runtime.map(Runtime::from),
+    )?;
     let pool = pool(args.threads)?;
     outln!(
         "backbone {} through {:?} (output {:?}, {}-d, sha256 {}), {} threads",
@@ -210,11 +214,7 @@ pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
     let config = backbone_config(args.backbone.as_deref())?;
     let load = |runtime| -> Result<(OnnxBackbone, f64)> {
         let t = Instant::now();
-        let b = OnnxBackbone::load(BackboneConfig {
-            runtime,
-            ..config.clone()
-        })
-        .with_context(|| format!("loading {} through {runtime:?}", config.model.display()))?;
+        let b = load_backbone(config.clone(), Some(runtime))?;
         Ok((b, t.elapsed().as_secs_f64()))
     };
     let (tract, tract_load_s) = load(Runtime::Tract)?;
@@ -243,7 +243,7 @@ pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
     let warm_tract = pool.install(|| tract.summarize(&views[..threads.min(n)]))?;
     let warm_ort = pool.install(|| ort.summarize(&views[..threads.min(n)]))?;
     let input_f32 = tract.preprocess(0, &views[0])?;
-    let anchor = PythonAnchor::new(args, &config, tract.output_name(), &input_f32)?;
+    let anchor = PythonAnchor::new(args, threads, &config, tract.output_name(), &input_f32)?;
     let (mut t_tract, mut t_ort, mut t_python) = (Vec::new(), Vec::new(), Vec::new());
     let mut python = None;
     for round in 1..=args.rounds {
@@ -276,14 +276,16 @@ pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
         ratio(&t_ort),
         ratio(&t_tract)
     );
+    // The warm-up outputs hold at least one image; the anchor printed its first image's.
+    let dim = tract.summary_dim();
     let worst = |ours: &[f32]| -> f64 {
-        if python.summary0.len() != ours.len().min(tract.summary_dim()) {
+        if python.summary0.len() != dim || ours.len() < dim {
             return f64::NAN;
         }
         python
             .summary0
             .iter()
-            .zip(ours)
+            .zip(&ours[..dim])
             .map(|(a, b)| (a - f64::from(*b)).abs())
             .fold(0.0, f64::max)
     };
@@ -307,6 +309,7 @@ pub fn bench(args: &BenchCacheArgs) -> Result<ExitCode> {
 /// package, one process per round.
 struct PythonAnchor<'a> {
     args: &'a BenchCacheArgs,
+    threads: usize,
     model: PathBuf,
     output: String,
     input: ScratchFile,
@@ -333,6 +336,7 @@ impl Drop for ScratchFile {
 impl<'a> PythonAnchor<'a> {
     fn new(
         args: &'a BenchCacheArgs,
+        threads: usize,
         config: &BackboneConfig,
         output: &str,
         input: &[f32],
@@ -343,6 +347,7 @@ impl<'a> PythonAnchor<'a> {
         std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
         Ok(Self {
             args,
+            threads,
             model: config.model.clone(),
             output: output.to_string(),
             input: ScratchFile(path),
@@ -350,18 +355,13 @@ impl<'a> PythonAnchor<'a> {
     }
 
     fn run(&self, images: usize) -> Result<PythonRun> {
-        let threads = self
-            .args
-            .threads
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-            .max(1);
         let out = std::process::Command::new(&self.args.python)
             .arg(crate::source_file("bench/backbone_ort.py"))
             .arg(&self.model)
             .arg(&self.input.0)
             .arg(images.to_string())
             .arg(self.args.batch.to_string())
-            .arg(threads.to_string())
+            .arg(self.threads.to_string())
             .arg(&self.output)
             .stderr(std::process::Stdio::inherit())
             .output()
