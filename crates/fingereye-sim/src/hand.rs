@@ -14,6 +14,9 @@
 use std::fmt::Write as _;
 
 use fingereye_sense::wrench::WrenchModel;
+use nalgebra::Matrix6;
+
+use crate::SimError;
 
 /// A collision box: half sizes and centre in its link frame.
 type BoxGeom = ([f64; 3], [f64; 3]);
@@ -36,18 +39,39 @@ struct Link {
 /// The plate springs of one module, in our plate frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlateSpring {
-    /// Stiffness [kx, ky, kz] (N/m) and [krx, kry, krz] (N·m/rad), our plate axes.
-    pub stiffness: [f64; 6],
+    /// Stiffness K: rows fx … τz, columns δx … δθz (N/m, N/rad, N·m/m, N·m/rad), our plate axes,
+    /// symmetric (an elastic structure's stiffness is, by Maxwell–Betti reciprocity).
+    pub k: Matrix6<f64>,
+    /// Apply the whole of K (true, the default) or only its diagonal (each axis an independent
+    /// spring, as the twin did before K's coupled terms were applied).
+    pub coupled: bool,
     /// Damping as a fraction of critical (1: critical) at the plate's effective mass/inertia.
     pub damping_ratio: f64,
     /// Plate mass (ring + acrylic), kg.
     pub mass_kg: f64,
-    /// Largest ω·dt allowed per plate joint (ω = √(k / (m + armature))): MuJoCo integrates joint
-    /// springs explicitly, so a stiff spring on a 4 g plate needs armature to stay stable; each joint
-    /// gets just the armature that brings it to this bound (default 1.0, half the undamped stability limit of 2), so soft axes keep their
+    /// Largest ω·dt allowed per plate joint (ω bounded by √(Σ|K_row| / (m + armature)), which
+    /// is at least K's stiffest mode): MuJoCo integrates springs explicitly, so a stiff spring on a
+    /// 4 g plate needs armature to stay stable; each joint gets just the armature that brings it to
+    /// this bound (default 1.0, half the undamped stability limit of 2), so soft axes keep their
     /// fast response.
     pub max_omega_dt: f64,
 }
+
+/// A plate's springs in MuJoCo's joint coordinates (slide x, y, z, hinge x, y, z of the plate
+/// link frame) at one time step: what the MJCF joints and the coupling force are built from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointSprings {
+    /// Stiffness, joint coordinates (the diagonal goes to the MJCF joints, the rest is applied as a
+    /// generalised force every step).
+    pub k: Matrix6<f64>,
+    /// Damping, likewise split.
+    pub c: Matrix6<f64>,
+    /// Armature per joint, kg or kg·m².
+    pub armature: [f64; 6],
+}
+
+/// Suffixes of a plate's six joint names (`<module>_plate_<suffix>`), in chain order.
+pub const PLATE_JOINTS: [&str; 6] = ["sx", "sy", "sz", "hx", "hy", "hz"];
 
 /// The plate's principal inertia about its frame axes (local x thickness 11 mm, y 41.69 mm, z 30 mm).
 fn plate_inertia(mass: f64) -> [f64; 3] {
@@ -59,39 +83,96 @@ fn plate_inertia(mass: f64) -> [f64; 3] {
     ]
 }
 
+/// Our plate-frame ΔL from the plate joints' coordinates: δ_ours = T·q (local slide x is our −z,
+/// y is y, z is x; the hinges likewise). A generalised force is Tᵀ·W, a stiffness TᵀKT.
+fn ours_from_joints() -> Matrix6<f64> {
+    let mut t = Matrix6::zeros();
+    for (row, col, sign) in [
+        (0, 2, 1.0),
+        (1, 1, 1.0),
+        (2, 0, -1.0),
+        (3, 5, 1.0),
+        (4, 4, 1.0),
+        (5, 3, -1.0),
+    ] {
+        t[(row, col)] = sign;
+    }
+    t
+}
+
 impl PlateSpring {
-    /// The diagonal of a wrench model's stiffness (the coupled terms are not representable as
-    /// independent joint springs), with critical damping and the default plate mass and armature.
-    pub fn from_model(model: &WrenchModel) -> Result<Self, String> {
-        let k: [f64; 6] = std::array::from_fn(|i| model.k[(i, i)]);
-        if let Some(i) = k.iter().position(|v| !(*v > 0.0 && v.is_finite())) {
-            return Err(format!(
-                "the wrench model's K[{i}][{i}] = {} is not a positive stiffness",
-                k[i]
-            ));
+    /// The stiffness of a wrench model (its symmetric part: the antisymmetric rest of a fitted K
+    /// is fit error, and a non-conservative spring could feed energy into the plate), with critical
+    /// damping and the default plate mass and armature. Fails unless K is positive definite.
+    pub fn from_model(model: &WrenchModel) -> Result<Self, SimError> {
+        let k = (model.k + model.k.transpose()) * 0.5;
+        if let Some(i) = (0..6).find(|&i| !(k[(i, i)] > 0.0 && k[(i, i)].is_finite())) {
+            return Err(SimError::Config {
+                field: "plate stiffness",
+                message: format!(
+                    "the wrench model's K[{i}][{i}] = {} is not a positive stiffness",
+                    k[(i, i)]
+                ),
+            });
+        }
+        if k.iter().any(|v| !v.is_finite()) || k.cholesky().is_none() {
+            return Err(SimError::Config {
+                field: "plate stiffness",
+                message: "the wrench model's K is not positive definite: some deformation would \
+                          store no energy, and the plate would drift along it"
+                    .to_owned(),
+            });
         }
         Ok(Self {
-            stiffness: k,
+            k,
+            coupled: true,
             damping_ratio: 1.0,
             mass_kg: 0.004,
             max_omega_dt: 1.0,
         })
     }
 
-    /// Per MJCF joint (slide x, y, z, hinge x, y, z in the plate link frame) at time step `dt`:
-    /// stiffness, damping, armature.
-    pub fn joint_params(&self, dt: f64) -> [(f64, f64, f64); 6] {
-        let k = &self.stiffness;
-        // local slide x = our −z (normal), y = y, z = x; hinges likewise.
-        let local_k = [k[2], k[1], k[0], k[5], k[4], k[3]];
+    /// The stiffness of each axis alone, K's diagonal (N/m, then N·m/rad).
+    pub fn diagonal(&self) -> [f64; 6] {
+        std::array::from_fn(|i| self.k[(i, i)])
+    }
+
+    /// The stiffness actually applied: K, or its diagonal when not coupled.
+    pub fn applied_stiffness(&self) -> Matrix6<f64> {
+        if self.coupled {
+            self.k
+        } else {
+            Matrix6::from_diagonal(&self.k.diagonal())
+        }
+    }
+
+    /// The springs in joint coordinates at time step `dt`: K, armature from the bound on ω·dt,
+    /// and the damping matrix that makes every mode `damping_ratio` of critical,
+    /// C = 2ζ·M½·√(M^-½·K·M^-½)·M½ with M the joints' mass and armature (for a diagonal K this is
+    /// 2ζ√(k·m) per joint).
+    pub fn joint_springs(&self, dt: f64) -> JointSprings {
+        let t = ours_from_joints();
+        let k = t.transpose() * self.applied_stiffness() * t;
         let inertia = plate_inertia(self.mass_kg);
-        let local_i = [inertia[0], inertia[1], inertia[2]];
-        std::array::from_fn(|j| {
-            let m = if j < 3 { self.mass_kg } else { local_i[j - 3] };
-            let arm = (local_k[j] * (dt / self.max_omega_dt).powi(2) - m).max(0.0);
-            let c = 2.0 * self.damping_ratio * (local_k[j] * (m + arm)).sqrt();
-            (local_k[j], c, arm)
-        })
+        let scale = (dt / self.max_omega_dt).powi(2);
+        let armature: [f64; 6] = std::array::from_fn(|j| {
+            let m = if j < 3 { self.mass_kg } else { inertia[j - 3] };
+            let row: f64 = k.row(j).iter().map(|v| v.abs()).sum();
+            (row * scale - m).max(0.0)
+        });
+        let m_half: [f64; 6] = std::array::from_fn(|j| {
+            let m = if j < 3 { self.mass_kg } else { inertia[j - 3] };
+            (m + armature[j]).sqrt()
+        });
+        let a = Matrix6::from_fn(|i, j| k[(i, j)] / (m_half[i] * m_half[j]));
+        let eig = a.symmetric_eigen();
+        let root = eig.eigenvectors
+            * Matrix6::from_diagonal(&eig.eigenvalues.map(|l| l.max(0.0).sqrt()))
+            * eig.eigenvectors.transpose();
+        let c = Matrix6::from_fn(|i, j| {
+            2.0 * self.damping_ratio * m_half[i] * root[(i, j)] * m_half[j]
+        });
+        JointSprings { k, c, armature }
     }
 }
 
@@ -275,7 +356,7 @@ fn plate_body(
     normal_range: [f64; 2],
     dt: f64,
 ) {
-    let p = plate.joint_params(dt);
+    let springs = plate.joint_springs(dt);
     let inertia = plate_inertia(plate.mass_kg);
     let _ = writeln!(
         out,
@@ -285,10 +366,9 @@ fn plate_body(
         plate.mass_kg,
         v3(inertia)
     );
-    let names = ["sx", "sy", "sz", "hx", "hy", "hz"];
     let axes = ["1 0 0", "0 1 0", "0 0 1", "1 0 0", "0 1 0", "0 0 1"];
     for j in 0..6 {
-        let (k, c, arm) = p[j];
+        let (k, c, arm) = (springs.k[(j, j)], springs.c[(j, j)], springs.armature[j]);
         let (kind, range) = if j < 3 {
             (
                 "slide",
@@ -304,7 +384,7 @@ fn plate_body(
         let _ = writeln!(
             out,
             r#"<joint name="{module}_plate_{}" type="{kind}" axis="{}" stiffness="{k}" damping="{c}" armature="{arm}" range="{} {}" limited="true"/>"#,
-            names[j], axes[j], range[0], range[1]
+            PLATE_JOINTS[j], axes[j], range[0], range[1]
         );
     }
     // Ring + acrylic: local x −0.011 → 0 (outer face at −0.011), y −0.02326 → 0.01843, z ±0.015.
@@ -503,5 +583,106 @@ pub fn hand_mjcf(cfg: &HandConfig, wrist_pos: [f64; 3], dt: f64) -> HandMjcf {
         body: b,
         actuators: a,
         contact: c,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // test set-up: a failure is a failed test
+
+    use super::*;
+
+    /// M^-½·X·M^-½ for the joints' mass-plus-armature M.
+    fn mass_normalised(
+        spring: &PlateSpring,
+        joints: &JointSprings,
+        x: &Matrix6<f64>,
+    ) -> Matrix6<f64> {
+        let inertia = plate_inertia(spring.mass_kg);
+        let m: [f64; 6] = std::array::from_fn(|j| {
+            (if j < 3 {
+                spring.mass_kg
+            } else {
+                inertia[j - 3]
+            }) + joints.armature[j]
+        });
+        Matrix6::from_fn(|i, j| x[(i, j)] / (m[i] * m[j]).sqrt())
+    }
+
+    #[test]
+    fn joint_stiffness_is_k_seen_through_the_joint_axes() {
+        let spring = PlateSpring::from_model(&WrenchModel::reference()).unwrap();
+        let joints = spring.joint_springs(0.002);
+        // Local slide x is our −z, slide z our x; hinge x our −θz: K[z][θz] keeps its sign (two
+        // flips), K[x][θy] (slide z, hinge y) too, K[y][θx] (slide y, hinge z) too.
+        assert_eq!(joints.k[(0, 0)], spring.k[(2, 2)]);
+        assert_eq!(joints.k[(2, 2)], spring.k[(0, 0)]);
+        assert_eq!(joints.k[(0, 3)], spring.k[(2, 5)]);
+        assert_eq!(joints.k[(2, 4)], spring.k[(0, 4)]);
+        assert_eq!(joints.k[(1, 5)], spring.k[(1, 3)]);
+        assert_eq!(joints.k[(2, 1)], spring.k[(0, 1)]);
+        // A sign that flips: our δz against our δθx → local −slide x against hinge z.
+        let mut k = spring.k;
+        k[(2, 3)] = 1.0;
+        k[(3, 2)] = 1.0;
+        let flipped = PlateSpring {
+            k,
+            ..spring.clone()
+        }
+        .joint_springs(0.002);
+        assert_eq!(flipped.k[(0, 5)], -1.0);
+    }
+
+    #[test]
+    fn every_mode_is_stable_and_critically_damped() {
+        let spring = PlateSpring::from_model(&WrenchModel::reference()).unwrap();
+        let dt = 0.002;
+        let joints = spring.joint_springs(dt);
+        let a = mass_normalised(&spring, &joints, &joints.k);
+        let omega_max = a.symmetric_eigenvalues().max().sqrt();
+        assert!(
+            omega_max * dt <= spring.max_omega_dt + 1e-12,
+            "ω·dt {}",
+            omega_max * dt
+        );
+        // Critical damping of every mode: (M^-½ C M^-½)² = 4ζ²·M^-½ K M^-½.
+        let d = mass_normalised(&spring, &joints, &joints.c);
+        let residual = (d * d - a * 4.0).norm() / a.norm();
+        assert!(residual < 1e-9, "{residual}");
+        // A diagonal K keeps the per-joint formula 2ζ√(k·m).
+        let diagonal = PlateSpring {
+            coupled: false,
+            ..spring.clone()
+        };
+        let joints = diagonal.joint_springs(dt);
+        let inertia = plate_inertia(spring.mass_kg);
+        for j in 0..6 {
+            let m = if j < 3 {
+                spring.mass_kg
+            } else {
+                inertia[j - 3]
+            } + joints.armature[j];
+            let expected = 2.0 * (joints.k[(j, j)] * m).sqrt();
+            assert!((joints.c[(j, j)] / expected - 1.0).abs() < 1e-12);
+            assert!(joints
+                .k
+                .row(j)
+                .iter()
+                .enumerate()
+                .all(|(i, v)| i == j || *v == 0.0));
+        }
+    }
+
+    #[test]
+    fn a_stiffness_that_is_not_positive_definite_is_refused() {
+        let mut model = WrenchModel::reference();
+        // A correlation above 1 between δx and δθy: positive diagonal, an indefinite K.
+        let c = 1.2 * (model.k[(0, 0)] * model.k[(4, 4)]).sqrt();
+        model.k[(0, 4)] = c;
+        model.k[(4, 0)] = c;
+        let err = PlateSpring::from_model(&model).unwrap_err();
+        assert!(err.to_string().contains("positive definite"), "{err}");
+        model.k[(3, 3)] = -1.0;
+        assert!(PlateSpring::from_model(&model).is_err());
     }
 }

@@ -9,19 +9,21 @@
 //!
 //! Compiling and stepping a scene needs the pinned libmujoco (`scripts/setup.sh`; `tests/plate.rs` holds a
 //! wrench on a plate and reads it back as ΔL); building the model is plain Rust. A plate is a body on six
-//! joint springs taken from a wrench model's stiffness, and the scene's MJCF has the hand and its plates:
+//! joints sprung by a wrench model's whole stiffness K (its diagonal in the MJCF joints, the coupled terms
+//! applied as a generalised force each step), and the scene's MJCF has the hand and its plates:
 //!
 //! ```rust
 //! use fingereye_sense::wrench::WrenchModel;
 //! use fingereye_sim::{HandConfig, PlateSpring, SceneConfig, HAND_JOINTS};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let spring = PlateSpring::from_model(&WrenchModel::reference())?;
-//! assert_eq!(spring.stiffness[..3], [320.0, 310.0, 740.0]); // the diagonal of K (N/m; then N·m/rad)
-//! // MuJoCo steps joint springs explicitly: each slide joint gets the armature that keeps ω·dt ≤ 1.
+//! assert_eq!(spring.diagonal()[..3], [320.0, 310.0, 740.0]); // N/m; then N·m/rad
+//! // MuJoCo steps springs explicitly: a stiff axis of a 4 g plate gets armature to keep ω·dt ≤ 1,
+//! // a soft one none (joint 3 is the twist about the normal, joint 0 the normal slide).
 //! let dt = 0.002;
-//! for (k, _damping, armature) in &spring.joint_params(dt)[..3] {
-//!     assert!((k / (spring.mass_kg + armature)).sqrt() * dt <= 1.0 + 1e-12);
-//! }
+//! let joints = spring.joint_springs(dt);
+//! assert!(joints.armature[3] > 0.0);
+//! assert_eq!(joints.armature[0], 0.0);
 //! let mjcf = SceneConfig::new(HandConfig::new(spring)).mjcf(); // what `Scene::new` compiles
 //! for joint in HAND_JOINTS {
 //!     assert!(mjcf.contains(&format!("<joint name=\"{joint}\"")), "{joint}");

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::SimError;
 
@@ -28,6 +28,17 @@ pub fn check_library() -> Result<(), SimError> {
 #[derive(Clone)]
 pub struct Model {
     inner: Arc<MjModel>,
+    couplings: Arc<Vec<Coupling>>,
+}
+
+/// Stiffness and damping between six one-dof joints that MJCF joint springs (one joint each)
+/// cannot express: applied as the generalised force −(K·q + C·q̇) before every step.
+#[derive(Clone, Debug)]
+struct Coupling {
+    qpos: [usize; 6],
+    dofs: [usize; 6],
+    k: Matrix6<f64>,
+    c: Matrix6<f64>,
 }
 
 impl Model {
@@ -37,7 +48,26 @@ impl Model {
         let inner = MjModel::from_xml_string(xml).map_err(SimError::Model)?;
         Ok(Self {
             inner: Arc::new(inner),
+            couplings: Arc::new(Vec::new()),
         })
+    }
+
+    /// Couples six one-dof joints by `k` and `c` (their joint coordinates; the terms their own MJCF
+    /// springs do not already hold), from now on in every state made from this model.
+    pub(crate) fn couple_joints(
+        &mut self,
+        joints: [&str; 6],
+        k: Matrix6<f64>,
+        c: Matrix6<f64>,
+    ) -> Result<(), SimError> {
+        let mut qpos = [0; 6];
+        let mut dofs = [0; 6];
+        for (i, name) in joints.iter().enumerate() {
+            qpos[i] = self.joint_qpos(name)?;
+            dofs[i] = self.joint_dof(name)?;
+        }
+        Arc::make_mut(&mut self.couplings).push(Coupling { qpos, dofs, k, c });
+        Ok(())
     }
 
     /// Physics time step, s.
@@ -142,20 +172,39 @@ impl Model {
     pub fn make_data(&self) -> State {
         let mut data = MjData::new(self.inner.clone());
         data.forward();
-        State { data }
+        State {
+            data,
+            couplings: self.couplings.clone(),
+        }
     }
 }
 
 /// The simulated state of one environment.
 pub struct State {
     data: MjData<Arc<MjModel>>,
+    couplings: Arc<Vec<Coupling>>,
 }
 
 impl State {
     /// Advances `n` physics steps.
     pub fn step(&mut self, n: usize) {
         for _ in 0..n {
+            self.apply_couplings();
             self.data.step();
+        }
+    }
+
+    /// Writes each coupling's force for the current positions and velocities into
+    /// `qfrc_applied` (its joints' entries are the coupling's alone).
+    fn apply_couplings(&mut self) {
+        for coupling in self.couplings.iter() {
+            let q = Vector6::from_fn(|i, _| self.data.qpos()[coupling.qpos[i]]);
+            let v = Vector6::from_fn(|i, _| self.data.qvel()[coupling.dofs[i]]);
+            let force = -(coupling.k * q + coupling.c * v);
+            let applied = self.data.qfrc_applied_mut();
+            for (dof, f) in coupling.dofs.iter().zip(force.iter()) {
+                applied[*dof] = *f;
+            }
         }
     }
 

@@ -2,9 +2,9 @@
 //! the FingerEye plates read from a state as ΔL in our plate frame.
 
 use fingereye_sense::Deformation;
-use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3};
 
-use crate::hand::{hand_mjcf, HandConfig, HAND_JOINTS};
+use crate::hand::{hand_mjcf, HandConfig, HAND_JOINTS, PLATE_JOINTS};
 use crate::physics::{Model, State};
 use crate::SimError;
 
@@ -109,9 +109,27 @@ impl Plate {
 
     /// Applies a wrench given in our plate frame (N, N·m) at the plate origin (its centre of mass).
     pub fn apply_wrench(&self, state: &mut State, wrench: &[f64; 6]) {
-        let plate = state.body_pose(self.plate_body);
+        let plate = state.body_pose(self.plate_body).rotation;
+        self.apply_wrench_along(state, plate, wrench);
+    }
+
+    /// Applies a wrench given in the plate's rest frame on its holder (our axes) at the plate
+    /// origin: a load that turns with the finger but not with the plate, as a calibration bench's
+    /// weights and force sensor do, so the settled ΔL is exactly K⁻¹F to first order.
+    pub fn apply_wrench_at_rest(&self, state: &mut State, wrench: &[f64; 6]) {
+        let rest = (state.body_pose(self.holder_body) * self.holder_from_rest).rotation;
+        self.apply_wrench_along(state, rest, wrench);
+    }
+
+    /// Applies `wrench`, given in our axes of the frame `world_from_local`, at the plate origin.
+    fn apply_wrench_along(
+        &self,
+        state: &mut State,
+        world_from_local: UnitQuaternion<f64>,
+        wrench: &[f64; 6],
+    ) {
         let world_from_ours =
-            plate.rotation.to_rotation_matrix().matrix() * ours_from_local().transpose();
+            world_from_local.to_rotation_matrix().matrix() * ours_from_local().transpose();
         let f = world_from_ours * Vector3::new(wrench[0], wrench[1], wrench[2]);
         let t = world_from_ours * Vector3::new(wrench[3], wrench[4], wrench[5]);
         state.apply_wrench(self.plate_body, f, t);
@@ -184,7 +202,10 @@ impl Scene {
                 message: format!("{} s; must be in (0, 0.01]", config.timestep),
             });
         }
-        let model = Model::from_mjcf(&config.mjcf())?;
+        let mut model = Model::from_mjcf(&config.mjcf())?;
+        let springs = config.hand.plate.joint_springs(config.timestep);
+        let off_diagonal = |m: &Matrix6<f64>| m - Matrix6::from_diagonal(&m.diagonal());
+        let (k_coupled, c_coupled) = (off_diagonal(&springs.k), off_diagonal(&springs.c));
         let mut plates = Vec::new();
         for (module, offset) in [
             ("index", [-0.0037, -0.03543, 0.0145]),
@@ -193,6 +214,10 @@ impl Scene {
         ] {
             if module == "middle" && !config.hand.middle_module {
                 continue;
+            }
+            if config.hand.plate.coupled {
+                let joints = PLATE_JOINTS.map(|j| format!("{module}_plate_{j}"));
+                model.couple_joints(joints.each_ref().map(String::as_str), k_coupled, c_coupled)?;
             }
             plates.push(Plate {
                 module: module.into(),

@@ -31,7 +31,7 @@ pub fn hand(plate: Option<&std::path::Path>) -> Result<HandConfig> {
         Some(p) => WrenchModel::load(p).context("reading the plate's wrench model")?,
         None => WrenchModel::reference(),
     };
-    let spring = PlateSpring::from_model(&model).map_err(anyhow::Error::msg)?;
+    let spring = PlateSpring::from_model(&model)?;
     Ok(HandConfig::new(spring))
 }
 

@@ -510,6 +510,12 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
             .all(|r| r.as_f64().is_some_and(|r| (r - 1.0).abs() < 0.01)),
         "{twin}"
     );
+    assert!(
+        twin["plate_worst_component"]
+            .as_f64()
+            .is_some_and(|e| e < 0.01),
+        "{twin}"
+    );
     assert_eq!(twin["grasps"].as_array().map(Vec::len), Some(3));
     assert_eq!(
         twin["coin_episode"]["success"].as_bool(),

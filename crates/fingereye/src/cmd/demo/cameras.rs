@@ -39,7 +39,7 @@ pub fn section(out: &Path, seed: u64) -> Result<serde_json::Value> {
     outln!("sensing pipeline on the 640×480 tip renders (tared at reset), against the twin:");
     print_readings(&v.readings)?;
     // A press on the index plate, read from rendered images.
-    let spring = PlateSpring::from_model(&WrenchModel::reference()).map_err(anyhow::Error::msg)?;
+    let spring = PlateSpring::from_model(&WrenchModel::reference())?;
     let scene = Scene::new(SceneConfig::new(HandConfig::new(spring)))?;
     let select = CameraSelection {
         policy: false,

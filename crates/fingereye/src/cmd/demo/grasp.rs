@@ -47,35 +47,63 @@ pub fn section(seed: u64) -> Result<serde_json::Value> {
     Ok(serde_json::Value::Array(runs))
 }
 
-/// Section 4: the MuJoCo digital twin: the plate springs against F/k, the delicate grasp on soft
+/// Section 4: the MuJoCo digital twin: the plate springs against K⁻¹F, the delicate grasp on soft
 /// and fragile objects, and an expert episode of coin standing.
 pub fn twin_section(seed: u64) -> Result<serde_json::Value> {
     use fingereye_sense::wrench::WrenchModel;
     use fingereye_sim::{HandConfig, PlateSpring, Scene, SceneConfig};
     outln!("\n4. digital twin (MuJoCo {}: our LEAP Hand model with FingerEye plates on six virtual joints)", fingereye_sim::MUJOCO_VERSION);
-    let spring = PlateSpring::from_model(&WrenchModel::reference()).map_err(anyhow::Error::msg)?;
+    let spring = PlateSpring::from_model(&WrenchModel::reference())?;
     let scene = Scene::new(SceneConfig::new(HandConfig::new(spring.clone())))?;
     let plate = scene.plate("index")?.clone();
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &[0.0; 16], [0.0; 3]);
     state.step(250);
+    // Each axis alone under a bench load (held in the plate's rest frame): ΔL against K⁻¹F.
+    let compliance = spring
+        .applied_stiffness()
+        .try_inverse()
+        .context("the plate stiffness is singular")?;
     let mut settle = Vec::new();
+    let mut worst_component = 0.0f64;
+    let mut shear_tilt = 0.0;
     for axis in 0..6 {
-        let target = if axis < 3 { 0.3e-3 } else { 0.03 };
+        let target = if axis < 3 { 0.05e-3 } else { 0.005 };
         let mut w = [0.0; 6];
-        w[axis] = spring.stiffness[axis] * target;
+        w[axis] = spring.k[(axis, axis)] * target;
+        let expected = compliance * nalgebra::Vector6::from_column_slice(&w);
         let rest = plate.deformation(&state).as_array();
-        plate.hold_wrench(&mut state, &w, 400);
-        settle.push((plate.deformation(&state).as_array()[axis] - rest[axis]) / target);
-        state.step(400);
+        for _ in 0..600 {
+            plate.apply_wrench_at_rest(&mut state, &w);
+            state.step(1);
+        }
+        let moved = plate.deformation(&state).as_array();
+        plate.apply_wrench(&mut state, &[0.0; 6]);
+        state.step(600);
+        settle.push((moved[axis] - rest[axis]) / expected[axis]);
+        for group in [0..3, 3..6] {
+            let scale = expected.rows(group.start, 3).amax();
+            for i in group {
+                worst_component =
+                    worst_component.max((moved[i] - rest[i] - expected[i]).abs() / scale);
+            }
+        }
+        if axis == 0 {
+            shear_tilt = moved[4] - rest[4];
+        }
     }
     outln!(
-        "index plate under a static wrench of k·(0.3 mm | 0.03 rad) per axis: settled at {} of F/k",
+        "index plate under a bench load on each axis alone (K's own k·0.05 mm | k·5 mrad): settled at {} of K⁻¹F \
+         on the loaded axis; every component within {:.2} % of its group's largest; the coupled K turns a \
+         {:.0} mN shear along x into a {:.2} mrad tilt about y",
         settle
             .iter()
             .map(|r| format!("{:.4}", r))
             .collect::<Vec<_>>()
-            .join(", ")
+            .join(", "),
+        100.0 * worst_component,
+        1e3 * spring.k[(0, 0)] * 0.05e-3,
+        1e3 * shear_tilt
     );
     outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
     let grasps =
@@ -101,13 +129,18 @@ pub fn twin_section(seed: u64) -> Result<serde_json::Value> {
             serde_json::Value::Null
         }
     };
-    if settle.iter().any(|r| (r - 1.0).abs() > 0.01) || grasps.iter().any(|g| g.broken) {
+    if settle.iter().any(|r| (r - 1.0).abs() > 0.01)
+        || worst_component > 0.01
+        || grasps.iter().any(|g| g.broken)
+    {
         bail!(
-            "the twin is outside its bounds (plate settle {settle:?} of F/k, or an object broke)"
+            "the twin is outside its bounds (plate settle {settle:?} of K⁻¹F, worst component {worst_component:.2e}, \
+             or an object broke)"
         );
     }
     Ok(serde_json::json!({
         "plate_settle_ratio": settle,
+        "plate_worst_component": worst_component,
         "grasps": grasps,
         "coin_episode": coin,
     }))
