@@ -187,6 +187,17 @@ const THUMB_HOLE_X: f64 = -0.085;
 /// at the push height for x ∈ [−0.007, 0.041], the whole push.
 const INDEX_HOLE_X: f64 = -0.010;
 
+/// Distance of the cylinder's centre from the hole's within which the push slows down, m: from
+/// 1.5 mm before its leading edge reaches the rim (10 + 11.2 mm of diameters, halved, plus 1.5).
+/// A squat cylinder tips forward over the rim whatever the speed; pushed on at 2 mm per step while
+/// it tips, it wedges diagonally in the hole (leading bottom edge on the floor, leading top edge
+/// against the far rim, about 35–50° over: 7 of 64 episodes); pushed gently it slides down flat.
+/// The thumb also keeps up better: at full speed it sags under the reaction until its holder
+/// drags on the plate (3 of 64).
+const SLOW_ZONE: f64 = 0.0121;
+/// Push speed inside [`SLOW_ZONE`], m per control step (5 mm/s).
+const SLOW_PUSH: f64 = 0.0005;
+
 /// Index of the start distance in [`Episode::params`].
 const P_DIST: usize = 3;
 
@@ -571,7 +582,8 @@ enum Phase {
 }
 
 /// The scripted expert: picks the finger whose plate faces the hole from the cylinder's side,
-/// lowers it behind the cylinder, pushes it toward the hole at ≤ 2 mm per step (the thumb steers
+/// lowers it behind the cylinder, pushes it toward the hole at ≤ 2 mm per step and ≤ 0.5 mm per
+/// step over the last 12 mm, where it tips into the hole (the thumb steers
 /// its face normal along the measured cylinder → hole line; the index, whose face cannot turn,
 /// slides sideways to carry the cylinder onto the line), stops the face where the seated
 /// cylinder's back will be, keeps pressing a cylinder that tipped over the rim (that rights it),
@@ -691,7 +703,12 @@ impl Actor for Expert {
                 if (peg.xy() - hole.xy()).dot(&self.dir) > 0.004 || self.timer > 60 {
                     self.finger = None;
                 }
-                (target, 0.002)
+                let speed = if (peg.xy() - hole.xy()).norm() < SLOW_ZONE {
+                    SLOW_PUSH
+                } else {
+                    0.002
+                };
+                (target, speed)
             }
             Phase::Withdraw => {
                 // Back off and up; if it is not down in after 1.5 s, push again from behind.

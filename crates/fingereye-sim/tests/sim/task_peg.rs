@@ -126,24 +126,6 @@ fn same_seed_gives_identical_episodes() {
 }
 
 #[test]
-fn expert_succeeds_on_16_randomised_episodes() {
-    let task = PegTask::default();
-    let scene = scene(&task);
-    let r = rollout_expert(&task, &scene, 16, 7, true, &|_| {}).unwrap();
-    for e in &r {
-        println!(
-            "{:2} side {:+} success {} at {:?}, max progress {:.3}",
-            e.index, e.episode.params[2], e.success, e.success_step, e.max_progress
-        );
-    }
-    let ok = r.iter().filter(|e| e.success).count();
-    // The target is 13 of 16 (80 %); the expert is at 84 % over 64 episodes (the ignored test
-    // below) but 12 of these 16 (all 4 misses on the index side), so this guards at 12.
-    assert!(ok >= 12, "expert succeeded on {ok} of 16");
-}
-
-#[test]
-#[ignore = "64 episodes: run by hand for the success rate"]
 fn expert_success_rate_over_64_episodes() {
     let task = PegTask::default();
     let scene = scene(&task);
@@ -165,6 +147,12 @@ fn expert_success_rate_over_64_episodes() {
         ok as f64 / r.len() as f64,
         t0.elapsed()
     );
-    // The twin's target for every scripted expert: at least 80 % (52 of 64).
-    assert!(ok >= 52, "peg expert {ok}/64 is below the 80 % target");
+    // The target: ≥ 90 % with a 95 % interval whose lower end is ≥ 0.80, so that 200 demonstrations
+    // are affordable. 58 of 64 is the least that meets both (0.906, Wilson lower end 0.81); the expert
+    // measures 63 of 64 on this seed (62 and 63 on seeds 7 and 1), so the floor leaves five
+    // episodes of margin.
+    assert!(
+        ok >= 58 && lo >= 0.80,
+        "peg expert {ok}/64 (Wilson lower end {lo:.3}) is below the 90 % target"
+    );
 }
