@@ -54,6 +54,41 @@ fn untrained(env: &TwinEnv<'_>) -> CheckpointSource {
 }
 
 #[test]
+fn a_twin_dataset_names_each_joint_as_a_rig_dataset_does() {
+    // Every task's joint observation and hand action name the LEAP motors as the rig's layout does
+    // (`leap_<motor id>`), in the rig's order, so a twin and a rig dataset line up column by column.
+    let rig =
+        fingereye_control::JointLayout::new([fingereye_control::JointGroup::leap_hand()]).names();
+    for name in tasks::NAMES {
+        let task = tasks::by_name(name).unwrap();
+        let hand = HandConfig::new(PlateSpring::from_model(&WrenchModel::reference()).unwrap());
+        let scene = build_scene(task.as_ref(), hand).unwrap();
+        let mut cfg = TwinConfig::new(1);
+        cfg.cameras = false;
+        let env = TwinEnv::new(task.as_ref(), &scene, cfg).unwrap();
+        let spec = env.dataset_spec();
+        for key in [
+            fingereye_data::keys::JOINT_POS,
+            fingereye_data::keys::ACTION,
+        ] {
+            let array = spec.arrays.iter().find(|a| a.key == key).unwrap();
+            let joints: Vec<usize> = array
+                .names
+                .iter()
+                .filter(|n| n.starts_with("leap_"))
+                .map(|n| rig.iter().position(|r| r == n).unwrap())
+                .collect();
+            assert_eq!(joints.len(), 8, "{name} {key}: {:?}", array.names);
+            assert!(
+                joints.windows(2).all(|w| w[0] < w[1]),
+                "{name} {key}: {:?} is not in the rig's order",
+                array.names
+            );
+        }
+    }
+}
+
+#[test]
 fn the_expert_through_the_loop_is_the_twins_own_rollout() {
     let (task, scene) = coin();
     let n = 4;

@@ -27,7 +27,8 @@ use crate::physics::State;
 use crate::scene::{Scene, SceneConfig};
 use crate::SimError;
 
-/// The authors' delicate-grasp start pose in LEAP motor order `leap_0` … `leap_15` (rad, π offset
+/// The authors' delicate-grasp start pose in LEAP motor order `leap_0` … `leap_15`, our
+/// [`crate::HAND_JOINTS`] order (rad, π offset
 /// removed; `research/reference-impl.md` §3 lists 0.7854 and 1.5708: π/4 and π/2 rounded).
 pub const AUTHORS_INITIAL: [f64; 16] = [
     0.0,
@@ -52,26 +53,6 @@ pub const AUTHORS_TARGET: [f64; 16] = [
     0.1473, 1.7641, 0.0245, -0.2531, -0.0552, 0.0706, 0.0644, 0.0199, 0.0092, 0.1227, 0.0506, 0.0,
     1.5754, 0.0107, 0.3467, -0.2792,
 ];
-
-/// A pose in LEAP motor order (`leap_0` … `leap_15`) in our [`crate::HAND_JOINTS`] order, which
-/// lists each long finger's MCP flexion before its side joint.
-pub fn from_motor_order(q: &[f64; 16]) -> [f64; 16] {
-    std::array::from_fn(|i| {
-        let name = crate::HAND_JOINTS[i];
-        let motor: usize = name.trim_start_matches("leap_").parse().unwrap_or(i);
-        q[motor]
-    })
-}
-
-/// The grasp's start pose in our joint order.
-fn grasp_initial() -> [f64; 16] {
-    from_motor_order(&AUTHORS_INITIAL)
-}
-
-/// The grasp's target pose in our joint order.
-fn grasp_target() -> [f64; 16] {
-    from_motor_order(&AUTHORS_TARGET)
-}
 
 /// Sensed modules on the controller's stream: 0 = thumb, 1 = index.
 const SENSED: [(&str, std::ops::Range<usize>); 2] = [("thumb", 12..16), ("index", 0..4)];
@@ -149,7 +130,7 @@ fn face_at(
 
 /// The interpolated hand pose at fraction `s`.
 fn lerp(s: f64) -> [f64; 16] {
-    let (a, b) = (grasp_initial(), grasp_target());
+    let (a, b) = (AUTHORS_INITIAL, AUTHORS_TARGET);
     std::array::from_fn(|i| a[i] + s * (b[i] - a[i]))
 }
 
@@ -344,11 +325,11 @@ pub fn grasp_object(
         scene.model.joint_qpos("obj_index_skin")?,
     ];
     let mut state = scene.model.make_data();
-    scene.set_configuration(&mut state, &grasp_initial(), [0.0; 3]);
+    scene.set_configuration(&mut state, &AUTHORS_INITIAL, [0.0; 3]);
     let rig = Rc::new(RefCell::new(Rig {
         scene,
         state,
-        hand_cmd: grasp_initial(),
+        hand_cmd: AUTHORS_INITIAL,
         wrist_target: Vector3::zeros(),
         wrist_velocity: Vector3::zeros(),
         rng: ChaCha8Rng::seed_from_u64(seed),
@@ -365,8 +346,8 @@ pub fn grasp_object(
     h.sleep_until(settle);
     let fingers = fingereye_control::leap_fingers();
     let cfg = DelicateGraspConfig::new(
-        grasp_initial().to_vec(),
-        grasp_target().to_vec(),
+        AUTHORS_INITIAL.to_vec(),
+        AUTHORS_TARGET.to_vec(),
         fingers,
         policy,
         preset,

@@ -213,13 +213,14 @@ impl HandConfig {
     }
 }
 
-/// The LEAP joints in our actuator order: index 0–3, middle 4–7, ring 8–11, thumb 12–15, named by
-/// the LEAP motor ids. Within each long finger the order is MCP flexion, MCP side, PIP, DIP, which
-/// is not the motor order (`leap_0` is the index side joint, `leap_1` its flexion; see
-/// `grasp::from_motor_order` for converting motor-order poses).
+/// The LEAP joints in the order every joint vector of the twin uses (actuators, poses, actions,
+/// datasets): the LEAP motor ids, `leap_0` … `leap_15`, as on the rig, so a twin dataset and a rig
+/// dataset name a joint alike. Index 0–3, middle 4–7, ring 8–11, thumb 12–15; within each long
+/// finger MCP side (`leap_0`), MCP flexion, PIP, DIP, although the kinematic chain has the flexion
+/// first.
 pub const HAND_JOINTS: [&str; 16] = [
-    "leap_1", "leap_0", "leap_2", "leap_3", "leap_5", "leap_4", "leap_6", "leap_7", "leap_9",
-    "leap_8", "leap_10", "leap_11", "leap_12", "leap_13", "leap_14", "leap_15",
+    "leap_0", "leap_1", "leap_2", "leap_3", "leap_4", "leap_5", "leap_6", "leap_7", "leap_8",
+    "leap_9", "leap_10", "leap_11", "leap_12", "leap_13", "leap_14", "leap_15",
 ];
 
 /// Modules by name: the plate body names are `<module>_plate`, the holder `<module>_holder`.

@@ -76,8 +76,8 @@ pub trait Task: Send + Sync {
     fn expert(&self, episode: &Episode) -> Box<dyn Actor>;
 }
 
-/// The 8-D hand action of the tasks (index leap_1, leap_0, leap_2, leap_3 and thumb
-/// leap_12 … leap_15, absolute targets in rad) written into a full 16-joint target, the other
+/// The 8-D hand action of the tasks (index leap_0 … leap_3 and thumb leap_12 … leap_15, absolute
+/// targets in rad, the paper's "abs. hand joints (8)") written into a full 16-joint target, the other
 /// fingers held at `hold`.
 pub fn hand_targets(action8: &[f64], hold: &[f64; 16]) -> [f64; 16] {
     let mut q = *hold;

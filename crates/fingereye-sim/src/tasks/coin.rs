@@ -92,7 +92,7 @@ impl Default for CoinTask {
 /// The hand's joint targets at reset: index straight above the coin, middle and ring raised (MCP at its
 /// extension limit) so they stay clear of the table, thumb straight out along +y at palm height.
 pub const HOME: [f64; 16] = [
-    0.0, 0.0, 0.0, 0.0, -0.3, 0.0, 0.0, 0.0, -0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+    0.0, 0.0, 0.0, 0.0, 0.0, -0.3, 0.0, 0.0, 0.0, -0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
 ];
 
 /// What [`CoinTask::evaluate`] looks at.
@@ -278,7 +278,7 @@ impl Task for CoinTask {
 const TIP: [f64; 3] = [0.0, -0.02326, 0.0];
 
 /// Pitch of the index's distal axis below the horizontal (rad) and the TIP point's world position
-/// for index joints `q` (leap_1, leap_0, leap_2, leap_3), on a scratch state.
+/// for index joints `q` (leap_0 … leap_3), on a scratch state.
 fn index_tip(
     scene: &Scene,
     scratch: &mut State,
@@ -304,8 +304,8 @@ fn index_ik(
     w: f64,
     q: &[f64; 4],
 ) -> Result<([f64; 4], f64), SimError> {
-    const LO: [f64; 4] = [-0.314, -1.047, -0.506, -0.366];
-    const HI: [f64; 4] = [2.23, 1.047, 1.885, 2.042];
+    const LO: [f64; 4] = [-1.047, -0.314, -0.506, -0.366];
+    const HI: [f64; 4] = [1.047, 2.23, 1.885, 2.042];
     let mut q = *q;
     let mut eval = |q: &[f64; 4]| -> Result<nalgebra::Vector4<f64>, SimError> {
         let (p, ph) = index_tip(scene, scratch, q)?;
@@ -429,7 +429,7 @@ impl Actor for Expert {
             // Seed the IK near the wanted branch: the side joint pointing the finger at the coin
             // (+leap_0 swings the tip toward −y, about 9 cm from its axis), the finger bent down.
             let side = -((y - 0.008) / 0.09).clamp(-0.9, 0.9).asin();
-            self.q = [0.0, side, 0.9, 0.6];
+            self.q = [side, 0.0, 0.9, 0.6];
         }
         if let Ok((q, _)) = index_ik(scene, scratch, &target, 80f64.to_radians(), 0.01, &self.q) {
             self.q = q;

@@ -49,13 +49,13 @@ const FACE: [f64; 3] = [-0.011, -0.002415, 0.0];
 const PINCH_PALM: [f64; 3] = [-0.042, 0.037, -0.14];
 
 /// A pinch pose near [`PINCH_PALM`] at a 20 mm width: the least-squares start.
-const PINCH_GUESS: [f64; 8] = [1.612, -0.333, 0.157, -0.191, 1.259, 0.0, 0.277, -0.277];
+const PINCH_GUESS: [f64; 8] = [-0.333, 1.612, 0.157, -0.191, 1.259, 0.0, 0.277, -0.277];
 
-/// The 8 action joints as [`HAND_JOINTS`] indices (index leap_1, leap_0, leap_2, leap_3, thumb
-/// leap_12 … leap_15), with their ranges, rad.
+/// The 8 action joints as [`HAND_JOINTS`] indices (index leap_0 … leap_3, thumb leap_12 …
+/// leap_15), with their ranges, rad.
 const ACTION_JOINTS: [(usize, [f64; 2]); 8] = [
-    (0, [-0.314, 2.23]),
-    (1, [-1.047, 1.047]),
+    (0, [-1.047, 1.047]),
+    (1, [-0.314, 2.23]),
     (2, [-0.506, 1.885]),
     (3, [-0.366, 2.042]),
     (12, [-0.349, 2.094]),

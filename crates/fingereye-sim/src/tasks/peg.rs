@@ -229,8 +229,8 @@ impl Finger {
     fn limits(self) -> [[f64; 2]; 4] {
         match self {
             Finger::Index => [
-                [-0.314, 2.23],
                 [-1.047, 1.047],
+                [-0.314, 2.23],
                 [-0.506, 1.885],
                 [-0.366, 2.042],
             ],
@@ -272,7 +272,7 @@ impl Finger {
     /// A seed configuration near its parking spot.
     fn seed(self) -> [f64; 4] {
         match self {
-            Finger::Index => [0.6, 0.0, 0.6, 0.37],
+            Finger::Index => [0.0, 0.6, 0.6, 0.37],
             Finger::Thumb => [1.53, 0.0, -1.1, 1.4],
         }
     }

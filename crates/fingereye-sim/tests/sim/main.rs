@@ -5,6 +5,7 @@
 
 mod cameras;
 mod grasp;
+mod joints;
 mod plate;
 mod rollout;
 mod tactile;
