@@ -55,6 +55,10 @@ pub struct CheckpointSource {
     maps: Vec<BTreeMap<String, Vec<f32>>>,
     /// Reused per call: the tactile maps of the replanning environments as backbone images.
     tactile_pixels: Vec<Vec<u8>>,
+    /// Element names of the vectors and the action in the training data (empty: unknown).
+    element_names: BTreeMap<String, Vec<String>>,
+    /// Whether the environment has been checked against `element_names`.
+    names_checked: bool,
 }
 
 impl CheckpointSource {
@@ -78,12 +82,41 @@ impl CheckpointSource {
                 });
             }
         }
+        let element_names = meta.element_names;
         let runtime = PolicyRuntime::new(model, meta.config, meta.normalizers, device);
-        Self::new(
+        Ok(Self::new(
             runtime,
             Box::new(backbone),
             checkpoint.display().to_string(),
-        )
+        )?
+        .with_element_names(element_names))
+    }
+
+    /// Checks the environment against these element names of the vectors and the action (the
+    /// training dataset's, from the checkpoint) before its first episode.
+    pub fn with_element_names(mut self, names: BTreeMap<String, Vec<String>>) -> Self {
+        self.element_names = names;
+        self.names_checked = false;
+        self
+    }
+
+    /// Refuses an environment whose layout names an array's elements otherwise than the training
+    /// data did (arrays the environment lacks are the observation checks' business).
+    fn check_element_names(&self, envs: &dyn Env) -> Result<()> {
+        let spec = envs.dataset_spec();
+        for (key, trained) in &self.element_names {
+            if let Some(array) = spec.arrays.iter().find(|a| &a.key == key) {
+                if !array.names.is_empty() && array.names != *trained {
+                    return Err(EpisodeError::ElementNames {
+                        checkpoint: self.label.clone(),
+                        key: key.clone(),
+                        trained: trained.clone(),
+                        env: array.names.clone(),
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// A source over an in-memory runtime and backbone (already checked against each other).
@@ -132,6 +165,8 @@ impl CheckpointSource {
             replan: Vec::new(),
             maps: Vec::new(),
             tactile_pixels: Vec::new(),
+            element_names: BTreeMap::new(),
+            names_checked: true,
         })
     }
 
@@ -343,7 +378,11 @@ impl ActionSource for CheckpointSource {
         )
     }
 
-    fn begin(&mut self, _envs: &dyn Env, env: usize, _start: EpisodeStart) -> Result<()> {
+    fn begin(&mut self, envs: &dyn Env, env: usize, _start: EpisodeStart) -> Result<()> {
+        if !self.names_checked {
+            self.check_element_names(envs)?;
+            self.names_checked = true;
+        }
         self.ensure(env);
         self.queues[env].clear();
         self.stats[env] = ReplanStats::default();

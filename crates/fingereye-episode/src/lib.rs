@@ -107,6 +107,23 @@ pub enum EpisodeError {
         /// The backbone file.
         path: String,
     },
+    /// The environment names or orders the elements of a vector the checkpoint reads (or of its
+    /// action) otherwise than the dataset it was trained on did.
+    #[error(
+        "checkpoint {checkpoint}: its training data named {key}'s elements {trained:?}, this environment \
+         names them {env:?}; a policy fed (or driving) joints in other places acts on the wrong ones \
+         (retrain on data recorded with this environment's layout)"
+    )]
+    ElementNames {
+        /// The checkpoint.
+        checkpoint: String,
+        /// The array key.
+        key: String,
+        /// The names in the training dataset.
+        trained: Vec<String>,
+        /// The names in this environment's dataset layout.
+        env: Vec<String>,
+    },
     /// An observation the source needs is not provided by this environment.
     #[error("the {source_name} needs {key}, which this environment does not provide{hint}")]
     MissingObservation {

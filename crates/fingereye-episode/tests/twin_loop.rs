@@ -235,6 +235,40 @@ fn a_collection_replays_its_successes_and_evaluation_sees_what_collection_record
 }
 
 #[test]
+fn a_checkpoint_trained_on_other_joint_names_is_refused_before_it_acts() {
+    let (task, scene) = coin();
+    let mut env = TwinEnv::new(task.as_ref(), &scene, TwinConfig::new(1)).unwrap();
+    let spec = env.dataset_spec();
+    let names = |key: &str| {
+        spec.arrays
+            .iter()
+            .find(|a| a.key == key)
+            .map(|a| a.names.clone())
+            .unwrap()
+    };
+    let own: std::collections::BTreeMap<String, Vec<String>> = ["obs/joint_pos", "action"]
+        .into_iter()
+        .map(|k| (k.to_owned(), names(k)))
+        .collect();
+    let opts = RunOptions { max_steps: Some(2) };
+    // Trained on data named as this environment names it: it runs.
+    let mut policy = untrained(&env).with_element_names(own.clone());
+    run_episodes(&mut env, &mut policy, &[1], &opts, &mut []).unwrap();
+    // Trained on data with the index's first two joints the other way round (the twin's order
+    // before it took the LEAP motor order): refused, naming both orders.
+    let mut swapped = own;
+    swapped.get_mut("action").unwrap().swap(0, 1);
+    let mut policy = untrained(&env).with_element_names(swapped);
+    let err = run_episodes(&mut env, &mut policy, &[1], &opts, &mut [])
+        .expect_err("a checkpoint with swapped joint names must be refused");
+    let message = err.to_string();
+    assert!(
+        message.contains("\"leap_1\", \"leap_0\"") && message.contains("\"leap_0\", \"leap_1\""),
+        "{message}"
+    );
+}
+
+#[test]
 fn a_policy_gives_the_same_episodes_whatever_the_number_of_environments() {
     let (task, scene) = coin();
     let seeds: Vec<u64> = (0..4).map(|i| episode_seed(21, i)).collect();

@@ -89,6 +89,7 @@ pub struct PreparedRun {
     trainer: Trainer,
     normalizers: Normalizers,
     backbones: BTreeMap<String, String>,
+    element_names: BTreeMap<String, Vec<String>>,
     dataset: Dataset,
     out: PathBuf,
     resumed_at: Option<usize>,
@@ -275,6 +276,22 @@ fn split_of(ds: &Dataset, config: &PolicyConfig) -> Result<EpisodeSplit> {
     )?)
 }
 
+/// The element names the dataset's spec gives the policy's vector inputs and its action (arrays
+/// without names, such as camera summaries, are left out).
+fn element_names(ds: &Dataset, config: &PolicyConfig) -> BTreeMap<String, Vec<String>> {
+    let wanted: Vec<String> = config
+        .obs_keys()
+        .into_iter()
+        .chain([config.action_key.clone()])
+        .collect();
+    ds.spec()
+        .arrays
+        .iter()
+        .filter(|a| !a.names.is_empty() && wanted.contains(&a.key))
+        .map(|a| (a.key.clone(), a.names.clone()))
+        .collect()
+}
+
 /// Opens the dataset and the run folder, and builds (or resumes) the trainer.
 pub fn prepare(spec: &RunSpec) -> Result<PreparedRun> {
     let device = device::by_name(&spec.device)?;
@@ -310,6 +327,7 @@ pub fn prepare(spec: &RunSpec) -> Result<PreparedRun> {
             trainer,
             normalizers,
             backbones: meta.backbone_sha256,
+            element_names: meta.element_names,
             dataset: ds,
             out: spec.out.clone(),
             resumed_at: Some(meta.step),
@@ -344,10 +362,12 @@ pub fn prepare(spec: &RunSpec) -> Result<PreparedRun> {
     };
     std::fs::create_dir_all(&spec.out).map_err(io)?;
     std::fs::write(spec.out.join("config.toml"), config.to_toml()?).map_err(io)?;
+    let element_names = element_names(&ds, &config);
     Ok(PreparedRun {
         trainer: Trainer::new(&config, &device)?,
         normalizers,
         backbones,
+        element_names,
         dataset: ds,
         out: spec.out.clone(),
         resumed_at: None,
@@ -403,6 +423,7 @@ impl PreparedRun {
             run_dir: self.out.clone(),
             normalizers: Some(self.normalizers.clone()),
             backbone_sha256: std::mem::take(&mut self.backbones),
+            element_names: std::mem::take(&mut self.element_names),
         };
         let val_baseline = match &val {
             Some(v) => Some(zero_prediction_loss(&config, v)?),

@@ -216,6 +216,11 @@ pub struct CheckpointMeta {
     pub normalizers: Option<Normalizers>,
     /// sha256 of the backbone that made the summaries, per camera summary key.
     pub backbone_sha256: BTreeMap<String, String>,
+    /// Element names of each vector the policy reads and of the action (joint names, axes), from
+    /// the training dataset's spec: an environment that orders or names them otherwise is refused
+    /// instead of fed its joints in the wrong places. Empty in checkpoints written before it existed.
+    #[serde(default)]
+    pub element_names: BTreeMap<String, Vec<String>>,
     /// Loss history.
     pub history: Vec<LossPoint>,
     /// Parameter count.
@@ -248,6 +253,8 @@ pub struct CheckpointPlan {
     pub normalizers: Option<Normalizers>,
     /// Backbone hashes to store.
     pub backbone_sha256: BTreeMap<String, String>,
+    /// Element names of the vectors and the action to store.
+    pub element_names: BTreeMap<String, Vec<String>>,
 }
 
 /// The training state: weights (autodiff), EMA weights, AdamW moments, the step and the loss history.
@@ -460,6 +467,7 @@ impl Trainer {
             config: self.config.clone(),
             normalizers: plan.normalizers.clone(),
             backbone_sha256: plan.backbone_sha256.clone(),
+            element_names: plan.element_names.clone(),
             history: self.history.clone(),
             num_params: self.model.num_params(),
         };

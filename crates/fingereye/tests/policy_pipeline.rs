@@ -206,6 +206,17 @@ fn cache_train_diagnose_and_infer_on_a_recorded_dataset() {
         "{}",
         meta["normalizers"]
     );
+    // The element names of the vectors it reads and of its action, for evaluation to check.
+    assert_eq!(
+        meta["element_names"]["obs/joint_pos"],
+        serde_json::json!(["j0", "j1", "j2"]),
+        "{}",
+        meta["element_names"]
+    );
+    assert_eq!(
+        meta["element_names"]["action"],
+        serde_json::json!(["a0", "a1"])
+    );
     let history = meta["history"].as_array().expect("history");
     assert_eq!(history.len() as u64, steps);
     let mean =

@@ -119,6 +119,7 @@ fn checkpoint_round_trip_is_bit_exact() {
         config: c.clone(),
         normalizers: None,
         backbone_sha256: Default::default(),
+        element_names: Default::default(),
         history: tr.history().to_vec(),
         num_params: c.param_count(),
     };
@@ -205,6 +206,7 @@ fn resume_equals_uninterrupted() {
         run_dir: run.clone(),
         normalizers: None,
         backbone_sha256: Default::default(),
+        element_names: Default::default(),
     };
     let mut first = Trainer::new(&c, &device).expect("trainer");
     first
