@@ -43,6 +43,7 @@
 //! # }
 //! ```
 
+pub mod baseline;
 pub mod camera;
 pub mod deformation;
 pub mod edge_model;
@@ -54,6 +55,7 @@ pub mod pnp;
 pub mod tracker;
 pub mod wrench;
 
+pub use baseline::{AveragedTagPoses, PlateEstimator};
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareAccumulator, TareReference};
 pub use error::SenseError;

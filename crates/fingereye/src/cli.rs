@@ -128,6 +128,9 @@ pub enum BenchTarget {
     /// Collection and evaluation control steps/s per task and environment count, with and without the
     /// sensing views, with the share of each stage.
     Rollout(crate::cmd::rollout_bench::BenchRolloutArgs),
+    /// Our pooled PnP against per-tag PnP averaged, on rendered sequences with known ΔL under speed,
+    /// illumination, occlusion, background, blur and noise: loss, ΔL error and jitter per strength.
+    Robustness(crate::cmd::robustness_bench::BenchRobustnessArgs),
 }
 
 /// Arguments of `fingereye bench sense`.

@@ -43,6 +43,7 @@ pub mod interop;
 pub mod layout;
 pub mod policy_bench;
 pub mod render;
+pub mod robustness_bench;
 pub mod rollout_bench;
 pub mod sense;
 pub mod sim;
@@ -71,6 +72,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             BenchTarget::Cache(args) => cache::bench(&args),
             BenchTarget::SenseLive(args) => hw::bench_sense_live(&args),
             BenchTarget::Rollout(args) => rollout_bench::run(&args),
+            BenchTarget::Robustness(args) => robustness_bench::run(&args),
         },
         Command::Calibrate(args) => match args.action {
             CalibrateAction::Fit(args) => calibrate::fit(&args),

@@ -425,6 +425,66 @@ fn bench_sense_scores_every_method_and_pairs_its_speedups() {
 }
 
 #[test]
+fn bench_robustness_scores_both_pipelines_under_every_perturbation() {
+    let dir = scratch("robustness");
+    let o = run(&[
+        "bench",
+        "robustness",
+        "--quick",
+        "--json",
+        "--out",
+        dir.to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_str(stdout(&o).trim()).expect("one JSON object");
+    let perturbations = j["perturbations"].as_array().expect("perturbations");
+    let names: Vec<&str> = perturbations
+        .iter()
+        .filter_map(|p| p["perturbation"].as_str())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "speed",
+            "dimming",
+            "flicker",
+            "occlusion",
+            "background",
+            "blur",
+            "noise"
+        ]
+    );
+    for p in perturbations {
+        let name = p["perturbation"].as_str().unwrap_or("?");
+        let strengths = p["strengths"].as_array().expect("strengths");
+        assert_eq!(strengths.len(), 2, "{name}");
+        let clean = strengths[0]["pipelines"].as_array().expect("pipelines");
+        assert_eq!(clean.len(), 2, "{name}");
+        let field = |r: &serde_json::Value, path: &[&str]| {
+            path.iter()
+                .fold(r, |v, k| &v[*k])
+                .as_f64()
+                .unwrap_or_else(|| panic!("{name}: {path:?} in {r}"))
+        };
+        // Unperturbed (the first strength): nothing lost, ΔL within a few µm of the truth.
+        for r in clean {
+            assert_eq!(field(r, &["lost"]), 0.0, "{name}: {r}");
+            assert!(field(r, &["error_um", "p95"]) < 10.0, "{name}: {r}");
+        }
+        // Pooling all corners is steadier than averaging per-tag poses on the still frames.
+        assert!(
+            field(&clean[0], &["jitter_mrad"]) < field(&clean[1], &["jitter_mrad"]),
+            "{name}: {clean:?}"
+        );
+        assert!(
+            dir.join(format!("robustness-{name}.png")).is_file(),
+            "{name}: no figure in {}",
+            dir.display()
+        );
+    }
+}
+
+#[test]
 fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
     let dir = scratch("demo").join("run");
     let o = run(&["demo", "--out", dir.to_str().expect("utf-8")]);
