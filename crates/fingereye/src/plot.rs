@@ -122,6 +122,15 @@ pub fn detections_image(gray: &GrayImage, tags: &[TagReport], title: &str) -> Re
     RgbImage::from_raw(w, h, buf).context("building the detections picture")
 }
 
+/// Decimals that tell a plot's tick labels apart over an axis spanning `range`.
+fn decimals(range: f64) -> usize {
+    if !(range.is_finite() && range > 0.0) {
+        return 0;
+    }
+    // About ten ticks: one significant digit of a tenth of the range.
+    (-(range / 10.0).log10().floor()).clamp(0.0, 6.0) as usize
+}
+
 /// One series of a line plot.
 pub struct Series<'a> {
     /// Legend label.
@@ -180,8 +189,8 @@ pub fn line_plot(
             .x_desc(x_label)
             .y_desc(y_label)
             .label_style((FONT, 15))
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_label_formatter(&|y| format!("{y:.0}"))
+            .x_label_formatter(&|x| format!("{x:.*}", decimals(x1 - x0)))
+            .y_label_formatter(&|y| format!("{y:.*}", decimals(y1 - y0)))
             .axis_desc_style((FONT, 17))
             .draw()
             .map_err(plot_err)?;
@@ -318,6 +327,16 @@ pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
 mod tests {
     use super::*;
     use nalgebra::Vector2;
+
+    #[test]
+    fn tick_labels_get_the_decimals_their_axis_needs() {
+        assert_eq!(decimals(100.0), 0);
+        assert_eq!(decimals(20.0), 0);
+        assert_eq!(decimals(5.0), 1);
+        assert_eq!(decimals(0.74), 2);
+        assert_eq!(decimals(0.0), 0);
+        assert_eq!(decimals(f64::NAN), 0);
+    }
 
     #[test]
     fn pictures_draw_without_error() {

@@ -1,7 +1,8 @@
 //! `fingereye bench robustness`: our pooled PnP against the per-tag-averaged baseline on rendered
 //! tip-camera sequences with known ΔL, per perturbation and strength: tracking loss, ΔL error
 //! (median, p95, worst) and jitter on a static stretch; a table, `--json`, and one figure per
-//! perturbation (p95 error against strength, a curve per pipeline).
+//! perturbation (p95 error against strength, a curve per pipeline) with all of them on one sheet,
+//! `robustness.png`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -11,7 +12,7 @@ use anyhow::{Context, Result};
 use fingereye_sense::wrench::simulate::{nearest_distance, nominal_pose};
 use fingereye_sense::{AveragedTagPoses, Deformation, PlateEstimator, PlateSensor, SensorConfig};
 use fingereye_tags::render::{render_plate, Background, Occluder, RenderOptions};
-use image::GrayImage;
+use image::{GrayImage, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Vector2, Vector3};
 use rayon::prelude::*;
@@ -481,10 +482,12 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let mut figures = Vec::new();
     for r in &mut results {
         r.breaks_at = breaks(&r.strengths);
-        figure(&out, r)?;
+        figures.push(figure(&out, r)?);
     }
+    save_png(&contact_sheet(&figures, 2), &out.join("robustness.png"))?;
     if args.json {
         println!(
             "{}",
@@ -497,8 +500,8 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
 }
 
 /// `robustness-<perturbation>.png`: p95 translation error of ΔL against strength, a curve per
-/// pipeline.
-fn figure(out: &Path, r: &PerturbationResult) -> Result<()> {
+/// pipeline; returns the image for the contact sheet.
+fn figure(out: &Path, r: &PerturbationResult) -> Result<RgbImage> {
     let colors = [
         plotters::style::RGBColor(31, 119, 180),
         plotters::style::RGBColor(214, 39, 40),
@@ -532,7 +535,21 @@ fn figure(out: &Path, r: &PerturbationResult) -> Result<()> {
     save_png(
         &img,
         &out.join(format!("robustness-{}.png", r.perturbation.name())),
-    )
+    )?;
+    Ok(img)
+}
+
+/// The figures on one white sheet, `columns` wide, in order.
+fn contact_sheet(figures: &[RgbImage], columns: usize) -> RgbImage {
+    let columns = columns.max(1);
+    let (w, h) = figures.first().map_or((1, 1), |f| (f.width(), f.height()));
+    let rows = figures.len().div_ceil(columns).max(1);
+    let mut sheet = RgbImage::from_pixel(w * columns as u32, h * rows as u32, image::Rgb([255; 3]));
+    for (i, f) in figures.iter().enumerate() {
+        let (c, r) = ((i % columns) as i64, (i / columns) as i64);
+        image::imageops::overlay(&mut sheet, f, c * i64::from(w), r * i64::from(h));
+    }
+    sheet
 }
 
 /// The human-readable tables, one per perturbation, with where each pipeline breaks.

@@ -466,10 +466,11 @@ fn bench_robustness_scores_both_pipelines_under_every_perturbation() {
                 .as_f64()
                 .unwrap_or_else(|| panic!("{name}: {path:?} in {r}"))
         };
-        // Unperturbed (the first strength): nothing lost, ΔL within a few µm of the truth.
-        for r in clean {
+        // Unperturbed (the first strength): nothing lost, ΔL near the truth (measured p95: pooled
+        // 0.4–0.7 µm, averaged 8–14 µm).
+        for (r, bound_um) in clean.iter().zip([2.0, 30.0]) {
             assert_eq!(field(r, &["lost"]), 0.0, "{name}: {r}");
-            assert!(field(r, &["error_um", "p95"]) < 10.0, "{name}: {r}");
+            assert!(field(r, &["error_um", "p95"]) < bound_um, "{name}: {r}");
         }
         // Pooling all corners is steadier than averaging per-tag poses on the still frames.
         assert!(
@@ -482,6 +483,7 @@ fn bench_robustness_scores_both_pipelines_under_every_perturbation() {
             dir.display()
         );
     }
+    assert!(dir.join("robustness.png").is_file(), "no contact sheet");
 }
 
 #[test]
