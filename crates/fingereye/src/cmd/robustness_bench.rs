@@ -372,6 +372,103 @@ fn breaks(strengths: &[StrengthResult]) -> Vec<(&'static str, Option<f64>)> {
         .collect()
 }
 
+/// What every sequence shares: the camera, the plate, its reference pose and the clean tare frames.
+struct Setup {
+    camera: fingereye_sense::CameraModel,
+    board: Board,
+    reference: Isometry3<f64>,
+    len: Lengths,
+    tare: Vec<GrayImage>,
+}
+
+impl Setup {
+    /// The simulated tip camera and the built-in plate at the nearest distance that keeps every tag
+    /// of the press cycle in view; the tare rendered clean.
+    fn new(len: Lengths) -> Result<Self> {
+        let camera = demo_camera()?;
+        let board = Board::fingereye_default()?;
+        let range: Vec<Isometry3<f64>> = (0..40)
+            .map(|k| deformation_at(k, 40.0).apply_to(&Isometry3::identity()))
+            .collect();
+        let reference = nominal_pose(nearest_distance(&camera, &board.layout, 0.010, &range)?);
+        let mut setup = Self {
+            camera,
+            board,
+            reference,
+            len,
+            tare: Vec::new(),
+        };
+        setup.tare = (0..len.tare)
+            .into_par_iter()
+            .map(|i| {
+                setup.render(
+                    &Deformation::zero(),
+                    &RenderOptions {
+                        seed: 10_000 + i as u64,
+                        ..RenderOptions::default()
+                    },
+                )
+            })
+            .collect::<Result<_>>()?;
+        Ok(setup)
+    }
+
+    /// One frame of the plate deformed by `truth` from the reference pose.
+    fn render(&self, truth: &Deformation, options: &RenderOptions) -> Result<GrayImage> {
+        render_plate(
+            &self.camera,
+            &truth.apply_to(&self.reference),
+            &self.board.layout,
+            &self.board.family,
+            options,
+        )
+        .context("rendering a frame")
+    }
+
+    /// Every (perturbation, strength) of `plan` (grouped by perturbation, in order), `tick` called
+    /// with the perturbation's name after each sequence.
+    fn measure(
+        &self,
+        plan: &[(Perturbation, f64)],
+        mut tick: impl FnMut(&str),
+    ) -> Result<Vec<PerturbationResult>> {
+        let mut results: Vec<PerturbationResult> = Vec::new();
+        for (i, (p, strength)) in plan.iter().enumerate() {
+            let specs = sequence(*p, *strength, self.len, 1 + 1000 * i as u64);
+            let frames: Vec<GrayImage> = specs
+                .par_iter()
+                .map(|s| self.render(&s.truth, &s.options))
+                .collect::<Result<_>>()?;
+            let pipelines = score(&self.board, &self.tare, &frames, &specs, self.len.still)?;
+            let entry = StrengthResult {
+                x: shown_strength(*p, *strength),
+                pipelines,
+            };
+            match results.last_mut() {
+                Some(r) if r.perturbation == *p => r.strengths.push(entry),
+                _ => results.push(PerturbationResult {
+                    perturbation: *p,
+                    x_label: p.strengths().0,
+                    strengths: vec![entry],
+                    breaks_at: Vec::new(),
+                }),
+            }
+            tick(p.name());
+        }
+        for r in &mut results {
+            r.breaks_at = breaks(&r.strengths);
+        }
+        Ok(results)
+    }
+}
+
+/// The short sequences of `--quick` and the demo.
+const QUICK: Lengths = Lengths {
+    tare: 6,
+    still: 6,
+    moving: 16,
+};
+
 /// Runs `fingereye bench robustness`.
 pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
     let out = match &args.out {
@@ -382,14 +479,8 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
         )),
     };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let camera = demo_camera()?;
-    let board = Board::fingereye_default()?;
     let len = if args.quick {
-        Lengths {
-            tare: 6,
-            still: 6,
-            moving: 16,
-        }
+        QUICK
     } else {
         Lengths {
             tare: 10,
@@ -397,32 +488,7 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
             moving: 40,
         }
     };
-    let range: Vec<Isometry3<f64>> = (0..40)
-        .map(|k| deformation_at(k, 40.0).apply_to(&Isometry3::identity()))
-        .collect();
-    let reference = nominal_pose(nearest_distance(&camera, &board.layout, 0.010, &range)?);
-    let render = |truth: &Deformation, options: &RenderOptions| -> Result<GrayImage> {
-        render_plate(
-            &camera,
-            &truth.apply_to(&reference),
-            &board.layout,
-            &board.family,
-            options,
-        )
-        .context("rendering a frame")
-    };
-    let tare: Vec<GrayImage> = (0..len.tare)
-        .into_par_iter()
-        .map(|i| {
-            render(
-                &Deformation::zero(),
-                &RenderOptions {
-                    seed: 10_000 + i as u64,
-                    ..RenderOptions::default()
-                },
-            )
-        })
-        .collect::<Result<_>>()?;
+    let setup = Setup::new(len)?;
     let plan: Vec<(Perturbation, f64)> = Perturbation::ALL
         .iter()
         .flat_map(|&p| {
@@ -444,7 +510,7 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
             len.still,
             len.moving,
             len.tare,
-            reference.translation.z * 1e3,
+            setup.reference.translation.z * 1e3,
             out.display()
         );
     }
@@ -457,37 +523,12 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let mut results: Vec<PerturbationResult> = Vec::new();
-    for (i, (p, strength)) in plan.iter().enumerate() {
-        bar.set_message(p.name());
-        let specs = sequence(*p, *strength, len, 1 + 1000 * i as u64);
-        let frames: Vec<GrayImage> = specs
-            .par_iter()
-            .map(|s| render(&s.truth, &s.options))
-            .collect::<Result<_>>()?;
-        let pipelines = score(&board, &tare, &frames, &specs, len.still)?;
-        let entry = StrengthResult {
-            x: shown_strength(*p, *strength),
-            pipelines,
-        };
-        match results.last_mut() {
-            Some(r) if r.perturbation == *p => r.strengths.push(entry),
-            _ => results.push(PerturbationResult {
-                perturbation: *p,
-                x_label: p.strengths().0,
-                strengths: vec![entry],
-                breaks_at: Vec::new(),
-            }),
-        }
+    let results = setup.measure(&plan, |name| {
+        bar.set_message(name.to_owned());
         bar.inc(1);
-    }
+    })?;
     bar.finish_and_clear();
-    let mut figures = Vec::new();
-    for r in &mut results {
-        r.breaks_at = breaks(&r.strengths);
-        figures.push(figure(&out, r)?);
-    }
-    save_png(&contact_sheet(&figures, 2), &out.join("robustness.png"))?;
+    write_figures(&out, &results)?;
     if args.json {
         println!(
             "{}",
@@ -497,6 +538,49 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
         print_tables(&results)?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The demo's section: both pipelines clean, under ± 45 % flicker and under a 140 px occluding
+/// blob (short sequences); `robustness.png` in the run folder. Fails unless the pooled estimate is
+/// within its bounds and steadier than the average.
+pub fn demo_section(out: &Path) -> Result<serde_json::Value> {
+    outln!(
+        "\n9. sensing robustness (our pooled PnP against per-tag PnP averaged, the paper's rejected alternative; \
+         the full matrix: `fingereye bench robustness`)"
+    );
+    let setup = Setup::new(QUICK)?;
+    let plan = [
+        (Perturbation::Flicker, 0.0),
+        (Perturbation::Flicker, 45.0),
+        (Perturbation::Occlusion, 0.0),
+        (Perturbation::Occlusion, 140.0),
+    ];
+    let results = setup.measure(&plan, |_| {})?;
+    write_figures(out, &results)?;
+    print_tables(&results)?;
+    for r in &results {
+        let clean = &r.strengths[0].pipelines;
+        if !(clean[0].error_um.p95 < 2.0 && clean[0].jitter_um < clean[1].jitter_um) {
+            anyhow::bail!(
+                "sensing robustness, {}: the pooled estimate is off its bounds (p95 {:.2} µm, jitter {:.2} µm \
+                 against the average's {:.2})",
+                r.perturbation.name(),
+                clean[0].error_um.p95,
+                clean[0].jitter_um,
+                clean[1].jitter_um
+            );
+        }
+    }
+    Ok(serde_json::to_value(&results)?)
+}
+
+/// Each perturbation's figure and the sheet of all of them.
+fn write_figures(out: &Path, results: &[PerturbationResult]) -> Result<()> {
+    let figures = results
+        .iter()
+        .map(|r| figure(out, r))
+        .collect::<Result<Vec<_>>>()?;
+    save_png(&contact_sheet(&figures, 2), &out.join("robustness.png"))
 }
 
 /// `robustness-<perturbation>.png`: p95 translation error of ΔL against strength, a curve per

@@ -584,4 +584,13 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
         Some(true),
         "{twin}"
     );
+    // Section 9: both pipelines under flicker and occlusion; the per-tag average is the less steady.
+    let robustness = summary["robustness"].as_array().expect("robustness");
+    assert_eq!(robustness.len(), 2, "{robustness:?}");
+    for r in robustness {
+        let clean = &r["strengths"][0]["pipelines"];
+        let jitter = |i: usize| clean[i]["jitter_um"].as_f64().expect("jitter");
+        assert!(jitter(0) < jitter(1), "{r}");
+    }
+    assert!(dir.join("robustness.png").is_file(), "robustness.png missing");
 }

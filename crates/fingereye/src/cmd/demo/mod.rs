@@ -50,6 +50,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["rig"] = rig::section(&out)?;
     write_summary(&out, &json)?;
+    json["robustness"] = crate::cmd::robustness_bench::demo_section(&out)?;
+    write_summary(&out, &json)?;
     outln!("\nwrote {}", out.join("summary.json").display());
     Ok(ExitCode::SUCCESS)
 }
