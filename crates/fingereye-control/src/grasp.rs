@@ -31,6 +31,19 @@ pub enum StopPolicy {
     All,
 }
 
+/// What a stopped finger is commanded to hold.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StopHold {
+    /// Its joints' measured positions at the tick it stops: it stays where the contact found it.
+    /// (A position servo lags its command; holding the last command lets it travel on into the
+    /// object by that lag, which on the twin's grape doubled the contact force.)
+    #[default]
+    Measured,
+    /// Its last command, as the authors' loop does.
+    LastCommand,
+}
+
 impl std::fmt::Display for StopPolicy {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
@@ -126,6 +139,9 @@ pub struct DelicateGraspConfig {
     /// Optional [low, high] limit per joint, rad; commands are clamped to them.
     #[serde(default)]
     pub joint_limits: Option<Vec<[f64; 2]>>,
+    /// What a stopped finger holds (default: its measured position).
+    #[serde(default)]
+    pub hold: StopHold,
 }
 
 impl DelicateGraspConfig {
@@ -151,6 +167,7 @@ impl DelicateGraspConfig {
             sensor_timeout_s: default_timeout(),
             start_tolerance_rad: default_start_tol(),
             joint_limits: None,
+            hold: StopHold::default(),
         };
         cfg.apply_preset(preset);
         cfg
@@ -458,6 +475,11 @@ struct Run {
     /// Per joint, its finger (`None` for free joints).
     owner: Vec<Option<usize>>,
     free_stopped: bool,
+    /// Per finger, whether its hold has been commanded; then the same for the free joints.
+    held: Vec<bool>,
+    free_held: bool,
+    /// The hand's measured joints, read when a finger stops.
+    measured: Vec<f64>,
     report: GraspReport,
     sched: DeadlineScheduler,
     t0_ns: u64,
@@ -506,6 +528,9 @@ impl Run {
             frame_of: vec![0; nf],
             owner,
             free_stopped: false,
+            held: vec![false; nf],
+            free_held: false,
+            measured: vec![0.0; cfg.initial.len()],
             report: GraspReport {
                 outcome: GraspOutcome::NoContact,
                 policy: cfg.policy,
@@ -537,6 +562,7 @@ impl Run {
             let tick = self.sched.wait(clock);
             self.read_sensors(cfg, stream, tick.start_ns)?;
             self.decide_stops(cfg, frame);
+            self.hold_stopped(cfg, hand, command)?;
             if self.all_stopped() {
                 break GraspOutcome::Lifted;
             }
@@ -685,6 +711,54 @@ impl Run {
         for (fr, s) in self.report.fingers.iter_mut().zip(&self.stopped) {
             fr.stop_frame = *s;
         }
+    }
+
+    /// Commands the fingers that stopped at this tick to hold (see [`StopHold`]): with
+    /// [`StopHold::Measured`] their joints get the hand's measured positions, sent at once (the
+    /// tick may end the closing phase without another command).
+    fn hold_stopped(
+        &mut self,
+        cfg: &DelicateGraspConfig,
+        hand: &mut dyn Hand,
+        command: &mut [f64],
+    ) -> Result<(), ControlError> {
+        let newly = |fi: Option<usize>, held: &[bool], free_held: bool| match fi {
+            Some(fi) => !held[fi],
+            None => !free_held,
+        };
+        let any_new = (0..self.stopped.len())
+            .any(|fi| self.stopped[fi].is_some() && !self.held[fi])
+            || (self.free_stopped && !self.free_held);
+        if !any_new {
+            return Ok(());
+        }
+        if cfg.hold == StopHold::Measured {
+            dev(
+                hand.read_positions(&mut self.measured),
+                DeviceKind::Hand,
+                "reading the joints of a stopping finger",
+            )?;
+            for (j, c) in command.iter_mut().enumerate() {
+                let owner = self.owner[j];
+                let stopped_now = match owner {
+                    Some(fi) => self.stopped[fi].is_some(),
+                    None => self.free_stopped,
+                };
+                if stopped_now && newly(owner, &self.held, self.free_held) {
+                    *c = self.measured[j];
+                }
+            }
+            dev(
+                hand.command_positions(command),
+                DeviceKind::Hand,
+                "commanding a stopped finger to hold",
+            )?;
+        }
+        for fi in 0..self.stopped.len() {
+            self.held[fi] |= self.stopped[fi].is_some();
+        }
+        self.free_held |= self.free_stopped;
+        Ok(())
     }
 
     fn all_stopped(&self) -> bool {

@@ -47,7 +47,7 @@ pub mod traits;
 
 pub use grasp::{
     leap_fingers, DelicateGrasp, DelicateGraspConfig, FingerConfig, FingerReport, GraspOutcome,
-    GraspReport, StopPolicy,
+    GraspReport, StopHold, StopPolicy,
 };
 pub use layout::{JointGroup, JointLayout, LayoutMismatch};
 pub use safe::SafeFollower;

@@ -10,7 +10,7 @@
 use fingereye_control::sim::{DelayOnce, SimConfig, SimFinger, SimObject, SimWorld};
 use fingereye_control::{
     Clock, ControlError, DelicateGrasp, DelicateGraspConfig, FingerConfig, GraspOutcome,
-    GraspReport, PlateReading, PlateStream, SimClock, StopPolicy,
+    GraspReport, PlateReading, PlateStream, SimClock, StopHold, StopPolicy,
 };
 use fingereye_sense::{OnsetConfig, OnsetPresets};
 
@@ -435,4 +435,63 @@ fn configuration_and_hardware_mismatches_are_rejected() {
     let (r, world, _) = run(sim_config(true), cfg);
     r.unwrap();
     assert_eq!(world.joints()[5], 0.02);
+}
+
+/// A hand whose joints trail their commands by a fixed lag (a position servo's following error).
+struct Lagging<H> {
+    inner: H,
+    lag_rad: f64,
+}
+
+impl<H: fingereye_control::Hand> fingereye_control::Hand for Lagging<H> {
+    fn joint_count(&self) -> usize {
+        self.inner.joint_count()
+    }
+    fn command_positions(
+        &mut self,
+        positions: &[f64],
+    ) -> Result<(), fingereye_control::DeviceError> {
+        self.inner.command_positions(positions)
+    }
+    fn read_positions(&mut self, out: &mut [f64]) -> Result<(), fingereye_control::DeviceError> {
+        self.inner.read_positions(out)?;
+        out.iter_mut().for_each(|q| *q -= self.lag_rad);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_stopped_finger_holds_its_measured_joints_or_by_choice_its_last_command() {
+    let lag = 0.004;
+    for hold in [StopHold::Measured, StopHold::LastCommand] {
+        let clock = SimClock::new(0);
+        let world = SimWorld::new(sim_config(true), Box::new(clock.clone())).unwrap();
+        let mut hand = Lagging {
+            inner: world.hand(),
+            lag_rad: lag,
+        };
+        let (mut arm, mut stream, mut c) = (world.arm(), world.stream(), clock.clone());
+        let mut cfg = grasp_config(StopPolicy::PerFinger);
+        cfg.hold = hold;
+        let rep = DelicateGrasp::new(cfg)
+            .unwrap()
+            .run(&mut hand, &mut arm, &mut stream, &mut c)
+            .unwrap();
+        assert_eq!(rep.outcome, GraspOutcome::Lifted);
+        let (ts, is) = (
+            rep.fingers[0].stop_frame.unwrap(),
+            rep.fingers[1].stop_frame.unwrap(),
+        );
+        let got = world.joints();
+        // Held where measured: the last command less the lag; else the last command itself.
+        let shift = if hold == StopHold::Measured { lag } else { 0.0 };
+        for (j, frame) in [(0, ts), (1, ts), (2, is), (3, is), (4, is), (5, is)] {
+            assert!(
+                (got[j] - (interp(frame)[j] - shift)).abs() < 1e-12,
+                "{hold:?}, joint {j}: {} against frame {frame}'s {}",
+                got[j],
+                interp(frame)[j]
+            );
+        }
+    }
 }

@@ -14,7 +14,7 @@ use std::rc::Rc;
 
 use fingereye_control::{
     Arm, Clock, DelicateGrasp, DelicateGraspConfig, DeviceError, GraspReport, Hand, PlateReading,
-    PlateStream, StopPolicy,
+    PlateStream, StopHold, StopPolicy,
 };
 use fingereye_sense::ObjectPreset;
 use nalgebra::{Point3, Vector3};
@@ -306,13 +306,15 @@ pub struct TwinGrasp {
     pub broken: bool,
 }
 
-/// Runs the delicate grasp (per-finger stops unless `policy` says otherwise) on `object` with the
-/// onset `preset`, noise σ `noise_m` on the press depth, seeded.
+/// Runs the delicate grasp (per-finger stops unless `policy` says otherwise; a stopped finger
+/// holds as `hold` says) on `object` with the onset `preset`, noise σ `noise_m` on the press depth,
+/// seeded.
 pub fn grasp_object(
     hand: &HandConfig,
     object: &SoftObject,
     preset: &ObjectPreset,
     policy: StopPolicy,
+    hold: StopHold,
     noise_m: f64,
     seed: u64,
 ) -> Result<TwinGrasp, SimError> {
@@ -345,13 +347,14 @@ pub fn grasp_object(
     let settle = h.now_ns() + 200_000_000;
     h.sleep_until(settle);
     let fingers = fingereye_control::leap_fingers();
-    let cfg = DelicateGraspConfig::new(
+    let mut cfg = DelicateGraspConfig::new(
         AUTHORS_INITIAL.to_vec(),
         AUTHORS_TARGET.to_vec(),
         fingers,
         policy,
         preset,
     );
+    cfg.hold = hold;
     let controller = DelicateGrasp::new(cfg).map_err(SimError::Grasp)?;
     let (mut hand_h, mut arm_h, mut stream_h, mut clock_h) = (h.clone(), h.clone(), h.clone(), h);
     let report = controller

@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed setup is a failed test
 
-use fingereye_control::{GraspOutcome, StopPolicy};
+use fingereye_control::{GraspOutcome, StopHold, StopPolicy};
 use fingereye_sense::wrench::WrenchModel;
 use fingereye_sense::OnsetPresets;
 use fingereye_sim::grasp::{builtin_objects, grasp_object};
@@ -19,7 +19,16 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
     let presets = OnsetPresets::builtin();
     for object in builtin_objects() {
         let preset = presets.get(&object.preset).unwrap();
-        let g = grasp_object(&hand(), &object, preset, StopPolicy::PerFinger, 0.15e-6, 1).unwrap();
+        let g = grasp_object(
+            &hand(),
+            &object,
+            preset,
+            StopPolicy::PerFinger,
+            StopHold::Measured,
+            0.15e-6,
+            1,
+        )
+        .unwrap();
         println!(
             "{}: outcome {:?}, stops {:?}, peak force {:?} N",
             object.preset,
@@ -93,6 +102,55 @@ fn without_the_onset_stop_the_eggshell_cracks() {
     let mut preset = OnsetPresets::builtin().get("eggshell").unwrap().clone();
     // A threshold no press reaches: the hand closes to its target.
     preset.threshold_mm = 50.0;
-    let g = grasp_object(&hand(), &object, &preset, StopPolicy::PerFinger, 0.15e-6, 1).unwrap();
+    let g = grasp_object(
+        &hand(),
+        &object,
+        &preset,
+        StopPolicy::PerFinger,
+        StopHold::Measured,
+        0.15e-6,
+        1,
+    )
+    .unwrap();
     assert!(g.broken, "peak {:?} N", g.peak_force_n);
+}
+
+#[test]
+fn a_stopped_finger_holding_its_measured_position_presses_less_than_one_holding_its_command() {
+    // The servo lags its command; a finger told to keep its last command travels on by that lag
+    // after the stop. Holding where it was measured stops it where the contact found it.
+    let presets = OnsetPresets::builtin();
+    for object in builtin_objects() {
+        let preset = presets.get(&object.preset).unwrap();
+        let peak = |hold| {
+            let g = grasp_object(
+                &hand(),
+                &object,
+                preset,
+                StopPolicy::PerFinger,
+                hold,
+                0.15e-6,
+                1,
+            )
+            .unwrap();
+            assert_eq!(g.report.outcome, GraspOutcome::Lifted, "{}", object.preset);
+            g.peak_force_n
+        };
+        let (measured, commanded) = (peak(StopHold::Measured), peak(StopHold::LastCommand));
+        println!("{}: peak {measured:?} N holding the measured joints, {commanded:?} N holding the command", object.preset);
+        // Less on every object; on the soft ones, whose press goes on longest after the onset, by
+        // more than a fifth (measured: grape 0.57–0.65×, seaweed 0.57–0.59×, eggshell 0.89–0.93×).
+        let factor = if object.preset == "eggshell" {
+            1.0
+        } else {
+            0.8
+        };
+        for (m, c) in measured.iter().zip(&commanded) {
+            assert!(
+                m < &(factor * c),
+                "{}: {measured:?} against {commanded:?}",
+                object.preset
+            );
+        }
+    }
 }

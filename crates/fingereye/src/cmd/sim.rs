@@ -311,6 +311,7 @@ pub fn twin_grasps(
                 o,
                 preset,
                 policy,
+                fingereye_control::StopHold::default(),
                 noise_um * 1e-6,
                 seed,
             )?)

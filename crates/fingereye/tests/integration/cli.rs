@@ -592,5 +592,8 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
         let jitter = |i: usize| clean[i]["jitter_um"].as_f64().expect("jitter");
         assert!(jitter(0) < jitter(1), "{r}");
     }
-    assert!(dir.join("robustness.png").is_file(), "robustness.png missing");
+    assert!(
+        dir.join("robustness.png").is_file(),
+        "robustness.png missing"
+    );
 }
