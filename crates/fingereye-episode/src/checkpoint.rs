@@ -108,9 +108,9 @@ impl CheckpointSource {
             if let Some(array) = spec.arrays.iter().find(|a| &a.key == key) {
                 if !array.names.is_empty() && array.names != *trained {
                     return Err(EpisodeError::ElementNames {
-                        checkpoint: self.label.clone(),
+                        source_name: format!("checkpoint {} (its training data)", self.label),
                         key: key.clone(),
-                        trained: trained.clone(),
+                        expected: trained.clone(),
                         env: array.names.clone(),
                     });
                 }

@@ -107,20 +107,20 @@ pub enum EpisodeError {
         /// The backbone file.
         path: String,
     },
-    /// The environment names or orders the elements of a vector the checkpoint reads (or of its
-    /// action) otherwise than the dataset it was trained on did.
+    /// The environment names or orders the elements of a vector an action source reads or drives
+    /// (a checkpoint's inputs and action, a recording's action) otherwise than the source's data did.
     #[error(
-        "checkpoint {checkpoint}: its training data named {key}'s elements {trained:?}, this environment \
-         names them {env:?}; a policy fed (or driving) joints in other places acts on the wrong ones \
-         (retrain on data recorded with this environment's layout)"
+        "the {source_name} names {key}'s elements {expected:?}, this environment names them {env:?}; fed \
+         (or driving) joints in other places it would act on the wrong ones (retrain, or re-record, with \
+         this environment's layout)"
     )]
     ElementNames {
-        /// The checkpoint.
-        checkpoint: String,
+        /// The action source (a checkpoint with its training data, a recording).
+        source_name: String,
         /// The array key.
         key: String,
-        /// The names in the training dataset.
-        trained: Vec<String>,
+        /// The names in the source's data.
+        expected: Vec<String>,
         /// The names in this environment's dataset layout.
         env: Vec<String>,
     },

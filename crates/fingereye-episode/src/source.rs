@@ -140,6 +140,18 @@ pub struct RecordedEpisode {
     pub success: bool,
 }
 
+/// The element names of a dataset's recorded action (empty when its spec names none).
+pub fn recorded_action_names(path: &Path) -> Result<Vec<String>> {
+    let ds = Dataset::open_read_only(path)?;
+    Ok(ds
+        .spec()
+        .arrays
+        .iter()
+        .find(|a| a.key == keys::ACTION)
+        .map(|a| a.names.clone())
+        .unwrap_or_default())
+}
+
 /// Reads every episode of a dataset for replay: its recorded actions and seed.
 pub fn recorded_episodes(path: &Path) -> Result<Vec<RecordedEpisode>> {
     let ds = Dataset::open_read_only(path)?;
@@ -191,6 +203,8 @@ pub struct ReplaySource {
     episodes: Vec<RecordedEpisode>,
     playing: Vec<Option<usize>>,
     label: String,
+    /// The recording's action element names (empty: not known, not checked).
+    action_names: Vec<String>,
 }
 
 impl ReplaySource {
@@ -200,7 +214,14 @@ impl ReplaySource {
             episodes,
             playing: Vec::new(),
             label: label.into(),
+            action_names: Vec::new(),
         }
+    }
+
+    /// Checks each environment's action names against the recording's before replaying into it.
+    pub fn with_action_names(mut self, names: Vec<String>) -> Self {
+        self.action_names = names;
+        self
     }
 
     /// The recorded episodes, in order.
@@ -214,7 +235,18 @@ impl ActionSource for ReplaySource {
         format!("replay {}", self.label)
     }
 
-    fn begin(&mut self, _envs: &dyn Env, env: usize, start: EpisodeStart) -> Result<()> {
+    fn begin(&mut self, envs: &dyn Env, env: usize, start: EpisodeStart) -> Result<()> {
+        if !self.action_names.is_empty() {
+            let names = envs.action_names();
+            if names != self.action_names {
+                return Err(EpisodeError::ElementNames {
+                    source_name: format!("recording {}", self.label),
+                    key: keys::ACTION.to_owned(),
+                    expected: self.action_names.clone(),
+                    env: names,
+                });
+            }
+        }
         if start.index >= self.episodes.len() {
             return Err(EpisodeError::Config(format!(
                 "episode {} asked for, but the recording has {}",

@@ -141,7 +141,9 @@ fn a_collection_replays_its_successes_and_evaluation_sees_what_collection_record
     assert!(episodes.iter().all(|e| e.success));
     let seeds: Vec<u64> = episodes.iter().map(|e| e.seed).collect();
     assert_eq!(seeds, c.record.kept_seeds);
-    let mut replay = ReplaySource::new(episodes.clone(), "demos");
+    let names = fingereye_episode::source::recorded_action_names(&path).unwrap();
+    assert_eq!(names, task.action_names());
+    let mut replay = ReplaySource::new(episodes.clone(), "demos").with_action_names(names.clone());
     let mut tcfg = TwinConfig::new(2);
     tcfg.cameras = false;
     let mut env = TwinEnv::new(task.as_ref(), &scene, tcfg).unwrap();
@@ -167,6 +169,19 @@ fn a_collection_replays_its_successes_and_evaluation_sees_what_collection_record
             want.success_step.unwrap() + 1
         );
     }
+    // A recording whose action names its joints in another order is refused, not replayed.
+    let mut swapped = names;
+    swapped.swap(0, 1);
+    let mut replay = ReplaySource::new(episodes.clone(), "demos").with_action_names(swapped);
+    let err = run_episodes(
+        &mut env,
+        &mut replay,
+        &seeds,
+        &RunOptions::default(),
+        &mut [],
+    )
+    .expect_err("a recording with other joint names must be refused");
+    assert!(err.to_string().contains("recording demos"), "{err}");
 
     // Parity: the observation evaluation builds at a step equals the recorded frame (images bit for bit,
     // proprioception exactly), at step 0 and after replaying the recorded actions to step 9.

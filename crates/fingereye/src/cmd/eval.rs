@@ -12,7 +12,9 @@ use fingereye_data::keys::Key;
 use fingereye_episode::checkpoint::CheckpointSource;
 use fingereye_episode::record::{Keep, Recorder};
 use fingereye_episode::runner::{run_episodes, EpisodeOutcome, RunHook, RunOptions, RunReport};
-use fingereye_episode::source::{recorded_episodes, ActionSource, ExpertSource, ReplaySource};
+use fingereye_episode::source::{
+    recorded_action_names, recorded_episodes, ActionSource, ExpertSource, ReplaySource,
+};
 use fingereye_episode::twin::{TwinConfig, TwinEnv};
 use fingereye_episode::{Env, Needs};
 use fingereye_sim::task::{episode_seed, CONTROL_DT};
@@ -458,10 +460,15 @@ pub fn evaluate(plan: EvalPlan<'_>) -> Result<EvalResult> {
         Actor::Replay(path) => {
             let episodes = recorded_episodes(path)
                 .with_context(|| format!("reading the episodes of {}", path.display()))?;
+            let names = recorded_action_names(path)
+                .with_context(|| format!("reading the action names of {}", path.display()))?;
             let n = plan.episodes.unwrap_or(episodes.len()).min(episodes.len());
             let seeds = episodes.iter().take(n).map(|e| e.seed).collect();
             (
-                Source::Replay(ReplaySource::new(episodes, path.display().to_string())),
+                Source::Replay(
+                    ReplaySource::new(episodes, path.display().to_string())
+                        .with_action_names(names),
+                ),
                 seeds,
                 format!("replay:{}", path.display()),
             )
