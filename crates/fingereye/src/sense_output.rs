@@ -304,6 +304,16 @@ pub fn utc_stamp(t: SystemTime) -> String {
     format!("{y:04}{m:02}{d:02}-{hh:02}{mm:02}{ss:02}")
 }
 
+/// The run folder a command writes to when not told: `runs/<prefix>-<YYYYmmdd-HHMMSS>` (UTC, now),
+/// or `chosen` when given.
+pub fn run_folder(chosen: Option<&std::path::Path>, prefix: &str) -> std::path::PathBuf {
+    match chosen {
+        Some(dir) => dir.to_path_buf(),
+        None => std::path::PathBuf::from("runs")
+            .join(format!("{prefix}-{}", utc_stamp(SystemTime::now()))),
+    }
+}
+
 /// RFC 3339 `YYYY-mm-ddTHH:MM:SSZ` of a time (file metadata).
 pub fn utc_rfc3339(t: SystemTime) -> String {
     let (y, m, d, hh, mm, ss) = utc_civil(t);

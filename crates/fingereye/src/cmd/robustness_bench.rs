@@ -6,7 +6,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::SystemTime;
 
 use anyhow::{Context, Result};
 use fingereye_sense::wrench::simulate::{nearest_distance, nominal_pose};
@@ -471,13 +470,7 @@ const QUICK: Lengths = Lengths {
 
 /// Runs `fingereye bench robustness`.
 pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
-    let out = match &args.out {
-        Some(dir) => dir.clone(),
-        None => PathBuf::from("runs").join(format!(
-            "bench-robustness-{}",
-            crate::sense_output::utc_stamp(SystemTime::now())
-        )),
-    };
+    let out = crate::sense_output::run_folder(args.out.as_deref(), "bench-robustness");
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let len = if args.quick {
         QUICK

@@ -12,9 +12,8 @@ pub mod press;
 mod rig;
 mod sensing;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
-use std::time::SystemTime;
 
 use anyhow::{Context, Result};
 
@@ -24,13 +23,7 @@ use crate::cli::DemoArgs;
 /// `detections.png`, `press_depth.png` and `summary.json` into the run folder. Fails when the
 /// estimate is outside the sanity bounds.
 pub fn run(args: &DemoArgs) -> Result<ExitCode> {
-    let out = match &args.out {
-        Some(dir) => dir.clone(),
-        None => PathBuf::from("runs").join(format!(
-            "demo-{}",
-            crate::sense_output::utc_stamp(SystemTime::now())
-        )),
-    };
+    let out = crate::sense_output::run_folder(args.out.as_deref(), "demo");
     std::fs::create_dir_all(&out)
         .with_context(|| format!("creating the run folder {}", out.display()))?;
     outln!("run folder: {}", out.display());
