@@ -480,6 +480,10 @@ pub struct SimGraspArgs {
     /// Seed of the noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Write the paper's Fig. 4 for these grasps: each object's press depth against the frame, with
+    /// its threshold and the stops (PNG).
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<std::path::PathBuf>,
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,

@@ -131,6 +131,19 @@ fn decimals(range: f64) -> usize {
     (-(range / 10.0).log10().floor()).clamp(0.0, 6.0) as usize
 }
 
+/// The figures on one white sheet, `columns` wide, in order.
+pub fn contact_sheet(figures: &[RgbImage], columns: usize) -> RgbImage {
+    let columns = columns.max(1);
+    let (w, h) = figures.first().map_or((1, 1), |f| (f.width(), f.height()));
+    let rows = figures.len().div_ceil(columns).max(1);
+    let mut sheet = RgbImage::from_pixel(w * columns as u32, h * rows as u32, image::Rgb([255; 3]));
+    for (i, f) in figures.iter().enumerate() {
+        let (c, r) = ((i % columns) as i64, (i / columns) as i64);
+        image::imageops::overlay(&mut sheet, f, c * i64::from(w), r * i64::from(h));
+    }
+    sheet
+}
+
 /// One series of a line plot.
 pub struct Series<'a> {
     /// Legend label.

@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use crate::cmd::demo::press::demo_camera;
 use crate::input_files::Board;
-use crate::plot::{line_plot, save_png, Series};
+use crate::plot::{contact_sheet, line_plot, save_png, Series};
 use crate::sense_output::quantile;
 
 /// Arguments of `fingereye bench robustness`.
@@ -614,19 +614,6 @@ fn figure(out: &Path, r: &PerturbationResult) -> Result<RgbImage> {
         &out.join(format!("robustness-{}.png", r.perturbation.name())),
     )?;
     Ok(img)
-}
-
-/// The figures on one white sheet, `columns` wide, in order.
-fn contact_sheet(figures: &[RgbImage], columns: usize) -> RgbImage {
-    let columns = columns.max(1);
-    let (w, h) = figures.first().map_or((1, 1), |f| (f.width(), f.height()));
-    let rows = figures.len().div_ceil(columns).max(1);
-    let mut sheet = RgbImage::from_pixel(w * columns as u32, h * rows as u32, image::Rgb([255; 3]));
-    for (i, f) in figures.iter().enumerate() {
-        let (c, r) = ((i % columns) as i64, (i / columns) as i64);
-        image::imageops::overlay(&mut sheet, f, c * i64::from(w), r * i64::from(h));
-    }
-    sheet
 }
 
 /// The human-readable tables, one per perturbation, with where each pipeline breaks.

@@ -322,30 +322,36 @@ pub fn twin_grasps(
 /// Prints twin grasps as a table.
 pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()> {
     outln!(
-        "{:<9} {:>9} {:>9} {:>11} {:>11} {:>14} {:>14} {:<7} {:>6}",
+        "{:<9} {:>9} {:>9} {:>17} {:>17} {:>14} {:>14} {:<7} {:>6}",
         "object",
         "thr mm",
         "frames",
-        "thumb stop",
-        "index stop",
+        "thumb cross/stop",
+        "index cross/stop",
         "thumb peak mN",
         "index peak mN",
         "outcome",
         "broke"
     );
     for g in runs {
+        let preset = fingereye_sense::OnsetPresets::builtin();
+        let p = preset.get(&g.object.preset)?;
+        // The frame the press depth first reached the threshold, and the frame the finger stopped at.
         let stop = |m: usize| {
             g.report
                 .fingers
                 .iter()
                 .find(|f| f.module == Some(m))
-                .and_then(|f| f.stop_frame)
-                .map_or("-".to_owned(), |s| s.to_string())
+                .map_or("-".to_owned(), |f| {
+                    format!(
+                        "{} / {}",
+                        crossing(f, p.threshold_mm * 1e-3),
+                        f.stop_frame.map_or("-".to_owned(), |s| s.to_string())
+                    )
+                })
         };
-        let preset = fingereye_sense::OnsetPresets::builtin();
-        let p = preset.get(&g.object.preset)?;
         outln!(
-            "{:<9} {:>9.3} {:>9} {:>11} {:>11} {:>14.1} {:>14.1} {:<7} {:>6}",
+            "{:<9} {:>9.3} {:>9} {:>17} {:>17} {:>14.1} {:>14.1} {:<7} {:>6}",
             g.object.preset,
             p.threshold_mm,
             p.total_frames,
@@ -358,6 +364,81 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
         );
     }
     Ok(())
+}
+
+/// The paper's Fig. 4 for the twin's grasps: per object, each sensed finger's press depth (−δz, µm)
+/// against the control frame, with the object's threshold and each finger's stop frame; one panel per
+/// object on one sheet.
+pub fn twin_grasp_figure(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<image::RgbImage> {
+    use crate::plot::{contact_sheet, line_plot, Series};
+    use plotters::style::RGBColor;
+    let presets = fingereye_sense::OnsetPresets::builtin();
+    let colors = [RGBColor(31, 119, 180), RGBColor(214, 39, 40)];
+    let mut panels = Vec::new();
+    for g in runs {
+        let p = presets.get(&g.object.preset)?;
+        let sensed: Vec<_> = g
+            .report
+            .fingers
+            .iter()
+            .filter(|f| f.module.is_some())
+            .collect();
+        let ticks = sensed.first().map_or(0, |f| f.press_depth_m.len());
+        let mut series: Vec<Series<'_>> = sensed
+            .iter()
+            .enumerate()
+            .map(|(i, f)| Series {
+                label: &f.name,
+                points: f
+                    .press_depth_m
+                    .iter()
+                    .enumerate()
+                    .map(|(k, d)| (k as f64, d * 1e6))
+                    .collect(),
+                color: colors[i % colors.len()],
+                markers: false,
+            })
+            .collect();
+        series.push(Series {
+            label: "threshold",
+            points: vec![
+                (0.0, p.threshold_mm * 1e3),
+                (ticks as f64, p.threshold_mm * 1e3),
+            ],
+            color: RGBColor(90, 90, 90),
+            markers: false,
+        });
+        let stops: Vec<String> = sensed
+            .iter()
+            .map(|f| {
+                format!(
+                    "{} {}",
+                    f.name,
+                    f.stop_frame.map_or("-".to_owned(), |s| s.to_string())
+                )
+            })
+            .collect();
+        panels.push(line_plot(
+            &format!(
+                "{}: Δz against frame (stops: {})",
+                g.object.preset,
+                stops.join(", ")
+            ),
+            "control frame (20 ms)",
+            "press depth −δz (µm)",
+            &series,
+            (720, 440),
+        )?);
+    }
+    Ok(contact_sheet(&panels, 2))
+}
+
+/// The first control frame at which a finger's press depth reaches `threshold_m`.
+fn crossing(f: &fingereye_control::FingerReport, threshold_m: f64) -> String {
+    f.press_depth_m
+        .iter()
+        .position(|&d| d >= threshold_m)
+        .map_or("-".to_owned(), |k| k.to_string())
 }
 
 /// Runs `fingereye sim grasp`.
@@ -374,6 +455,10 @@ pub fn grasp(args: &SimGraspArgs) -> Result<ExitCode> {
     }
     let runs = twin_grasps(&args.objects, args.policy.into(), args.noise_um, args.seed)?;
     print_twin_grasps(&runs)?;
+    if let Some(path) = &args.plot {
+        crate::plot::save_png(&twin_grasp_figure(&runs)?, path)?;
+        outln!("wrote {}", path.display());
+    }
     if args.json {
         outln!(
             "{}",

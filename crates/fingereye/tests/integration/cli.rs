@@ -596,4 +596,39 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
         dir.join("robustness.png").is_file(),
         "robustness.png missing"
     );
+    assert!(
+        dir.join("twin_grasp_dz.png").is_file(),
+        "twin_grasp_dz.png missing"
+    );
+}
+
+#[test]
+fn sim_grasp_reports_crossings_and_stops_and_draws_the_press_depth_figure() {
+    let dir = scratch("sim-grasp");
+    let plot = dir.join("dz.png");
+    let o = run(&[
+        "sim",
+        "grasp",
+        "--objects",
+        "grape",
+        "--plot",
+        plot.to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    // The grape row: its threshold crossing and the stop one frame before the detection, per finger.
+    let row = out
+        .lines()
+        .find(|l| l.starts_with("grape "))
+        .unwrap_or_else(|| panic!("no grape row in {out}"));
+    let cols: Vec<&str> = row.split_whitespace().collect();
+    // grape thr frames cross / stop cross / stop peak peak outcome broke
+    let (cross, stop): (u32, u32) = (
+        cols[3].parse().expect("crossing frame"),
+        cols[5].parse().expect("stop frame"),
+    );
+    assert_eq!(stop + 1, cross, "{row}");
+    assert_eq!(cols[cols.len() - 1], "no", "{row}");
+    let img = image::open(&plot).expect("the figure decodes");
+    assert!(img.width() >= 700 && img.height() >= 400);
 }

@@ -49,7 +49,7 @@ pub fn section(seed: u64) -> Result<serde_json::Value> {
 
 /// Section 4: the MuJoCo digital twin: the plate springs against K⁻¹F, the delicate grasp on soft
 /// and fragile objects, and an expert episode of coin standing.
-pub fn twin_section(seed: u64) -> Result<serde_json::Value> {
+pub fn twin_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Value> {
     use fingereye_sense::wrench::WrenchModel;
     use fingereye_sim::{HandConfig, PlateSpring, Scene, SceneConfig};
     outln!("\n4. digital twin (MuJoCo {}: our LEAP Hand model with FingerEye plates on six virtual joints)", fingereye_sim::MUJOCO_VERSION);
@@ -109,6 +109,12 @@ pub fn twin_section(seed: u64) -> Result<serde_json::Value> {
     let grasps =
         crate::cmd::sim::twin_grasps(&[], fingereye_control::StopPolicy::PerFinger, 0.15, seed)?;
     crate::cmd::sim::print_twin_grasps(&grasps)?;
+    let figure = out.join("twin_grasp_dz.png");
+    crate::plot::save_png(&crate::cmd::sim::twin_grasp_figure(&grasps)?, &figure)?;
+    outln!(
+        "wrote {} (press depth against frame per object, with its threshold: the paper's Fig. 4)",
+        figure.display()
+    );
     let coin = match fingereye_sim::tasks::by_name("coin") {
         Some(task) => {
             let scene = fingereye_sim::build_scene(task.as_ref(), HandConfig::new(spring))?;

@@ -33,7 +33,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_summary(&out, &json)?;
     json["grasp"] = grasp::section(args.seed)?;
     write_summary(&out, &json)?;
-    json["twin"] = grasp::twin_section(args.seed)?;
+    json["twin"] = grasp::twin_section(&out, args.seed)?;
     write_summary(&out, &json)?;
     json["cameras"] = cameras::section(&out, args.seed)?;
     write_summary(&out, &json)?;
