@@ -722,13 +722,8 @@ impl Run {
         hand: &mut dyn Hand,
         command: &mut [f64],
     ) -> Result<(), ControlError> {
-        let newly = |fi: Option<usize>, held: &[bool], free_held: bool| match fi {
-            Some(fi) => !held[fi],
-            None => !free_held,
-        };
-        let any_new = (0..self.stopped.len())
-            .any(|fi| self.stopped[fi].is_some() && !self.held[fi])
-            || (self.free_stopped && !self.free_held);
+        let any_new = (0..self.stopped.len()).any(|fi| self.stopping_now(Some(fi)))
+            || self.stopping_now(None);
         if !any_new {
             return Ok(());
         }
@@ -739,12 +734,7 @@ impl Run {
                 "reading the joints of a stopping finger",
             )?;
             for (j, c) in command.iter_mut().enumerate() {
-                let owner = self.owner[j];
-                let stopped_now = match owner {
-                    Some(fi) => self.stopped[fi].is_some(),
-                    None => self.free_stopped,
-                };
-                if stopped_now && newly(owner, &self.held, self.free_held) {
+                if self.stopping_now(self.owner[j]) {
                     *c = self.measured[j];
                 }
             }
@@ -759,6 +749,14 @@ impl Run {
         }
         self.free_held |= self.free_stopped;
         Ok(())
+    }
+
+    /// Whether the finger `owner` (`None`: the free joints) has stopped but not yet been held.
+    fn stopping_now(&self, owner: Option<usize>) -> bool {
+        match owner {
+            Some(fi) => self.stopped[fi].is_some() && !self.held[fi],
+            None => self.free_stopped && !self.free_held,
+        }
     }
 
     fn all_stopped(&self) -> bool {

@@ -146,6 +146,13 @@ impl PlateSpring {
         }
     }
 
+    /// What each plate joint moves: the plate's mass on the slides, its principal inertia (local x,
+    /// y, z) on the hinges; armature comes on top.
+    fn joint_masses(&self) -> [f64; 6] {
+        let inertia = plate_inertia(self.mass_kg);
+        std::array::from_fn(|j| if j < 3 { self.mass_kg } else { inertia[j - 3] })
+    }
+
     /// The springs in joint coordinates at time step `dt`: K, armature from the bound on ω·dt,
     /// and the damping matrix that makes every mode `damping_ratio` of critical,
     /// C = 2ζ·M½·√(M^-½·K·M^-½)·M½ with M the joints' mass and armature (for a diagonal K this is
@@ -153,17 +160,13 @@ impl PlateSpring {
     pub fn joint_springs(&self, dt: f64) -> JointSprings {
         let t = ours_from_joints();
         let k = t.transpose() * self.applied_stiffness() * t;
-        let inertia = plate_inertia(self.mass_kg);
+        let mass = self.joint_masses();
         let scale = (dt / self.max_omega_dt).powi(2);
         let armature: [f64; 6] = std::array::from_fn(|j| {
-            let m = if j < 3 { self.mass_kg } else { inertia[j - 3] };
             let row: f64 = k.row(j).iter().map(|v| v.abs()).sum();
-            (row * scale - m).max(0.0)
+            (row * scale - mass[j]).max(0.0)
         });
-        let m_half: [f64; 6] = std::array::from_fn(|j| {
-            let m = if j < 3 { self.mass_kg } else { inertia[j - 3] };
-            (m + armature[j]).sqrt()
-        });
+        let m_half: [f64; 6] = std::array::from_fn(|j| (mass[j] + armature[j]).sqrt());
         let a = Matrix6::from_fn(|i, j| k[(i, j)] / (m_half[i] * m_half[j]));
         let eig = a.symmetric_eigen();
         let root = eig.eigenvectors
@@ -599,14 +602,8 @@ mod tests {
         joints: &JointSprings,
         x: &Matrix6<f64>,
     ) -> Matrix6<f64> {
-        let inertia = plate_inertia(spring.mass_kg);
-        let m: [f64; 6] = std::array::from_fn(|j| {
-            (if j < 3 {
-                spring.mass_kg
-            } else {
-                inertia[j - 3]
-            }) + joints.armature[j]
-        });
+        let mass = spring.joint_masses();
+        let m: [f64; 6] = std::array::from_fn(|j| mass[j] + joints.armature[j]);
         Matrix6::from_fn(|i, j| x[(i, j)] / (m[i] * m[j]).sqrt())
     }
 
@@ -656,13 +653,9 @@ mod tests {
             ..spring.clone()
         };
         let joints = diagonal.joint_springs(dt);
-        let inertia = plate_inertia(spring.mass_kg);
+        let mass = spring.joint_masses();
         for j in 0..6 {
-            let m = if j < 3 {
-                spring.mass_kg
-            } else {
-                inertia[j - 3]
-            } + joints.armature[j];
+            let m = mass[j] + joints.armature[j];
             let expected = 2.0 * (joints.k[(j, j)] * m).sqrt();
             assert!((joints.c[(j, j)] / expected - 1.0).abs() < 1e-12);
             assert!(joints

@@ -257,66 +257,6 @@ struct PerturbationResult {
     breaks_at: Vec<(&'static str, Option<f64>)>,
 }
 
-/// The estimators compared, fresh for each sequence (tracking state does not carry over).
-fn estimators(board: &Board) -> Result<Vec<Box<dyn PlateEstimator>>> {
-    let camera = demo_camera()?;
-    let cfg = SensorConfig::default();
-    Ok(vec![
-        Box::new(PlateSensor::new(
-            camera.clone(),
-            board.layout.clone(),
-            board.family.clone(),
-            cfg.clone(),
-        )?),
-        Box::new(AveragedTagPoses::new(
-            camera,
-            board.layout.clone(),
-            board.family.clone(),
-            cfg,
-        )?),
-    ])
-}
-
-/// Runs every estimator over one sequence.
-fn score(
-    board: &Board,
-    tare: &[GrayImage],
-    frames: &[GrayImage],
-    specs: &[FrameSpec],
-    still: usize,
-) -> Result<Vec<PipelineResult>> {
-    let mut out = Vec::new();
-    for mut est in estimators(board)? {
-        est.tare(tare)
-            .with_context(|| format!("{}: taring on clean frames", est.name()))?;
-        let (mut et, mut er, mut lost) = (Vec::new(), Vec::new(), 0usize);
-        let mut resting = Vec::new();
-        for (k, (img, spec)) in frames.iter().zip(specs).enumerate() {
-            match est.measure(img)? {
-                Some(d) => {
-                    let (dt, dr) = d.distance(&spec.truth);
-                    et.push(dt * 1e6);
-                    er.push(dr * 1e3);
-                    if k < still {
-                        resting.push(d);
-                    }
-                }
-                None => lost += 1,
-            }
-        }
-        let (jitter_um, jitter_mrad) = jitter(&resting);
-        out.push(PipelineResult {
-            pipeline: est.name(),
-            lost: lost as f64 / frames.len().max(1) as f64,
-            error_um: Spread::of(&et),
-            error_mrad: Spread::of(&er),
-            jitter_um,
-            jitter_mrad,
-        });
-    }
-    Ok(out)
-}
-
 /// RMS of the deformations about their mean: translation µm, rotation mrad.
 fn jitter(ds: &[Deformation]) -> (f64, f64) {
     if ds.len() < 2 {
@@ -424,6 +364,60 @@ impl Setup {
         .context("rendering a frame")
     }
 
+    /// The estimators compared, fresh for each sequence (tracking state does not carry over).
+    fn estimators(&self) -> Result<Vec<Box<dyn PlateEstimator>>> {
+        let cfg = SensorConfig::default();
+        let (layout, family) = (&self.board.layout, &self.board.family);
+        Ok(vec![
+            Box::new(PlateSensor::new(
+                self.camera.clone(),
+                layout.clone(),
+                family.clone(),
+                cfg.clone(),
+            )?),
+            Box::new(AveragedTagPoses::new(
+                self.camera.clone(),
+                layout.clone(),
+                family.clone(),
+                cfg,
+            )?),
+        ])
+    }
+
+    /// Runs every estimator over one sequence, tared on the clean frames.
+    fn score(&self, frames: &[GrayImage], specs: &[FrameSpec]) -> Result<Vec<PipelineResult>> {
+        let mut out = Vec::new();
+        for mut est in self.estimators()? {
+            est.tare(&self.tare)
+                .with_context(|| format!("{}: taring on clean frames", est.name()))?;
+            let (mut et, mut er, mut lost) = (Vec::new(), Vec::new(), 0usize);
+            let mut resting = Vec::new();
+            for (k, (img, spec)) in frames.iter().zip(specs).enumerate() {
+                match est.measure(img)? {
+                    Some(d) => {
+                        let (dt, dr) = d.distance(&spec.truth);
+                        et.push(dt * 1e6);
+                        er.push(dr * 1e3);
+                        if k < self.len.still {
+                            resting.push(d);
+                        }
+                    }
+                    None => lost += 1,
+                }
+            }
+            let (jitter_um, jitter_mrad) = jitter(&resting);
+            out.push(PipelineResult {
+                pipeline: est.name(),
+                lost: lost as f64 / frames.len().max(1) as f64,
+                error_um: Spread::of(&et),
+                error_mrad: Spread::of(&er),
+                jitter_um,
+                jitter_mrad,
+            });
+        }
+        Ok(out)
+    }
+
     /// Every (perturbation, strength) of `plan` (grouped by perturbation, in order), `tick` called
     /// with the perturbation's name after each sequence.
     fn measure(
@@ -438,7 +432,7 @@ impl Setup {
                 .par_iter()
                 .map(|s| self.render(&s.truth, &s.options))
                 .collect::<Result<_>>()?;
-            let pipelines = score(&self.board, &self.tare, &frames, &specs, self.len.still)?;
+            let pipelines = self.score(&frames, &specs)?;
             let entry = StrengthResult {
                 x: shown_strength(*p, *strength),
                 pipelines,
