@@ -150,13 +150,7 @@ impl PlateEstimator for AveragedTagPoses {
                 poses.push(p);
             }
         }
-        self.reference = Some(TareReference::from_poses(&poses).map_err(|e| match e {
-            SenseError::EmptyTare { valid, .. } => SenseError::EmptyTare {
-                valid,
-                total: images.len(),
-            },
-            other => other,
-        })?);
+        self.reference = Some(tare_reference(&poses, images.len())?);
         self.sensor.reset_tracking();
         self.last.clear();
         Ok(())
@@ -169,4 +163,19 @@ impl PlateEstimator for AveragedTagPoses {
             _ => None,
         })
     }
+}
+
+/// The tare of a baseline: the mean of the poses it found in `frames` tare frames (an empty tare
+/// counts every frame offered, not only those with a pose).
+pub(crate) fn tare_reference(
+    poses: &[Isometry3<f64>],
+    frames: usize,
+) -> Result<TareReference, SenseError> {
+    TareReference::from_poses(poses).map_err(|e| match e {
+        SenseError::EmptyTare { valid, .. } => SenseError::EmptyTare {
+            valid,
+            total: frames,
+        },
+        other => other,
+    })
 }

@@ -49,6 +49,7 @@ pub mod deformation;
 pub mod edge_model;
 pub mod error;
 pub mod gray;
+pub mod keyline;
 pub mod onset;
 pub mod pipeline;
 pub mod pnp;
@@ -59,6 +60,7 @@ pub use baseline::{AveragedTagPoses, PlateEstimator};
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareAccumulator, TareReference};
 pub use error::SenseError;
+pub use keyline::{KeylineConfig, KeylineTracker};
 pub use gray::{gray_from_dynamic, load_gray, luma, rgb_to_gray, rgb_to_gray_into, ImageFileError};
 pub use onset::{
     ObjectPreset, Onset, OnsetConfig, OnsetDetector, OnsetError, OnsetEvent, OnsetPresets,

@@ -70,6 +70,20 @@ pub enum TagError {
         /// The smallest allowed distance (the tag size), in mm.
         min_mm: f64,
     },
+    /// Two markers of a keyline layout whose dots and rings overlap.
+    #[error(
+        "markers[{a}] and markers[{b}] overlap: their centres are {distance_mm} mm apart, less than a marker's outer diameter {min_mm} mm"
+    )]
+    MarkerOverlap {
+        /// The index of the first marker.
+        a: usize,
+        /// The index of the second marker.
+        b: usize,
+        /// The distance between their centres, in mm (as in the layout file).
+        distance_mm: f64,
+        /// The smallest allowed distance (dot and ring on each side), in mm.
+        min_mm: f64,
+    },
     /// A tag family name that is not built in.
     #[error(
         "unknown tag family {name:?} (known: {known}; others can be loaded from a JSON code table)"

@@ -47,6 +47,7 @@ pub mod error;
 pub mod family;
 pub mod layout;
 pub mod lens;
+pub mod markers;
 pub mod refine;
 pub mod render;
 #[cfg(test)]
@@ -58,3 +59,4 @@ pub use error::TagError;
 pub use family::{Decoded, TagFamily};
 pub use layout::{BoardLayout, TagPlacement};
 pub use lens::Lens;
+pub use markers::MarkerLayout;

@@ -17,6 +17,7 @@ use crate::error::TagError;
 use crate::family::TagFamily;
 use crate::layout::BoardLayout;
 use crate::lens::Lens;
+use crate::markers::MarkerLayout;
 
 /// What is seen through the transparent parts of the plate.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,6 +34,9 @@ pub enum Background {
         contrast: f64,
         /// Typical feature size (half a period) in pixels.
         scale_px: f64,
+        /// How far the texture is moved in the image (px): a background sliding past the plate is
+        /// one texture at a shift that changes from frame to frame.
+        shift_px: Vector2<f64>,
     },
 }
 
@@ -107,6 +111,7 @@ impl Default for RenderOptions {
                 mean: 0.35,
                 contrast: 0.15,
                 scale_px: 40.0,
+                shift_px: Vector2::zeros(),
             },
             gain: 1.0,
             offset_dn: 0.0,
@@ -142,6 +147,29 @@ pub fn render_plate(
     // A hand-built family could break the index arithmetic below, so it is checked too (cheap).
     family.validate()?;
     layout.validate(family)?;
+    check_view(lens, camera_from_plate)?;
+    let plate = PlateScene::new(camera_from_plate, layout, family, opts);
+    render_print(lens, &plate, opts)
+}
+
+/// Renders a keyline-marker plate (black dots in white rings, `opts.black` and `opts.white`; no
+/// tags) seen through `lens` at `camera_from_plate`, with the same sampling, optics and sensor
+/// effects as [`render_plate`].
+pub fn render_markers(
+    lens: &dyn Lens,
+    camera_from_plate: &Isometry3<f64>,
+    layout: &MarkerLayout,
+    opts: &RenderOptions,
+) -> Result<GrayImage, TagError> {
+    validate_options(opts)?;
+    layout.validate()?;
+    check_view(lens, camera_from_plate)?;
+    let plate = MarkerScene::new(camera_from_plate, layout, opts);
+    render_print(lens, &plate, opts)
+}
+
+/// Refuses an image size or a pose that cannot be rendered.
+fn check_view(lens: &dyn Lens, camera_from_plate: &Isometry3<f64>) -> Result<(), TagError> {
     let (w, h) = (lens.width(), lens.height());
     if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
         return Err(TagError::Invalid {
@@ -167,11 +195,20 @@ pub fn render_plate(
             rule: "must be finite",
         });
     }
-    let (w, h) = (w as usize, h as usize);
-    let plate = PlateScene::new(camera_from_plate, layout, family, opts);
+    Ok(())
+}
+
+/// Samples `plate` over the background, then blur, gain, glare, occluders and noise (options and
+/// view already checked).
+fn render_print(
+    lens: &dyn Lens,
+    plate: &impl Print,
+    opts: &RenderOptions,
+) -> Result<GrayImage, TagError> {
+    let (w, h) = (lens.width() as usize, lens.height() as usize);
     let mut img = sample_image(
         lens,
-        &plate,
+        plate,
         &opts.background,
         w,
         h,
@@ -277,9 +314,18 @@ fn validate_options(o: &RenderOptions) -> Result<(), TagError> {
             mean,
             contrast,
             scale_px,
+            shift_px,
             ..
         } => {
             check(unit(*mean), "background.mean", *mean, "must be in [0, 1]")?;
+            for v in shift_px.iter() {
+                check(
+                    v.is_finite(),
+                    "background.shift_px",
+                    *v,
+                    "must be finite",
+                )?;
+            }
             check(
                 nonneg(*contrast),
                 "background.contrast",
@@ -394,12 +440,118 @@ struct SceneTag {
     cells: Vec<f64>,
 }
 
-/// The plate in the camera, with a bucket grid over the tags for fast lookup.
-struct PlateScene {
+/// What is printed on the plate, as the sampler sees it.
+trait Print {
+    /// Reflectance of the print where the ray through normalised point `xn` meets the plate; `None`
+    /// where the plate is transparent there (or the ray misses it).
+    fn sample(&self, xn: Vector2<f64>) -> Option<f64>;
+}
+
+/// The plate plane in the camera: where a camera ray meets it.
+struct PlanePose {
     /// Rᵀ: camera-frame directions to plate-frame directions.
     rt: Matrix3<f64>,
     /// Rᵀ·t: the plate-frame position of the camera, negated.
     rtt: Vector3<f64>,
+}
+
+impl PlanePose {
+    fn new(pose: &Isometry3<f64>) -> Self {
+        let rt = pose.rotation.to_rotation_matrix().matrix().transpose();
+        Self {
+            rtt: rt * pose.translation.vector,
+            rt,
+        }
+    }
+
+    /// Plate coordinates where the ray through normalised point `xn` meets z_plate = 0; `None` when
+    /// it meets the plane behind the camera or not at all.
+    #[inline]
+    fn hit(&self, xn: Vector2<f64>) -> Option<(f64, f64)> {
+        let q = self.rt * Vector3::new(xn.x, xn.y, 1.0);
+        // The ray λ·d meets z_plate = 0 at λ = (Rᵀt)_z / (Rᵀd)_z; only λ > 0 is in front of the camera.
+        let lambda = self.rtt.z / q.z;
+        if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
+            return None;
+        }
+        Some((lambda * q.x - self.rtt.x, lambda * q.y - self.rtt.y))
+    }
+}
+
+/// A bucket grid over printed items of radius ≤ `r` on the plate, for a fast lookup of the few an
+/// intersection point can fall on.
+struct Buckets {
+    origin: Vector2<f64>,
+    inv_bucket: f64,
+    nbx: usize,
+    nby: usize,
+    /// The item indices of each bucket (CSR).
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Buckets {
+    /// Buckets at least as large as an item's circle, so each item touches ≤ 4 of them; larger if
+    /// the items are so spread out that the grid would exceed 1024² buckets.
+    fn new(centres: &[Vector2<f64>], r: f64) -> Self {
+        let (mut lo, mut hi) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
+        for c in centres {
+            lo = lo.inf(&(c - Vector2::repeat(r)));
+            hi = hi.sup(&(c + Vector2::repeat(r)));
+        }
+        let span = hi - lo;
+        let bucket = (2.0 * r).max(span.x / 1024.0).max(span.y / 1024.0);
+        let nbx = ((span.x / bucket).ceil() as usize).clamp(1, 1024);
+        let nby = ((span.y / bucket).ceil() as usize).clamp(1, 1024);
+        let inv_bucket = 1.0 / bucket;
+        let index = |v: f64, n: usize| ((v * inv_bucket).floor().max(0.0) as usize).min(n - 1);
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nbx * nby];
+        for (i, c) in centres.iter().enumerate() {
+            let (x0, x1) = (index(c.x - r - lo.x, nbx), index(c.x + r - lo.x, nbx));
+            let (y0, y1) = (index(c.y - r - lo.y, nby), index(c.y + r - lo.y, nby));
+            for by in y0..=y1 {
+                for bx in x0..=x1 {
+                    lists[by * nbx + bx].push(i as u32);
+                }
+            }
+        }
+        let mut start = Vec::with_capacity(lists.len() + 1);
+        let mut items = Vec::new();
+        for l in &lists {
+            start.push(items.len() as u32);
+            items.extend_from_slice(l);
+        }
+        start.push(items.len() as u32);
+        Self {
+            origin: lo,
+            inv_bucket,
+            nbx,
+            nby,
+            start,
+            items,
+        }
+    }
+
+    /// The items whose circles may contain plate point (px, py); empty outside the grid.
+    #[inline]
+    fn at(&self, px: f64, py: f64) -> &[u32] {
+        let bx = (px - self.origin.x) * self.inv_bucket;
+        let by = (py - self.origin.y) * self.inv_bucket;
+        let inside = (0.0..self.nbx as f64).contains(&bx) && (0.0..self.nby as f64).contains(&by);
+        if !inside {
+            return &[];
+        }
+        let b = by as usize * self.nbx + bx as usize;
+        &self.items[self.start[b] as usize..self.start[b + 1] as usize]
+    }
+}
+
+/// The tag plate in the camera, with a bucket grid over the tags for fast lookup.
+struct PlateScene {
+    plane: PlanePose,
     tags: Vec<SceneTag>,
     half: f64,
     /// Half side of the quiet-zone square.
@@ -409,13 +561,7 @@ struct PlateScene {
     width_at_border: usize,
     total_width: usize,
     white: f64,
-    /// Bucket grid: origin, inverse bucket size, dimensions, and the tag indices of each bucket (CSR).
-    origin: Vector2<f64>,
-    inv_bucket: f64,
-    nbx: usize,
-    nby: usize,
-    bucket_start: Vec<u32>,
-    bucket_tags: Vec<u32>,
+    buckets: Buckets,
 }
 
 impl PlateScene {
@@ -425,8 +571,6 @@ impl PlateScene {
         family: &TagFamily,
         o: &RenderOptions,
     ) -> Self {
-        let rt = pose.rotation.to_rotation_matrix().matrix().transpose();
-        let rtt = rt * pose.translation.vector;
         let half = layout.tag_size / 2.0;
         let outer = half + o.quiet_zone;
         let n = family.total_width;
@@ -459,43 +603,9 @@ impl PlateScene {
                 }
             })
             .collect();
-        // Buckets at least as large as a tag's circumscribed circle, so each tag touches ≤ 4 of them;
-        // larger if the layout is so spread out that the grid would exceed 1024² buckets.
-        let r = outer * std::f64::consts::SQRT_2;
-        let (mut lo, mut hi) = (
-            Vector2::repeat(f64::INFINITY),
-            Vector2::repeat(f64::NEG_INFINITY),
-        );
-        for t in &tags {
-            lo = lo.inf(&Vector2::new(t.x - r, t.y - r));
-            hi = hi.sup(&Vector2::new(t.x + r, t.y + r));
-        }
-        let span = hi - lo;
-        let bucket = (2.0 * r).max(span.x / 1024.0).max(span.y / 1024.0);
-        let nbx = ((span.x / bucket).ceil() as usize).clamp(1, 1024);
-        let nby = ((span.y / bucket).ceil() as usize).clamp(1, 1024);
-        let inv_bucket = 1.0 / bucket;
-        let index = |v: f64, n: usize| ((v * inv_bucket).floor().max(0.0) as usize).min(n - 1);
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nbx * nby];
-        for (i, t) in tags.iter().enumerate() {
-            let (x0, x1) = (index(t.x - r - lo.x, nbx), index(t.x + r - lo.x, nbx));
-            let (y0, y1) = (index(t.y - r - lo.y, nby), index(t.y + r - lo.y, nby));
-            for by in y0..=y1 {
-                for bx in x0..=x1 {
-                    lists[by * nbx + bx].push(i as u32);
-                }
-            }
-        }
-        let mut bucket_start = Vec::with_capacity(lists.len() + 1);
-        let mut bucket_tags = Vec::new();
-        for l in &lists {
-            bucket_start.push(bucket_tags.len() as u32);
-            bucket_tags.extend_from_slice(l);
-        }
-        bucket_start.push(bucket_tags.len() as u32);
+        let centres: Vec<Vector2<f64>> = tags.iter().map(|t| Vector2::new(t.x, t.y)).collect();
         Self {
-            rt,
-            rtt,
+            plane: PlanePose::new(pose),
             tags,
             half,
             outer,
@@ -504,40 +614,18 @@ impl PlateScene {
             width_at_border: family.width_at_border,
             total_width: n,
             white: o.white,
-            origin: lo,
-            inv_bucket,
-            nbx,
-            nby,
-            bucket_start,
-            bucket_tags,
+            // A tag's circumscribed circle.
+            buckets: Buckets::new(&centres, outer * std::f64::consts::SQRT_2),
         }
     }
+}
 
-    /// Reflectance of the print where the ray through normalised point `xn` meets the plate; `None`
-    /// where the plate is transparent there (or the ray misses it).
+impl Print for PlateScene {
     #[inline]
     fn sample(&self, xn: Vector2<f64>) -> Option<f64> {
-        let q = self.rt * Vector3::new(xn.x, xn.y, 1.0);
-        // The ray λ·d meets z_plate = 0 at λ = (Rᵀt)_z / (Rᵀd)_z; only λ > 0 is in front of the camera.
-        let lambda = self.rtt.z / q.z;
-        if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
-            return None;
-        }
-        let px = lambda * q.x - self.rtt.x;
-        let py = lambda * q.y - self.rtt.y;
-        let bx = (px - self.origin.x) * self.inv_bucket;
-        let by = (py - self.origin.y) * self.inv_bucket;
-        let inside = (0.0..self.nbx as f64).contains(&bx) && (0.0..self.nby as f64).contains(&by);
-        if !inside {
-            return None;
-        }
-        let b = by as usize * self.nbx + bx as usize;
-        let (s, e) = (
-            self.bucket_start[b] as usize,
-            self.bucket_start[b + 1] as usize,
-        );
+        let (px, py) = self.plane.hit(xn)?;
         let mut quiet = false;
-        for &ti in &self.bucket_tags[s..e] {
+        for &ti in self.buckets.at(px, py) {
             let t = &self.tags[ti as usize];
             let (dx, dy) = (px - t.x, py - t.y);
             // Plate → tag-local is the inverse rotation R(−θ).
@@ -554,6 +642,51 @@ impl PlateScene {
             quiet |= lx.abs() < self.outer && ly.abs() < self.outer;
         }
         quiet.then_some(self.white)
+    }
+}
+
+/// A keyline-marker plate in the camera.
+struct MarkerScene {
+    plane: PlanePose,
+    markers: Vec<Vector2<f64>>,
+    /// Squared radius of the black dot, and of dot and ring.
+    dot2: f64,
+    outer2: f64,
+    black: f64,
+    white: f64,
+    buckets: Buckets,
+}
+
+impl MarkerScene {
+    fn new(pose: &Isometry3<f64>, layout: &MarkerLayout, o: &RenderOptions) -> Self {
+        let (dot, outer) = (layout.diameter / 2.0, layout.outer_radius());
+        Self {
+            plane: PlanePose::new(pose),
+            markers: layout.markers.clone(),
+            dot2: dot * dot,
+            outer2: outer * outer,
+            black: o.black,
+            white: o.white,
+            buckets: Buckets::new(&layout.markers, outer),
+        }
+    }
+}
+
+impl Print for MarkerScene {
+    #[inline]
+    fn sample(&self, xn: Vector2<f64>) -> Option<f64> {
+        let (px, py) = self.plane.hit(xn)?;
+        for &mi in self.buckets.at(px, py) {
+            let m = &self.markers[mi as usize];
+            let d2 = (px - m.x).powi(2) + (py - m.y).powi(2);
+            if d2 < self.dot2 {
+                return Some(self.black);
+            }
+            if d2 < self.outer2 {
+                return Some(self.white);
+            }
+        }
+        None
     }
 }
 
@@ -651,7 +784,7 @@ impl RayGrid {
 /// The averaged reflectance of every pixel (row-major, w × h), before blur and sensor effects.
 fn sample_image(
     lens: &dyn Lens,
-    plate: &PlateScene,
+    plate: &impl Print,
     background: &Background,
     w: usize,
     h: usize,
@@ -726,6 +859,8 @@ struct BackgroundField {
     col_cos: Vec<Vec<f64>>,
     /// Per wave: ky.
     ky: Vec<f64>,
+    /// The texture's vertical shift (px).
+    shift_v: f64,
 }
 
 impl BackgroundField {
@@ -740,12 +875,14 @@ impl BackgroundField {
                 col_sin: Vec::new(),
                 col_cos: Vec::new(),
                 ky: Vec::new(),
+                shift_v: 0.0,
             },
             Background::Texture {
                 seed,
                 mean,
                 contrast,
                 scale_px,
+                shift_px,
             } => {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 let (mut col_sin, mut col_cos, mut ky) = (Vec::new(), Vec::new(), Vec::new());
@@ -756,8 +893,10 @@ impl BackgroundField {
                     let k = std::f64::consts::PI / half_period;
                     let phase: f64 = rng.random_range(0.0..std::f64::consts::TAU);
                     let kx = k * dir.cos();
-                    col_sin.push((0..w).map(|u| (kx * u as f64 + phase).sin()).collect());
-                    col_cos.push((0..w).map(|u| (kx * u as f64 + phase).cos()).collect());
+                    // The texture shown at u is the unshifted one at u − shift.
+                    let at = |u: usize| kx * (u as f64 - shift_px.x) + phase;
+                    col_sin.push((0..w).map(|u| at(u).sin()).collect());
+                    col_cos.push((0..w).map(|u| at(u).cos()).collect());
                     ky.push(k * dir.sin());
                 }
                 Self {
@@ -767,6 +906,7 @@ impl BackgroundField {
                     col_sin,
                     col_cos,
                     ky,
+                    shift_v: shift_px.y,
                 }
             }
         }
@@ -776,7 +916,7 @@ impl BackgroundField {
     fn row(&self, v: usize, out: &mut [f64]) {
         out.fill(0.0);
         for ((cs, cc), ky) in self.col_sin.iter().zip(&self.col_cos).zip(&self.ky) {
-            let (sv, cv) = (ky * v as f64).sin_cos();
+            let (sv, cv) = (ky * (v as f64 - self.shift_v)).sin_cos();
             for ((o, s), c) in out.iter_mut().zip(cs).zip(cc) {
                 *o += s * cv + c * sv;
             }
@@ -1410,6 +1550,105 @@ mod tests {
                     .all(|(_, _, inside)| !inside));
             }
         }
+    }
+
+    #[test]
+    fn a_shifted_texture_is_the_same_texture_moved() {
+        let (family, layout, lens) = (
+            TagFamily::tag25h9(),
+            BoardLayout::fingereye_default(),
+            gt_lens(),
+        );
+        let texture = |shift: Vector2<f64>| RenderOptions {
+            supersample: 1,
+            background: Background::Texture {
+                seed: 5,
+                mean: 0.4,
+                contrast: 0.2,
+                scale_px: 30.0,
+                shift_px: shift,
+            },
+            blur_sigma_px: 0.0,
+            read_noise_dn: 0.0,
+            shot_noise: 0.0,
+            ..RenderOptions::default()
+        };
+        // Plate behind the camera: only the background is seen.
+        let away = Isometry3::translation(0.0, 0.0, -0.01);
+        let still = render_plate(&lens, &away, &layout, &family, &texture(Vector2::zeros())).unwrap();
+        let moved =
+            render_plate(&lens, &away, &layout, &family, &texture(Vector2::new(7.0, -4.0))).unwrap();
+        assert_ne!(still, moved);
+        for v in 4..480 {
+            for u in 0..633 {
+                assert_eq!(still.get_pixel(u, v), moved.get_pixel(u + 7, v - 4), "({u}, {v})");
+            }
+        }
+        let bad = RenderOptions {
+            background: Background::Texture {
+                seed: 5,
+                mean: 0.4,
+                contrast: 0.2,
+                scale_px: 30.0,
+                shift_px: Vector2::new(f64::NAN, 0.0),
+            },
+            ..RenderOptions::default()
+        };
+        let e = render_plate(&lens, &away, &layout, &family, &bad).unwrap_err().to_string();
+        assert!(e.contains("background.shift_px"), "{e}");
+    }
+
+    #[test]
+    fn markers_render_as_dark_dots_in_bright_rings_where_projected() {
+        use crate::markers::{project_markers, MarkerLayout};
+        let layout = MarkerLayout::keyline_default();
+        let lens = gt_lens();
+        let pose = default_pose();
+        let opts = RenderOptions {
+            background: Background::Uniform(0.5),
+            blur_sigma_px: 0.0,
+            read_noise_dn: 0.0,
+            shot_noise: 0.0,
+            ..RenderOptions::default()
+        };
+        let img = render_markers(&lens, &pose, &layout, &opts).unwrap();
+        let (black, white, grey) = (
+            (0.08f64 * 255.0).round() as u8,
+            (0.92f64 * 255.0).round() as u8,
+            (0.5f64 * 255.0).round() as u8,
+        );
+        // Where the dot, the ring and the clear plate between markers project (from the layout and
+        // the lens, not from the renderer), the image shows the dot's black, the ring's white and
+        // the background.
+        let at = |p: Vector2<f64>| img.get_pixel(p.x.round() as u32, p.y.round() as u32)[0];
+        let offset = |m: Vector2<f64>, dx: f64| {
+            let shifted = MarkerLayout {
+                markers: vec![m + Vector2::new(dx, 0.0); 4],
+                ..layout.clone()
+            };
+            project_markers(&lens, &pose, &shifted)[0].0
+        };
+        let mut seen = 0;
+        for (m, (centre, inside)) in layout
+            .markers
+            .iter()
+            .zip(project_markers(&lens, &pose, &layout))
+        {
+            if !inside {
+                continue;
+            }
+            seen += 1;
+            assert_eq!(at(centre), black, "dot at {centre}");
+            let ring = layout.diameter / 2.0 + layout.ring / 2.0;
+            assert_eq!(at(offset(*m, ring)), white, "ring of the dot at {centre}");
+            // Half the pitch away lies clear plate.
+            assert_eq!(at(offset(*m, 1.75e-3)), grey, "between markers at {centre}");
+        }
+        assert!(seen >= 30, "{seen} markers in view");
+        let mut bad = layout.clone();
+        bad.markers.truncate(3);
+        let e = render_markers(&lens, &pose, &bad, &opts).unwrap_err().to_string();
+        assert!(e.contains("at least 4"), "{e}");
     }
 
     #[test]

@@ -1,16 +1,21 @@
-//! `fingereye bench robustness`: our pooled PnP against the per-tag-averaged baseline on rendered
-//! tip-camera sequences with known ΔL, per perturbation and strength: tracking loss, ΔL error
-//! (median, p95, worst) and jitter on a static stretch; a table, `--json`, and one figure per
-//! perturbation (p95 error against strength, a curve per pipeline) with all of them on one sheet,
-//! `robustness.png`.
+//! `fingereye bench robustness`: our pooled PnP against the paper's two rejected alternatives, the
+//! per-tag-averaged poses (same tag plate) and the TacThru-style keyline-marker pipeline (a marker
+//! plate rendered at the same pose with the same perturbations), on rendered tip-camera sequences with
+//! known ΔL, per perturbation and strength: tracking loss, ΔL error (median, p95, worst) and jitter
+//! on a static stretch; a table, `--json`, and one figure per perturbation (p95 error against
+//! strength, a curve per pipeline) with all of them on one sheet, `robustness.png`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use fingereye_sense::wrench::simulate::{nearest_distance, nominal_pose};
-use fingereye_sense::{AveragedTagPoses, Deformation, PlateEstimator, PlateSensor, SensorConfig};
-use fingereye_tags::render::{render_plate, Background, Occluder, RenderOptions};
+use fingereye_sense::{
+    AveragedTagPoses, Deformation, KeylineConfig, KeylineTracker, PlateEstimator, PlateSensor,
+    SensorConfig,
+};
+use fingereye_tags::render::{render_markers, render_plate, Background, Occluder, RenderOptions};
+use fingereye_tags::MarkerLayout;
 use image::{GrayImage, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Vector2, Vector3};
@@ -49,7 +54,7 @@ enum Perturbation {
     Flicker,
     /// A dark finger-like blob over part of the tag array.
     Occlusion,
-    /// A textured background seen through the plate, changing every frame.
+    /// A textured background seen through the plate, sliding past it.
     Background,
     /// Defocus blur.
     Blur,
@@ -181,11 +186,14 @@ fn sequence(p: Perturbation, strength: f64, len: Lengths, seed: u64) -> Vec<Fram
                     }
                 }
                 Perturbation::Background => {
+                    // One texture sliding past the plate, 6 px a frame diagonally (an object or a
+                    // hand moving behind it).
                     o.background = Background::Texture {
-                        seed: seed.wrapping_add(7919 * k as u64),
+                        seed,
                         mean: 0.35,
                         contrast: strength,
                         scale_px: 40.0,
+                        shift_px: Vector2::new(6.0, 3.0) * k as f64,
                     };
                 }
                 Perturbation::Blur => o.blur_sigma_px = strength,
@@ -311,13 +319,38 @@ fn breaks(strengths: &[StrengthResult]) -> Vec<(&'static str, Option<f64>)> {
         .collect()
 }
 
-/// What every sequence shares: the camera, the plate, its reference pose and the clean tare frames.
+/// Which printed plate a pipeline reads.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Print {
+    /// The tag array.
+    Tags,
+    /// The keyline-marker plate.
+    Markers,
+}
+
+/// One sequence rendered on both plates.
+struct Frames {
+    tags: Vec<GrayImage>,
+    markers: Vec<GrayImage>,
+}
+
+impl Frames {
+    fn of(&self, print: Print) -> &[GrayImage] {
+        match print {
+            Print::Tags => &self.tags,
+            Print::Markers => &self.markers,
+        }
+    }
+}
+
+/// What every sequence shares: the camera, the plates, their reference pose and the clean tare frames.
 struct Setup {
     camera: fingereye_sense::CameraModel,
     board: Board,
+    markers: MarkerLayout,
     reference: Isometry3<f64>,
     len: Lengths,
-    tare: Vec<GrayImage>,
+    tare: Frames,
 }
 
 impl Setup {
@@ -333,63 +366,114 @@ impl Setup {
         let mut setup = Self {
             camera,
             board,
+            markers: MarkerLayout::keyline_default(),
             reference,
             len,
-            tare: Vec::new(),
+            tare: Frames {
+                tags: Vec::new(),
+                markers: Vec::new(),
+            },
         };
-        setup.tare = (0..len.tare)
-            .into_par_iter()
-            .map(|i| {
-                setup.render(
-                    &Deformation::zero(),
-                    &RenderOptions {
-                        seed: 10_000 + i as u64,
-                        ..RenderOptions::default()
-                    },
-                )
+        let clean: Vec<FrameSpec> = (0..len.tare)
+            .map(|i| FrameSpec {
+                truth: Deformation::zero(),
+                options: RenderOptions {
+                    seed: 10_000 + i as u64,
+                    ..RenderOptions::default()
+                },
             })
-            .collect::<Result<_>>()?;
+            .collect();
+        setup.tare = setup.render_all(&clean)?;
         Ok(setup)
     }
 
-    /// One frame of the plate deformed by `truth` from the reference pose.
-    fn render(&self, truth: &Deformation, options: &RenderOptions) -> Result<GrayImage> {
-        render_plate(
-            &self.camera,
-            &truth.apply_to(&self.reference),
-            &self.board.layout,
-            &self.board.family,
-            options,
-        )
-        .context("rendering a frame")
+    /// One frame of `print` deformed by `truth` from the reference pose.
+    fn render(&self, print: Print, truth: &Deformation, options: &RenderOptions) -> Result<GrayImage> {
+        let pose = truth.apply_to(&self.reference);
+        match print {
+            Print::Tags => render_plate(
+                &self.camera,
+                &pose,
+                &self.board.layout,
+                &self.board.family,
+                options,
+            ),
+            Print::Markers => render_markers(&self.camera, &pose, &self.markers, options),
+        }
+        .with_context(|| format!("rendering a frame of the {print:?} plate"))
+    }
+
+    /// Every frame of `specs` on both plates.
+    fn render_all(&self, specs: &[FrameSpec]) -> Result<Frames> {
+        let on = |print| {
+            specs
+                .par_iter()
+                .map(|s| self.render(print, &s.truth, &s.options))
+                .collect::<Result<Vec<_>>>()
+        };
+        Ok(Frames {
+            tags: on(Print::Tags)?,
+            markers: on(Print::Markers)?,
+        })
     }
 
     /// The estimators compared, fresh for each sequence (tracking state does not carry over).
-    fn estimators(&self) -> Result<Vec<Box<dyn PlateEstimator>>> {
+    /// The keyline trackers (with the default exponential filter, and without it) start from the
+    /// reference pose, as a real one would from the plate's design pose.
+    fn estimators(&self) -> Result<Vec<(Box<dyn PlateEstimator>, Print)>> {
         let cfg = SensorConfig::default();
         let (layout, family) = (&self.board.layout, &self.board.family);
         Ok(vec![
-            Box::new(PlateSensor::new(
-                self.camera.clone(),
-                layout.clone(),
-                family.clone(),
-                cfg.clone(),
-            )?),
-            Box::new(AveragedTagPoses::new(
-                self.camera.clone(),
-                layout.clone(),
-                family.clone(),
-                cfg,
-            )?),
+            (
+                Box::new(PlateSensor::new(
+                    self.camera.clone(),
+                    layout.clone(),
+                    family.clone(),
+                    cfg.clone(),
+                )?),
+                Print::Tags,
+            ),
+            (
+                Box::new(AveragedTagPoses::new(
+                    self.camera.clone(),
+                    layout.clone(),
+                    family.clone(),
+                    cfg,
+                )?),
+                Print::Tags,
+            ),
+            (
+                Box::new(KeylineTracker::new(
+                    self.camera.clone(),
+                    self.markers.clone(),
+                    KeylineConfig::default(),
+                    self.reference,
+                )?),
+                Print::Markers,
+            ),
+            // The same without its temporal filter: what the filter trades (lag for jitter).
+            (
+                Box::new(KeylineTracker::new(
+                    self.camera.clone(),
+                    self.markers.clone(),
+                    KeylineConfig {
+                        smoothing: 1.0,
+                        ..KeylineConfig::default()
+                    },
+                    self.reference,
+                )?),
+                Print::Markers,
+            ),
         ])
     }
 
-    /// Runs every estimator over one sequence, tared on the clean frames.
-    fn score(&self, frames: &[GrayImage], specs: &[FrameSpec]) -> Result<Vec<PipelineResult>> {
+    /// Runs every estimator over one sequence (on its plate), tared on the clean frames.
+    fn score(&self, sequence: &Frames, specs: &[FrameSpec]) -> Result<Vec<PipelineResult>> {
         let mut out = Vec::new();
-        for mut est in self.estimators()? {
-            est.tare(&self.tare)
+        for (mut est, print) in self.estimators()? {
+            est.tare(self.tare.of(print))
                 .with_context(|| format!("{}: taring on clean frames", est.name()))?;
+            let frames = sequence.of(print);
             let (mut et, mut er, mut lost) = (Vec::new(), Vec::new(), 0usize);
             let mut resting = Vec::new();
             for (k, (img, spec)) in frames.iter().zip(specs).enumerate() {
@@ -428,10 +512,7 @@ impl Setup {
         let mut results: Vec<PerturbationResult> = Vec::new();
         for (i, (p, strength)) in plan.iter().enumerate() {
             let specs = sequence(*p, *strength, self.len, 1 + 1000 * i as u64);
-            let frames: Vec<GrayImage> = specs
-                .par_iter()
-                .map(|s| self.render(&s.truth, &s.options))
-                .collect::<Result<_>>()?;
+            let frames = self.render_all(&specs)?;
             let pipelines = self.score(&frames, &specs)?;
             let entry = StrengthResult {
                 x: shown_strength(*p, *strength),
@@ -527,13 +608,13 @@ pub fn run(args: &BenchRobustnessArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The demo's section: both pipelines clean, under ± 45 % flicker and under a 140 px occluding
+/// The demo's section: the three pipelines clean, under ± 45 % flicker and under a 140 px occluding
 /// blob (short sequences); `robustness.png` in the run folder. Fails unless the pooled estimate is
 /// within its bounds and steadier than the average.
 pub fn demo_section(out: &Path) -> Result<serde_json::Value> {
     outln!(
-        "\n9. sensing robustness (our pooled PnP against per-tag PnP averaged, the paper's rejected alternative; \
-         the full matrix: `fingereye bench robustness`)"
+        "\n9. sensing robustness (our pooled PnP against the paper's rejected alternatives: per-tag PnP averaged, \
+         and keyline markers tracked by nearest neighbour; the full matrix: `fingereye bench robustness`)"
     );
     let setup = Setup::new(QUICK)?;
     let plan = [
@@ -576,6 +657,8 @@ fn figure(out: &Path, r: &PerturbationResult) -> Result<RgbImage> {
     let colors = [
         plotters::style::RGBColor(31, 119, 180),
         plotters::style::RGBColor(214, 39, 40),
+        plotters::style::RGBColor(44, 160, 44),
+        plotters::style::RGBColor(255, 127, 14),
     ];
     let names: Vec<&'static str> = r
         .strengths
@@ -615,7 +698,7 @@ fn print_tables(results: &[PerturbationResult]) -> Result<()> {
     for r in results {
         outln!("\n{} ({})", r.perturbation.name(), r.x_label);
         outln!(
-            "{:>8} | {:<22} | {:>6} | {:>21} | {:>24} | {:>14}",
+            "{:>8} | {:<25} | {:>6} | {:>21} | {:>24} | {:>14}",
             "strength",
             "pipeline",
             "lost",
@@ -626,7 +709,7 @@ fn print_tables(results: &[PerturbationResult]) -> Result<()> {
         for s in &r.strengths {
             for p in &s.pipelines {
                 outln!(
-                    "{:>8.3} | {:<22} | {:>5.1}% | {:>6.2} {:>6.2} {:>7.2} | {:>7.3} {:>7.3} {:>8.3} | {:>6.2} {:>7.3}",
+                    "{:>8.3} | {:<25} | {:>5.1}% | {:>6.2} {:>6.2} {:>7.2} | {:>7.3} {:>7.3} {:>8.3} | {:>6.2} {:>7.3}",
                     s.x,
                     p.pipeline,
                     100.0 * p.lost,

@@ -425,7 +425,7 @@ fn bench_sense_scores_every_method_and_pairs_its_speedups() {
 }
 
 #[test]
-fn bench_robustness_scores_both_pipelines_under_every_perturbation() {
+fn bench_robustness_scores_every_pipeline_under_every_perturbation() {
     let dir = scratch("robustness");
     let o = run(&[
         "bench",
@@ -459,7 +459,7 @@ fn bench_robustness_scores_both_pipelines_under_every_perturbation() {
         let strengths = p["strengths"].as_array().expect("strengths");
         assert_eq!(strengths.len(), 2, "{name}");
         let clean = strengths[0]["pipelines"].as_array().expect("pipelines");
-        assert_eq!(clean.len(), 2, "{name}");
+        assert_eq!(clean.len(), 4, "{name}");
         let field = |r: &serde_json::Value, path: &[&str]| {
             path.iter()
                 .fold(r, |v, k| &v[*k])
@@ -467,11 +467,15 @@ fn bench_robustness_scores_both_pipelines_under_every_perturbation() {
                 .unwrap_or_else(|| panic!("{name}: {path:?} in {r}"))
         };
         // Unperturbed (the first strength): nothing lost, ΔL near the truth (measured p95: pooled
-        // 0.4–0.7 µm, averaged 8–14 µm).
-        for (r, bound_um) in clean.iter().zip([2.0, 30.0]) {
+        // 0.4–0.7 µm, averaged 8–14 µm, keyline markers unfiltered 2.5 µm).
+        for (r, bound_um) in clean.iter().zip([2.0, 30.0, f64::INFINITY, 8.0]) {
             assert_eq!(field(r, &["lost"]), 0.0, "{name}: {r}");
             assert!(field(r, &["error_um", "p95"]) < bound_um, "{name}: {r}");
         }
+        // The keyline filter p ← αp' + (1 − α)p lags a ramp by (1 − α)/α of a frame's motion: at α 0.7
+        // and the cycle's fastest 63 µm a frame, 27 µm, which dominates its error while it moves.
+        let lag = field(&clean[2], &["error_um", "p95"]);
+        assert!((15.0..45.0).contains(&lag), "{name}: filtered keyline p95 {lag} µm");
         // Pooling all corners is steadier than averaging per-tag poses on the still frames.
         assert!(
             field(&clean[0], &["jitter_mrad"]) < field(&clean[1], &["jitter_mrad"]),
