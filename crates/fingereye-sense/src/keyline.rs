@@ -24,11 +24,11 @@
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
+use crate::baseline::{tare_reference, PlateEstimator};
 use crate::camera::CameraModel;
 use crate::deformation::{Deformation, TareReference};
 use crate::error::SenseError;
 use crate::pnp::{PnpConfig, PnpSolver, PoseEstimate, TagCorrespondence};
-use crate::baseline::{tare_reference, PlateEstimator};
 use fingereye_tags::MarkerLayout;
 
 /// Settings of [`KeylineTracker`]; the defaults suit the built-in marker plate seen by the simulated
@@ -196,7 +196,8 @@ impl BlobDetector {
                     - self.integral[y1 * stride + x0];
                 let mean = sum as f64 / ((y1 - y0) * (x1 - x0)) as f64;
                 let below = mean - f64::from(px[y * w + x]);
-                self.dark[y * w + x] = below > (cfg.relative_contrast * mean).max(cfg.min_contrast_dn);
+                self.dark[y * w + x] =
+                    below > (cfg.relative_contrast * mean).max(cfg.min_contrast_dn);
             }
         }
         self.visited.clear();
@@ -544,7 +545,10 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             worst = worst.max(d);
         }
-        eprintln!("{} blobs, {inside} markers inside, worst {worst:.3} px", blobs.len());
+        eprintln!(
+            "{} blobs, {inside} markers inside, worst {worst:.3} px",
+            blobs.len()
+        );
         assert!(inside >= 40, "{inside} markers in view");
         // Measured 0.155 px: the perspective shift of a dot's centroid from its centre's projection and
         // the texture behind the plate stay well inside this.

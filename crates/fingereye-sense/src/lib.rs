@@ -60,8 +60,8 @@ pub use baseline::{AveragedTagPoses, PlateEstimator};
 pub use camera::{CameraError, CameraModel};
 pub use deformation::{Deformation, TareAccumulator, TareReference};
 pub use error::SenseError;
-pub use keyline::{KeylineConfig, KeylineTracker};
 pub use gray::{gray_from_dynamic, load_gray, luma, rgb_to_gray, rgb_to_gray_into, ImageFileError};
+pub use keyline::{KeylineConfig, KeylineTracker};
 pub use onset::{
     ObjectPreset, Onset, OnsetConfig, OnsetDetector, OnsetError, OnsetEvent, OnsetPresets,
 };

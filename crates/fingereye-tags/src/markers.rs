@@ -150,11 +150,7 @@ impl MarkerLayout {
             );
         }
         if !(self.ring.is_finite() && self.ring >= 0.0 && self.ring < 0.1) {
-            return invalid(
-                "ring_mm".to_owned(),
-                self.ring,
-                "must be 0 to 100 mm",
-            );
+            return invalid("ring_mm".to_owned(), self.ring, "must be 0 to 100 mm");
         }
         if self.markers.len() < MIN_MARKERS {
             return Err(TagError::Invalid {
@@ -258,22 +254,36 @@ mod tests {
 
     #[test]
     fn bad_layouts_are_refused_with_the_field_named() {
-        let bad = |toml: &str| MarkerLayout::from_toml_str(toml).expect_err(toml).to_string();
+        let bad = |toml: &str| {
+            MarkerLayout::from_toml_str(toml)
+                .expect_err(toml)
+                .to_string()
+        };
         let four = "[[markers]]\nx_mm = 0\ny_mm = 0\n[[markers]]\nx_mm = 5\ny_mm = 0\n\
                     [[markers]]\nx_mm = 0\ny_mm = 5\n[[markers]]\nx_mm = 5\ny_mm = 5\n";
         assert!(MarkerLayout::from_toml_str(&format!(
             "marker_diameter_mm = 1.0\nring_mm = 0.5\n{four}"
         ))
         .is_ok());
-        assert!(bad(&format!("marker_diameter_mm = 0.0\nring_mm = 0.5\n{four}"))
-            .contains("marker_diameter_mm"));
-        assert!(bad(&format!("marker_diameter_mm = 1.0\nring_mm = -1\n{four}")).contains("ring_mm"));
+        assert!(
+            bad(&format!("marker_diameter_mm = 0.0\nring_mm = 0.5\n{four}"))
+                .contains("marker_diameter_mm")
+        );
+        assert!(
+            bad(&format!("marker_diameter_mm = 1.0\nring_mm = -1\n{four}")).contains("ring_mm")
+        );
         // Dots 5 mm apart with 6 mm outer diameters overlap.
-        assert!(bad(&format!("marker_diameter_mm = 4.0\nring_mm = 1.0\n{four}")).contains("overlap"));
-        assert!(bad("marker_diameter_mm = 1.0\nring_mm = 0.5\n[[markers]]\nx_mm = 0\ny_mm = 0\n")
-            .contains("at least 4"));
-        assert!(bad(&format!("marker_diameter_mm = 1.0\nring_mm = 0.5\ncolour = 1\n{four}"))
-            .contains("colour"));
+        assert!(
+            bad(&format!("marker_diameter_mm = 4.0\nring_mm = 1.0\n{four}")).contains("overlap")
+        );
+        assert!(
+            bad("marker_diameter_mm = 1.0\nring_mm = 0.5\n[[markers]]\nx_mm = 0\ny_mm = 0\n")
+                .contains("at least 4")
+        );
+        assert!(bad(&format!(
+            "marker_diameter_mm = 1.0\nring_mm = 0.5\ncolour = 1\n{four}"
+        ))
+        .contains("colour"));
     }
 
     #[test]

@@ -319,12 +319,7 @@ fn validate_options(o: &RenderOptions) -> Result<(), TagError> {
         } => {
             check(unit(*mean), "background.mean", *mean, "must be in [0, 1]")?;
             for v in shift_px.iter() {
-                check(
-                    v.is_finite(),
-                    "background.shift_px",
-                    *v,
-                    "must be finite",
-                )?;
+                check(v.is_finite(), "background.shift_px", *v, "must be finite")?;
             }
             check(
                 nonneg(*contrast),
@@ -1575,13 +1570,24 @@ mod tests {
         };
         // Plate behind the camera: only the background is seen.
         let away = Isometry3::translation(0.0, 0.0, -0.01);
-        let still = render_plate(&lens, &away, &layout, &family, &texture(Vector2::zeros())).unwrap();
-        let moved =
-            render_plate(&lens, &away, &layout, &family, &texture(Vector2::new(7.0, -4.0))).unwrap();
+        let still =
+            render_plate(&lens, &away, &layout, &family, &texture(Vector2::zeros())).unwrap();
+        let moved = render_plate(
+            &lens,
+            &away,
+            &layout,
+            &family,
+            &texture(Vector2::new(7.0, -4.0)),
+        )
+        .unwrap();
         assert_ne!(still, moved);
         for v in 4..480 {
             for u in 0..633 {
-                assert_eq!(still.get_pixel(u, v), moved.get_pixel(u + 7, v - 4), "({u}, {v})");
+                assert_eq!(
+                    still.get_pixel(u, v),
+                    moved.get_pixel(u + 7, v - 4),
+                    "({u}, {v})"
+                );
             }
         }
         let bad = RenderOptions {
@@ -1594,7 +1600,9 @@ mod tests {
             },
             ..RenderOptions::default()
         };
-        let e = render_plate(&lens, &away, &layout, &family, &bad).unwrap_err().to_string();
+        let e = render_plate(&lens, &away, &layout, &family, &bad)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("background.shift_px"), "{e}");
     }
 
@@ -1647,7 +1655,9 @@ mod tests {
         assert!(seen >= 30, "{seen} markers in view");
         let mut bad = layout.clone();
         bad.markers.truncate(3);
-        let e = render_markers(&lens, &pose, &bad, &opts).unwrap_err().to_string();
+        let e = render_markers(&lens, &pose, &bad, &opts)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("at least 4"), "{e}");
     }
 

@@ -186,7 +186,11 @@ fn keyline_markers_follow_a_slow_press_through_their_filter() {
         assert!(dt < 40e-6, "frame {k}: {dt:e} m off");
     }
     let (t, r) = (held.0.sqrt(), held.1.sqrt());
-    println!("keyline, held press: ΔL error RMS {:.2} µm, {:.3} mrad", t * 1e6, r * 1e3);
+    println!(
+        "keyline, held press: ΔL error RMS {:.2} µm, {:.3} mrad",
+        t * 1e6,
+        r * 1e3
+    );
     // Held, the filter has settled: ΔL within about 1 % of the press and 5 % of the tilt (measured
     // 1.1 µm, 0.09 mrad).
     assert!(t < 5e-6 && r < 0.5e-3, "keyline {t:e} m, {r:e} rad");

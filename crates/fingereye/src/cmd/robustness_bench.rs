@@ -388,7 +388,12 @@ impl Setup {
     }
 
     /// One frame of `print` deformed by `truth` from the reference pose.
-    fn render(&self, print: Print, truth: &Deformation, options: &RenderOptions) -> Result<GrayImage> {
+    fn render(
+        &self,
+        print: Print,
+        truth: &Deformation,
+        options: &RenderOptions,
+    ) -> Result<GrayImage> {
         let pose = truth.apply_to(&self.reference);
         match print {
             Print::Tags => render_plate(

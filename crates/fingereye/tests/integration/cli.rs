@@ -475,7 +475,10 @@ fn bench_robustness_scores_every_pipeline_under_every_perturbation() {
         // The keyline filter p ← αp' + (1 − α)p lags a ramp by (1 − α)/α of a frame's motion: at α 0.7
         // and the cycle's fastest 63 µm a frame, 27 µm, which dominates its error while it moves.
         let lag = field(&clean[2], &["error_um", "p95"]);
-        assert!((15.0..45.0).contains(&lag), "{name}: filtered keyline p95 {lag} µm");
+        assert!(
+            (15.0..45.0).contains(&lag),
+            "{name}: filtered keyline p95 {lag} µm"
+        );
         // Pooling all corners is steadier than averaging per-tag poses on the still frames.
         assert!(
             field(&clean[0], &["jitter_mrad"]) < field(&clean[1], &["jitter_mrad"]),
