@@ -74,13 +74,18 @@ pub struct SoftObject {
     pub path_fraction: f64,
 }
 
-/// Three objects of the paper's table, modelled: a grape (soft sphere), an eggshell (a stiff thin
-/// shell that cracks), seaweed (a very soft sheet that tears, with the table's finest threshold).
+/// Six objects of the paper's table, modelled: a grape (soft sphere), an eggshell (a stiff thin
+/// shell that cracks), seaweed (a very soft sheet that tears, with the table's finest threshold), a
+/// chip, a dessert cup and a cone. The paper gives each object's threshold and frame count only;
+/// stiffness and breaking force are our assumptions, stated in each description.
 ///
-/// The balloon (3 frames) is left out on purpose: closing the whole path in 60 ms accelerates the
-/// tips so hard that the plate's own inertia deflects it past the 0.05 mm threshold before any
-/// contact, a false onset at frame 1. The real servos' reflected rotor inertia limits that
-/// acceleration; a debounce of 2 frames is the sensor-side remedy.
+/// Left out, measured: the wafer (5 frames) and the balloon (3 frames) close so fast that the tips'
+/// acceleration deflects the plates past their 0.05 mm thresholds by inertia alone (+0.056 and
+/// +0.081 mm at frame 2, before any contact: a false onset), and the pencil lead's 0.02 mm threshold
+/// is below the 15-frame close's inertial deflection on the index. A 2-frame debounce rejects the
+/// spike but stops every finger a frame later, which doubles the peak forces (the eggshell then
+/// cracks); the remedy is on the actuator side (servo acceleration as the real LEAP motors limit it),
+/// not yet modelled.
 pub fn builtin_objects() -> Vec<SoftObject> {
     vec![
         SoftObject {
@@ -107,6 +112,30 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 80.0,
             break_force_n: Some(0.5),
             path_fraction: 0.5,
+        },
+        SoftObject {
+            preset: "chip".into(),
+            description: "chip: a crisp, 2500 N/m, breaks above 1.2 N".into(),
+            radius_m: 0.02,
+            stiffness_n_per_m: 2500.0,
+            break_force_n: Some(1.2),
+            path_fraction: 0.55,
+        },
+        SoftObject {
+            preset: "dessert-cup".into(),
+            description: "dessert cup: thin plastic, 600 N/m, dents above 2.5 N".into(),
+            radius_m: 0.025,
+            stiffness_n_per_m: 600.0,
+            break_force_n: Some(2.5),
+            path_fraction: 0.55,
+        },
+        SoftObject {
+            preset: "cone".into(),
+            description: "cone: a wafer cone, 3000 N/m, cracks above 2 N".into(),
+            radius_m: 0.015,
+            stiffness_n_per_m: 3000.0,
+            break_force_n: Some(2.0),
+            path_fraction: 0.55,
         },
     ]
 }

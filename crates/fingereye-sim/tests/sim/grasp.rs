@@ -138,9 +138,10 @@ fn a_stopped_finger_holding_its_measured_position_presses_less_than_one_holding_
         };
         let (measured, commanded) = (peak(StopHold::Measured), peak(StopHold::LastCommand));
         println!("{}: peak {measured:?} N holding the measured joints, {commanded:?} N holding the command", object.preset);
-        // Less on every object; on the soft ones, whose press goes on longest after the onset, by
-        // more than a fifth (measured: grape 0.57–0.65×, seaweed 0.57–0.59×, eggshell 0.89–0.93×).
-        let factor = if object.preset == "eggshell" {
+        // Less on every object; on the softer ones (below 3000 N/m), whose press goes on longest
+        // after the onset, by more than a fifth (measured: grape 0.57–0.65×, seaweed 0.57–0.59×,
+        // dessert cup 0.63–0.70×, chip 0.73–0.75×; the stiff eggshell 0.89–0.93× and cone 0.86–0.92×).
+        let factor = if object.stiffness_n_per_m >= 3000.0 {
             1.0
         } else {
             0.8

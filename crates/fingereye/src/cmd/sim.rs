@@ -322,7 +322,7 @@ pub fn twin_grasps(
 /// Prints twin grasps as a table.
 pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()> {
     outln!(
-        "{:<9} {:>9} {:>9} {:>17} {:>17} {:>14} {:>14} {:<7} {:>6}",
+        "{:<11} {:>9} {:>9} {:>17} {:>17} {:>14} {:>14} {:<7} {:>6}",
         "object",
         "thr mm",
         "frames",
@@ -351,7 +351,7 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
                 })
         };
         outln!(
-            "{:<9} {:>9.3} {:>9} {:>17} {:>17} {:>14.1} {:>14.1} {:<7} {:>6}",
+            "{:<11} {:>9.3} {:>9} {:>17} {:>17} {:>14.1} {:>14.1} {:<7} {:>6}",
             g.object.preset,
             p.threshold_mm,
             p.total_frames,

@@ -585,7 +585,7 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
             .is_some_and(|e| e < 0.01),
         "{twin}"
     );
-    assert_eq!(twin["grasps"].as_array().map(Vec::len), Some(3));
+    assert_eq!(twin["grasps"].as_array().map(Vec::len), Some(6));
     assert_eq!(
         twin["coin_episode"]["success"].as_bool(),
         Some(true),
