@@ -5,8 +5,10 @@
 //! The objects are soft or fragile bodies placed on the index and thumb tips' closing paths: each
 //! is a sphere on a slide joint along the tip's approach direction whose spring is the object's
 //! stiffness, so the contact force it takes is exactly k·compression, and a fragile one "breaks" when
-//! that force passes its limit. The plate readings are the ground-truth press depth (−δz) sampled at
-//! the sensor rate with Gaussian noise at the sensing pipeline's measured jitter.
+//! that force passes its limit. The plate readings ([`GraspSensing`]) are either the ground-truth
+//! press depth (−δz of the tag frame, as the sensor measures it) sampled at the sensor rate with
+//! Gaussian noise at the sensing pipeline's measured jitter, or what the sensing pipeline reads from
+//! each module's rendered 640 × 480 tip view.
 
 use std::cell::RefCell;
 use std::fmt::Write as _;
@@ -22,8 +24,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::cameras::{CameraRigConfig, CameraSelection, Randomization, TwinCameras};
 use crate::hand::HandConfig;
 use crate::physics::State;
+use crate::sensing::LoopSensing;
 use crate::scene::{Scene, SceneConfig};
 use crate::SimError;
 
@@ -204,6 +208,29 @@ fn object_mjcf(hand: &HandConfig, object: &SoftObject) -> Result<String, SimErro
     Ok(out)
 }
 
+/// Where the twin grasp's plate readings come from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GraspSensing {
+    /// The true press depth of the tag frame plus Gaussian noise of σ `noise_m` (m): fast, for
+    /// sweeps and tests.
+    Truth {
+        /// Noise σ, m.
+        noise_m: f64,
+    },
+    /// The sensing pipeline (detection, tracking, pooled PnP, ΔL against a tare at the start pose) on
+    /// each module's rendered 640 × 480 tip view, every sensor frame: what the real sensor would
+    /// report, at the cost of a render per frame.
+    Rendered,
+}
+
+/// The rendered tip views and the pipeline reading them.
+struct RenderedSensing {
+    cameras: TwinCameras,
+    sensing: LoopSensing,
+    /// The first failure of a render or a read (the controller sees an invalid reading meanwhile).
+    error: Option<SimError>,
+}
+
 /// The rig the controller's traits are implemented on.
 struct Rig {
     scene: Scene,
@@ -218,6 +245,7 @@ struct Rig {
     skin_qpos: [usize; 2],
     stiffness: f64,
     peak_force_n: [f64; 2],
+    rendered: Option<RenderedSensing>,
 }
 
 impl Rig {
@@ -241,19 +269,59 @@ impl Rig {
         let frame = (self.state.time() / SENSOR_PERIOD_S).floor() as u64;
         if frame > self.frames || self.readings[0].is_none() {
             self.frames = frame;
-            for (m, (module, _)) in SENSED.iter().enumerate() {
-                let Ok(plate) = self.scene.plate(module) else {
-                    continue;
-                };
-                let depth = plate.deformation(&self.state).press_depth();
-                let noise: f64 = self.rng.sample(rand_distr::StandardNormal);
-                self.readings[m] = Some(PlateReading {
-                    seq: frame,
-                    timestamp_ns: (frame as f64 * SENSOR_PERIOD_S * 1e9) as u64,
-                    press_depth_m: Some(depth + self.noise_m * noise),
-                });
-            }
+            self.sense(frame);
         }
+    }
+
+    /// The readings of sensor frame `frame`.
+    fn sense(&mut self, frame: u64) {
+        let depths = match &mut self.rendered {
+            None => SENSED.map(|(module, _)| {
+                let noise: f64 = self.rng.sample(rand_distr::StandardNormal);
+                self.scene
+                    .plate(module)
+                    .ok()
+                    .map(|p| p.tag_deformation(&self.state).press_depth() + self.noise_m * noise)
+            }),
+            Some(r) => {
+                let read = r
+                    .cameras
+                    .render(&self.scene, &[&self.state])
+                    .and_then(|()| r.sensing.read(&r.cameras, &self.scene, &self.state, 0));
+                match read {
+                    Ok(plates) => SENSED.map(|(module, _)| {
+                        plates
+                            .iter()
+                            .find(|p| p.module == module)
+                            .and_then(|p| p.delta_l)
+                            .map(|d| d.press_depth())
+                    }),
+                    Err(e) => {
+                        r.error.get_or_insert(e);
+                        [None, None]
+                    }
+                }
+            }
+        };
+        for (reading, depth) in self.readings.iter_mut().zip(depths) {
+            *reading = Some(PlateReading {
+                seq: frame,
+                timestamp_ns: (frame as f64 * SENSOR_PERIOD_S * 1e9) as u64,
+                press_depth_m: depth,
+            });
+        }
+    }
+
+    /// Tares the rendered pipeline on the current state (the settled start pose) and takes the first
+    /// reading; nothing to do for true readings.
+    fn tare(&mut self) -> Result<(), SimError> {
+        let Some(r) = &mut self.rendered else {
+            return Ok(());
+        };
+        r.cameras.render(&self.scene, &[&self.state])?;
+        r.sensing.tare(&r.cameras, &self.scene, &self.state, 0)?;
+        self.sense(self.frames);
+        Ok(())
     }
 }
 
@@ -336,7 +404,7 @@ pub struct TwinGrasp {
 }
 
 /// Runs the delicate grasp (per-finger stops unless `policy` says otherwise; a stopped finger
-/// holds as `hold` says) on `object` with the onset `preset`, noise σ `noise_m` on the press depth,
+/// holds as `hold` says) on `object` with the onset `preset`, the plates read as `sensing` says,
 /// seeded.
 pub fn grasp_object(
     hand: &HandConfig,
@@ -344,7 +412,7 @@ pub fn grasp_object(
     preset: &ObjectPreset,
     policy: StopPolicy,
     hold: StopHold,
-    noise_m: f64,
+    sensing: GraspSensing,
     seed: u64,
 ) -> Result<TwinGrasp, SimError> {
     let mut cfg = SceneConfig::new(hand.clone());
@@ -357,6 +425,34 @@ pub fn grasp_object(
     ];
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &AUTHORS_INITIAL, [0.0; 3]);
+    let (noise_m, rendered) = match sensing {
+        GraspSensing::Truth { noise_m } => (noise_m, None),
+        GraspSensing::Rendered => {
+            let select = CameraSelection {
+                policy: false,
+                sensing: true,
+                third: false,
+            };
+            let cameras = TwinCameras::new(
+                &scene,
+                &CameraRigConfig::default(),
+                select,
+                1,
+                Randomization::off(),
+                seed,
+            )?;
+            let sensing = LoopSensing::new(&cameras, &fingereye_sense::SensorConfig::default())?;
+            (
+                0.0,
+                Some(RenderedSensing {
+                    cameras,
+                    sensing,
+                    error: None,
+                }),
+            )
+        }
+    };
+    let rendered_run = rendered.is_some();
     let rig = Rc::new(RefCell::new(Rig {
         scene,
         state,
@@ -370,11 +466,17 @@ pub fn grasp_object(
         skin_qpos,
         stiffness: object.stiffness_n_per_m,
         peak_force_n: [0.0; 2],
+        rendered: None,
     }));
     let mut h = Handle(rig.clone());
-    // Settle at the start pose and let the first sensor frames arrive.
+    // Settle at the start pose (on true readings: nothing to render before the tare), then tare.
     let settle = h.now_ns() + 200_000_000;
     h.sleep_until(settle);
+    if rendered_run {
+        let mut r = rig.borrow_mut();
+        r.rendered = rendered;
+        r.tare()?;
+    }
     let fingers = fingereye_control::leap_fingers();
     let mut cfg = DelicateGraspConfig::new(
         AUTHORS_INITIAL.to_vec(),
@@ -386,9 +488,17 @@ pub fn grasp_object(
     cfg.hold = hold;
     let controller = DelicateGrasp::new(cfg).map_err(SimError::Grasp)?;
     let (mut hand_h, mut arm_h, mut stream_h, mut clock_h) = (h.clone(), h.clone(), h.clone(), h);
-    let report = controller
-        .run(&mut hand_h, &mut arm_h, &mut stream_h, &mut clock_h)
-        .map_err(SimError::Grasp)?;
+    let run = controller.run(&mut hand_h, &mut arm_h, &mut stream_h, &mut clock_h);
+    // A render or read that failed is the cause of whatever the controller reported.
+    if let Some(e) = rig
+        .borrow_mut()
+        .rendered
+        .as_mut()
+        .and_then(|r| r.error.take())
+    {
+        return Err(e);
+    }
+    let report = run.map_err(SimError::Grasp)?;
     let peak = rig.borrow().peak_force_n;
     let broken = object
         .break_force_n

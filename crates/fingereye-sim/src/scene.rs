@@ -107,6 +107,17 @@ impl Plate {
         }
     }
 
+    /// ΔL of the tag frame (tag 0's centre, our plate axes: what the sensing pipeline measures)
+    /// against its rest pose on the holder. It differs from [`Plate::deformation`] (the link frame, at
+    /// the centre of mass) by the tag's 9 mm lever arm when the plate tilts: 80 mrad of tilt moves the
+    /// tag frame 0.7 mm more than the link frame.
+    pub fn tag_deformation(&self, state: &State) -> Deformation {
+        let tag = crate::cameras::link_from_tag();
+        let rest = state.body_pose(self.holder_body) * self.holder_from_rest * tag;
+        let now = state.body_pose(self.plate_body) * tag;
+        Deformation::from_relative_pose(&(rest.inverse() * now))
+    }
+
     /// Applies a wrench given in our plate frame (N, N·m) at the plate origin (its centre of mass).
     pub fn apply_wrench(&self, state: &mut State, wrench: &[f64; 6]) {
         let plate = state.body_pose(self.plate_body).rotation;

@@ -468,13 +468,18 @@ pub struct BenchSimArgs {
 /// Arguments of `fingereye sim grasp`.
 #[derive(Debug, Args)]
 pub struct SimGraspArgs {
-    /// Objects (default: all built-in: grape, eggshell, seaweed).
+    /// Objects (default: all built-in: grape, eggshell, seaweed, chip, dessert-cup, cone).
     #[arg(long, num_args = 1..)]
     pub objects: Vec<String>,
+    /// Read the plates with the sensing pipeline on each module's rendered 640 × 480 tip view
+    /// (about 0.1 s a frame on a CPU) instead of the true press depth plus noise.
+    #[arg(long)]
+    pub rendered: bool,
     /// When fingers stop.
     #[arg(long, value_enum, default_value = "per-finger")]
     pub policy: crate::cmd::grasp::PolicyArg,
-    /// σ of the press-depth noise, µm (default: the sensing pipeline's measured jitter).
+    /// σ of the press-depth noise, µm (default: the sensing pipeline's measured jitter; not with
+    /// `--rendered`).
     #[arg(long, default_value_t = 0.15)]
     pub noise_um: f64,
     /// Seed of the noise.

@@ -7,7 +7,7 @@
 use fingereye_control::{GraspOutcome, StopHold, StopPolicy};
 use fingereye_sense::wrench::WrenchModel;
 use fingereye_sense::OnsetPresets;
-use fingereye_sim::grasp::{builtin_objects, grasp_object};
+use fingereye_sim::grasp::{builtin_objects, grasp_object, GraspSensing};
 use fingereye_sim::{HandConfig, PlateSpring};
 
 fn hand() -> HandConfig {
@@ -25,7 +25,7 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
             preset,
             StopPolicy::PerFinger,
             StopHold::Measured,
-            0.15e-6,
+            GraspSensing::Truth { noise_m: 0.15e-6 },
             1,
         )
         .unwrap();
@@ -108,7 +108,7 @@ fn without_the_onset_stop_the_eggshell_cracks() {
         &preset,
         StopPolicy::PerFinger,
         StopHold::Measured,
-        0.15e-6,
+        GraspSensing::Truth { noise_m: 0.15e-6 },
         1,
     )
     .unwrap();
@@ -129,7 +129,7 @@ fn a_stopped_finger_holding_its_measured_position_presses_less_than_one_holding_
                 preset,
                 StopPolicy::PerFinger,
                 hold,
-                0.15e-6,
+                GraspSensing::Truth { noise_m: 0.15e-6 },
                 1,
             )
             .unwrap();
@@ -153,5 +153,62 @@ fn a_stopped_finger_holding_its_measured_position_presses_less_than_one_holding_
                 object.preset
             );
         }
+    }
+}
+
+#[test]
+fn the_pipeline_on_rendered_tip_views_reads_what_the_tag_frame_truth_says_and_stops_alike() {
+    // The grape with the plates read by the sensing pipeline from 640 × 480 renders of each tip view,
+    // against the same grasp read from the tag frame's true press depth without noise.
+    let presets = OnsetPresets::builtin();
+    let object = builtin_objects()
+        .into_iter()
+        .find(|o| o.preset == "grape")
+        .unwrap();
+    let preset = presets.get("grape").unwrap();
+    let run = |sensing| {
+        grasp_object(
+            &hand(),
+            &object,
+            preset,
+            StopPolicy::PerFinger,
+            StopHold::Measured,
+            sensing,
+            1,
+        )
+        .unwrap()
+    };
+    let rendered = run(GraspSensing::Rendered);
+    let truth = run(GraspSensing::Truth { noise_m: 0.0 });
+    assert_eq!(rendered.report.outcome, GraspOutcome::Lifted);
+    assert!(!rendered.broken, "{:?}", rendered.peak_force_n);
+    for (r, t) in rendered.report.fingers.iter().zip(&truth.report.fingers) {
+        if r.module.is_none() {
+            continue;
+        }
+        assert_eq!(r.stop_frame, t.stop_frame, "{}", r.name);
+        assert!(r.stop_frame.is_some(), "{} did not stop", r.name);
+        let mut diffs: Vec<f64> = r
+            .press_depth_m
+            .iter()
+            .zip(&t.press_depth_m)
+            .map(|(a, b)| (a - b).abs())
+            .collect();
+        assert_eq!(diffs.len(), r.press_depth_m.len());
+        assert!(diffs.iter().all(|d| d.is_finite()), "{}: a lost frame", r.name);
+        diffs.sort_by(f64::total_cmp);
+        let (median, worst) = (diffs[diffs.len() / 2], diffs[diffs.len() - 1]);
+        println!(
+            "{}: rendered against true press depth: median {:.3} µm, worst {:.2} µm over {} frames",
+            r.name,
+            median * 1e6,
+            worst * 1e6,
+            diffs.len()
+        );
+        // Measured: median 0.02 µm, worst 9 µm (the frames where the grape hides all but 3–5 tags,
+        // against a press of 1 mm). Reading the link frame at the centre of mass instead of the tag
+        // frame would be 290 µm off while the plate tilts by 80 mrad.
+        assert!(median < 0.5e-6, "{}: median {median:e} m", r.name);
+        assert!(worst < 30e-6, "{}: worst {worst:e} m", r.name);
     }
 }

@@ -267,14 +267,16 @@ pub fn bench(args: &BenchSimArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The twin grasps of `names` (all built-in objects when empty): one line per object.
+/// The twin grasps of `names` (all built-in objects when empty), the plates read from rendered tip
+/// views when `rendered`, else as the true press depth plus noise σ `noise_um`.
 pub fn twin_grasps(
     names: &[String],
     policy: fingereye_control::StopPolicy,
     noise_um: f64,
+    rendered: bool,
     seed: u64,
 ) -> Result<Vec<fingereye_sim::grasp::TwinGrasp>> {
-    use fingereye_sim::grasp::{builtin_objects, grasp_object};
+    use fingereye_sim::grasp::{builtin_objects, grasp_object, GraspSensing};
     anyhow::ensure!(
         noise_um >= 0.0 && noise_um.is_finite(),
         "--noise-um must be ≥ 0, got {noise_um}"
@@ -312,7 +314,13 @@ pub fn twin_grasps(
                 preset,
                 policy,
                 fingereye_control::StopHold::default(),
-                noise_um * 1e-6,
+                if rendered {
+                    GraspSensing::Rendered
+                } else {
+                    GraspSensing::Truth {
+                        noise_m: noise_um * 1e-6,
+                    }
+                },
                 seed,
             )?)
         })
@@ -443,17 +451,27 @@ fn crossing(f: &fingereye_control::FingerReport, threshold_m: f64) -> String {
 
 /// Runs `fingereye sim grasp`.
 pub fn grasp(args: &SimGraspArgs) -> Result<ExitCode> {
+    let readings = if args.rendered {
+        "the sensing pipeline on rendered 640 × 480 tip views".to_owned()
+    } else {
+        format!("the true press depth with {} µm noise", args.noise_um)
+    };
     outln!(
-        "sim grasp: the delicate-grasp controller on the twin ({} policy), thumb and index FingerEyes, press-depth noise {} µm",
+        "sim grasp: the delicate-grasp controller on the twin ({} policy), thumb and index FingerEyes read as {readings}",
         fingereye_control::StopPolicy::from(args.policy),
-        args.noise_um
     );
     for o in fingereye_sim::grasp::builtin_objects() {
         if args.objects.is_empty() || args.objects.contains(&o.preset) {
             outln!("  {}", o.description);
         }
     }
-    let runs = twin_grasps(&args.objects, args.policy.into(), args.noise_um, args.seed)?;
+    let runs = twin_grasps(
+        &args.objects,
+        args.policy.into(),
+        args.noise_um,
+        args.rendered,
+        args.seed,
+    )?;
     print_twin_grasps(&runs)?;
     if let Some(path) = &args.plot {
         crate::plot::save_png(&twin_grasp_figure(&runs)?, path)?;

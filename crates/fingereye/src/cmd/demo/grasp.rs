@@ -107,7 +107,13 @@ pub fn twin_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
     );
     outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
     let grasps =
-        crate::cmd::sim::twin_grasps(&[], fingereye_control::StopPolicy::PerFinger, 0.15, seed)?;
+        crate::cmd::sim::twin_grasps(
+            &[],
+            fingereye_control::StopPolicy::PerFinger,
+            0.15,
+            false,
+            seed,
+        )?;
     crate::cmd::sim::print_twin_grasps(&grasps)?;
     let figure = out.join("twin_grasp_dz.png");
     crate::plot::save_png(&crate::cmd::sim::twin_grasp_figure(&grasps)?, &figure)?;
