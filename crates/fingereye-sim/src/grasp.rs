@@ -27,8 +27,8 @@ use serde::Serialize;
 use crate::cameras::{CameraRigConfig, CameraSelection, Randomization, TwinCameras};
 use crate::hand::HandConfig;
 use crate::physics::State;
-use crate::sensing::LoopSensing;
 use crate::scene::{Scene, SceneConfig};
+use crate::sensing::LoopSensing;
 use crate::SimError;
 
 /// The authors' delicate-grasp start pose in LEAP motor order `leap_0` … `leap_15`, our

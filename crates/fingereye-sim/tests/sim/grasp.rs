@@ -195,7 +195,11 @@ fn the_pipeline_on_rendered_tip_views_reads_what_the_tag_frame_truth_says_and_st
             .map(|(a, b)| (a - b).abs())
             .collect();
         assert_eq!(diffs.len(), r.press_depth_m.len());
-        assert!(diffs.iter().all(|d| d.is_finite()), "{}: a lost frame", r.name);
+        assert!(
+            diffs.iter().all(|d| d.is_finite()),
+            "{}: a lost frame",
+            r.name
+        );
         diffs.sort_by(f64::total_cmp);
         let (median, worst) = (diffs[diffs.len() / 2], diffs[diffs.len() - 1]);
         println!(

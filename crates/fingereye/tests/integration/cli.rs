@@ -586,6 +586,18 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
         "{twin}"
     );
     assert_eq!(twin["grasps"].as_array().map(Vec::len), Some(6));
+    // The grape read from rendered tip views stops where the true readings stop, within 30 µm.
+    assert_eq!(
+        twin["rendered_grape"]["stops_agree"].as_bool(),
+        Some(true),
+        "{twin}"
+    );
+    assert!(
+        twin["rendered_grape"]["worst_press_depth_error_m"]
+            .as_f64()
+            .is_some_and(|e| e < 30e-6),
+        "{twin}"
+    );
     assert_eq!(
         twin["coin_episode"]["success"].as_bool(),
         Some(true),

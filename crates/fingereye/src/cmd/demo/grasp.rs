@@ -106,20 +106,48 @@ pub fn twin_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
         1e3 * shear_tilt
     );
     outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
-    let grasps =
-        crate::cmd::sim::twin_grasps(
-            &[],
-            fingereye_control::StopPolicy::PerFinger,
-            0.15,
-            false,
-            seed,
-        )?;
+    let grasps = crate::cmd::sim::twin_grasps(
+        &[],
+        fingereye_control::StopPolicy::PerFinger,
+        0.15,
+        false,
+        seed,
+    )?;
     crate::cmd::sim::print_twin_grasps(&grasps)?;
     let figure = out.join("twin_grasp_dz.png");
     crate::plot::save_png(&crate::cmd::sim::twin_grasp_figure(&grasps)?, &figure)?;
     outln!(
         "wrote {} (press depth against frame per object, with its threshold: the paper's Fig. 4)",
         figure.display()
+    );
+    // The same grape grasp with the plates read by the sensing pipeline from rendered tip views.
+    let rendered = crate::cmd::sim::twin_grasps(
+        &["grape".to_owned()],
+        fingereye_control::StopPolicy::PerFinger,
+        0.0,
+        true,
+        seed,
+    )?;
+    let truth = grasps.iter().find(|g| g.object.preset == "grape");
+    let mut rendered_worst_m: f64 = 0.0;
+    let mut rendered_stops_agree = true;
+    for g in &rendered {
+        let Some(t) = truth else { continue };
+        for (r, f) in g.report.fingers.iter().zip(&t.report.fingers) {
+            if r.module.is_none() {
+                continue;
+            }
+            rendered_stops_agree &= r.stop_frame == f.stop_frame;
+            for (a, b) in r.press_depth_m.iter().zip(&f.press_depth_m) {
+                rendered_worst_m = rendered_worst_m.max((a - b).abs());
+            }
+        }
+    }
+    outln!(
+        "the grape again, each plate read by the sensing pipeline from its rendered 640 × 480 tip view every \
+         frame: stops {} the true-reading run's, press depth within {:.1} µm of the tag frame's truth at worst",
+        if rendered_stops_agree { "equal to" } else { "DIFFERENT from" },
+        rendered_worst_m * 1e6
     );
     let coin = match fingereye_sim::tasks::by_name("coin") {
         Some(task) => {
@@ -143,17 +171,24 @@ pub fn twin_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
     };
     if settle.iter().any(|r| (r - 1.0).abs() > 0.01)
         || worst_component > 0.01
-        || grasps.iter().any(|g| g.broken)
+        || grasps.iter().chain(&rendered).any(|g| g.broken)
+        || !rendered_stops_agree
+        || !(rendered_worst_m < 30e-6)
     {
         bail!(
             "the twin is outside its bounds (plate settle {settle:?} of K⁻¹F, worst component {worst_component:.2e}, \
-             or an object broke)"
+             an object broke, or the rendered grape grasp is {:.1} µm off or stopped elsewhere)",
+            rendered_worst_m * 1e6
         );
     }
     Ok(serde_json::json!({
         "plate_settle_ratio": settle,
         "plate_worst_component": worst_component,
         "grasps": grasps,
+        "rendered_grape": {
+            "stops_agree": rendered_stops_agree,
+            "worst_press_depth_error_m": rendered_worst_m,
+        },
         "coin_episode": coin,
     }))
 }
