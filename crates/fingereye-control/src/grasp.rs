@@ -564,6 +564,8 @@ impl Run {
             self.decide_stops(cfg, frame);
             self.hold_stopped(cfg, hand, command)?;
             if self.all_stopped() {
+                // This tick's readings (the last finger's detection among them) belong in the trace.
+                self.record(cfg, tick.start_ns);
                 break GraspOutcome::Lifted;
             }
             if frame > total + cfg.max_hold_frames {

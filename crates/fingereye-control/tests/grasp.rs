@@ -178,7 +178,8 @@ fn per_finger_stops_each_finger_at_its_own_onset_then_lifts() {
         (lift.ticks, lift.overruns, lift.lateness_max_s),
         (100, 0, 0.0)
     );
-    assert_eq!(rep.time_s.len(), (is + 1 + 100) as usize);
+    // Every closing tick has its row, the deciding one included, then the lift's.
+    assert_eq!(rep.time_s.len(), (is + 2 + 100) as usize);
     // The report serialises (for --json); NaN press depths become null.
     let json = serde_json::to_string(&rep).unwrap();
     assert!(json.contains("\"outcome\":\"lifted\"") && json.contains("\"policy\":\"per-finger\""));
@@ -229,11 +230,11 @@ fn an_injected_delay_costs_exactly_one_skipped_tick_and_the_grid_holds() {
         .map(|t| (t * 1e3).round() as u64)
         .collect();
     for (k, &t) in ms.iter().enumerate() {
-        // Closing rows are ticks 0..=9; the lift rows start after the deciding tick 10.
+        // Closing rows are ticks 0..=10 (10 decides that every finger has stopped), then the lift's;
+        // from row 6 on every tick starts one period later than its index says.
         let want = match k {
             0..=5 => 20 * k,
-            6..=9 => 20 * (k + 1),
-            _ => 20 * (k + 2),
+            _ => 20 * (k + 1),
         } as u64;
         assert_eq!(t, want, "tick {k} started at {t} ms");
     }

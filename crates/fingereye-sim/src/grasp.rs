@@ -76,6 +76,8 @@ pub struct SoftObject {
     pub break_force_n: Option<f64>,
     /// Where along each tip's closing path its surface sits (0 = start, 1 = target).
     pub path_fraction: f64,
+    /// Its mass, kg: what the grip has to carry in the lift.
+    pub mass_kg: f64,
 }
 
 /// Six objects of the paper's table, modelled: a grape (soft sphere), an eggshell (a stiff thin
@@ -99,6 +101,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 400.0,
             break_force_n: Some(3.0),
             path_fraction: 0.55,
+            mass_kg: 0.007,
         },
         SoftObject {
             preset: "eggshell".into(),
@@ -107,6 +110,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 4000.0,
             break_force_n: Some(1.5),
             path_fraction: 0.55,
+            mass_kg: 0.006,
         },
         SoftObject {
             preset: "seaweed".into(),
@@ -116,6 +120,8 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 80.0,
             break_force_n: Some(0.5),
             path_fraction: 0.5,
+            // Nori is about 7.5 mg/cm²: 0.1 g for a Ø40 mm piece, 0.2 g with margin.
+            mass_kg: 0.0002,
         },
         SoftObject {
             preset: "chip".into(),
@@ -124,6 +130,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 2500.0,
             break_force_n: Some(1.2),
             path_fraction: 0.55,
+            mass_kg: 0.002,
         },
         SoftObject {
             preset: "dessert-cup".into(),
@@ -132,6 +139,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 600.0,
             break_force_n: Some(2.5),
             path_fraction: 0.55,
+            mass_kg: 0.01,
         },
         SoftObject {
             preset: "cone".into(),
@@ -140,6 +148,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             stiffness_n_per_m: 3000.0,
             break_force_n: Some(2.0),
             path_fraction: 0.55,
+            mass_kg: 0.004,
         },
     ]
 }
@@ -147,7 +156,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
 /// Wrist height of the grasp scene (the hand in free space; the objects are mounted on the world).
 const WRIST: [f64; 3] = [0.0, 0.0, 0.3];
 /// Sensor frame period, s (the control rate, as on the real robot).
-const SENSOR_PERIOD_S: f64 = 0.02;
+const SENSOR_PERIOD_NS: u64 = 20_000_000;
 
 /// The plate-face centre of `module` at hand configuration `q` (scratch state).
 fn face_at(
@@ -167,13 +176,22 @@ fn lerp(s: f64) -> [f64; 16] {
     std::array::from_fn(|i| a[i] + s * (b[i] - a[i]))
 }
 
-/// Places `object` on both sensed tips' paths: returns the world MJCF and the joint names.
+/// Mass of each skin pad, kg (gravity-compensated: it only sets the pad's dynamics).
+const SKIN_MASS_KG: f64 = 0.005;
+/// Half height of the object's foot, which rests on the support, m.
+const FOOT_HALF_M: f64 = 0.002;
+
+/// `object` as a free body resting on a support column on the table, between the sensed tips'
+/// paths: one skin pad per tip, each a sphere whose surface touches its tip's closing path at
+/// `path_fraction`, on a slide joint along the approach whose spring is the object's stiffness (so
+/// the force it takes is exactly k·compression); the body itself rests on its foot and is carried
+/// only by what the fingers' grip holds. Returns the world MJCF.
 fn object_mjcf(hand: &HandConfig, object: &SoftObject) -> Result<String, SimError> {
     let mut cfg = SceneConfig::new(hand.clone());
     cfg.wrist_pos = WRIST;
     let scene = Scene::new(cfg)?;
     let mut state = scene.model.make_data();
-    let mut out = String::new();
+    let mut pads = Vec::new();
     for (module, _) in SENSED {
         let f = object.path_fraction;
         let p = face_at(&scene, &mut state, module, &lerp(f))?;
@@ -185,26 +203,55 @@ fn object_mjcf(hand: &HandConfig, object: &SoftObject) -> Result<String, SimErro
                 message: format!("the {module} tip does not move along the grasp trajectory"),
             })?;
         // The sphere's surface touches the path at p; its centre lies further along the approach.
-        let c = p + dir * object.radius_m;
+        pads.push((module, p + dir * object.radius_m, dir));
+    }
+    let base = Point3::from((pads[0].1.coords + pads[1].1.coords) / 2.0);
+    // The foot sits below both pads; the support's top is the foot's bottom.
+    let lowest = pads
+        .iter()
+        .map(|(_, c, _)| c.z - object.radius_m)
+        .fold(f64::INFINITY, f64::min);
+    let foot_z = lowest - FOOT_HALF_M - 0.001 - base.z;
+    let top = base.z + foot_z - FOOT_HALF_M;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        r#"<geom name="obj_support" type="box" size="0.006 0.006 {h}" pos="{x} {y} {h}" rgba="0.6 0.6 0.55 1" contype="4" conaffinity="4" friction="0.8 0.02 0.0001"/>
+<body name="obj" pos="{x} {y} {z}">
+<freejoint name="obj_free"/>
+<inertial pos="0 0 0" mass="{m}" diaginertia="1e-6 1e-6 1e-6"/>
+<geom name="obj_foot" type="box" size="0.005 0.005 {fh}" pos="0 0 {fz}" rgba="0.5 0.1 0.6 1" contype="4" conaffinity="4" friction="0.8 0.02 0.0001"/>"#,
+        h = top / 2.0,
+        x = base.x,
+        y = base.y,
+        z = base.z,
+        m = object.mass_kg,
+        fh = FOOT_HALF_M,
+        fz = foot_z,
+    );
+    for (module, c, dir) in &pads {
+        let rel = c - base;
         let _ = writeln!(
             out,
             r#"<body name="obj_{module}" pos="{} {} {}" gravcomp="1">
 <joint name="obj_{module}_skin" type="slide" axis="{} {} {}" stiffness="{}" damping="{}" range="-0.05 0.05" limited="true"/>
-<inertial pos="0 0 0" mass="0.005" diaginertia="1e-6 1e-6 1e-6"/>
+<inertial pos="0 0 0" mass="{}" diaginertia="1e-6 1e-6 1e-6"/>
 <geom type="sphere" size="{}" rgba="0.5 0.1 0.6 1" contype="1" conaffinity="2" friction="1 0.02 0.0001"/>
 </body>"#,
-            c.x,
-            c.y,
-            c.z,
+            rel.x,
+            rel.y,
+            rel.z,
             dir.x,
             dir.y,
             dir.z,
             object.stiffness_n_per_m,
-            // About critical for the 5 g skin.
-            2.0 * (object.stiffness_n_per_m * 0.005).sqrt(),
+            // About critical for the skin pad.
+            2.0 * (object.stiffness_n_per_m * SKIN_MASS_KG).sqrt(),
+            SKIN_MASS_KG,
             object.radius_m
         );
     }
+    out.push_str("</body>\n");
     Ok(out)
 }
 
@@ -266,7 +313,9 @@ impl Rig {
             let f = self.stiffness * self.state.qpos()[*adr].abs();
             self.peak_force_n[i] = self.peak_force_n[i].max(f);
         }
-        let frame = (self.state.time() / SENSOR_PERIOD_S).floor() as u64;
+        // On the rounded clock the controller's deadlines use: the float time of a step landing on a
+        // frame boundary can sit an ulp below it, which would repeat the previous frame.
+        let frame = self.time_ns() / SENSOR_PERIOD_NS;
         if frame > self.frames || self.readings[0].is_none() {
             self.frames = frame;
             self.sense(frame);
@@ -306,7 +355,7 @@ impl Rig {
         for (reading, depth) in self.readings.iter_mut().zip(depths) {
             *reading = Some(PlateReading {
                 seq: frame,
-                timestamp_ns: (frame as f64 * SENSOR_PERIOD_S * 1e9) as u64,
+                timestamp_ns: frame * SENSOR_PERIOD_NS,
                 press_depth_m: depth,
             });
         }
@@ -401,6 +450,10 @@ pub struct TwinGrasp {
     pub peak_force_n: [f64; 2],
     /// Whether the object broke (peak force above its limit).
     pub broken: bool,
+    /// How far the object rose from where it rested when the grasp began, m.
+    pub object_rise_m: f64,
+    /// Whether the grip carried the object: it rose by at least 80 % of the hand's lift.
+    pub carried: bool,
 }
 
 /// Runs the delicate grasp (per-finger stops unless `policy` says otherwise; a stopped finger
@@ -423,6 +476,7 @@ pub fn grasp_object(
         scene.model.joint_qpos("obj_thumb_skin")?,
         scene.model.joint_qpos("obj_index_skin")?,
     ];
+    let object_body = scene.model.body("obj")?;
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &AUTHORS_INITIAL, [0.0; 3]);
     let (noise_m, rendered) = match sensing {
@@ -487,6 +541,7 @@ pub fn grasp_object(
     );
     cfg.hold = hold;
     let controller = DelicateGrasp::new(cfg).map_err(SimError::Grasp)?;
+    let rested_z = rig.borrow().state.body_pose(object_body).translation.z;
     let (mut hand_h, mut arm_h, mut stream_h, mut clock_h) = (h.clone(), h.clone(), h.clone(), h);
     let run = controller.run(&mut hand_h, &mut arm_h, &mut stream_h, &mut clock_h);
     // A render or read that failed is the cause of whatever the controller reported.
@@ -500,13 +555,17 @@ pub fn grasp_object(
     }
     let report = run.map_err(SimError::Grasp)?;
     let peak = rig.borrow().peak_force_n;
+    let object_rise_m = rig.borrow().state.body_pose(object_body).translation.z - rested_z;
     let broken = object
         .break_force_n
         .is_some_and(|limit| peak.iter().any(|f| *f > limit));
+    let carried = object_rise_m >= 0.8 * report.lift_distance_m;
     Ok(TwinGrasp {
         object: object.clone(),
         report,
         peak_force_n: peak,
         broken,
+        object_rise_m,
+        carried,
     })
 }

@@ -1,6 +1,6 @@
 //! The delicate-grasp controller on the twin: each sensed finger stops at its own contact onset on a
-//! soft or fragile object, nothing breaks, the lift happens; without the onset stop the fragile
-//! object breaks (so the test can fail).
+//! soft or fragile object resting free on a support, nothing breaks, the grip carries it up in the
+//! lift; without the onset stop the fragile object breaks (so the test can fail).
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed setup is a failed test
 
@@ -90,6 +90,14 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
             "lift {}",
             g.report.lift_distance_m
         );
+        // The object is a free body on its support: only the stopped fingers' grip lifts it.
+        assert!(
+            g.carried,
+            "{} rose {:.1} mm of the {:.0} mm lift",
+            object.preset,
+            g.object_rise_m * 1e3,
+            g.report.lift_distance_m * 1e3
+        );
     }
 }
 
@@ -139,8 +147,8 @@ fn a_stopped_finger_holding_its_measured_position_presses_less_than_one_holding_
         let (measured, commanded) = (peak(StopHold::Measured), peak(StopHold::LastCommand));
         println!("{}: peak {measured:?} N holding the measured joints, {commanded:?} N holding the command", object.preset);
         // Less on every object; on the softer ones (below 3000 N/m), whose press goes on longest
-        // after the onset, by more than a fifth (measured: grape 0.57–0.65×, seaweed 0.57–0.59×,
-        // dessert cup 0.63–0.70×, chip 0.73–0.75×; the stiff eggshell 0.89–0.93× and cone 0.86–0.92×).
+        // after the onset, by more than a fifth (measured: grape 0.60–0.65×, seaweed 0.44–0.55×,
+        // dessert cup 0.66–0.69×, chip 0.76×; the stiff eggshell 0.92–0.94× and cone 0.90–0.93×).
         let factor = if object.stiffness_n_per_m >= 3000.0 {
             1.0
         } else {
@@ -209,7 +217,7 @@ fn the_pipeline_on_rendered_tip_views_reads_what_the_tag_frame_truth_says_and_st
             worst * 1e6,
             diffs.len()
         );
-        // Measured: median 0.02 µm, worst 9 µm (the frames where the grape hides all but 3–5 tags,
+        // Measured: median 0.06 µm, worst 3.4 µm (the frames where the grape hides all but a few tags,
         // against a press of 1 mm). Reading the link frame at the centre of mass instead of the tag
         // frame would be 290 µm off while the plate tilts by 80 mrad.
         assert!(median < 0.5e-6, "{}: median {median:e} m", r.name);

@@ -330,7 +330,7 @@ pub fn twin_grasps(
 /// Prints twin grasps as a table.
 pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()> {
     outln!(
-        "{:<11} {:>9} {:>9} {:>17} {:>17} {:>14} {:>14} {:<7} {:>6}",
+        "{:<11} {:>9} {:>9} {:>17} {:>17} {:>14} {:>14} {:<7} {:>6} {:>9}",
         "object",
         "thr mm",
         "frames",
@@ -339,7 +339,8 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
         "thumb peak mN",
         "index peak mN",
         "outcome",
-        "broke"
+        "broke",
+        "rose mm"
     );
     for g in runs {
         let preset = fingereye_sense::OnsetPresets::builtin();
@@ -359,7 +360,7 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
                 })
         };
         outln!(
-            "{:<11} {:>9.3} {:>9} {:>17} {:>17} {:>14.1} {:>14.1} {:<7} {:>6}",
+            "{:<11} {:>9.3} {:>9} {:>17} {:>17} {:>14.1} {:>14.1} {:<7} {:>6} {:>9.1}",
             g.object.preset,
             p.threshold_mm,
             p.total_frames,
@@ -368,7 +369,8 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
             g.peak_force_n[0] * 1e3,
             g.peak_force_n[1] * 1e3,
             g.report.outcome.to_string(),
-            if g.broken { "yes" } else { "no" }
+            if g.broken { "yes" } else { "no" },
+            g.object_rise_m * 1e3
         );
     }
     Ok(())

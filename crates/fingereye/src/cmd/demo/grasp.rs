@@ -105,7 +105,10 @@ pub fn twin_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
         1e3 * spring.k[(0, 0)] * 0.05e-3,
         1e3 * shear_tilt
     );
-    outln!("delicate grasp on the twin (per-finger stops at each FingerEye's onset, then a 60 mm lift):");
+    outln!(
+        "delicate grasp on the twin (each object a free body on a support; per-finger stops at each FingerEye's \
+         onset, then a 60 mm lift that only the grip carries the object through):"
+    );
     let grasps = crate::cmd::sim::twin_grasps(
         &[],
         fingereye_control::StopPolicy::PerFinger,
@@ -171,13 +174,16 @@ pub fn twin_section(out: &std::path::Path, seed: u64) -> Result<serde_json::Valu
     };
     if settle.iter().any(|r| (r - 1.0).abs() > 0.01)
         || worst_component > 0.01
-        || grasps.iter().chain(&rendered).any(|g| g.broken)
+        || grasps
+            .iter()
+            .chain(&rendered)
+            .any(|g| g.broken || !g.carried)
         || !rendered_stops_agree
         || !(rendered_worst_m < 30e-6)
     {
         bail!(
             "the twin is outside its bounds (plate settle {settle:?} of K⁻¹F, worst component {worst_component:.2e}, \
-             an object broke, or the rendered grape grasp is {:.1} µm off or stopped elsewhere)",
+             an object broke or was dropped, or the rendered grape grasp is {:.1} µm off or stopped elsewhere)",
             rendered_worst_m * 1e6
         );
     }
