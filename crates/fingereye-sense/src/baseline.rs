@@ -158,10 +158,7 @@ impl PlateEstimator for AveragedTagPoses {
 
     fn measure(&mut self, image: &GrayImage) -> Result<Option<Deformation>, SenseError> {
         let pose = self.pose(image)?;
-        Ok(match (pose, &self.reference) {
-            (Some(p), Some(r)) => Some(r.deformation(&p)),
-            _ => None,
-        })
+        Ok(deformation_of(pose, self.reference.as_ref()))
     }
 }
 
@@ -178,4 +175,12 @@ pub(crate) fn tare_reference(
         },
         other => other,
     })
+}
+
+/// ΔL of a baseline's pose against its tare, when it has both.
+pub(crate) fn deformation_of(
+    pose: Option<Isometry3<f64>>,
+    reference: Option<&TareReference>,
+) -> Option<Deformation> {
+    Some(reference?.deformation(&pose?))
 }

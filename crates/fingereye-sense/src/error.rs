@@ -67,6 +67,22 @@ pub enum SenseError {
 }
 
 impl SenseError {
+    /// [`SenseError::ImageSize`] unless `image` is `camera`'s size.
+    pub fn check_image_size(
+        camera: &crate::CameraModel,
+        image: &image::GrayImage,
+    ) -> Result<(), Self> {
+        if image.width() != camera.width || image.height() != camera.height {
+            return Err(Self::ImageSize {
+                got_w: image.width(),
+                got_h: image.height(),
+                want_w: camera.width,
+                want_h: camera.height,
+            });
+        }
+        Ok(())
+    }
+
     /// Builds a [`SenseError::Config`] for `field` with `value` violating `rule`.
     pub fn config(field: &'static str, value: impl std::fmt::Display, rule: &'static str) -> Self {
         Self::Config {

@@ -24,7 +24,7 @@
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
-use crate::baseline::{tare_reference, PlateEstimator};
+use crate::baseline::{deformation_of, tare_reference, PlateEstimator};
 use crate::camera::CameraModel;
 use crate::deformation::{Deformation, TareReference};
 use crate::error::SenseError;
@@ -377,14 +377,7 @@ impl KeylineTracker {
     /// Tracks one frame; the plate pose (`camera_from_plate`) when enough markers are associated and
     /// the pose solve succeeds.
     pub fn pose(&mut self, image: &GrayImage) -> Result<Option<Isometry3<f64>>, SenseError> {
-        if image.width() != self.camera.width || image.height() != self.camera.height {
-            return Err(SenseError::ImageSize {
-                got_w: image.width(),
-                got_h: image.height(),
-                want_w: self.camera.width,
-                want_h: self.camera.height,
-            });
-        }
+        SenseError::check_image_size(&self.camera, image)?;
         self.detector.detect(image, &self.cfg, &mut self.blobs);
         self.associate();
         self.correspondences.clear();
@@ -492,10 +485,7 @@ impl PlateEstimator for KeylineTracker {
 
     fn measure(&mut self, image: &GrayImage) -> Result<Option<Deformation>, SenseError> {
         let pose = self.pose(image)?;
-        Ok(match (pose, &self.reference) {
-            (Some(p), Some(r)) => Some(r.deformation(&p)),
-            _ => None,
-        })
+        Ok(deformation_of(pose, self.reference.as_ref()))
     }
 }
 

@@ -369,14 +369,7 @@ impl PlateSensor {
 
     /// Processes the next frame of the video and returns its report (valid until the next call).
     pub fn process(&mut self, image: &GrayImage) -> Result<&FrameReport, SenseError> {
-        if image.width() != self.camera.width || image.height() != self.camera.height {
-            return Err(SenseError::ImageSize {
-                got_w: image.width(),
-                got_h: image.height(),
-                want_w: self.camera.width,
-                want_h: self.camera.height,
-            });
-        }
+        SenseError::check_image_size(&self.camera, image)?;
         let start = Instant::now();
         let frame = self.timing.frames;
         let mut mode = TrackMode::Track;

@@ -113,3 +113,19 @@ pub enum TagError {
         source: Box<TagError>,
     },
 }
+
+/// Reads the TOML file at `path` and parses it with `parse`; a parse error is wrapped with the file's
+/// name.
+pub(crate) fn parse_file<T>(
+    path: &std::path::Path,
+    parse: impl FnOnce(&str) -> Result<T, TagError>,
+) -> Result<T, TagError> {
+    let s = std::fs::read_to_string(path).map_err(|source| TagError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    parse(&s).map_err(|e| TagError::InFile {
+        path: path.to_owned(),
+        source: Box::new(e),
+    })
+}

@@ -139,14 +139,7 @@ impl BoardLayout {
 
     /// Reads a layout TOML file.
     pub fn load(path: &Path) -> Result<Self, TagError> {
-        let s = std::fs::read_to_string(path).map_err(|source| TagError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        Self::from_toml_str(&s).map_err(|e| TagError::InFile {
-            path: path.to_owned(),
-            source: Box::new(e),
-        })
+        crate::error::parse_file(path, Self::from_toml_str)
     }
 
     /// The layout in the TOML file format, with a header explaining the frame; it parses back to an
