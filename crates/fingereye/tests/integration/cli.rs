@@ -641,13 +641,16 @@ fn sim_grasp_reports_crossings_and_stops_and_draws_the_press_depth_figure() {
         .find(|l| l.starts_with("grape "))
         .unwrap_or_else(|| panic!("no grape row in {out}"));
     let cols: Vec<&str> = row.split_whitespace().collect();
-    // grape thr frames cross / stop cross / stop peak peak outcome broke
+    // grape thr frames cross / stop cross / stop peak peak outcome broke rose-mm
     let (cross, stop): (u32, u32) = (
         cols[3].parse().expect("crossing frame"),
         cols[5].parse().expect("stop frame"),
     );
     assert_eq!(stop + 1, cross, "{row}");
-    assert_eq!(cols[cols.len() - 1], "no", "{row}");
+    assert_eq!(cols[cols.len() - 2], "no", "{row}");
+    // The free grape rose with the hand: most of the 60 mm lift.
+    let rose: f64 = cols[cols.len() - 1].parse().expect("rise in mm");
+    assert!(rose > 48.0 && rose <= 60.5, "{row}");
     let img = image::open(&plot).expect("the figure decodes");
     assert!(img.width() >= 700 && img.height() >= 400);
 }
