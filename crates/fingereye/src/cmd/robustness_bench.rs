@@ -14,7 +14,9 @@ use fingereye_sense::{
     AveragedTagPoses, Deformation, KeylineConfig, KeylineTracker, PlateEstimator, PlateSensor,
     SensorConfig,
 };
-use fingereye_tags::render::{render_markers, render_plate, Background, Occluder, RenderOptions};
+use fingereye_tags::render::{
+    render_markers, render_plate, Background, Glare, Occluder, RenderOptions,
+};
 use fingereye_tags::MarkerLayout;
 use image::{GrayImage, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -52,6 +54,9 @@ enum Perturbation {
     Dimming,
     /// Illumination flicker: the gain alternates frame by frame.
     Flicker,
+    /// A reflection sweeping across the plate: a bright soft spot that moves frame by frame (ambient
+    /// light that changes locally, not the whole image's gain).
+    Glare,
     /// A dark finger-like blob over part of the tag array.
     Occlusion,
     /// A textured background seen through the plate, sliding past it.
@@ -63,10 +68,11 @@ enum Perturbation {
 }
 
 impl Perturbation {
-    const ALL: [Perturbation; 7] = [
+    const ALL: [Perturbation; 8] = [
         Perturbation::Speed,
         Perturbation::Dimming,
         Perturbation::Flicker,
+        Perturbation::Glare,
         Perturbation::Occlusion,
         Perturbation::Background,
         Perturbation::Blur,
@@ -78,6 +84,7 @@ impl Perturbation {
             Perturbation::Speed => "speed",
             Perturbation::Dimming => "dimming",
             Perturbation::Flicker => "flicker",
+            Perturbation::Glare => "glare",
             Perturbation::Occlusion => "occlusion",
             Perturbation::Background => "background",
             Perturbation::Blur => "blur",
@@ -97,6 +104,10 @@ impl Perturbation {
             Perturbation::Flicker => (
                 "gain swing frame to frame (± %)",
                 [0.0, 15.0, 30.0, 45.0, 60.0],
+            ),
+            Perturbation::Glare => (
+                "peak brightness of the moving spot (DN)",
+                [0.0, 60.0, 120.0, 180.0, 240.0],
             ),
             Perturbation::Occlusion => ("blob radius (px)", [0.0, 60.0, 100.0, 140.0, 180.0]),
             Perturbation::Background => (
@@ -172,6 +183,22 @@ fn sequence(p: Perturbation, strength: f64, len: Lengths, seed: u64) -> Vec<Fram
                 Perturbation::Flicker => {
                     let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
                     o.gain = 1.0 + sign * strength / 100.0;
+                }
+                Perturbation::Glare => {
+                    if strength > 0.0 {
+                        // Across the image and back once over the sequence, a little up and down.
+                        let n = (len.still + len.moving).max(2) as f64;
+                        let u = k as f64 / (n - 1.0);
+                        let sweep = 1.0 - (2.0 * u - 1.0).abs();
+                        o.glare.push(Glare {
+                            center_px: Vector2::new(
+                                80.0 + 480.0 * sweep,
+                                240.0 + 90.0 * (std::f64::consts::TAU * u).sin(),
+                            ),
+                            sigma_px: 70.0,
+                            amplitude_dn: strength,
+                        });
+                    }
                 }
                 Perturbation::Occlusion => {
                     if strength > 0.0 {

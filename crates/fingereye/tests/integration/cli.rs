@@ -448,6 +448,7 @@ fn bench_robustness_scores_every_pipeline_under_every_perturbation() {
             "speed",
             "dimming",
             "flicker",
+            "glare",
             "occlusion",
             "background",
             "blur",
