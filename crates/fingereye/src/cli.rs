@@ -63,6 +63,10 @@ pub struct LayoutArgs {
     /// Check a layout TOML file and print a one-line summary.
     #[arg(long, value_name = "FILE")]
     pub check: Option<PathBuf>,
+    /// A keyline-marker plate layout (the TacThru-style baseline of `bench robustness`) instead of a
+    /// tag layout: `--default` prints the built-in 42-marker plate, `--check` reads a marker file.
+    #[arg(long)]
+    pub markers: bool,
 }
 
 /// Arguments of `fingereye sense`.

@@ -88,6 +88,49 @@ fn layout_default_parses_back_and_checks() {
 }
 
 #[test]
+fn marker_layouts_print_parse_back_check_and_name_their_faults() {
+    let o = run(&["layout", "--markers", "--default"]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let text = stdout(&o);
+    let layout = fingereye_tags::MarkerLayout::from_toml_str(&text).expect("it parses back");
+    assert_eq!(layout.markers.len(), 42);
+    let dir = scratch("marker-layout");
+    let good = dir.join("markers.toml");
+    std::fs::write(&good, &text).expect("write");
+    let o = run(&[
+        "layout",
+        "--markers",
+        "--check",
+        good.to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    assert!(
+        stdout(&o).contains("42 keyline markers, 1.20 mm dots"),
+        "{}",
+        stdout(&o)
+    );
+    // Dots 3 mm wide at a 3.5 mm pitch with their rings overlap: refused, the markers named.
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        text.replace("marker_diameter_mm = 1.2", "marker_diameter_mm = 3.0"),
+    )
+    .expect("write");
+    let o = run(&[
+        "layout",
+        "--markers",
+        "--check",
+        bad.to_str().expect("utf-8"),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("markers[0] and markers[1] overlap"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
 fn layout_check_names_the_bad_field() {
     let dir = scratch("layout-bad");
     let file = dir.join("layout.toml");
