@@ -44,7 +44,11 @@ impl Bus for SerialBus {
             Err(e)
                 if matches!(
                     e.kind(),
-                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                    std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::WouldBlock
+                        // poll(2) is never restarted after a signal: nothing read, so the caller
+                        // reads again until its deadline.
+                        | std::io::ErrorKind::Interrupted
                 ) =>
             {
                 Ok(0)

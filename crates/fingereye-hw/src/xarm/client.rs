@@ -264,10 +264,13 @@ impl XArm {
                 }
                 return Ok(resp);
             }
-            let n = self
-                .stream
-                .read(&mut buf)
-                .map_err(io("waiting for a response"))?;
+            // A socket with a read timeout is not restarted after a signal even under SA_RESTART
+            // (signal(7)): the read fails with EINTR, which is no fault of the link. Read again; the
+            // control loop sees the signal at its next tick.
+            let n = match self.stream.read(&mut buf) {
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                r => r.map_err(io("waiting for a response"))?,
+            };
             if n == 0 {
                 return Err(XArmError::Disconnected(
                     "command connection closed by the controller",

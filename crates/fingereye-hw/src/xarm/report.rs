@@ -213,13 +213,14 @@ impl<R: Read> ReportReader<R> {
             if let Some(r) = self.split.next_report() {
                 return r.map_err(crate::xarm::XArmError::Report);
             }
-            let n = self
-                .src
-                .read(&mut buf)
-                .map_err(|e| crate::xarm::XArmError::Io {
+            // EINTR from a signal during the read (sockets with a timeout are not restarted).
+            let n = match self.src.read(&mut buf) {
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                r => r.map_err(|e| crate::xarm::XArmError::Io {
                     context: "reading the report stream",
                     source: e,
-                })?;
+                })?,
+            };
             if n == 0 {
                 return Err(crate::xarm::XArmError::Disconnected("report stream closed"));
             }
@@ -291,6 +292,46 @@ mod tests {
         assert!(sp.next_report().is_none());
         sp.push(&[7]);
         assert!(matches!(sp.next_report(), Some(Err(ReportError::Size(7)))));
+    }
+
+    /// Hands out its bytes in two halves with an EINTR between them, then a real error.
+    struct Interrupted {
+        halves: Vec<Vec<u8>>,
+        calls: usize,
+    }
+
+    impl Read for Interrupted {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            self.calls += 1;
+            if self.calls == 2 {
+                return Err(std::io::ErrorKind::Interrupted.into());
+            }
+            match self.halves.pop() {
+                Some(h) => {
+                    buf[..h.len()].copy_from_slice(&h);
+                    Ok(h.len())
+                }
+                None => Err(std::io::ErrorKind::ConnectionReset.into()),
+            }
+        }
+    }
+
+    #[test]
+    fn a_signal_during_a_read_is_not_a_stream_error() {
+        let b = encode_report(NORMAL_LEN, &sample());
+        let (first, second) = b.split_at(b.len() / 2);
+        let mut reader = ReportReader::new(Interrupted {
+            halves: vec![second.to_vec(), first.to_vec()],
+            calls: 0,
+        });
+        assert!(
+            reader.next_report().is_ok(),
+            "EINTR mid-frame lost the frame"
+        );
+        assert!(matches!(
+            reader.next_report(),
+            Err(crate::xarm::XArmError::Io { .. })
+        ));
     }
 
     #[test]
