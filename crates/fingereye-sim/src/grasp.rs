@@ -78,20 +78,24 @@ pub struct SoftObject {
     pub path_fraction: f64,
     /// Its mass, kg: what the grip has to carry in the lift.
     pub mass_kg: f64,
+    /// The control period its close runs at, s, when not the preset's (see [`builtin_objects`]).
+    pub control_period_s: Option<f64>,
 }
 
-/// Six objects of the paper's table, modelled: a grape (soft sphere), an eggshell (a stiff thin
-/// shell that cracks), seaweed (a very soft sheet that tears, with the table's finest threshold), a
-/// chip, a dessert cup and a cone. The paper gives each object's threshold and frame count only;
-/// stiffness and breaking force are our assumptions, stated in each description.
+/// The paper's nine objects, modelled: a grape (soft sphere), an eggshell (a stiff thin shell that
+/// cracks), seaweed (a very soft sheet that tears, with the table's finest threshold), a chip, a
+/// dessert cup, a cone, a wafer, a balloon and a 0.7 mm pencil lead. The paper gives each object's
+/// threshold and frame count only; stiffness, breaking force, mass and where the object sits on the
+/// fingers' path are our assumptions, stated in each description.
 ///
-/// Left out, measured: the wafer (5 frames) and the balloon (3 frames) close so fast that the tips'
-/// acceleration deflects the plates past their 0.05 mm thresholds by inertia alone (+0.056 and
-/// +0.081 mm at frame 2, before any contact: a false onset), and the pencil lead's 0.02 mm threshold
-/// is below the 15-frame close's inertial deflection on the index. A 2-frame debounce rejects the
-/// spike but stops every finger a frame later, which doubles the peak forces (the eggshell then
-/// cracks); the remedy is on the actuator side (servo acceleration as the real LEAP motors limit it),
-/// not yet modelled.
+/// The three shortest closes (wafer 5 frames, balloon 3, and the pencil lead's 0.02 mm threshold
+/// over 15) run at 40 ms a frame, the rate the authors' loop ran at (their config gives the wafer
+/// 0.04 s; for the others each tick runs two tag detections, about 41 ms). At the nominal 20 ms the
+/// tips' acceleration alone deflects the 4 g plates past those thresholds before any contact (closing
+/// in air: balloon +0.10 / +0.14 mm, wafer +0.06 / +0.09 mm, pencil lead +0.021 / +0.030 mm, thumb /
+/// index, at frame 2): a false onset, which a rig that truly runs these presets at 50 Hz would show
+/// too (`tests/sim/grasp.rs` keeps that as a test). A 2-frame debounce does not reject it (the spike
+/// spans two frames) and doubles the other objects' peak forces.
 pub fn builtin_objects() -> Vec<SoftObject> {
     vec![
         SoftObject {
@@ -102,6 +106,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             break_force_n: Some(3.0),
             path_fraction: 0.55,
             mass_kg: 0.007,
+            control_period_s: None,
         },
         SoftObject {
             preset: "eggshell".into(),
@@ -111,6 +116,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             break_force_n: Some(1.5),
             path_fraction: 0.55,
             mass_kg: 0.006,
+            control_period_s: None,
         },
         SoftObject {
             preset: "seaweed".into(),
@@ -122,6 +128,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             path_fraction: 0.5,
             // Nori is about 7.5 mg/cm²: 0.1 g for a Ø40 mm piece, 0.2 g with margin.
             mass_kg: 0.0002,
+            control_period_s: None,
         },
         SoftObject {
             preset: "chip".into(),
@@ -131,6 +138,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             break_force_n: Some(1.2),
             path_fraction: 0.55,
             mass_kg: 0.002,
+            control_period_s: None,
         },
         SoftObject {
             preset: "dessert-cup".into(),
@@ -140,6 +148,7 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             break_force_n: Some(2.5),
             path_fraction: 0.55,
             mass_kg: 0.01,
+            control_period_s: None,
         },
         SoftObject {
             preset: "cone".into(),
@@ -149,9 +158,48 @@ pub fn builtin_objects() -> Vec<SoftObject> {
             break_force_n: Some(2.0),
             path_fraction: 0.55,
             mass_kg: 0.004,
+            control_period_s: None,
+        },
+        SoftObject {
+            preset: "wafer".into(),
+            description: "wafer: a wafer biscuit, 1500 N/m, crushes above 3 N; sits late on the \
+                          path (0.7: a 5-frame close moves 20 % of it a frame)"
+                .into(),
+            radius_m: 0.02,
+            stiffness_n_per_m: 1500.0,
+            break_force_n: Some(3.0),
+            path_fraction: 0.7,
+            mass_kg: 0.003,
+            control_period_s: Some(AUTHORS_PERIOD_S),
+        },
+        SoftObject {
+            preset: "balloon".into(),
+            description:
+                "balloon: a small inflated balloon Ø50 mm, 150 N/m, does not pop in a grip".into(),
+            radius_m: 0.025,
+            stiffness_n_per_m: 150.0,
+            break_force_n: None,
+            path_fraction: 0.55,
+            mass_kg: 0.002,
+            control_period_s: Some(AUTHORS_PERIOD_S),
+        },
+        SoftObject {
+            preset: "pencil-lead".into(),
+            description: "pencil lead: 0.7 mm HB across a 20 mm gap, 1400 N/m in bending \
+                          (48EI/L³), snaps above 0.7 N"
+                .into(),
+            radius_m: 0.003,
+            stiffness_n_per_m: 1400.0,
+            break_force_n: Some(0.7),
+            path_fraction: 0.55,
+            mass_kg: 0.001,
+            control_period_s: Some(AUTHORS_PERIOD_S),
         },
     ]
 }
+
+/// The frame period the authors' delicate-grasp loop ran at, s (see [`builtin_objects`]).
+pub const AUTHORS_PERIOD_S: f64 = 0.04;
 
 /// Wrist height of the grasp scene (the hand in free space; the objects are mounted on the world).
 const WRIST: [f64; 3] = [0.0, 0.0, 0.3];
@@ -236,7 +284,7 @@ fn object_mjcf(hand: &HandConfig, object: &SoftObject) -> Result<String, SimErro
             r#"<body name="obj_{module}" pos="{} {} {}" gravcomp="1">
 <joint name="obj_{module}_skin" type="slide" axis="{} {} {}" stiffness="{}" damping="{}" range="-0.05 0.05" limited="true"/>
 <inertial pos="0 0 0" mass="{}" diaginertia="1e-6 1e-6 1e-6"/>
-<geom type="sphere" size="{}" rgba="0.5 0.1 0.6 1" contype="1" conaffinity="2" friction="1 0.02 0.0001"/>
+<geom name="obj_{module}_pad" type="sphere" size="{}" rgba="0.5 0.1 0.6 1" contype="1" conaffinity="2" friction="1 0.02 0.0001"/>
 </body>"#,
             rel.x,
             rel.y,
@@ -292,6 +340,12 @@ struct Rig {
     skin_qpos: [usize; 2],
     stiffness: f64,
     peak_force_n: [f64; 2],
+    /// Each sensed finger's skin pad geom.
+    pad_geom: [usize; 2],
+    /// When each sensed finger's pad was first in contact during the grasp, ns.
+    first_touch_ns: [Option<u64>; 2],
+    /// Whether the grasp has begun (the settle before it is never a touch).
+    closing: bool,
     rendered: Option<RenderedSensing>,
 }
 
@@ -309,9 +363,13 @@ impl Rig {
         self.scene
             .command(&mut self.state, &self.hand_cmd, [w.x, w.y, w.z]);
         self.state.step(1);
+        let now = self.time_ns();
         for (i, adr) in self.skin_qpos.iter().enumerate() {
-            let f = self.stiffness * self.state.qpos()[*adr].abs();
-            self.peak_force_n[i] = self.peak_force_n[i].max(f);
+            let q = self.state.qpos()[*adr];
+            self.peak_force_n[i] = self.peak_force_n[i].max(self.stiffness * q.abs());
+            if self.closing && self.state.in_contact(self.pad_geom[i]) {
+                self.first_touch_ns[i].get_or_insert(now);
+            }
         }
         // On the rounded clock the controller's deadlines use: the float time of a step landing on a
         // frame boundary can sit an ulp below it, which would repeat the previous frame.
@@ -448,6 +506,9 @@ pub struct TwinGrasp {
     pub report: GraspReport,
     /// Peak contact force on the object at the thumb and index, N.
     pub peak_force_n: [f64; 2],
+    /// The first closing tick whose reading can show the thumb's and the index's touch (the tick
+    /// starting at or after the skin first compressed), if it touched: an onset before it is false.
+    pub touch_tick: [Option<u32>; 2],
     /// Whether the object broke (peak force above its limit).
     pub broken: bool,
     /// How far the object rose from where it rested when the grasp began, m.
@@ -477,6 +538,19 @@ pub fn grasp_object(
         scene.model.joint_qpos("obj_index_skin")?,
     ];
     let object_body = scene.model.body("obj")?;
+    let geoms = scene.model.geoms();
+    let pad = |module: &str| {
+        let name = format!("obj_{module}_pad");
+        geoms
+            .iter()
+            .find(|g| g.name == name)
+            .map(|g| g.id)
+            .ok_or_else(|| SimError::Config {
+                field: "grasp object",
+                message: format!("the object has no geom {name}"),
+            })
+    };
+    let pad_geom = [pad("thumb")?, pad("index")?];
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &AUTHORS_INITIAL, [0.0; 3]);
     let (noise_m, rendered) = match sensing {
@@ -520,6 +594,9 @@ pub fn grasp_object(
         skin_qpos,
         stiffness: object.stiffness_n_per_m,
         peak_force_n: [0.0; 2],
+        pad_geom,
+        first_touch_ns: [None; 2],
+        closing: false,
         rendered: None,
     }));
     let mut h = Handle(rig.clone());
@@ -540,8 +617,17 @@ pub fn grasp_object(
         preset,
     );
     cfg.hold = hold;
+    if let Some(period) = object.control_period_s {
+        cfg.control_dt_s = period;
+    }
+    let period_ns = cfg.control_dt_s * 1e9;
     let controller = DelicateGrasp::new(cfg).map_err(SimError::Grasp)?;
     let rested_z = rig.borrow().state.body_pose(object_body).translation.z;
+    let start_ns = {
+        let mut r = rig.borrow_mut();
+        r.closing = true;
+        r.time_ns()
+    };
     let (mut hand_h, mut arm_h, mut stream_h, mut clock_h) = (h.clone(), h.clone(), h.clone(), h);
     let run = controller.run(&mut hand_h, &mut arm_h, &mut stream_h, &mut clock_h);
     // A render or read that failed is the cause of whatever the controller reported.
@@ -555,6 +641,12 @@ pub fn grasp_object(
     }
     let report = run.map_err(SimError::Grasp)?;
     let peak = rig.borrow().peak_force_n;
+    // Tick k starts at k periods after the first; the first reading that can show a touch at t is
+    // the one of the first tick starting at or after t.
+    let touch_tick = rig
+        .borrow()
+        .first_touch_ns
+        .map(|t| t.map(|t| ((t.saturating_sub(start_ns) as f64) / period_ns - 1e-9).ceil() as u32));
     let object_rise_m = rig.borrow().state.body_pose(object_body).translation.z - rested_z;
     let broken = object
         .break_force_n
@@ -564,6 +656,7 @@ pub fn grasp_object(
         object: object.clone(),
         report,
         peak_force_n: peak,
+        touch_tick,
         broken,
         object_rise_m,
         carried,

@@ -49,11 +49,11 @@ pub struct PlateSpring {
     pub damping_ratio: f64,
     /// Plate mass (ring + acrylic), kg.
     pub mass_kg: f64,
-    /// Largest ω·dt allowed per plate joint (ω bounded by √(Σ|K_row| / (m + armature)), which
-    /// is at least K's stiffest mode): MuJoCo integrates springs explicitly, so a stiff spring on a
-    /// 4 g plate needs armature to stay stable; each joint gets just the armature that brings it to
-    /// this bound (default 1.0, half the undamped stability limit of 2), so soft axes keep their
-    /// fast response.
+    /// Largest ω·dt allowed for the plate's stiffest mode (ω bounded by the largest row sum of
+    /// |M^-½·K·M^-½|, M the joints' mass and armature): MuJoCo integrates springs explicitly, so a
+    /// stiff spring on a 4 g plate needs armature to stay stable; each joint gets just the armature
+    /// that brings its row to this bound (default 1.0, half the undamped stability limit of 2), so
+    /// the other axes keep their true inertia and fast response.
     pub max_omega_dt: f64,
 }
 
@@ -81,6 +81,36 @@ fn plate_inertia(mass: f64) -> [f64; 3] {
         mass * (a * a + c * c) / 12.0,
         mass * (a * a + b * b) / 12.0,
     ]
+}
+
+/// The joints' masses (kg, kg·m²) raised just enough that every mode of `k` has ω² ≤ `omega2_max`.
+///
+/// The modes' ω² are the eigenvalues of M^-½·K·M^-½, and each is at most the largest row sum of its
+/// magnitudes (Gershgorin), so that bound is pushed under `omega2_max` row by row: a joint whose row
+/// exceeds it gets mass. Raising m_i by f divides its diagonal term by f and its coupling terms by √f,
+/// so a few passes with f = row / bound settle where no row exceeds it, and a last pass with f² (which
+/// brings any row under the bound at once and only lowers the others) makes sure. Bounding each row
+/// of the mass-normalised matrix, not K's row against one joint's mass, matters: a tilt hinge of the
+/// 4 g plate (0.3 to 0.9 g·cm²) couples to a slide through terms like 1 N/rad, which against the
+/// hinge's inertia alone looks like a 1000 rad/s mode that does not exist, and the armature that bought
+/// it off made the tilts 6–8 times too heavy (their inertial deflection under the finger's
+/// acceleration likewise).
+fn stable_masses(k: &Matrix6<f64>, mass: [f64; 6], omega2_max: f64) -> [f64; 6] {
+    let row = |m: &[f64; 6], i: usize| -> f64 {
+        (0..6).map(|j| k[(i, j)].abs() / (m[i] * m[j]).sqrt()).sum()
+    };
+    let mut m = mass;
+    for pass in 0..=8 {
+        let last = pass == 8;
+        for i in 0..6 {
+            let r = row(&m, i);
+            if r > omega2_max {
+                let f = r / omega2_max;
+                m[i] *= if last { f * f } else { f };
+            }
+        }
+    }
+    m
 }
 
 /// Our plate-frame ΔL from the plate joints' coordinates: δ_ours = T·q (local slide x is our −z,
@@ -161,12 +191,9 @@ impl PlateSpring {
         let t = ours_from_joints();
         let k = t.transpose() * self.applied_stiffness() * t;
         let mass = self.joint_masses();
-        let scale = (dt / self.max_omega_dt).powi(2);
-        let armature: [f64; 6] = std::array::from_fn(|j| {
-            let row: f64 = k.row(j).iter().map(|v| v.abs()).sum();
-            (row * scale - mass[j]).max(0.0)
-        });
-        let m_half: [f64; 6] = std::array::from_fn(|j| (mass[j] + armature[j]).sqrt());
+        let with_armature = stable_masses(&k, mass, (self.max_omega_dt / dt).powi(2));
+        let armature: [f64; 6] = std::array::from_fn(|j| with_armature[j] - mass[j]);
+        let m_half: [f64; 6] = std::array::from_fn(|j| with_armature[j].sqrt());
         let a = Matrix6::from_fn(|i, j| k[(i, j)] / (m_half[i] * m_half[j]));
         let eig = a.symmetric_eigen();
         let root = eig.eigenvectors
@@ -643,6 +670,19 @@ mod tests {
             "ω·dt {}",
             omega_max * dt
         );
+        // No more armature than the bound needs: only the twist (hinge x, 0.6 N·m/rad on 0.9 g·cm²,
+        // an 826 rad/s mode) is too stiff for 2 ms; the slides and the tilts keep their true inertia.
+        assert!(
+            omega_max * dt > 0.9 * spring.max_omega_dt,
+            "ω·dt {}",
+            omega_max * dt
+        );
+        assert!(joints.armature[3] > 0.0);
+        for j in [0, 1, 2, 4, 5] {
+            assert_eq!(joints.armature[j], 0.0, "joint {j}");
+        }
+        // At 1 ms every mode is below the bound as it is: no armature at all.
+        assert_eq!(spring.joint_springs(0.001).armature, [0.0; 6]);
         // Critical damping of every mode: (M^-½ C M^-½)² = 4ζ²·M^-½ K M^-½.
         let d = mass_normalised(&spring, &joints, &joints.c);
         let residual = (d * d - a * 4.0).norm() / a.norm();

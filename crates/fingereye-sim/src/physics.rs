@@ -288,6 +288,14 @@ impl State {
     pub fn contacts(&self) -> usize {
         self.data.ffi().ncon as usize
     }
+
+    /// Whether geom `id` is in any active contact.
+    pub fn in_contact(&self, id: usize) -> bool {
+        let Ok(id) = i32::try_from(id) else {
+            return false;
+        };
+        self.data.contact().iter().any(|c| c.geom.contains(&id))
+    }
 }
 
 /// MuJoCo geom types we render and measure.

@@ -472,7 +472,8 @@ pub struct BenchSimArgs {
 /// Arguments of `fingereye sim grasp`.
 #[derive(Debug, Args)]
 pub struct SimGraspArgs {
-    /// Objects (default: all built-in: grape, eggshell, seaweed, chip, dessert-cup, cone).
+    /// Objects (default: all nine built-in: grape, eggshell, seaweed, chip, dessert-cup, cone,
+    /// wafer, balloon, pencil-lead).
     #[arg(long, num_args = 1..)]
     pub objects: Vec<String>,
     /// Read the plates with the sensing pipeline on each module's rendered 640 × 480 tip view

@@ -7,7 +7,7 @@
 use fingereye_control::{GraspOutcome, StopHold, StopPolicy};
 use fingereye_sense::wrench::WrenchModel;
 use fingereye_sense::OnsetPresets;
-use fingereye_sim::grasp::{builtin_objects, grasp_object, GraspSensing};
+use fingereye_sim::grasp::{builtin_objects, grasp_object, GraspSensing, AUTHORS_PERIOD_S};
 use fingereye_sim::{HandConfig, PlateSpring};
 
 fn hand() -> HandConfig {
@@ -17,7 +17,15 @@ fn hand() -> HandConfig {
 #[test]
 fn each_finger_stops_at_onset_and_nothing_breaks() {
     let presets = OnsetPresets::builtin();
-    for object in builtin_objects() {
+    let objects = builtin_objects();
+    let names: Vec<&str> = objects.iter().map(|o| o.preset.as_str()).collect();
+    // The paper's nine, each with its own preset.
+    let mut sorted = names.clone();
+    sorted.sort_unstable();
+    let mut paper: Vec<&str> = presets.objects.iter().map(|p| p.name.as_str()).collect();
+    paper.sort_unstable();
+    assert_eq!(sorted, paper);
+    for object in objects {
         let preset = presets.get(&object.preset).unwrap();
         let g = grasp_object(
             &hand(),
@@ -30,9 +38,10 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
         )
         .unwrap();
         println!(
-            "{}: outcome {:?}, stops {:?}, peak force {:?} N",
+            "{}: outcome {:?}, touch ticks {:?}, stops {:?}, peak force {:?} N",
             object.preset,
             g.report.outcome,
+            g.touch_tick,
             g.report
                 .fingers
                 .iter()
@@ -44,6 +53,16 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
         assert!(!g.broken, "{} broke: {:?}", object.preset, g.peak_force_n);
         for f in g.report.fingers.iter().filter(|f| f.module.is_some()) {
             let onset = f.onset.expect("onset detected");
+            // A real onset: the reading that crossed came after the finger touched the object.
+            let touch = g.touch_tick[f.module.unwrap()]
+                .unwrap_or_else(|| panic!("{} {} never touched", object.preset, f.name));
+            assert!(
+                onset.frame >= u64::from(touch),
+                "{} {}: onset at tick {} before the touch at tick {touch} (a false onset)",
+                object.preset,
+                f.name,
+                onset.frame
+            );
             assert!(
                 f.stop_frame.is_some(),
                 "{} {} did not stop",
@@ -102,6 +121,47 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
 }
 
 #[test]
+fn at_20_ms_a_frame_the_fastest_closes_onset_falsely_from_the_plates_own_inertia() {
+    // Why the wafer, the balloon and the pencil lead run at the authors' 40 ms: at the nominal 20 ms
+    // their tips accelerate so hard that the 4 g plates (740 N/m along the normal) deflect past the
+    // threshold before any contact, and the fingers stop short of the object.
+    let presets = OnsetPresets::builtin();
+    for name in ["wafer", "balloon", "pencil-lead"] {
+        let mut object = builtin_objects()
+            .into_iter()
+            .find(|o| o.preset == name)
+            .unwrap();
+        assert_eq!(object.control_period_s, Some(AUTHORS_PERIOD_S));
+        object.control_period_s = None;
+        let preset = presets.get(name).unwrap();
+        assert_eq!(preset.control_dt_s, 0.02);
+        let g = grasp_object(
+            &hand(),
+            &object,
+            preset,
+            StopPolicy::PerFinger,
+            StopHold::Measured,
+            GraspSensing::Truth { noise_m: 0.0 },
+            1,
+        )
+        .unwrap();
+        let false_onsets = g
+            .report
+            .fingers
+            .iter()
+            .filter_map(|f| Some((f.onset?, g.touch_tick[f.module?])))
+            .filter(|(onset, touch)| touch.is_none_or(|t| onset.frame < u64::from(t)))
+            .count();
+        assert!(
+            false_onsets >= 1,
+            "{name}: no false onset at 20 ms (touch ticks {:?})",
+            g.touch_tick
+        );
+        assert!(!g.carried, "{name} was carried after stopping short");
+    }
+}
+
+#[test]
 fn without_the_onset_stop_the_eggshell_cracks() {
     let object = builtin_objects()
         .into_iter()
@@ -145,14 +205,20 @@ fn a_stopped_finger_holding_its_measured_position_presses_less_than_one_holding_
             g.peak_force_n
         };
         let (measured, commanded) = (peak(StopHold::Measured), peak(StopHold::LastCommand));
-        println!("{}: peak {measured:?} N holding the measured joints, {commanded:?} N holding the command", object.preset);
-        // Less on every object; on the softer ones (below 3000 N/m), whose press goes on longest
-        // after the onset, by more than a fifth (measured: grape 0.60–0.65×, seaweed 0.44–0.55×,
-        // dessert cup 0.66–0.69×, chip 0.76×; the stiff eggshell 0.92–0.94× and cone 0.90–0.93×).
-        let factor = if object.stiffness_n_per_m >= 3000.0 {
-            1.0
-        } else {
+        println!(
+            "{}: peak {measured:?} N holding the measured joints, {commanded:?} N holding the command, ratio {:?}",
+            object.preset,
+            [measured[0] / commanded[0], measured[1] / commanded[1]]
+        );
+        // Less on every object; on the soft ones (below 1000 N/m) closed over 10 frames or more,
+        // whose press goes on longest after the onset, by more than a fifth (measured: grape
+        // 0.60–0.65×, seaweed 0.46–0.53×, dessert cup 0.65–0.69×; the balloon's 3-frame close
+        // 0.91–0.92×, the chip 0.76×, the wafer 0.80–0.81×, the pencil lead 0.92–0.94×, the stiff
+        // eggshell 0.92–0.93× and cone 0.90–0.93×).
+        let factor = if object.stiffness_n_per_m < 1000.0 && preset.total_frames >= 10 {
             0.8
+        } else {
+            1.0
         };
         for (m, c) in measured.iter().zip(&commanded) {
             assert!(

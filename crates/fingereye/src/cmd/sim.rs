@@ -330,12 +330,12 @@ pub fn twin_grasps(
 /// Prints twin grasps as a table.
 pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()> {
     outln!(
-        "{:<11} {:>9} {:>9} {:>17} {:>17} {:>14} {:>14} {:<7} {:>6} {:>9}",
+        "{:<11} {:>7} {:>12} {:>23} {:>23} {:>14} {:>14} {:<7} {:>6} {:>9}",
         "object",
         "thr mm",
-        "frames",
-        "thumb cross/stop",
-        "index cross/stop",
+        "frames × ms",
+        "thumb touch/cross/stop",
+        "index touch/cross/stop",
         "thumb peak mN",
         "index peak mN",
         "outcome",
@@ -345,7 +345,8 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
     for g in runs {
         let preset = fingereye_sense::OnsetPresets::builtin();
         let p = preset.get(&g.object.preset)?;
-        // The frame the press depth first reached the threshold, and the frame the finger stopped at.
+        // The first tick that could see the touch, the frame the press depth first reached the
+        // threshold, and the frame the finger stopped at.
         let stop = |m: usize| {
             g.report
                 .fingers
@@ -353,17 +354,22 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
                 .find(|f| f.module == Some(m))
                 .map_or("-".to_owned(), |f| {
                     format!(
-                        "{} / {}",
+                        "{} / {} / {}",
+                        g.touch_tick[m].map_or("-".to_owned(), |t| t.to_string()),
                         crossing(f, p.threshold_mm * 1e-3),
                         f.stop_frame.map_or("-".to_owned(), |s| s.to_string())
                     )
                 })
         };
         outln!(
-            "{:<11} {:>9.3} {:>9} {:>17} {:>17} {:>14.1} {:>14.1} {:<7} {:>6} {:>9.1}",
+            "{:<11} {:>7.3} {:>12} {:>23} {:>23} {:>14.1} {:>14.1} {:<7} {:>6} {:>9.1}",
             g.object.preset,
             p.threshold_mm,
-            p.total_frames,
+            format!(
+                "{} × {:.0}",
+                p.total_frames,
+                g.object.control_period_s.unwrap_or(p.control_dt_s) * 1e3
+            ),
             stop(0),
             stop(1),
             g.peak_force_n[0] * 1e3,
@@ -434,7 +440,10 @@ pub fn twin_grasp_figure(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<ima
                 g.object.preset,
                 stops.join(", ")
             ),
-            "control frame (20 ms)",
+            &format!(
+                "control frame ({:.0} ms)",
+                g.object.control_period_s.unwrap_or(p.control_dt_s) * 1e3
+            ),
             "press depth −δz (µm)",
             &series,
             (720, 440),

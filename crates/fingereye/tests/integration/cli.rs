@@ -629,7 +629,13 @@ fn demo_writes_its_run_folder_and_passes_its_sanity_bound() {
             .is_some_and(|e| e < 0.01),
         "{twin}"
     );
-    assert_eq!(twin["grasps"].as_array().map(Vec::len), Some(6));
+    // All nine of the paper's objects, each carried and none broken.
+    let grasps = twin["grasps"].as_array().expect("grasps");
+    assert_eq!(grasps.len(), 9, "{twin}");
+    for g in grasps {
+        assert_eq!(g["carried"].as_bool(), Some(true), "{g}");
+        assert_eq!(g["broken"].as_bool(), Some(false), "{g}");
+    }
     // The grape read from rendered tip views stops where the true readings stop, within 30 µm.
     assert_eq!(
         twin["rendered_grape"]["stops_agree"].as_bool(),
@@ -685,11 +691,16 @@ fn sim_grasp_reports_crossings_and_stops_and_draws_the_press_depth_figure() {
         .find(|l| l.starts_with("grape "))
         .unwrap_or_else(|| panic!("no grape row in {out}"));
     let cols: Vec<&str> = row.split_whitespace().collect();
-    // grape thr frames cross / stop cross / stop peak peak outcome broke rose-mm
-    let (cross, stop): (u32, u32) = (
-        cols[3].parse().expect("crossing frame"),
-        cols[5].parse().expect("stop frame"),
+    // grape thr frames × ms touch / cross / stop (thumb) touch / cross / stop (index) peak peak
+    // outcome broke rose-mm
+    assert_eq!(&cols[2..5], ["10", "×", "20"], "{row}");
+    let (touch, cross, stop): (u32, u32, u32) = (
+        cols[5].parse().expect("touch tick"),
+        cols[7].parse().expect("crossing frame"),
+        cols[9].parse().expect("stop frame"),
     );
+    // The crossing is a real onset (at or after the touch), and the finger stopped the frame before.
+    assert!(touch <= cross, "{row}");
     assert_eq!(stop + 1, cross, "{row}");
     assert_eq!(cols[cols.len() - 2], "no", "{row}");
     // The free grape rose with the hand: most of the 60 mm lift.
