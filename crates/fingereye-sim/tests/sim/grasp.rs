@@ -6,12 +6,29 @@
 
 use fingereye_control::{GraspOutcome, StopHold, StopPolicy};
 use fingereye_sense::wrench::WrenchModel;
-use fingereye_sense::OnsetPresets;
-use fingereye_sim::grasp::{builtin_objects, grasp_object, GraspSensing, AUTHORS_PERIOD_S};
+use fingereye_sense::{ObjectPreset, OnsetPresets};
+use fingereye_sim::grasp::{
+    builtin_objects, grasp_object, GraspSensing, SoftObject, TwinGrasp, AUTHORS_PERIOD_S,
+};
 use fingereye_sim::{HandConfig, PlateSpring};
 
 fn hand() -> HandConfig {
     HandConfig::new(PlateSpring::from_model(&WrenchModel::reference()).unwrap())
+}
+
+/// The paper's grasp on `object`: per-finger stops, stopped fingers holding their measured joints,
+/// true readings with noise σ `noise_m`.
+fn per_finger(object: &SoftObject, preset: &ObjectPreset, noise_m: f64) -> TwinGrasp {
+    grasp_object(
+        &hand(),
+        object,
+        preset,
+        StopPolicy::PerFinger,
+        StopHold::Measured,
+        GraspSensing::Truth { noise_m },
+        1,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -27,16 +44,7 @@ fn each_finger_stops_at_onset_and_nothing_breaks() {
     assert_eq!(sorted, paper);
     for object in objects {
         let preset = presets.get(&object.preset).unwrap();
-        let g = grasp_object(
-            &hand(),
-            &object,
-            preset,
-            StopPolicy::PerFinger,
-            StopHold::Measured,
-            GraspSensing::Truth { noise_m: 0.15e-6 },
-            1,
-        )
-        .unwrap();
+        let g = per_finger(&object, preset, 0.15e-6);
         println!(
             "{}: outcome {:?}, touch ticks {:?}, stops {:?}, peak force {:?} N",
             object.preset,
@@ -135,16 +143,7 @@ fn at_20_ms_a_frame_the_fastest_closes_onset_falsely_from_the_plates_own_inertia
         object.control_period_s = None;
         let preset = presets.get(name).unwrap();
         assert_eq!(preset.control_dt_s, 0.02);
-        let g = grasp_object(
-            &hand(),
-            &object,
-            preset,
-            StopPolicy::PerFinger,
-            StopHold::Measured,
-            GraspSensing::Truth { noise_m: 0.0 },
-            1,
-        )
-        .unwrap();
+        let g = per_finger(&object, preset, 0.0);
         let false_onsets = g
             .report
             .fingers
@@ -170,16 +169,7 @@ fn without_the_onset_stop_the_eggshell_cracks() {
     let mut preset = OnsetPresets::builtin().get("eggshell").unwrap().clone();
     // A threshold no press reaches: the hand closes to its target.
     preset.threshold_mm = 50.0;
-    let g = grasp_object(
-        &hand(),
-        &object,
-        &preset,
-        StopPolicy::PerFinger,
-        StopHold::Measured,
-        GraspSensing::Truth { noise_m: 0.15e-6 },
-        1,
-    )
-    .unwrap();
+    let g = per_finger(&object, &preset, 0.15e-6);
     assert!(g.broken, "peak {:?} N", g.peak_force_n);
 }
 
