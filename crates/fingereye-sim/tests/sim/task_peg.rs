@@ -149,8 +149,8 @@ fn expert_success_rate_over_64_episodes() {
     );
     // The target: ≥ 90 % with a 95 % interval whose lower end is ≥ 0.80, so that 200 demonstrations
     // are affordable. 58 of 64 is the least that meets both (0.906, Wilson lower end 0.81); the expert
-    // measures 63 of 64 on this seed (62 and 63 on seeds 7 and 1), so the floor leaves five
-    // episodes of margin.
+    // measures 61 of 64 on this seed (63 before the plate tilts got their true inertia; `sim run`
+    // seeds 0 and 1: 62 and 64), so the floor leaves three episodes of margin.
     assert!(
         ok >= 58 && lo >= 0.80,
         "peg expert {ok}/64 (Wilson lower end {lo:.3}) is below the 90 % target"
