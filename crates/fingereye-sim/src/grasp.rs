@@ -203,7 +203,7 @@ pub const AUTHORS_PERIOD_S: f64 = 0.04;
 
 /// Wrist height of the grasp scene (the hand in free space; the objects are mounted on the world).
 const WRIST: [f64; 3] = [0.0, 0.0, 0.3];
-/// Sensor frame period, s (the control rate, as on the real robot).
+/// Sensor frame period, s (the paper's control rate; the 40 ms closes read every other frame).
 const SENSOR_PERIOD_NS: u64 = 20_000_000;
 
 /// The plate-face centre of `module` at hand configuration `q` (scratch state).
@@ -507,7 +507,8 @@ pub struct TwinGrasp {
     /// Peak contact force on the object at the thumb and index, N.
     pub peak_force_n: [f64; 2],
     /// The first closing tick whose reading can show the thumb's and the index's touch (the tick
-    /// starting at or after the skin first compressed), if it touched: an onset before it is false.
+    /// starting at or after its pad was first in contact), if it touched: an onset before it is
+    /// false.
     pub touch_tick: [Option<u32>; 2],
     /// Whether the object broke (peak force above its limit).
     pub broken: bool,
