@@ -2,12 +2,10 @@
 //! through `KeylineTracker::measure` without a heap allocation (counted by a wrapping global
 //! allocator; this binary holds only this test, so no other thread allocates meanwhile).
 
-#![allow(unsafe_code)] // a counting GlobalAlloc wrapper around System; nothing else is unsafe
+#![allow(unsafe_code)] // the counting GlobalAlloc wrapper in support/; nothing else is unsafe
 
-use std::{
-    alloc::{GlobalAlloc, Layout, System},
-    sync::atomic::{AtomicUsize, Ordering},
-};
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 use fingereye_sense::{CameraModel, KeylineConfig, KeylineTracker, PlateEstimator};
 use fingereye_tags::{
@@ -15,27 +13,6 @@ use fingereye_tags::{
     MarkerLayout,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn steady_keyline_tracking_allocates_nothing() {
@@ -64,10 +41,10 @@ fn steady_keyline_tracking_allocates_nothing() {
     let mut tracker =
         KeylineTracker::new(cam, layout, KeylineConfig::default(), pose_at(0)).unwrap();
     tracker.tare(&frames[..2]).unwrap();
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = counting_alloc::allocations();
     for f in &frames[2..] {
         assert!(tracker.measure(f).unwrap().is_some());
     }
-    let during = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let during = counting_alloc::allocations() - before;
     assert_eq!(during, 0, "{during} heap allocations in 4 tracked frames");
 }

@@ -367,8 +367,11 @@ impl Rig {
         for (i, adr) in self.skin_qpos.iter().enumerate() {
             let q = self.state.qpos()[*adr];
             self.peak_force_n[i] = self.peak_force_n[i].max(self.stiffness * q.abs());
-            if self.closing && self.state.in_contact(self.pad_geom[i]) {
-                self.first_touch_ns[i].get_or_insert(now);
+            if self.closing
+                && self.first_touch_ns[i].is_none()
+                && self.state.in_contact(self.pad_geom[i])
+            {
+                self.first_touch_ns[i] = Some(now);
             }
         }
         // On the rounded clock the controller's deadlines use: the float time of a step landing on a
@@ -539,19 +542,10 @@ pub fn grasp_object(
         scene.model.joint_qpos("obj_index_skin")?,
     ];
     let object_body = scene.model.body("obj")?;
-    let geoms = scene.model.geoms();
-    let pad = |module: &str| {
-        let name = format!("obj_{module}_pad");
-        geoms
-            .iter()
-            .find(|g| g.name == name)
-            .map(|g| g.id)
-            .ok_or_else(|| SimError::Config {
-                field: "grasp object",
-                message: format!("the object has no geom {name}"),
-            })
-    };
-    let pad_geom = [pad("thumb")?, pad("index")?];
+    let pad_geom = [
+        scene.model.geom("obj_thumb_pad")?,
+        scene.model.geom("obj_index_pad")?,
+    ];
     let mut state = scene.model.make_data();
     scene.set_configuration(&mut state, &AUTHORS_INITIAL, [0.0; 3]);
     let (noise_m, rendered) = match sensing {

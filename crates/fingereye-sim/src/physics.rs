@@ -89,6 +89,11 @@ impl Model {
         self.id(MjtObjBase::mjOBJ_BODY, "body", name)
     }
 
+    /// Id of a geom.
+    pub fn geom(&self, name: &str) -> Result<usize, SimError> {
+        self.id(MjtObjBase::mjOBJ_GEOM, "geom", name)
+    }
+
     /// Id of an actuator.
     pub fn actuator(&self, name: &str) -> Result<usize, SimError> {
         self.id(MjtObjBase::mjOBJ_ACTUATOR, "actuator", name)
