@@ -579,13 +579,7 @@ impl Detector {
         let wb = fam.width_at_border as f64;
         let hw = wb / 2.0;
         // Tag-local cell coordinates: the black square spans [−wb/2, wb/2]².
-        let local = [
-            Vector2::new(-hw, -hw),
-            Vector2::new(hw, -hw),
-            Vector2::new(hw, hw),
-            Vector2::new(-hw, hw),
-        ];
-        let hmat = homography4(&local, corners_n)?;
+        let hmat = square_homography(hw, corners_n)?;
         let at = |x: f64, y: f64| -> Option<f64> {
             let q = hmat * Vector3::new(x, y, 1.0);
             if q.z.abs() < 1e-12 {
@@ -676,6 +670,39 @@ impl PlaneFit {
 
 fn eval_plane(p: &SVector<f64, 3>, x: f64, y: f64) -> f64 {
     p[0] + p[1] * x + p[2] * y
+}
+
+/// Homography mapping the square with corners (−h, −h), (h, −h), (h, h), (−h, h) onto `dst`, in
+/// closed form (Heckbert's square-to-quad map); `None` when three corners of `dst` are collinear.
+///
+/// The same map as [`homography4`] up to scale and rounding, without its 8×8 solve: the tracker builds
+/// one per tag and frame.
+pub fn square_homography(h: f64, dst: &[Vector2<f64>; 4]) -> Option<Matrix3<f64>> {
+    let [p0, p1, p2, p3] = *dst;
+    let (d1, d2) = (p1 - p2, p3 - p2);
+    let sum = p0 - p1 + p2 - p3;
+    let den = d1.perp(&d2);
+    if !(den.abs() > 1e-300) || !(h > 0.0) {
+        return None;
+    }
+    let g = sum.perp(&d2) / den;
+    let k = d1.perp(&sum) / den;
+    // Unit square (u, v) ∈ [0, 1]² onto the quad, then (x, y) ∈ [−h, h]² onto the unit square.
+    let unit = Matrix3::new(
+        p1.x - p0.x + g * p1.x,
+        p3.x - p0.x + k * p3.x,
+        p0.x,
+        p1.y - p0.y + g * p1.y,
+        p3.y - p0.y + k * p3.y,
+        p0.y,
+        g,
+        k,
+        1.0,
+    );
+    let s = 0.5 / h;
+    let to_unit = Matrix3::new(s, 0.0, 0.5, 0.0, s, 0.5, 0.0, 0.0, 1.0);
+    let m = unit * to_unit;
+    m.iter().all(|v| v.is_finite()).then_some(m)
 }
 
 /// Homography mapping the four `src` points onto the four `dst` points (exact, via an 8×8 solve).
@@ -835,6 +862,63 @@ mod tests {
             let q = h * Vector3::new(src[i].x, src[i].y, 1.0);
             assert!((Vector2::new(q.x / q.z, q.y / q.z) - dst[i]).norm() < 1e-9);
         }
+    }
+
+    proptest::proptest! {
+        /// The closed-form square map sends the square's corners onto the quad's, and agrees with the
+        /// general 8×8 solve at interior points, on any convex quad around a centre.
+        #[test]
+        fn the_square_homography_is_the_general_one(
+            h in 0.2f64..20.0,
+            cx in -50.0f64..50.0,
+            cy in -50.0f64..50.0,
+            r in proptest::collection::vec((0.5f64..30.0, -0.6f64..0.6), 4),
+            (u, v) in (-1.0f64..1.0, -1.0f64..1.0),
+        ) {
+            let base = [-2.356_194_5, -0.785_398_2, 0.785_398_2, 2.356_194_5];
+            let dst: [Vector2<f64>; 4] = std::array::from_fn(|i| {
+                let a = base[i] + r[i].1;
+                Vector2::new(cx + r[i].0 * a.cos(), cy + r[i].0 * a.sin())
+            });
+            let src = [
+                Vector2::new(-h, -h),
+                Vector2::new(h, -h),
+                Vector2::new(h, h),
+                Vector2::new(-h, h),
+            ];
+            let closed = square_homography(h, &dst).unwrap();
+            let general = homography4(&src, &dst).unwrap();
+            let map = |m: &Matrix3<f64>, p: Vector2<f64>| {
+                let q = m * Vector3::new(p.x, p.y, 1.0);
+                Vector2::new(q.x / q.z, q.y / q.z)
+            };
+            for i in 0..4 {
+                let e = (map(&closed, src[i]) - dst[i]).norm();
+                proptest::prop_assert!(e < 1e-9 * (1.0 + cx.abs() + cy.abs()), "corner {}: {}", i, e);
+            }
+            let p = Vector2::new(u * h, v * h);
+            let e = (map(&closed, p) - map(&general, p)).norm();
+            proptest::prop_assert!(e < 1e-8 * (1.0 + cx.abs() + cy.abs()), "interior: {}", e);
+        }
+    }
+
+    #[test]
+    fn a_square_homography_of_a_degenerate_quad_is_none() {
+        let line = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(1.0, 0.0),
+            Vector2::new(2.0, 0.0),
+            Vector2::new(3.0, 0.0),
+        ];
+        assert!(square_homography(1.0, &line).is_none());
+        let quad = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(1.0, 0.0),
+            Vector2::new(1.0, 1.0),
+            Vector2::new(0.0, 1.0),
+        ];
+        assert!(square_homography(0.0, &quad).is_none());
+        assert!(square_homography(f64::NAN, &quad).is_none());
     }
 
     #[test]

@@ -116,8 +116,17 @@ pub struct EdgeHit {
     pub cos: f64,
     /// Rise per pixel along the normal at the edge, DN/px.
     pub strength: f64,
+    /// Squared width (Gaussian σ²) of the gradient peak measured across the edge, px² along the normal:
+    /// kept squared because the tracker needs only a median of widths, and the square root per sample
+    /// was a noticeable share of a steady frame.
+    pub width_sq_px2: f64,
+}
+
+impl EdgeHit {
     /// Width (Gaussian σ) of the gradient peak measured across the edge, px along the normal.
-    pub width_px: f64,
+    pub fn width_px(&self) -> f64 {
+        self.width_sq_px2.sqrt()
+    }
 }
 
 /// Largest number of profile samples (bounds the stack buffer).
@@ -134,6 +143,7 @@ const MAX_KERNEL: usize = 10;
 /// whole pixels, with no interpolation. An interpolated profile (bilinear or cubic) pulls sub-pixel
 /// gradient peaks toward pixel boundaries by up to 0.15 px; a log-parabola through three pixel
 /// differences of a blurred step is unbiased to < 0.01 px for blur σ ≥ 0.5 px.
+#[inline]
 pub fn measure_profile(
     img: &GrayImage,
     px: Vector2<f64>,
@@ -173,23 +183,26 @@ fn profile_impl<const N: usize>(
     } else {
         (round_fast(px.x), tangent.x)
     };
-    let s = if along.abs() > 1e-12 {
-        (line - if horizontal { px.y } else { px.x }) / along
-    } else {
-        0.0
-    };
+    // |along| = cos > 0.5: one division serves the crossing and both lengths along the axis.
+    let inv_along = 1.0 / along;
+    let inv_cos = inv_along.abs();
+    let s = (line - if horizontal { px.y } else { px.x }) * inv_along;
     let cross = px + tangent * s;
     let c0 = if horizontal { cross.x } else { cross.y };
     let step = if horizontal { axis.x } else { axis.y } as i64;
     // Smoothing kernel over the differences, in pixels along the axis ([1, 2, 1]/4 by default).
     let smooth = p.smooth_sigma_px >= 0.5;
-    let sa = if smooth { p.smooth_sigma_px / cos } else { 0.0 };
+    let sa = if smooth {
+        p.smooth_sigma_px * inv_cos
+    } else {
+        0.0
+    };
     let radius = if smooth {
         ((3.0 * sa).ceil() as usize).min(MAX_KERNEL)
     } else {
         1
     };
-    let half = (ceil_fast(p.search_px / cos) + 1 + radius as i64).min(N as i64 / 2 - 1);
+    let half = (ceil_fast(p.search_px * inv_cos) + 1 + radius as i64).min(N as i64 / 2 - 1);
     let n = (2 * half + 2) as usize;
     let first = round_fast(c0) as i64 - step * half;
     let (c_first, c_last) = (first, first + step * (n as i64 - 1));
@@ -222,7 +235,7 @@ fn profile_impl<const N: usize>(
     if f64::from(hi - lo) < p.min_contrast_dn {
         return None;
     }
-    let (best, g0, (frac, width)) = if smooth {
+    let (best, g0, (frac, width_sq)) = if smooth {
         let mut kernel = [0.0f64; 2 * MAX_KERNEL + 1];
         let taps = &mut kernel[..2 * radius + 1];
         for (j, k) in taps.iter_mut().enumerate() {
@@ -247,7 +260,7 @@ fn profile_impl<const N: usize>(
         axis,
         cos,
         strength: g0 * cos,
-        width_px: width * cos,
+        width_sq_px2: width_sq * cos * cos,
     })
 }
 
@@ -260,10 +273,13 @@ fn profile_impl<const N: usize>(
 #[inline(always)]
 fn short_kernel_peak(pix: &[i32]) -> Option<(usize, f64, (f64, f64))> {
     let n = pix.len();
-    let rise = |i: usize| (pix[i + 2] + pix[i + 1]) - (pix[i] + pix[i - 1]);
+    #[inline(always)]
+    fn rise(pix: &[i32], i: usize) -> i32 {
+        (pix[i + 2] + pix[i + 1]) - (pix[i] + pix[i - 1])
+    }
     let (mut best, mut best_i) = (0usize, 0i32);
     for i in 1..n.saturating_sub(2) {
-        let acc = rise(i);
+        let acc = rise(pix, i);
         if acc > best_i {
             best_i = acc;
             best = i;
@@ -272,7 +288,7 @@ fn short_kernel_peak(pix: &[i32]) -> Option<(usize, f64, (f64, f64))> {
     if best < 2 || best + 3 >= n {
         return None;
     }
-    let (im, ip) = (rise(best - 1), rise(best + 1));
+    let (im, ip) = (rise(pix, best - 1), rise(pix, best + 1));
     let peak = if im > 0 && ip > 0 {
         // 0 < im, ip ≤ best_i ≤ 2 · 255: each is a sum of two pixels less a sum of two.
         let ln = ln_of_small_integers();
@@ -324,17 +340,16 @@ fn smoothed_peak(pix: &[i32], kernel: &[f64]) -> Option<(usize, f64, (f64, f64))
     Some((best, best_g, peak))
 }
 
-/// Sub-pixel offset (clamped to ±0.5) and Gaussian σ of a peak from the logarithms of its neighbours
+/// Sub-pixel offset (clamped to ±0.5) and Gaussian σ² of a peak from the logarithms of its neighbours
 /// relative to it, `dm` = ln(g₋/g₀) and `dp` = ln(g₊/g₀): the log-parabola, exact for a Gaussian. No
-/// curvature: offset 0 and σ NaN.
+/// curvature: offset 0 and σ² NaN.
 #[inline(always)]
 fn log_parabola_peak(dm: f64, dp: f64) -> (f64, f64) {
     let curv = dm + dp;
     if curv < 0.0 {
-        (
-            (0.5 * (dm - dp) / curv).clamp(-0.5, 0.5),
-            (-1.0 / curv).sqrt(),
-        )
+        // σ² = −1/curv; one division gives both.
+        let var = -1.0 / curv;
+        ((0.5 * (dp - dm) * var).clamp(-0.5, 0.5), var)
     } else {
         (0.0, f64::NAN)
     }
@@ -353,6 +368,7 @@ fn parabola_peak(gm: f64, g0: f64, gp: f64) -> f64 {
 }
 
 /// ln(k) for k = 0 ..= 510, the range of the short kernel's integer sums (entry 0 is −∞, never read).
+#[inline]
 fn ln_of_small_integers() -> &'static [f64; 511] {
     static TABLE: std::sync::LazyLock<[f64; 511]> =
         std::sync::LazyLock::new(|| std::array::from_fn(|k| (k as f64).ln()));
@@ -422,6 +438,7 @@ pub struct Line2 {
 
 impl Line2 {
     /// Signed distance of `x` from the line.
+    #[inline]
     pub fn distance(&self, x: Vector2<f64>) -> f64 {
         self.normal.dot(&x) - self.c
     }
@@ -569,18 +586,40 @@ pub fn fit_line_refine(
     gate: f64,
     scale: f64,
 ) -> Option<(Line2, f64, usize)> {
-    let mut line = fit_line(points, weights, keep)?;
+    let line = fit_line(points, weights, keep)?;
+    fit_line_refine_from(line, points, weights, keep, gate, scale)
+}
+
+/// [`fit_line_refine`] for a caller that already holds `line`, the [`fit_line`] of the points whose
+/// `keep` flags are set (the tracker's warm start has it): the same result without fitting it again.
+pub fn fit_line_refine_from(
+    mut line: Line2,
+    points: &[Vector2<f64>],
+    weights: &[f64],
+    keep: &mut [bool],
+    gate: f64,
+    scale: f64,
+) -> Option<(Line2, f64, usize)> {
     let mut resid = [0.0f64; 64];
     for _round in 0..3 {
-        let mut m = 0;
+        let (mut m, mut worst) = (0, 0.0f64);
         for (p, &k) in points.iter().zip(keep.iter()) {
-            if k && m < resid.len() {
-                resid[m] = line.distance(*p).abs();
-                m += 1;
+            if k {
+                let r = line.distance(*p).abs();
+                worst = worst.max(r);
+                if m < resid.len() {
+                    resid[m] = r;
+                    m += 1;
+                }
             }
         }
         if m < 2 {
             return None;
+        }
+        // The limit is never below `gate`: when no point is beyond it, none can be dropped, and the
+        // median (the costly part of a round in steady tracking) is not needed.
+        if worst <= gate {
+            break;
         }
         let (_, median, _) = resid[..m].select_nth_unstable_by(m / 2, f64::total_cmp);
         let mad = *median * 1.4826;
@@ -853,9 +892,9 @@ mod tests {
                 hit.point.x
             );
             assert!(
-                hit.width_px > 0.6 && hit.width_px < 1.2,
+                hit.width_px() > 0.6 && hit.width_px() < 1.2,
                 "width {}",
-                hit.width_px
+                hit.width_px()
             );
         }
         let img = GrayImage::from_fn(w, h, |x, _| image::Luma([if x < 20 { 40 } else { 200 }]));

@@ -9,9 +9,10 @@ pub use config::TrackerConfig;
 use plan::{build_plan, SamplePlan, TagPlan, MAX_INTERVALS};
 
 use fingereye_tags::{
-    detect::homography4,
+    detect::square_homography,
     refine::{
-        bilinear, fit_line, fit_line_refine, fit_line_robust, measure_profile, Line2, ProfileParams,
+        bilinear, fit_line, fit_line_refine, fit_line_refine_from, fit_line_robust,
+        measure_profile, Line2, ProfileParams,
     },
     BoardLayout, TagError, TagFamily,
 };
@@ -50,7 +51,8 @@ struct Measured {
     /// The edge point in pixels and the outward pixel normal there (for the level samples).
     edge_px: Vector2<f64>,
     normal: Vector2<f64>,
-    width: f64,
+    /// Squared gradient-peak width, px² (see `EdgeHit::width_sq_px2`).
+    width_sq: f64,
     strength: f64,
 }
 
@@ -110,6 +112,7 @@ pub struct Tracker {
     steady_frame: bool,
     /// The measured median peak width the blur was last estimated from, px.
     last_width_median: std::cell::Cell<f64>,
+    /// This frame's squared gradient-peak widths, px² (the blur estimate's samples).
     widths: Vec<f64>,
     tag_rms: Vec<f64>,
     /// Blur σ of the image's edges (blur ⊛ pixel), px.
@@ -342,8 +345,8 @@ impl Tracker {
     fn collect_widths(&mut self, ti: usize) {
         for side in &self.measured[ti] {
             for m in side.iter().take(self.cfg.samples_per_edge) {
-                if m.ok && m.width.is_finite() && self.widths.len() < self.widths.capacity() {
-                    self.widths.push(m.width);
+                if m.ok && m.width_sq.is_finite() && self.widths.len() < self.widths.capacity() {
+                    self.widths.push(m.width_sq);
                 }
             }
         }
@@ -483,7 +486,7 @@ impl Tracker {
         correct: Option<(f64, f64)>,
     ) -> Option<([Vector2<f64>; 4], f64)> {
         let plan = &self.plan[ti];
-        let hmat = homography4(&plan.local_corners, quad_n)?;
+        let hmat = square_homography(plan.half_size, quad_n)?;
         let map = |p: Vector2<f64>| -> Option<Vector2<f64>> {
             let q = hmat * Vector3::new(p.x, p.y, 1.0);
             (q.z.abs() > 1e-15).then(|| Vector2::new(q.x / q.z, q.y / q.z))
@@ -567,7 +570,7 @@ impl Tracker {
                     along_px_per_m: f0.along_px_per_m * (1.0 - u) + f1.along_px_per_m * u,
                     edge_px: px + normal * hit.offset_px,
                     normal,
-                    width: hit.width_px,
+                    width_sq: hit.width_sq_px2,
                     strength: hit.strength,
                 };
             }
@@ -667,6 +670,7 @@ impl Tracker {
             let gate = self.cfg.outlier_px / px_per_n;
             let kept_seed = keep[..ns].iter().filter(|&&k| k).count();
             let warm = mode == FitMode::Warm && kept_seed * 2 >= n_ok;
+            let mut seed_line = None;
             if warm {
                 // Last frame's inliers seed a line; every sample near it is admitted again (an
                 // occluder that moved away gives its samples back), then the usual refinement.
@@ -678,8 +682,16 @@ impl Tracker {
                     }
                 }
                 let band = (2.0 * gate).max(4.0 * (ss0 / kept_seed as f64).sqrt());
+                let mut same = true;
                 for k in 0..ns {
-                    keep[k] = self.measured[ti][s][k].ok && line0.distance(pts[k]).abs() <= band;
+                    let admit = self.measured[ti][s][k].ok && line0.distance(pts[k]).abs() <= band;
+                    same &= admit == keep[k];
+                    keep[k] = admit;
+                }
+                // The band usually admits exactly last frame's inliers: then `line0` is already the
+                // refinement's first fit.
+                if same {
+                    seed_line = Some(line0);
                 }
             } else if mode == FitMode::Warm {
                 // Too few of last frame's inliers left: a full robust fit.
@@ -693,8 +705,17 @@ impl Tracker {
             } else {
                 fit_line_robust
             };
-            let (mut line, mut rms, mut kept) =
-                fit(&pts[..ns], &wts[..ns], &mut keep[..ns], gate, px_per_n)?;
+            let (mut line, mut rms, mut kept) = match seed_line {
+                Some(l) => fit_line_refine_from(
+                    l,
+                    &pts[..ns],
+                    &wts[..ns],
+                    &mut keep[..ns],
+                    gate,
+                    px_per_n,
+                )?,
+                None => fit(&pts[..ns], &wts[..ns], &mut keep[..ns], gate, px_per_n)?,
+            };
             // A warm start is trusted only while the side still looks like last frame: nothing to
             // reject and no worse a fit. Otherwise (say, contact just covered part of it) start over.
             if warm && (kept * 10 < admitted * 9 || rms > 1.5 * self.tag_rms[ti] + 0.05) {
@@ -810,7 +831,11 @@ impl Tracker {
         for (i, v) in sorted.iter_mut().take(n).enumerate() {
             *v = self.widths[(i * stride).min(self.widths.len() - 1)];
         }
-        let measured_median = *sorted[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1;
+        // The widths are kept squared; the square root is monotonic, so it picks the same median.
+        let measured_median = sorted[..n]
+            .select_nth_unstable_by(n / 2, f64::total_cmp)
+            .1
+            .sqrt();
         // Steady and unchanged widths: the blur has not changed either.
         if self.steady_frame
             && (measured_median - self.last_width_median.get()).abs() < 0.005 * measured_median

@@ -33,8 +33,8 @@ pub(super) struct TagPlan {
     pub(super) id: u32,
     /// Plate-frame corners (m), TL, TR, BR, BL.
     pub(super) corners: [Point3<f64>; 4],
-    /// Tag-local corners (m).
-    pub(super) local_corners: [Vector2<f64>; 4],
+    /// Half the black square's edge (m): its tag-local corners are (±h, ±h), TL, TR, BR, BL.
+    pub(super) half_size: f64,
     /// Samples per side.
     pub(super) sides: [Vec<SamplePlan>; 4],
 }
@@ -112,7 +112,7 @@ pub(super) fn build_plan(
         plan.push(TagPlan {
             id: t.id,
             corners,
-            local_corners,
+            half_size: h,
             sides,
         });
     }
