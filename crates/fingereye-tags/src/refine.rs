@@ -159,7 +159,9 @@ pub fn measure_profile(
     }
 }
 
-/// [`measure_profile`] with buffers of `N` samples.
+/// [`measure_profile`] with buffers of `N` samples; inlined into the caller's sample loop, where the
+/// hit stays in registers (a call per sample cost 3 % of a steady frame).
+#[inline(always)]
 fn profile_impl<const N: usize>(
     img: &GrayImage,
     px: Vector2<f64>,
