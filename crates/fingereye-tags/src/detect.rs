@@ -866,19 +866,23 @@ mod tests {
 
     proptest::proptest! {
         /// The closed-form square map sends the square's corners onto the quad's, and agrees with the
-        /// general 8×8 solve at interior points, on any convex quad around a centre.
+        /// general 8×8 solve at interior points, on any convex quad: a square of half-size `a` with each
+        /// corner moved by up to 0.3·a per axis (never across the diagonal of its neighbours).
         #[test]
         fn the_square_homography_is_the_general_one(
             h in 0.2f64..20.0,
             cx in -50.0f64..50.0,
             cy in -50.0f64..50.0,
-            r in proptest::collection::vec((0.5f64..30.0, -0.6f64..0.6), 4),
+            a in 1.0f64..30.0,
+            jitter in proptest::collection::vec((-0.3f64..0.3, -0.3f64..0.3), 4),
             (u, v) in (-1.0f64..1.0, -1.0f64..1.0),
         ) {
-            let base = [-2.356_194_5, -0.785_398_2, 0.785_398_2, 2.356_194_5];
+            let signs = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
             let dst: [Vector2<f64>; 4] = std::array::from_fn(|i| {
-                let a = base[i] + r[i].1;
-                Vector2::new(cx + r[i].0 * a.cos(), cy + r[i].0 * a.sin())
+                Vector2::new(
+                    cx + a * (signs[i].0 + jitter[i].0),
+                    cy + a * (signs[i].1 + jitter[i].1),
+                )
             });
             let src = [
                 Vector2::new(-h, -h),
