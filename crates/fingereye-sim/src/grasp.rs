@@ -82,6 +82,13 @@ pub struct SoftObject {
     pub control_period_s: Option<f64>,
 }
 
+impl SoftObject {
+    /// The control period its close runs at, s: its own, else the onset preset's `preset_period_s`.
+    pub fn frame_period_s(&self, preset_period_s: f64) -> f64 {
+        self.control_period_s.unwrap_or(preset_period_s)
+    }
+}
+
 /// The paper's nine objects, modelled: a grape (soft sphere), an eggshell (a stiff thin shell that
 /// cracks), seaweed (a very soft sheet that tears, with the table's finest threshold), a chip, a
 /// dessert cup, a cone, a wafer, a balloon and a 0.7 mm pencil lead. The paper gives each object's
@@ -612,9 +619,7 @@ pub fn grasp_object(
         preset,
     );
     cfg.hold = hold;
-    if let Some(period) = object.control_period_s {
-        cfg.control_dt_s = period;
-    }
+    cfg.control_dt_s = object.frame_period_s(cfg.control_dt_s);
     let period_ns = cfg.control_dt_s * 1e9;
     let controller = DelicateGrasp::new(cfg).map_err(SimError::Grasp)?;
     let rested_z = rig.borrow().state.body_pose(object_body).translation.z;

@@ -615,6 +615,7 @@ impl Tracker {
             let mut pts = [Vector2::zeros(); MAX_SAMPLES];
             let mut wts = [0.0; MAX_SAMPLES];
             let mut keep = [false; MAX_SAMPLES];
+            let mut ok = [false; MAX_SAMPLES];
             let mut px_per_n = 0.0;
             let mut n_ok = 0usize;
             // Side-level blur model: the step amplitudes from a few samples, then δ at no and at full
@@ -654,6 +655,7 @@ impl Tracker {
 
                 pts[k] = xn;
                 wts[k] = m.strength;
+                ok[k] = true;
                 keep[k] = seed.is_none_or(|masks| masks[s] & (1 << k) != 0);
                 if n_ok == 0 {
                     // The pixel scale barely changes along a side: the first sample's serves.
@@ -675,16 +677,18 @@ impl Tracker {
                 // Last frame's inliers seed a line; every sample near it is admitted again (an
                 // occluder that moved away gives its samples back), then the usual refinement.
                 let line0 = fit_line(&pts[..ns], &wts[..ns], &keep[..ns])?;
+                let mut dist = [0.0f64; MAX_SAMPLES];
                 let mut ss0 = 0.0;
                 for k in 0..ns {
+                    dist[k] = line0.distance(pts[k]).abs();
                     if keep[k] {
-                        ss0 += line0.distance(pts[k]).powi(2);
+                        ss0 += dist[k] * dist[k];
                     }
                 }
                 let band = (2.0 * gate).max(4.0 * (ss0 / kept_seed as f64).sqrt());
                 let mut same = true;
                 for k in 0..ns {
-                    let admit = self.measured[ti][s][k].ok && line0.distance(pts[k]).abs() <= band;
+                    let admit = ok[k] && dist[k] <= band;
                     same &= admit == keep[k];
                     keep[k] = admit;
                 }
@@ -695,9 +699,7 @@ impl Tracker {
                 }
             } else if mode == FitMode::Warm {
                 // Too few of last frame's inliers left: a full robust fit.
-                for k in 0..ns {
-                    keep[k] = self.measured[ti][s][k].ok;
-                }
+                keep = ok;
             }
             let admitted = keep[..ns].iter().filter(|&&k| k).count();
             let fit = if mode == FitMode::Seeded || warm {
@@ -719,9 +721,7 @@ impl Tracker {
             // A warm start is trusted only while the side still looks like last frame: nothing to
             // reject and no worse a fit. Otherwise (say, contact just covered part of it) start over.
             if warm && (kept * 10 < admitted * 9 || rms > 1.5 * self.tag_rms[ti] + 0.05) {
-                for k in 0..ns {
-                    keep[k] = self.measured[ti][s][k].ok;
-                }
+                keep = ok;
                 (line, rms, kept) =
                     fit_line_robust(&pts[..ns], &wts[..ns], &mut keep[..ns], gate, px_per_n)?;
             }

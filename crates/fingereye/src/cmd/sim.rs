@@ -368,7 +368,7 @@ pub fn print_twin_grasps(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<()>
             format!(
                 "{} × {:.0}",
                 p.total_frames,
-                g.object.control_period_s.unwrap_or(p.control_dt_s) * 1e3
+                g.object.frame_period_s(p.control_dt_s) * 1e3
             ),
             stop(0),
             stop(1),
@@ -442,7 +442,7 @@ pub fn twin_grasp_figure(runs: &[fingereye_sim::grasp::TwinGrasp]) -> Result<ima
             ),
             &format!(
                 "control frame ({:.0} ms)",
-                g.object.control_period_s.unwrap_or(p.control_dt_s) * 1e3
+                g.object.frame_period_s(p.control_dt_s) * 1e3
             ),
             "press depth −δz (µm)",
             &series,
